@@ -1,0 +1,1 @@
+"""Perception: what a robot can compute from its camera images alone."""

@@ -1,0 +1,1 @@
+"""Grasp policies: given an observation, choose a planar grasp (x, y, theta)."""

@@ -1,0 +1,236 @@
+"""One grasp attempt: approach, close, lift, and the gripper-sensed label.
+
+The protocol is the paper's (section 3.A): move 25 cm above the point, rotate, descend,
+close, lift 20 cm; success is what the gripper senses. The simulator's truth (did an object
+rise with the gripper?) is recorded beside the label only to measure label noise.
+SE(3) grasps run through `execute_grasp` too; a planar grasp is the top-down special case.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from selfsup_grasp.sim.camera import CameraSpec, backproject, project
+from selfsup_grasp.sim.gripper import GripperReading
+from selfsup_grasp.sim.scene import World
+from selfsup_grasp.sim.transforms import quat_from_matrix, top_down_matrix
+
+
+@dataclass(frozen=True)
+class GraspProtocol:
+    """Motion and sensing constants of one attempt (metres, m/s, steps of the physics)."""
+
+    pregrasp_distance: float = 0.25
+    """Start this far back along the approach axis (paper: 25 cm above)."""
+    lift_height: float = 0.20
+    approach_speed: float = 0.8
+    """Descent speed in free space."""
+    contact_speed: float = 0.2
+    """Descent speed over the last `contact_zone` before the grasp pose."""
+    contact_zone: float = 0.05
+    lift_speed: float = 0.5
+    grasp_depth: float = 0.03
+    """How far below the highest surface point the TCP goes (the pads straddle the object)."""
+    table_clearance: float = 0.004
+    """Pad tips stay at least this far above the table."""
+    height_radius: float = 0.01
+    """Radius (m) of the disc around the grasp point whose depth gives the surface height."""
+    blocked_force: float = 40.0
+    """Wrist force (N) that means the descent hit something: stop there, as a robot would."""
+    arrive_steps: int = 12
+    """Steps for the base to catch up with the end of a motion (the constraint lags)."""
+    close_steps: int = 150
+    """Most steps to close; closing ends early once the fingers stop."""
+    squeeze_steps: int = 24
+    hold_steps: int = 36
+    """Steps held at the top of the lift before sensing, so a slipping object can fall."""
+    lifted_fraction: float = 0.5
+    """Truth: an object 'rose with the gripper' if it rose by this fraction of the lift."""
+    max_object_speed: float = 8.0
+    """Physics failure: any object faster than this (m/s) after the attempt."""
+    finger_limit_tolerance: float = 0.003
+
+
+PROTOCOL = GraspProtocol()
+
+
+@dataclass(frozen=True)
+class GraspPose:
+    """A grasp: the TCP's world position (m) and rotation (columns: approach, closing, normal)."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+
+    @property
+    def quaternion(self) -> tuple[float, float, float, float]:
+        return quat_from_matrix(self.rotation)
+
+    @property
+    def approach(self) -> np.ndarray:
+        return self.rotation[:, 0]
+
+    @classmethod
+    def top_down(cls, x: float, y: float, z: float, theta: float) -> "GraspPose":
+        """Planar grasp: approach straight down, pads closing along angle theta from world x."""
+        return cls(np.array([x, y, z], float), top_down_matrix(theta))
+
+
+@dataclass
+class GraspOutcome:
+    """Everything one attempt produced: the label, the truth beside it, the readings."""
+
+    success: bool
+    """Gripper-sensed label: fingers stopped above the closed width with force on both pads."""
+    valid: bool
+    """False when physics failed (NaN, objects flying off, fingers past their limits)."""
+    lifted_truth: bool
+    """Simulator truth: an object rose with the gripper."""
+    object_index: int
+    """Scene index (`SceneObject.index`) of the object that rose (truth), -1 if none."""
+    object_name: str
+    reading: GripperReading
+    pose: GraspPose
+    reason: str = ""
+    """Why the attempt failed or is invalid ('' on success)."""
+    descent_blocked: bool = False
+    """The gripper hit something before reaching the grasp pose and stopped there."""
+    steps: int = 0
+    held_bodies: set[int] = field(default_factory=set)
+
+
+def surface_height(depth: np.ndarray, camera: CameraSpec, x: float, y: float,
+                   radius: float = PROTOCOL.height_radius) -> float:
+    """Highest surface z (m, world) within `radius` of (x, y), from the depth image alone."""
+    K, world_from_camera = camera.intrinsics, camera.world_from_camera
+    centre = project(np.array([[x, y, 0.0]]), K, world_from_camera)[0]
+    radius_px = max(1.0, radius * K[0, 0] / float(np.linalg.norm(world_from_camera[:3, 3] - [x, y, 0])))
+    r = int(math.ceil(radius_px))
+    us, vs = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
+    inside = us**2 + vs**2 <= radius_px**2
+    pixels = np.c_[us[inside] + centre[0], vs[inside] + centre[1]]
+    h, w = depth.shape
+    pixels = pixels[(pixels[:, 0] >= 0) & (pixels[:, 0] <= w - 1) & (pixels[:, 1] >= 0) & (pixels[:, 1] <= h - 1)]
+    if len(pixels) == 0:
+        return 0.0
+    heights = backproject(depth, K, world_from_camera, pixels)[:, 2]
+    return float(max(0.0, np.percentile(heights, 90)))  # robust to depth noise
+
+
+def planar_grasp_pose(depth: np.ndarray, camera: CameraSpec, x: float, y: float, theta: float,
+                      gripper_pad_height: float, protocol: GraspProtocol = PROTOCOL) -> GraspPose:
+    """The paper's planar grasp at (x, y, theta), its height taken from the depth image."""
+    top = surface_height(depth, camera, x, y, protocol.height_radius)
+    z = max(gripper_pad_height + protocol.table_clearance, top - protocol.grasp_depth)
+    return GraspPose.top_down(x, y, z, theta)
+
+
+def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTOCOL) -> GraspOutcome:
+    """Run one attempt in `world` from its current state and label it by the gripper's sensing.
+
+    The gripper is left at the top of the lift, still closed, so a caller can remove what it
+    holds; call `world.gripper.park()` before the next render.
+    """
+    gripper, c = world.gripper, world.client
+    spec = gripper.spec
+    before = world.object_poses()
+    steps = 0
+
+    def drive(path_points, quat) -> tuple[int, bool]:
+        """Follow base waypoints, stopping where the wrist feels a collision; (steps, blocked)."""
+        for k, target in enumerate([*path_points, *[path_points[-1]] * protocol.arrive_steps]):
+            gripper.command(target, quat)
+            world.step()
+            if gripper.wrist_force() > protocol.blocked_force:
+                gripper.command(gripper.base_pose()[0], quat)
+                return k + 1, True
+        return k + 1, False
+
+    quat = pose.quaternion
+    grasp_base, _ = gripper.base_pose_for_tcp(pose.position, quat)
+    start_base = grasp_base - pose.approach * protocol.pregrasp_distance
+    gripper.teleport(start_base, quat)
+    gripper.open()
+    if _in_collision(world):
+        return _outcome(world, pose, protocol, before, steps, reason="pregrasp in collision")
+
+    dt = world.spec.physics.timestep
+    fast = max(0.0, protocol.pregrasp_distance - protocol.contact_zone)
+    waypoints = [*_segment(start_base, start_base + pose.approach * fast, protocol.approach_speed * dt),
+                 *_segment(start_base + pose.approach * fast, grasp_base, protocol.contact_speed * dt)]
+    n, blocked = drive(waypoints, quat)
+    steps += n
+
+    gripper.start_closing()
+    gaps = []
+    for k in range(protocol.close_steps):  # until the fingers stop: on the object or at the limit
+        world.step()
+        gaps.append(gripper.read_gap())
+        if k >= 8 and gaps[-8] - gaps[-1] < 0.1 * spec.close_speed * 8 * world.spec.physics.timestep:
+            break
+    steps += k + 1
+    gripper.hold()
+    world.step(protocol.squeeze_steps)
+    steps += protocol.squeeze_steps
+
+    here, _ = gripper.base_pose()
+    n, _ = drive(_segment(here, here + np.array([0, 0, protocol.lift_height]), protocol.lift_speed * dt), quat)
+    world.step(protocol.hold_steps)
+    steps += n + protocol.hold_steps
+    return _outcome(world, pose, protocol, before, steps, blocked=blocked)
+
+
+def _segment(a: np.ndarray, b: np.ndarray, step: float) -> list[np.ndarray]:
+    n = max(1, int(math.ceil(np.linalg.norm(b - a) / step)))
+    return [a + (b - a) * (i / n) for i in range(1, n + 1)]
+
+
+def _in_collision(world: World) -> bool:
+    body = world.gripper.body
+    others = [world.table, *(o.body for o in world.objects)]
+    return any(pb.getClosestPoints(body, other, 0.0, physicsClientId=world.client) for other in others)
+
+
+def _outcome(world: World, pose: GraspPose, protocol: GraspProtocol, before: np.ndarray, steps: int,
+             reason: str = "", blocked: bool = False) -> GraspOutcome:
+    gripper = world.gripper
+    reading = gripper.read()
+    after = world.object_poses()
+    held = gripper.touching()
+    valid, why_invalid = _physics_ok(world, protocol, reading, after)
+    rise = after[:, 2] - before[:, 2] if len(after) else np.zeros(0)
+    risen = np.flatnonzero(rise > protocol.lifted_fraction * protocol.lift_height)
+    index = int(risen[np.argmax(rise[risen])]) if len(risen) else -1
+    success = valid and reading.holding(gripper.spec)
+    if not valid:
+        reason = why_invalid
+    elif not success and not reason:
+        if reading.gap <= gripper.spec.closed_width + gripper.spec.sense_gap_margin:
+            reason = "fingers closed on nothing"
+        else:
+            reason = "no force on the pads"
+    return GraspOutcome(
+        success=success, valid=valid, lifted_truth=index >= 0,
+        object_index=world.objects[index].index if index >= 0 else -1,
+        object_name=world.objects[index].spec.label if index >= 0 else "",
+        reading=reading, pose=pose, reason=reason if not success else "", descent_blocked=blocked,
+        steps=steps, held_bodies=held,
+    )
+
+
+def _physics_ok(world: World, protocol: GraspProtocol, reading: GripperReading,
+                poses: np.ndarray) -> tuple[bool, str]:
+    spec = world.gripper.spec
+    gripper_pos, _ = world.gripper.base_pose()
+    if not np.all(np.isfinite(poses)) or not np.all(np.isfinite(gripper_pos)):
+        return False, "physics: NaN pose"
+    speed = world.max_object_speed()
+    if not math.isfinite(speed) or speed > protocol.max_object_speed or (len(poses) and np.abs(poses[:, :3]).max() > 5):
+        return False, f"physics: object flew off ({speed:.1f} m/s)"
+    tol = protocol.finger_limit_tolerance
+    if any(q < -tol or q > spec.finger_travel + tol for q in reading.finger_positions):
+        return False, f"physics: fingers past their limits {reading.finger_positions}"
+    return True, ""

@@ -1,0 +1,265 @@
+"""Scene specs (declarative, TOML in `envs/`) and the PyBullet world that builds them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+import pybullet_data
+
+from selfsup_grasp.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.sim.camera import RGBD, CameraSpec, Renderer, quiet_stdout
+from selfsup_grasp.sim.gripper import BAXTER, Gripper, GripperSpec
+from selfsup_grasp.sim.objects import ObjectSource, ObjectSpec, sample_objects
+
+ENVS_DIR = Path(__file__).resolve().parents[2] / "envs"
+TABLE_SIZE = (1.4, 1.2, 0.05)
+"""Table box extents (m); its top face is the world plane z = 0."""
+TABLE_RGBA = (0.9, 0.9, 0.87, 1.0)
+"""'Dark white', as in the paper's lab."""
+FLOOR_Z = -0.75
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Where objects are dropped and grasps may be aimed (world frame, m)."""
+
+    x: tuple[float, float] = (-0.2, 0.2)
+    y: tuple[float, float] = (-0.2, 0.2)
+    drop_height: float = 0.12
+    """Height above the table from which sampled objects are dropped."""
+
+    def __post_init__(self) -> None:
+        if not (self.x[0] < self.x[1] and self.y[0] < self.y[1]):
+            raise ValueError(f"workspace ranges must be (low, high), got x={list(self.x)} y={list(self.y)}")
+
+
+@dataclass(frozen=True)
+class Physics:
+    """Simulation settings; the defaults were chosen by label agreement and speed."""
+
+    timestep: float = 1 / 240
+    """Seconds per step; 1/120 changed labels (PYBULLET_NOTES)."""
+    solver_iterations: int = 30
+    settle_steps: int = 480
+    """Most steps to let dropped objects come to rest."""
+    settle_speed: float = 0.005
+    """Objects moving slower than this (m/s, rad/s) count as settled."""
+
+    def __post_init__(self) -> None:
+        if self.timestep <= 0 or self.solver_iterations <= 0 or self.settle_steps < 0:
+            raise ValueError("physics timestep and solver_iterations must be > 0, settle_steps >= 0")
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A tabletop scene: objects, workspace, head camera, physics and episode length."""
+
+    name: str = "scene"
+    objects: ObjectSource = field(default_factory=ObjectSource)
+    workspace: Workspace = field(default_factory=Workspace)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    physics: Physics = field(default_factory=Physics)
+    max_attempts: int = 20
+    """Episode step limit (truncation) for clutter removal."""
+    renderer: str = "tiny"
+    """'tiny' (TinyRenderer: bit-reproducible, as fast as EGL at 320x240) or 'egl' (~3x faster
+    at 640x480, falls back to tiny where the plugin does not load; its images were seen to
+    differ by a few pixels between identical scenes, so seeded images repeat only with 'tiny')."""
+
+    def __post_init__(self) -> None:
+        if self.max_attempts <= 0:
+            raise ValueError(f"max_attempts must be > 0, got {self.max_attempts}")
+        if self.renderer not in ("egl", "tiny"):
+            raise ValueError(f"renderer must be 'egl' or 'tiny', got {self.renderer!r}")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "SceneSpec":
+        """Load a scene TOML; a bare name is looked up in `envs/` (e.g. 'random_train5')."""
+        path = resolve_scene_path(path)
+        return from_dict(cls, load_toml(path), where=str(path))
+
+
+def resolve_scene_path(path: str | Path) -> Path:
+    path = Path(path)
+    if path.is_file():
+        return path
+    candidate = ENVS_DIR / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
+    if candidate.is_file():
+        return candidate
+    known = ", ".join(sorted(p.stem for p in ENVS_DIR.glob("*.toml")))
+    raise ConfigError(f"{path}: no such scene file (scenes in envs/: {known})")
+
+
+@dataclass
+class SceneObject:
+    """An object in the world: its spec and its PyBullet body id."""
+
+    spec: ObjectSpec
+    body: int
+    index: int
+    """Position in the scene's object list as loaded; stable while objects are removed."""
+
+
+def _quat(roll: float, pitch: float, yaw: float) -> tuple:
+    return pb.getQuaternionFromEuler([roll, pitch, yaw])
+
+
+class World:
+    """One PyBullet client: table, gripper, objects, head camera.
+
+    It owns physics and nothing else: grasp protocols drive it, learners never see it.
+    """
+
+    def __init__(self, spec: SceneSpec, gripper: GripperSpec = BAXTER):
+        self.spec = spec
+        self.client = pb.connect(pb.DIRECT)
+        pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
+        self.renderer = Renderer(self.client, prefer_egl=spec.renderer == "egl")
+        self.gripper_spec = gripper
+        self._build_static()
+
+    # --- construction -----------------------------------------------------------------------
+    def _build_static(self) -> None:
+        """Reset the simulation to table, floor and gripper: a fresh start makes every scene
+        independent of what was simulated before (body ids, cached contacts)."""
+        c = self.client
+        self.objects: list[SceneObject] = []
+        self._next_index = 0
+        pb.resetSimulation(physicsClientId=c)
+        pb.setPhysicsEngineParameter(fixedTimeStep=self.spec.physics.timestep,
+                                     numSolverIterations=self.spec.physics.solver_iterations,
+                                     deterministicOverlappingPairs=1, physicsClientId=c)
+        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        half = [s / 2 for s in TABLE_SIZE]
+        shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=TABLE_RGBA, physicsClientId=c)
+        self.table = pb.createMultiBody(0, shape, visual, [0, 0, -half[2]], physicsClientId=c)
+        pb.changeDynamics(self.table, -1, lateralFriction=0.6, physicsClientId=c)
+        self.floor = pb.loadURDF("plane.urdf", [0, 0, FLOOR_Z], physicsClientId=c)
+        self.gripper = Gripper(c, self.gripper_spec)
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            if self.renderer.plugin >= 0:
+                with quiet_stdout():
+                    pb.unloadPlugin(self.renderer.plugin, physicsClientId=self.client)
+            pb.disconnect(self.client)
+        self.client = None
+
+    def add_object(self, spec: ObjectSpec) -> SceneObject:
+        c = self.client
+        x, y = spec.position[:2]
+        quat = _quat(spec.roll, spec.pitch, spec.yaw)
+        if spec.shape == "urdf":
+            if not Path(spec.urdf).is_file():
+                raise FileNotFoundError(f"object urdf {spec.urdf!r}: no such file")
+            z = spec.position[2] if len(spec.position) == 3 else 0.1
+            body = pb.loadURDF(spec.urdf, [x, y, z], quat, globalScaling=spec.scale, physicsClientId=c)
+            if len(spec.position) == 2:  # rest it on the table: lift its lowest point to z = 0
+                low = pb.getAABB(body, -1, physicsClientId=c)[0][2]
+                pb.resetBasePositionAndOrientation(body, [x, y, z - low + 1e-3], quat, physicsClientId=c)
+        else:
+            z = spec.position[2] if len(spec.position) == 3 else spec.rest_height()
+            if spec.shape == "box":
+                geom = dict(shapeType=pb.GEOM_BOX, halfExtents=[s / 2 for s in spec.size])
+                vis = dict(geom)
+            elif spec.shape == "cylinder":
+                geom = dict(shapeType=pb.GEOM_CYLINDER, radius=spec.size[0] / 2, height=spec.size[1])
+                vis = dict(shapeType=pb.GEOM_CYLINDER, radius=spec.size[0] / 2, length=spec.size[1])
+            else:
+                geom = dict(shapeType=pb.GEOM_SPHERE, radius=spec.size[0] / 2)
+                vis = dict(geom)
+            shape = pb.createCollisionShape(physicsClientId=c, **geom)
+            visual = pb.createVisualShape(rgbaColor=spec.rgba, physicsClientId=c, **vis)
+            body = pb.createMultiBody(spec.mass, shape, visual, [x, y, z], quat, physicsClientId=c)
+        pb.changeDynamics(body, -1, lateralFriction=spec.friction, physicsClientId=c)
+        if spec.shape == "urdf":
+            pb.changeVisualShape(body, -1, rgbaColor=spec.rgba, physicsClientId=c)
+        obj = SceneObject(spec=spec, body=body, index=self._next_index)
+        self._next_index += 1
+        self.objects.append(obj)
+        return obj
+
+    def load_objects(self, specs: list[ObjectSpec], settle: bool = True) -> None:
+        """Replace the scene's objects by `specs`, let them settle, drop any that fell off."""
+        self._build_static()
+        for spec in specs:
+            self.add_object(spec)
+        if settle:
+            self.settle()
+        self.remove_fallen()
+
+    def sample_scene(self, rng: np.random.Generator) -> list[ObjectSpec]:
+        """Draw and build a random scene from the spec; returns the drawn object specs."""
+        ws = self.spec.workspace
+        specs = sample_objects(self.spec.objects, rng, (ws.x, ws.y), ws.drop_height)
+        self.load_objects(specs)
+        return specs
+
+    def settle(self) -> int:
+        """Step until every object is at rest (or the step budget runs out); returns steps."""
+        physics = self.spec.physics
+        for step in range(0, physics.settle_steps, 24):
+            self.step(24)
+            if self.max_object_speed() < physics.settle_speed:
+                return step + 24
+        return physics.settle_steps
+
+    # --- queries ----------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.gripper.before_step()
+            pb.stepSimulation(physicsClientId=self.client)
+
+    def object_poses(self) -> np.ndarray:
+        """N x 7 array of object positions (m) and quaternions (x, y, z, w)."""
+        poses = [sum(pb.getBasePositionAndOrientation(o.body, physicsClientId=self.client), ())
+                 for o in self.objects]
+        return np.array(poses, dtype=float).reshape(-1, 7)
+
+    def max_object_speed(self) -> float:
+        speeds = [np.linalg.norm(np.r_[v, w]) for o in self.objects
+                  for v, w in [pb.getBaseVelocity(o.body, physicsClientId=self.client)]]
+        return float(max(speeds, default=0.0))
+
+    def on_table(self, obj: SceneObject) -> bool:
+        (x, y, z), _ = pb.getBasePositionAndOrientation(obj.body, physicsClientId=self.client)
+        return abs(x) < TABLE_SIZE[0] / 2 and abs(y) < TABLE_SIZE[1] / 2 and z > -0.02
+
+    def remove_fallen(self) -> list[SceneObject]:
+        """Remove objects that are no longer on the table."""
+        fallen = [o for o in self.objects if not self.on_table(o)]
+        for obj in fallen:
+            self.remove_object(obj)
+        return fallen
+
+    def remove_object(self, obj: SceneObject) -> None:
+        pb.removeBody(obj.body, physicsClientId=self.client)
+        self.objects.remove(obj)
+
+    def object_by_body(self, body: int) -> SceneObject | None:
+        return next((o for o in self.objects if o.body == body), None)
+
+    # --- state and sensing ------------------------------------------------------------------
+    def save(self) -> int:
+        """Snapshot the whole simulation (~6 ms) for many grasps from one settled scene."""
+        return pb.saveState(physicsClientId=self.client)
+
+    def restore(self, state: int) -> None:
+        pb.restoreState(stateId=state, physicsClientId=self.client)
+
+    def discard(self, state: int) -> None:
+        pb.removeState(state, physicsClientId=self.client)
+
+    def render(self, rng: np.random.Generator | None = None, camera: CameraSpec | None = None) -> RGBD:
+        """A head-camera frame with the gripper parked out of view; `rng` adds sensor noise."""
+        return self.renderer.render(camera or self.spec.camera, rng)
+
+    def wrist_view_matrix(self) -> list[float]:
+        """View matrix of a camera on the palm looking along the approach axis."""
+        pos, quat = self.gripper.base_pose()
+        rot = np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        return pb.computeViewMatrix(pos, pos + rot[:, 0], rot[:, 2])
