@@ -147,8 +147,14 @@ class Renderer:
     def render(self, spec: CameraSpec, rng: np.random.Generator | None = None,
                view_matrix: list[float] | None = None) -> RGBD:
         """One frame; with `rng`, the spec's sensor noise is added (seeded, reproducible)."""
+        projection = list(spec.projection_matrix)
+        if self.name == "tiny":
+            # TinyRenderer samples pixel corners, not centres: shift its image by half a pixel
+            # so that both renderers agree with `intrinsics` (measured: 0.5 px in u and in v).
+            projection[8] += 1.0 / spec.width
+            projection[9] += 1.0 / spec.height
         _, _, rgba, buffer, seg = pb.getCameraImage(
-            spec.width, spec.height, view_matrix or spec.view_matrix, spec.projection_matrix,
+            spec.width, spec.height, view_matrix or spec.view_matrix, projection,
             renderer=self._flag, shadow=0, physicsClientId=self.client,
         )
         rgb = np.asarray(rgba, np.uint8).reshape(spec.height, spec.width, 4)[..., :3]

@@ -139,12 +139,13 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     before = world.object_poses()
     steps = 0
 
-    def drive(path_points, quat) -> tuple[int, bool]:
-        """Follow base waypoints, stopping where the wrist feels a collision; (steps, blocked)."""
+    def drive(path_points, quat, guarded: bool) -> tuple[int, bool]:
+        """Follow base waypoints; if `guarded`, stop where the wrist feels a collision.
+        Returns (steps, blocked)."""
         for k, target in enumerate([*path_points, *[path_points[-1]] * protocol.arrive_steps]):
             gripper.command(target, quat)
             world.step()
-            if gripper.wrist_force() > protocol.blocked_force:
+            if guarded and gripper.wrist_force() > protocol.blocked_force:
                 gripper.command(gripper.base_pose()[0], quat)
                 return k + 1, True
         return k + 1, False
@@ -161,7 +162,7 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     fast = max(0.0, protocol.pregrasp_distance - protocol.contact_zone)
     waypoints = [*_segment(start_base, start_base + pose.approach * fast, protocol.approach_speed * dt),
                  *_segment(start_base + pose.approach * fast, grasp_base, protocol.contact_speed * dt)]
-    n, blocked = drive(waypoints, quat)
+    n, blocked = drive(waypoints, quat, guarded=True)
     steps += n
 
     gripper.start_closing()
@@ -177,7 +178,8 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     steps += protocol.squeeze_steps
 
     here, _ = gripper.base_pose()
-    n, _ = drive(_segment(here, here + np.array([0, 0, protocol.lift_height]), protocol.lift_speed * dt), quat)
+    n, _ = drive(_segment(here, here + np.array([0, 0, protocol.lift_height]), protocol.lift_speed * dt), quat,
+                 guarded=False)
     world.step(protocol.hold_steps)
     steps += n + protocol.hold_steps
     return _outcome(world, pose, protocol, before, steps, blocked=blocked)

@@ -1,0 +1,1 @@
+"""Evaluation: rates with intervals, label-noise reports, tables."""

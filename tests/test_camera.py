@@ -1,0 +1,60 @@
+import numpy as np
+import pytest
+
+from selfsup_grasp.sim.camera import CameraSpec, backproject, depth_from_buffer, project
+from selfsup_grasp.sim.objects import ObjectSpec
+
+
+def test_depth_buffer_conversion_endpoints():
+    z = depth_from_buffer(np.array([0.0, 1.0]), near=0.3, far=2.0)
+    assert z == pytest.approx([0.3, 2.0])
+
+
+def test_table_backprojects_to_z_zero(world):
+    world.load_objects([])
+    frame = world.render()  # no noise
+    points = backproject(frame.depth, world.spec.camera.intrinsics, world.spec.camera.world_from_camera)
+    table = frame.segmentation.ravel() == world.table
+    assert table.mean() > 0.9
+    assert np.abs(points[table, 2]).max() < 1e-3  # metres
+
+
+def test_projection_matches_the_render(world):
+    # A flat tile: its silhouette's centroid is its centre's projection (no visible sides).
+    world.load_objects([ObjectSpec("box", size=(0.08, 0.06, 0.002), position=(0.1, -0.05))])
+    frame = world.render()
+    cam = world.spec.camera
+    rows, cols = np.nonzero(frame.segmentation == world.objects[0].body)
+    centre = project(np.array([[0.1, -0.05, 0.002]]), cam.intrinsics, cam.world_from_camera)[0]
+    assert centre == pytest.approx([cols.mean(), rows.mean()], abs=0.3)  # pixels
+
+
+def test_object_top_height_from_depth(world):
+    world.load_objects([ObjectSpec("box", size=(0.05, 0.05, 0.06), position=(0.1, -0.05))])
+    frame = world.render()
+    cam = world.spec.camera
+    rows, cols = np.nonzero(frame.segmentation == world.objects[0].body)
+    top = backproject(frame.depth, cam.intrinsics, cam.world_from_camera, np.c_[cols, rows])
+    assert np.median(top[:, 2]) == pytest.approx(0.06, abs=1e-3)
+
+
+def test_project_inverts_backproject():
+    cam = CameraSpec(eye=(0.1, -0.2, 0.9), target=(0.0, 0.05, 0.0))
+    depth = np.full((cam.height, cam.width), 0.8, np.float32)
+    pixels = np.array([[10.0, 20.0], [160.0, 120.0], [300.0, 230.0]])
+    points = backproject(depth, cam.intrinsics, cam.world_from_camera, pixels)
+    assert project(points, cam.intrinsics, cam.world_from_camera) == pytest.approx(pixels, abs=1e-6)
+
+
+def test_noise_is_seeded(world):
+    world.load_objects([])
+    a = world.render(np.random.default_rng(4))
+    b = world.render(np.random.default_rng(4))
+    clean = world.render()
+    assert np.array_equal(a.depth, b.depth) and np.array_equal(a.rgb, b.rgb)
+    assert not np.array_equal(a.depth, clean.depth)
+
+
+def test_bad_camera_is_rejected():
+    with pytest.raises(ValueError, match="near"):
+        CameraSpec(near=2.0, far=1.0)

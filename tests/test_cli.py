@@ -1,0 +1,32 @@
+"""Each CLI command as a subprocess with a tiny budget."""
+
+import json
+import subprocess
+import sys
+
+
+def run(*args, check=True):
+    return subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], capture_output=True, text=True,
+                          check=check, timeout=300)
+
+
+def test_bench_sim_prints_figures():
+    figures = json.loads(run("bench", "sim", "--scenes", "1", "--per-scene", "3", "--json").stdout)
+    assert figures["attempts_per_s_reuse"] > 0 and figures["render_ms"] > 0
+
+
+def test_labels_and_picture(tmp_path):
+    out = tmp_path / "noise"
+    result = run("labels", "--attempts", "6", "--per-scene", "3", "--out", str(out))
+    assert "label agrees with truth" in result.stdout
+    assert (out / "label_noise.md").exists() and (out / "label_noise.csv").exists()
+    png = tmp_path / "grasps.png"
+    run("picture", "--attempts", "3", "--out", str(png))
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bad_scene_is_a_clear_error(tmp_path):
+    result = run("labels", "--scene", str(tmp_path / "missing.toml"), check=False)
+    assert result.returncode == 2 and "no such scene file" in result.stderr
+    result = run("labels", "--attempts", "0", check=False)
+    assert result.returncode == 2 and "positive integer" in result.stderr

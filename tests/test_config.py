@@ -1,0 +1,42 @@
+from pathlib import Path
+
+import pytest
+
+from selfsup_grasp.config import ConfigError
+from selfsup_grasp.sim.scene import ENVS_DIR, SceneSpec
+
+
+@pytest.mark.parametrize("path", sorted(ENVS_DIR.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_scene_file_loads(path):
+    spec = SceneSpec.load(path)
+    assert spec.name == path.stem
+
+
+def test_unknown_key_names_file_and_key(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[camera]\nwidht = 10\n')
+    with pytest.raises(ConfigError, match=r"bad\.toml\.camera: unknown key 'widht'"):
+        SceneSpec.load(bad)
+
+
+def test_wrong_type_names_the_field(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[objects]\ncount = [1, "five"]\n')
+    with pytest.raises(ConfigError, match=r"objects\.count\[1\]: expected an integer"):
+        SceneSpec.load(bad)
+
+
+def test_invalid_value_is_explained(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[objects]\nsplit = "novel"\n')
+    with pytest.raises(ConfigError, match="'novel' is not one of 'train', 'test'"):
+        SceneSpec.load(bad)
+
+
+def test_bad_toml_and_missing_file(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        SceneSpec.load(bad)
+    with pytest.raises(ConfigError, match="no such scene"):
+        SceneSpec.load(tmp_path / "nothing.toml")
