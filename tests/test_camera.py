@@ -58,3 +58,16 @@ def test_noise_is_seeded(world):
 def test_bad_camera_is_rejected():
     with pytest.raises(ValueError, match="near"):
         CameraSpec(near=2.0, far=1.0)
+
+
+def test_wrist_camera_sees_the_object_below(world):
+    from selfsup_grasp.sim.grasp import GraspPose
+    world.load_objects([ObjectSpec("box", size=(0.05, 0.05, 0.05), position=(0.0, 0.0))])
+    pose = GraspPose.top_down(0.0, 0.0, 0.2, 0.0)
+    world.gripper.teleport(*world.gripper.base_pose_for_tcp(pose.position, pose.quaternion))
+    frame = world.render_wrist()
+    world.gripper.park()
+    rows, cols = np.nonzero(frame.segmentation == world.objects[0].body)
+    assert len(rows) > 100  # seen between the fingers, near the image centre
+    assert abs(rows.mean() - 59.5) < 5 and abs(cols.mean() - 79.5) < 5
+    assert (frame.segmentation == world.gripper.body).any()  # and so are the pads

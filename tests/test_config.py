@@ -40,3 +40,25 @@ def test_bad_toml_and_missing_file(tmp_path: Path):
         SceneSpec.load(bad)
     with pytest.raises(ConfigError, match="no such scene"):
         SceneSpec.load(tmp_path / "nothing.toml")
+
+
+def test_exact_scene_file_builds_its_objects(world):
+    import dataclasses
+    spec = SceneSpec.load("exact_box_cylinder")
+    assert [o.shape for o in spec.exact_objects] == ["box", "cylinder"]
+    assert spec.exact_objects[0].size == (0.04, 0.12, 0.05)
+    scratch = dataclasses.replace(world.spec, exact_objects=spec.exact_objects)
+    world.spec, saved = scratch, world.spec
+    try:
+        import numpy as np
+        world.sample_scene(np.random.default_rng(0))
+        assert [o.spec.shape for o in world.objects] == ["box", "cylinder"]
+    finally:
+        world.spec = saved
+
+
+def test_bad_exact_object_names_its_index(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[exact_objects]]\nshape = "cube"\nsize = [0.1]\n')
+    with pytest.raises(ConfigError, match=r"exact_objects\[0\]\.shape: 'cube' is not one of"):
+        SceneSpec.load(bad)

@@ -77,3 +77,16 @@ def test_urdf_keeps_com_at_link_origins():
 def test_gripper_constants_are_consistent():
     assert BAXTER.open_width == 0.075 and BAXTER.closed_width == 0.037
     assert BAXTER.finger_travel == pytest.approx((0.075 - 0.037) / 2)
+
+
+def test_physics_failures_are_detected(world):
+    import pybullet as pb
+
+    from selfsup_grasp.sim.grasp import PROTOCOL, physics_failure
+    world.load_objects([BOX])
+    assert physics_failure(world, PROTOCOL, world.gripper.read()) == ""
+    pb.resetBaseVelocity(world.objects[0].body, [0, 0, 20.0], [0, 0, 0], physicsClientId=world.client)
+    assert "flew off" in physics_failure(world, PROTOCOL, world.gripper.read())
+    world.load_objects([BOX])
+    pb.resetJointState(world.gripper.body, 0, -0.01, physicsClientId=world.client)
+    assert "past their limits" in physics_failure(world, PROTOCOL, world.gripper.read())

@@ -202,7 +202,8 @@ def _outcome(world: World, pose: GraspPose, protocol: GraspProtocol, before: np.
     reading = gripper.read()
     after = world.object_poses()
     held = gripper.touching()
-    valid, why_invalid = _physics_ok(world, protocol, reading, after)
+    why_invalid = physics_failure(world, protocol, reading)
+    valid = not why_invalid
     rise = after[:, 2] - before[:, 2] if len(after) else np.zeros(0)
     risen = np.flatnonzero(rise > protocol.lifted_fraction * protocol.lift_height)
     index = int(risen[np.argmax(rise[risen])]) if len(risen) else -1
@@ -223,16 +224,17 @@ def _outcome(world: World, pose: GraspPose, protocol: GraspProtocol, before: np.
     )
 
 
-def _physics_ok(world: World, protocol: GraspProtocol, reading: GripperReading,
-                poses: np.ndarray) -> tuple[bool, str]:
-    spec = world.gripper.spec
+def physics_failure(world: World, protocol: GraspProtocol, reading: GripperReading) -> str:
+    """Why the simulation can no longer be trusted ('' if it can): NaN poses, an object
+    flying off, fingers past their joint limits."""
+    spec, poses = world.gripper.spec, world.object_poses()
     gripper_pos, _ = world.gripper.base_pose()
     if not np.all(np.isfinite(poses)) or not np.all(np.isfinite(gripper_pos)):
-        return False, "physics: NaN pose"
-    speed = world.max_object_speed()
+        return "physics: NaN pose"
+    speed = world.max_object_speed(angular=False)
     if not math.isfinite(speed) or speed > protocol.max_object_speed or (len(poses) and np.abs(poses[:, :3]).max() > 5):
-        return False, f"physics: object flew off ({speed:.1f} m/s)"
+        return f"physics: object flew off ({speed:.1f} m/s)"
     tol = protocol.finger_limit_tolerance
     if any(q < -tol or q > spec.finger_travel + tol for q in reading.finger_positions):
-        return False, f"physics: fingers past their limits {reading.finger_positions}"
-    return True, ""
+        return f"physics: fingers past their limits {tuple(round(q, 4) for q in reading.finger_positions)}"
+    return ""

@@ -46,10 +46,13 @@ class GripperSpec:
     """Force limit per finger while closing at `close_speed`."""
     grip_force: float = 60.0
     """Force per finger held by torque control once the fingers have stopped."""
+    stop_softness: float = 0.0003
+    """Past the closed limit, the grip fades to zero over this distance (m)."""
     base_max_force: float = 300.0
     """Force limit of the constraint that drives the floating base."""
-    sense_gap_margin: float = 0.002
-    """A gap this far above `closed_width` means the fingers stopped on something."""
+    sense_gap_margin: float = 0.0005
+    """A gap this far above `closed_width` means the fingers stopped on something. Closing
+    on nothing reads at most `closed_width`, so half a millimetre keeps real 38 mm grasps."""
     sense_pad_force: float = 1.0
     """Minimum contact normal force on each pad (N) for 'holding'."""
 
@@ -240,10 +243,17 @@ class Gripper:
         self.holding = True
 
     def before_step(self) -> None:
-        """PyBullet clears joint torques after every step: re-apply the grip each step."""
+        """PyBullet clears joint torques after every step: re-apply the grip each step.
+
+        Bullet's joint limit is soft (60 N pushes a finger 1.6 mm past it), so the grip fades
+        to zero over the first `stop_softness` past the closed limit, like a hard stop: an
+        object thinner than the closed width is never squeezed."""
         if self.holding:
-            pb.setJointMotorControlArray(self.body, FINGERS, pb.TORQUE_CONTROL,
-                                         forces=[-self.spec.grip_force] * 2, physicsClientId=self.client)
+            positions, _ = self.finger_states()
+            forces = [-self.spec.grip_force * min(1.0, max(0.0, 1.0 + q / self.spec.stop_softness))
+                      for q in positions]
+            pb.setJointMotorControlArray(self.body, FINGERS, pb.TORQUE_CONTROL, forces=forces,
+                                         physicsClientId=self.client)
 
     def wrist_force(self) -> float:
         """Magnitude of the force (N) the base constraint exerts: a wrist force sensor."""

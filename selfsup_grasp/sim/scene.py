@@ -62,6 +62,9 @@ class SceneSpec:
     workspace: Workspace = field(default_factory=Workspace)
     camera: CameraSpec = field(default_factory=CameraSpec)
     physics: Physics = field(default_factory=Physics)
+    exact_objects: list[ObjectSpec] = field(default_factory=list)
+    """If given (`[[exact_objects]]` tables), every scene is exactly these objects and
+    `objects` is not sampled."""
     max_attempts: int = 20
     """Episode step limit (truncation) for clutter removal."""
     renderer: str = "tiny"
@@ -193,9 +196,10 @@ class World:
         self.remove_fallen()
 
     def sample_scene(self, rng: np.random.Generator) -> list[ObjectSpec]:
-        """Draw and build a random scene from the spec; returns the drawn object specs."""
+        """Draw and build a scene from the spec (or its exact objects); returns the specs."""
         ws = self.spec.workspace
-        specs = sample_objects(self.spec.objects, rng, (ws.x, ws.y), ws.drop_height)
+        specs = list(self.spec.exact_objects) or sample_objects(self.spec.objects, rng, (ws.x, ws.y),
+                                                               ws.drop_height)
         self.load_objects(specs)
         return specs
 
@@ -220,8 +224,9 @@ class World:
                  for o in self.objects]
         return np.array(poses, dtype=float).reshape(-1, 7)
 
-    def max_object_speed(self) -> float:
-        speeds = [np.linalg.norm(np.r_[v, w]) for o in self.objects
+    def max_object_speed(self, angular: bool = True) -> float:
+        """Fastest object: linear speed (m/s), or the larger of it and the angular (rad/s)."""
+        speeds = [max(np.linalg.norm(v), np.linalg.norm(w) if angular else 0.0) for o in self.objects
                   for v, w in [pb.getBaseVelocity(o.body, physicsClientId=self.client)]]
         return float(max(speeds, default=0.0))
 
@@ -258,8 +263,12 @@ class World:
         """A head-camera frame with the gripper parked out of view; `rng` adds sensor noise."""
         return self.renderer.render(camera or self.spec.camera, rng)
 
-    def wrist_view_matrix(self) -> list[float]:
-        """View matrix of a camera on the palm looking along the approach axis."""
+    def render_wrist(self, camera: CameraSpec | None = None, rng: np.random.Generator | None = None) -> RGBD:
+        """A frame from a camera on the palm looking along the approach axis, between the
+        fingers; `camera` gives size and optics (its eye/target are ignored)."""
         pos, quat = self.gripper.base_pose()
         rot = np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3)
-        return pb.computeViewMatrix(pos, pos + rot[:, 0], rot[:, 2])
+        eye = pos + rot[:, 0] * (self.gripper.spec.palm_size[0] / 2 + 1e-3)
+        view = pb.computeViewMatrix(eye, eye + rot[:, 0], rot[:, 2])
+        camera = camera or CameraSpec(width=160, height=120, fov_vertical=60.0, near=0.01, far=1.0)
+        return self.renderer.render(camera, rng, view_matrix=view)
