@@ -84,7 +84,7 @@ class TabletopGraspEnv(gym.Env):
         """The grasp an action asks for; planar: height from the current depth image."""
         x, y, theta = action
         return planar_grasp_pose(self._frame.depth, self.scene_spec.camera, x, y, theta % math.pi,
-                                 self.world.gripper.spec.pad_height)
+                                 self.world.gripper.spec)
 
     # --- gym API ----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):

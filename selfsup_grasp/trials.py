@@ -55,7 +55,7 @@ def settle_scene(world: World, seed: int, scene_index: int) -> SettledScene:
 def attempt_from_state(world: World, scene: SettledScene, grasp: tuple[float, float, float]) -> GraspOutcome:
     """One planar grasp from the scene's snapshot; the world is restored before and after."""
     world.restore(scene.state)
-    pose = planar_grasp_pose(scene.frame.depth, world.spec.camera, *grasp, world.gripper.spec.pad_height)
+    pose = planar_grasp_pose(scene.frame.depth, world.spec.camera, *grasp, world.gripper.spec)
     outcome = execute_grasp(world, pose)
     world.restore(scene.state)
     return outcome
@@ -72,13 +72,14 @@ def random_attempts(world: World, seed: int, scenes: int, per_scene: int, first_
     camera = world.spec.camera
     for k in range(first_scene, first_scene + scenes):
         scene = settle_scene(world, seed, k)
+        region = depth_foreground(scene.frame.depth, camera)
         grasp_rng = scene_rng(seed, k, stream=1)
         for j in range(per_scene):
             start = time.perf_counter()
             if not reuse and j > 0:
                 world.discard(scene.state)
                 scene = settle_scene(world, seed, k)
-            region = depth_foreground(scene.frame.depth, camera)
+                region = depth_foreground(scene.frame.depth, camera)
             grasp = random_planar_grasp(grasp_rng, scene.frame.depth, camera, bounds, region)
             outcome = attempt_from_state(world, scene, grasp)
             yield Attempt(k, j, grasp, outcome, time.perf_counter() - start)

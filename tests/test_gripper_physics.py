@@ -13,7 +13,7 @@ from selfsup_grasp.sim.objects import ObjectSpec
 def grasp(world, objects, x, y, theta):
     world.load_objects(objects)
     frame = world.render()
-    pose = planar_grasp_pose(frame.depth, world.spec.camera, x, y, theta, world.gripper.spec.pad_height)
+    pose = planar_grasp_pose(frame.depth, world.spec.camera, x, y, theta, world.gripper.spec)
     outcome = execute_grasp(world, pose)
     world.gripper.park()
     assert outcome.valid, outcome.reason

@@ -15,7 +15,7 @@ import numpy as np
 import pybullet as pb
 
 from selfsup_grasp.sim.camera import CameraSpec, backproject, project
-from selfsup_grasp.sim.gripper import GripperReading
+from selfsup_grasp.sim.gripper import GripperReading, GripperSpec
 from selfsup_grasp.sim.scene import World
 from selfsup_grasp.sim.transforms import quat_from_matrix, top_down_matrix
 
@@ -27,12 +27,13 @@ class GraspProtocol:
     pregrasp_distance: float = 0.25
     """Start this far back along the approach axis (paper: 25 cm above)."""
     lift_height: float = 0.20
-    approach_speed: float = 0.8
-    """Descent speed in free space."""
+    approach_speed: float = 2.0
+    """Descent speed through space the depth image shows to be free."""
     contact_speed: float = 0.2
-    """Descent speed over the last `contact_zone` before the grasp pose."""
-    contact_zone: float = 0.05
-    lift_speed: float = 0.5
+    """Descent speed once the pad tips are within `contact_zone` of the highest surface under
+    the gripper's footprint (or over the last `contact_zone` when that is unknown)."""
+    contact_zone: float = 0.03
+    lift_speed: float = 0.6
     grasp_depth: float = 0.03
     """How far below the highest surface point the TCP goes (the pads straddle the object)."""
     table_clearance: float = 0.004
@@ -64,6 +65,9 @@ class GraspPose:
 
     position: np.ndarray
     rotation: np.ndarray
+    slow_zone: float | None = None
+    """Length (m) of the final approach to take slowly; None: `GraspProtocol.contact_zone`.
+    Planar grasps set it from the depth under the gripper's footprint."""
 
     @property
     def quaternion(self) -> tuple[float, float, float, float]:
@@ -74,9 +78,9 @@ class GraspPose:
         return self.rotation[:, 0]
 
     @classmethod
-    def top_down(cls, x: float, y: float, z: float, theta: float) -> "GraspPose":
+    def top_down(cls, x: float, y: float, z: float, theta: float, slow_zone: float | None = None) -> "GraspPose":
         """Planar grasp: approach straight down, pads closing along angle theta from world x."""
-        return cls(np.array([x, y, z], float), top_down_matrix(theta))
+        return cls(np.array([x, y, z], float), top_down_matrix(theta), slow_zone)
 
 
 @dataclass
@@ -120,12 +124,30 @@ def surface_height(depth: np.ndarray, camera: CameraSpec, x: float, y: float,
     return float(max(0.0, np.percentile(heights, 90)))  # robust to depth noise
 
 
+def footprint_height(depth: np.ndarray, camera: CameraSpec, x: float, y: float, theta: float,
+                     spec: GripperSpec) -> float:
+    """Highest surface z (m) under the open gripper's footprint (both fingers and the gap
+    between them), from the depth image: the descent is free above it."""
+    span = spec.open_width / 2 + spec.pad_thickness + spec.finger_thickness + 0.005
+    along, across = np.meshgrid(np.linspace(-span, span, 17), np.linspace(-spec.finger_width, spec.finger_width, 5))
+    c, s = math.cos(theta), math.sin(theta)
+    points = np.c_[x + along.ravel() * c - across.ravel() * s, y + along.ravel() * s + across.ravel() * c,
+                   np.zeros(along.size)]
+    pixels = np.round(project(points, camera.intrinsics, camera.world_from_camera))
+    h, w = depth.shape
+    pixels = pixels[(pixels[:, 0] >= 0) & (pixels[:, 0] < w) & (pixels[:, 1] >= 0) & (pixels[:, 1] < h)]
+    if len(pixels) == 0:
+        return 0.0
+    return float(backproject(depth, camera.intrinsics, camera.world_from_camera, pixels)[:, 2].max())
+
+
 def planar_grasp_pose(depth: np.ndarray, camera: CameraSpec, x: float, y: float, theta: float,
-                      gripper_pad_height: float, protocol: GraspProtocol = PROTOCOL) -> GraspPose:
+                      spec: GripperSpec, protocol: GraspProtocol = PROTOCOL) -> GraspPose:
     """The paper's planar grasp at (x, y, theta), its height taken from the depth image."""
     top = surface_height(depth, camera, x, y, protocol.height_radius)
-    z = max(gripper_pad_height + protocol.table_clearance, top - protocol.grasp_depth)
-    return GraspPose.top_down(x, y, z, theta)
+    z = max(spec.pad_height + protocol.table_clearance, top - protocol.grasp_depth)
+    clear = footprint_height(depth, camera, x, y, theta, spec) + protocol.contact_zone + spec.pad_height
+    return GraspPose.top_down(x, y, z, theta, slow_zone=max(protocol.contact_zone, clear - z))
 
 
 def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTOCOL) -> GraspOutcome:
@@ -159,10 +181,12 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
         return _outcome(world, pose, protocol, before, steps, reason="pregrasp in collision")
 
     dt = world.spec.physics.timestep
-    fast = max(0.0, protocol.pregrasp_distance - protocol.contact_zone)
-    waypoints = [*_segment(start_base, start_base + pose.approach * fast, protocol.approach_speed * dt),
-                 *_segment(start_base + pose.approach * fast, grasp_base, protocol.contact_speed * dt)]
-    n, blocked = drive(waypoints, quat, guarded=True)
+    slow = protocol.contact_zone if pose.slow_zone is None else pose.slow_zone
+    fast = max(0.0, protocol.pregrasp_distance - slow)
+    slow_start = start_base + pose.approach * fast
+    n, _ = drive(_segment(start_base, slow_start, protocol.approach_speed * dt), quat, guarded=False)
+    steps += n
+    n, blocked = drive(_segment(slow_start, grasp_base, protocol.contact_speed * dt), quat, guarded=True)
     steps += n
 
     gripper.start_closing()

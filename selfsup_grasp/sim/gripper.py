@@ -40,7 +40,7 @@ class GripperSpec:
     palm_mass: float = 0.5
     finger_mass: float = 0.05
     pad_friction: float = 1.0
-    close_speed: float = 0.05
+    close_speed: float = 0.08
     """Speed of each finger while closing (slowly, until contact or the closed limit)."""
     close_force: float = 20.0
     """Force limit per finger while closing at `close_speed`."""
