@@ -10,13 +10,15 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from selfsup_grasp.config import ConfigError, to_dict
+from selfsup_grasp.config import ConfigError
 from selfsup_grasp.sim.scene import SceneSpec, World
+from selfsup_grasp.store import StoreError
 
 
 def _scene(name: str) -> SceneSpec:
@@ -62,8 +64,8 @@ def cmd_picture(args: argparse.Namespace) -> int:
     attempts = list(random_attempts(world, args.seed, 1, args.attempts))
     for attempt in attempts:
         o = attempt.outcome
-        draw_grasp(image, scene.camera, o.pose.position, o.pose.rotation, GREEN if o.success else RED,
-                   world.gripper.spec)
+        draw_grasp(image, scene.camera.intrinsics, scene.camera.world_from_camera, o.pose.position,
+                   o.pose.rotation, GREEN if o.success else RED, world.gripper.spec)
     world.close()
     path = save_rgb(args.out, image, scale=2)
     wins = sum(a.outcome.success for a in attempts)
@@ -88,14 +90,91 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign(args: argparse.Namespace):
+    from selfsup_grasp.campaign import CampaignSpec
+
+    campaign = CampaignSpec.load(args.config)
+    overrides = {k: getattr(args, k) for k in ("trials", "workers", "seed", "backend", "ray_address")
+                 if getattr(args, k, None) is not None}
+    try:
+        return replace(campaign, **overrides)
+    except ValueError as exc:
+        raise ConfigError(f"{args.config}: {exc}") from None
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    """Run (or resume) a collection campaign into --out, then write its report."""
+    from selfsup_grasp.campaign import run_campaign
+    from selfsup_grasp.evaluation.campaign_report import stats_rows, write_report
+    from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.store import DB_NAME, TrialStore
+
+    campaign = _campaign(args)
+    out = Path(args.out)
+    run = run_campaign(campaign, out, progress=not args.quiet)
+    with TrialStore.open(out / DB_NAME, readonly=True) as store:
+        stats = write_report(store, out)
+    print(f"{campaign.name}: +{run.added} trials in {run.seconds:.1f} s "
+          f"({run.added / run.seconds if run.seconds else 0:.1f}/s), {run.total} in {out}")
+    print(markdown_table(["figure", "value"], stats_rows(stats)[:6]))
+    print(f"report: {out}/summary.md, roi_scene_*.png, contact_sheet.png")
+    return 0
+
+
+def cmd_stats(args: argparse.Namespace) -> int:
+    from selfsup_grasp.evaluation.campaign_report import campaign_stats, stats_rows
+    from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.store import DB_NAME, TrialStore
+
+    with TrialStore.open(Path(args.dir) / DB_NAME, readonly=True) as store:
+        stats = campaign_stats(store)
+    print(json.dumps(stats, indent=2) if args.json else markdown_table(["figure", "value"], stats_rows(stats)))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from selfsup_grasp.store import DB_NAME, TrialStore
+
+    with TrialStore.open(Path(args.dir) / DB_NAME, readonly=True) as store:
+        for path in filter(None, (args.csv, args.npz)):
+            written = (store.export_csv if path == args.csv else store.export_npz)(path, args.where)
+            print(f"{written}: {store.count(args.where)} trials")
+    return 0
+
+
+def cmd_bench_collect(args: argparse.Namespace) -> int:
+    """Trials/s of a campaign with each worker count, disk bytes per trial, peak memory."""
+    import resource
+    import tempfile
+
+    from selfsup_grasp.campaign import CampaignSpec, run_campaign
+    from selfsup_grasp.evaluation.campaign_report import campaign_stats
+    from selfsup_grasp.store import DB_NAME, TrialStore
+
+    campaign = CampaignSpec.load(args.config)
+    print(f"campaign {campaign.name} ({campaign.scene}), {args.trials} trials, "
+          f"{campaign.trials_per_scene} per scene")
+    for workers in args.workers:
+        with tempfile.TemporaryDirectory() as tmp:
+            run = run_campaign(replace(campaign, trials=args.trials, workers=workers), Path(tmp) / "c",
+                               progress=False)
+            with TrialStore.open(Path(tmp) / "c" / DB_NAME, readonly=True) as store:
+                stats = campaign_stats(store)
+        peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                   resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
+        print(f"  workers={workers}: {run.added / run.seconds:.1f} trials/s ({run.seconds:.1f} s, incl. start-up), "
+              f"{stats['bytes_per_trial']:.0f} disk bytes/trial, peak RSS of one process {peak:.0f} MB, "
+              f"success {stats['success_rate']['rate']:.2f}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    """The quick start: a small label-noise run and a picture of grasps, under --out."""
+    """The quick start: the demo campaign end to end, and a picture of grasps."""
     out = Path(args.out)
     start = time.perf_counter()
-    cmd_picture(argparse.Namespace(scene=args.scene, seed=args.seed, attempts=12, out=out / "grasps.png"))
-    cmd_labels(argparse.Namespace(scene=args.scene, seed=args.seed, attempts=args.attempts, per_scene=10,
-                                  out=out))
-    (out / "scene.json").write_text(json.dumps(to_dict(_scene(args.scene)), indent=2))
+    cmd_collect(argparse.Namespace(config=args.config, out=str(out / "campaign"), trials=args.trials,
+                                   workers=None, seed=None, backend=None, ray_address=None, quiet=False))
+    cmd_picture(argparse.Namespace(scene="random_train5", seed=0, attempts=12, out=out / "grasps.png"))
     print(f"demo done in {time.perf_counter() - start:.0f} s: see {out}/")
     return 0
 
@@ -108,11 +187,34 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--scene", default=default, help="scene TOML, or a name in envs/ (default %(default)s)")
         p.add_argument("--seed", type=int, default=0)
 
-    p = sub.add_parser("demo", help="quick start: random grasps, label noise and a picture")
-    scene_arg(p)
-    p.add_argument("--attempts", type=_positive, default=200)
+    p = sub.add_parser("demo", help="quick start: the demo campaign end to end, and a picture of grasps")
+    p.add_argument("--config", default="experiments/demo.toml")
+    p.add_argument("--trials", type=_positive, default=None)
     p.add_argument("--out", default="runs/demo")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("collect", help="run or resume a collection campaign")
+    p.add_argument("config", help="campaign TOML (experiments/...)")
+    p.add_argument("--out", required=True, help="campaign folder; an existing one is resumed")
+    p.add_argument("--trials", type=_positive)
+    p.add_argument("--workers", type=_positive)
+    p.add_argument("--seed", type=_non_negative)
+    p.add_argument("--backend", choices=["local", "ray"])
+    p.add_argument("--ray-address", dest="ray_address", help="Ray cluster address (backend ray)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_collect)
+
+    p = sub.add_parser("stats", help="counts and rates of a campaign store")
+    p.add_argument("dir")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_stats)
+
+    p = sub.add_parser("export", help="a campaign's trials as CSV and/or NumPy arrays")
+    p.add_argument("dir")
+    p.add_argument("--csv")
+    p.add_argument("--npz")
+    p.add_argument("--where", default="1", help="SQL filter on the trials table, e.g. 'valid = 1'")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("labels", help="label noise: gripper-sensed labels against simulator truth")
     scene_arg(p)
@@ -134,6 +236,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--per-scene", type=_positive, default=10)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_sim)
+    p = bench.add_parser("collect", help="campaign trials/s with 1 and 2 workers, bytes/trial, memory")
+    p.add_argument("--config", default="experiments/demo.toml")
+    p.add_argument("--trials", type=_positive, default=400)
+    p.add_argument("--workers", type=_positive, nargs="+", default=[1, 2])
+    p.set_defaults(func=cmd_bench_collect)
     return parser
 
 
@@ -147,11 +254,21 @@ def _positive(text: str) -> int:
     return value
 
 
+def _non_negative(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, FileNotFoundError) as exc:
+    except (ConfigError, StoreError, FileNotFoundError) as exc:
         print(f"selfsup-grasp: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

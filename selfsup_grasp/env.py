@@ -125,8 +125,9 @@ class TabletopGraspEnv(gym.Env):
             return None
         image = self._frame.rgb.copy()
         if self._last is not None:
-            draw_grasp(image, self.scene_spec.camera, self._last.pose.position, self._last.pose.rotation,
-                       GREEN if self._last.success else RED, self.world.gripper.spec)
+            cam = self.scene_spec.camera
+            draw_grasp(image, cam.intrinsics, cam.world_from_camera, self._last.pose.position,
+                       self._last.pose.rotation, GREEN if self._last.success else RED, self.world.gripper.spec)
         return image
 
     def close(self):

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from selfsup_grasp.perception.depth import depth_foreground
-from selfsup_grasp.policies.random_policy import random_planar_grasp
+from selfsup_grasp.policies.random_policy import PlanarGrasp, random_planar_grasp
 from selfsup_grasp.sim.camera import RGBD
 from selfsup_grasp.sim.grasp import GraspOutcome, execute_grasp, planar_grasp_pose
 from selfsup_grasp.sim.scene import World
@@ -30,8 +30,7 @@ def scene_rng(seed: int, scene_index: int, stream: int = 0) -> np.random.Generat
 class Attempt:
     scene_index: int
     attempt_index: int
-    grasp: tuple[float, float, float]
-    """(x m, y m, theta rad) in the world frame."""
+    grasp: PlanarGrasp
     outcome: GraspOutcome
     seconds: float
 
@@ -52,10 +51,10 @@ def settle_scene(world: World, seed: int, scene_index: int) -> SettledScene:
     return SettledScene(scene_index, frame, world.save())
 
 
-def attempt_from_state(world: World, scene: SettledScene, grasp: tuple[float, float, float]) -> GraspOutcome:
+def attempt_from_state(world: World, scene: SettledScene, grasp: PlanarGrasp) -> GraspOutcome:
     """One planar grasp from the scene's snapshot; the world is restored before and after."""
     world.restore(scene.state)
-    pose = planar_grasp_pose(scene.frame.depth, world.spec.camera, *grasp, world.gripper.spec)
+    pose = planar_grasp_pose(scene.frame.depth, world.spec.camera, *grasp.action, world.gripper.spec)
     outcome = execute_grasp(world, pose)
     world.restore(scene.state)
     return outcome

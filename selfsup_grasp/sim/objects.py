@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -164,7 +164,3 @@ def sample_objects(source: ObjectSource, rng: np.random.Generator,
                                   pitch=float(rng.uniform(-math.pi / 2, math.pi / 2)),
                                   friction=_uniform(rng, source.friction), rgba=_colour(rng), **pose))
     return objects
-
-
-def with_position(spec: ObjectSpec, position: tuple[float, ...]) -> ObjectSpec:
-    return replace(spec, position=tuple(position))

@@ -1,0 +1,295 @@
+"""Self-supervised collection campaigns: random trials in MOG regions, written to a store.
+
+The unit of work is a scene: settle it, render it once, find its ROIs, run its trials from
+one saved state. A scene's draws come from (campaign seed, scene index) alone, so the trials
+do not depend on how many workers ran, in which order, or how often the campaign was
+killed and resumed. Workers only compute; the driver alone writes the store.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from selfsup_grasp.angles import angle_bin
+from selfsup_grasp.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
+from selfsup_grasp.policies.random_policy import random_region_grasp
+from selfsup_grasp.sim.scene import SceneSpec, World
+from selfsup_grasp.store import DB_NAME, SceneRecord, StoreError, TrialStore
+from selfsup_grasp.trials import attempt_from_state, scene_rng, settle_scene
+
+EXPERIMENTS_DIR = Path(__file__).resolve().parents[1] / "experiments"
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """A collection campaign (TOML in `experiments/`)."""
+
+    name: str
+    scene: str
+    """Scene TOML path, or a name in `envs/`."""
+    trials: int
+    """Trials to collect in all."""
+    trials_per_scene: int = 10
+    """Trials run from one settled, rendered scene (save/restore between them)."""
+    workers: int = 2
+    """Processes, each with its own PyBullet client; 1 runs in this process."""
+    seed: int = 0
+    stage: int = 0
+    split: Literal["train", "test"] | None = None
+    """Override the scene's random_urdfs split."""
+    backend: Literal["local", "ray"] = "local"
+    ray_address: str | None = None
+    """For backend 'ray': a cluster address for `ray.init`, or None for a local Ray."""
+    roi: RoiSettings = field(default_factory=RoiSettings)
+
+    def __post_init__(self) -> None:
+        if self.trials <= 0:
+            raise ValueError(f"trials must be > 0, got {self.trials}")
+        if self.trials_per_scene <= 0 or self.workers <= 0:
+            raise ValueError(f"trials_per_scene and workers must be > 0, got "
+                             f"{self.trials_per_scene} and {self.workers}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "CampaignSpec":
+        path = Path(path)
+        if not path.is_file() and (EXPERIMENTS_DIR / path).is_file():
+            path = EXPERIMENTS_DIR / path
+        return from_dict(cls, load_toml(path), where=str(path))
+
+    def scene_spec(self) -> SceneSpec:
+        spec = SceneSpec.load(self.scene)
+        if self.split is not None:
+            spec = replace(spec, objects=replace(spec.objects, split=self.split))
+        return spec
+
+    def identity(self) -> dict[str, Any]:
+        """What determines the trials: everything but how many, and how they are run."""
+        mine = to_dict(self)
+        for key in ("trials", "workers", "backend", "ray_address"):
+            mine.pop(key)
+        mine["scene"] = to_dict(self.scene_spec())
+        return mine
+
+    def scene_counts(self) -> list[int]:
+        """Trials in each scene: full scenes, then the remainder."""
+        full, rest = divmod(self.trials, self.trials_per_scene)
+        return [self.trials_per_scene] * full + ([rest] if rest else [])
+
+
+def background_rng(seed: int) -> np.random.Generator:
+    """Noise of the empty-table frames; a stream no scene uses."""
+    return np.random.default_rng([seed, 2**32])
+
+
+class SceneCollector:
+    """Collects scenes in one process: its own PyBullet world and background model."""
+
+    def __init__(self, campaign: CampaignSpec):
+        self.campaign = campaign
+        self.world = World(campaign.scene_spec())
+        self.world.load_objects([])
+        rng = background_rng(campaign.seed)
+        frames = [self.world.render(rng).rgb for _ in range(campaign.roi.background_frames)]
+        self.background = BackgroundModel(campaign.roi, frames)
+
+    def collect(self, scene_index: int, count: int) -> SceneRecord:
+        """Scene `scene_index` and its first `count` trials."""
+        c, world = self.campaign, self.world
+        start = time.perf_counter()
+        scene = settle_scene(world, c.seed, scene_index)
+        mask, regions = self.background.regions(scene.frame.rgb)
+        setup = time.perf_counter() - start
+        objects = [dict(to_dict(o.spec), index=o.index) for o in world.objects]
+        splits = {o["split"] for o in objects}
+        split = splits.pop() if len(splits) == 1 else ("mixed" if splits else "none")
+        rng = scene_rng(c.seed, scene_index, stream=1)
+        bounds = (world.spec.workspace.x, world.spec.workspace.y)
+        trials = []
+        for j in range(count):
+            t0 = time.perf_counter()
+            grasp = random_region_grasp(rng, scene.frame.depth, world.spec.camera, bounds,
+                                        [r.mask for r in regions])
+            o = attempt_from_state(world, scene, grasp)
+            trials.append(dict(
+                trial_id=scene_index * c.trials_per_scene + j, scene_index=scene_index, trial_index=j,
+                campaign=c.name, stage=c.stage, seed=c.seed, object_split=split, roi_index=grasp.region,
+                u=grasp.u, v=grasp.v, x=float(o.pose.position[0]), y=float(o.pose.position[1]),
+                z=float(o.pose.position[2]), theta=grasp.theta, angle_bin=angle_bin(grasp.theta),
+                success=int(o.success), valid=int(o.valid), lifted_truth=int(o.lifted_truth),
+                truth_object=o.object_index, truth_object_name=o.object_name, gap=o.reading.gap,
+                pad_force_left=o.reading.pad_forces[0], pad_force_right=o.reading.pad_forces[1],
+                descent_blocked=int(o.descent_blocked), reason=o.reason, policy="random", model_version="",
+                prior_score=None, seconds=time.perf_counter() - t0,
+            ))
+        world.discard(scene.state)
+        cam = world.spec.camera
+        return SceneRecord(scene_index=scene_index, stage=c.stage, objects=objects, rgb=scene.frame.rgb,
+                           depth=scene.frame.depth, roi_mask=mask, regions=len(regions),
+                           intrinsics=cam.intrinsics, extrinsics=cam.world_from_camera, seconds=setup,
+                           trials=trials)
+
+    def close(self) -> None:
+        self.world.close()
+
+
+# --- backends: where scene tasks run -----------------------------------------------------------
+_collector: SceneCollector | None = None
+
+
+def _init_worker(campaign: CampaignSpec) -> None:
+    global _collector
+    _single_thread()
+    _collector = SceneCollector(campaign)
+
+
+def _collect(task: tuple[int, int]) -> SceneRecord:
+    return _collector.collect(*task)
+
+
+def _single_thread() -> None:
+    """One BLAS thread per worker: the workers are the parallelism."""
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(1)
+
+
+def run_local(campaign: CampaignSpec, tasks: list[tuple[int, int]]) -> Iterator[SceneRecord]:
+    """Scene tasks in a process pool (or in this process for one worker)."""
+    if not tasks:
+        return
+    if campaign.workers == 1:
+        _single_thread()
+        collector = SceneCollector(campaign)
+        try:
+            for task in tasks:
+                yield collector.collect(*task)
+        finally:
+            collector.close()
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(min(campaign.workers, len(tasks)), initializer=_init_worker, initargs=(campaign,)) as pool:
+        yield from pool.imap_unordered(_collect, tasks, chunksize=1)
+
+
+def run_ray(campaign: CampaignSpec, tasks: list[tuple[int, int]]) -> Iterator[SceneRecord]:
+    """The same scene tasks on a Ray cluster (or a local Ray); the driver writes the store."""
+    try:
+        import ray
+        from ray.util import ActorPool
+    except ImportError:
+        raise ConfigError("backend 'ray' needs Ray: pip install 'selfsup-grasp[ray]'") from None
+    if not tasks:
+        return
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=campaign.ray_address, include_dashboard=False, log_to_driver=False,
+                 num_cpus=None if campaign.ray_address else campaign.workers)
+    try:
+        actor = ray.remote(num_cpus=1)(_RayCollector)
+        actors = [actor.remote(campaign) for _ in range(min(campaign.workers, len(tasks)))]
+        yield from ActorPool(actors).map_unordered(lambda a, task: a.collect.remote(*task), tasks)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+class _RayCollector:
+    def __init__(self, campaign: CampaignSpec):
+        _single_thread()
+        self.collector = SceneCollector(campaign)
+
+    def collect(self, scene_index: int, count: int) -> SceneRecord:
+        return self.collector.collect(scene_index, count)
+
+
+# --- the driver --------------------------------------------------------------------------------
+def open_campaign_store(campaign: CampaignSpec, out: Path) -> TrialStore:
+    """The store in `out`: created for a new campaign, or checked to be this campaign's."""
+    db_path = out / DB_NAME
+    identity = campaign.identity()
+    if db_path.exists():
+        store = TrialStore.open(db_path)
+        theirs = store.identity
+        if theirs != identity:
+            store.close()
+            key = _first_difference(identity, theirs)
+            raise StoreError(f"{out} holds campaign {theirs.get('name')!r} collected with a different "
+                             f"config ({key}); use another --out folder")
+        return store
+    if out.exists() and any(out.iterdir()):
+        raise StoreError(f"{out} exists and holds no campaign store ({DB_NAME}); use an empty or new folder")
+    out.mkdir(parents=True, exist_ok=True)
+    config = out / "config.json"
+    tmp = config.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(dict(to_dict(campaign), resolved_scene=identity["scene"]), indent=2))
+    tmp.replace(config)
+    return TrialStore.create(db_path, identity)
+
+
+def _first_difference(a: Any, b: Any, path: str = "") -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                return _first_difference(a.get(key), b.get(key), f"{path}.{key}" if path else key)
+    return f"{path}: {a!r} here, {b!r} in the store"
+
+
+@dataclass
+class CampaignRun:
+    """What one `run_campaign` call did."""
+
+    added: int
+    total: int
+    seconds: float
+
+
+def pending_tasks(campaign: CampaignSpec, store: TrialStore) -> list[tuple[int, int]]:
+    done = store.trials_done()
+    return [(k, n) for k, n in enumerate(campaign.scene_counts()) if done.get(k, 0) < n]
+
+
+def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True) -> CampaignRun:
+    """Collect (or resume) `campaign` into folder `out`."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    store = open_campaign_store(campaign, out)
+    log = (out / "log.txt").open("a")
+    try:
+        tasks = pending_tasks(campaign, store)
+        already = store.count()
+        log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {'resume' if already else 'start'}: {already} of "
+                  f"{campaign.trials} trials stored, {len(tasks)} scenes to go, workers={campaign.workers} "
+                  f"backend={campaign.backend}\n")
+        log.flush()
+        backend = run_ray if campaign.backend == "ray" else run_local
+        start = time.perf_counter()
+        added = successes = 0
+        bar = tqdm(total=campaign.trials, initial=already, unit="trial", desc=campaign.name,
+                   disable=not progress, mininterval=1.0, smoothing=0.1)
+        for record in backend(campaign, tasks):
+            new = store.add_scene(record)
+            added += new
+            successes += sum(t["success"] for t in record.trials[-new:]) if new else 0
+            bar.update(new)
+            bar.set_postfix(success=f"{successes / max(added, 1):.2f}", refresh=False)
+        bar.close()
+        seconds = time.perf_counter() - start
+        store.add_wall_seconds(seconds)
+        total = store.count()
+        log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} done: +{added} trials in {seconds:.1f} s, "
+                  f"{total} stored\n")
+    finally:
+        log.close()
+        store.close()
+    return CampaignRun(added=added, total=total, seconds=seconds)

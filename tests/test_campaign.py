@@ -1,0 +1,199 @@
+"""Campaigns: crash-safe resume, worker-count independence, clear errors on bad input."""
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from selfsup_grasp.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.config import ConfigError
+from selfsup_grasp.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
+
+CONFIG = """
+name = "tiny"
+scene = "random_train1"
+trials = {trials}
+trials_per_scene = 10
+workers = 1
+seed = 11
+"""
+COMPARED = [c for c in ("trial_id", "scene_index", "trial_index", "u", "v", "x", "y", "z", "theta", "angle_bin",
+                        "success", "valid", "lifted_truth", "gap", "roi_index", "object_split")]
+
+
+def config(tmp_path: Path, trials: int = 40) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(CONFIG.format(trials=trials))
+    return path
+
+
+def stored(folder: Path) -> dict:
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        t = store.trials()
+        assert store.integrity() == "ok"
+    return {c: t[c] for c in COMPARED}
+
+
+def assert_same(a: dict, b: dict) -> None:
+    for c in COMPARED:
+        assert np.array_equal(a[c], b[c]), c
+
+
+def cli(*args, **kwargs):
+    return subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], capture_output=True, text=True,
+                          timeout=600, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted 40-trial campaign with one worker."""
+    tmp = tmp_path_factory.mktemp("ref")
+    run_campaign(CampaignSpec.load(config(tmp)), tmp / "run", progress=False)
+    return stored(tmp / "run")
+
+
+def test_campaign_stores_what_was_asked(reference):
+    assert len(reference["trial_id"]) == 40
+    assert list(reference["trial_id"]) == list(range(40))  # no gaps, no duplicates
+    assert set(reference["object_split"]) == {"train"}
+    assert np.all((reference["theta"] >= 0) & (reference["theta"] < np.pi))
+
+
+def test_two_workers_give_the_same_trials(tmp_path, reference):
+    campaign = replace(CampaignSpec.load(config(tmp_path)), workers=2)
+    run_campaign(campaign, tmp_path / "two", progress=False)
+    assert_same(stored(tmp_path / "two"), reference)
+
+
+def test_resume_tops_up_without_duplicates(tmp_path, reference):
+    campaign = CampaignSpec.load(config(tmp_path))
+    run_campaign(replace(campaign, trials=15), tmp_path / "run", progress=False)  # one scene and a half
+    assert len(stored(tmp_path / "run")["trial_id"]) == 15
+    again = run_campaign(campaign, tmp_path / "run", progress=False)
+    assert again.added == 25
+    assert_same(stored(tmp_path / "run"), reference)
+    assert run_campaign(campaign, tmp_path / "run", progress=False).added == 0
+
+
+def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path):
+    cfg = config(tmp_path, trials=200)
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "collect", str(cfg), "--out", str(out),
+                             "--quiet"], start_new_session=True, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    count = 0
+    while time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        try:
+            with TrialStore.open(out / DB_NAME, readonly=True) as store:  # a reader beside the writer
+                count = store.count()
+        except StoreError:
+            continue
+        if count >= 60:
+            break
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 0 < count < 200, "the campaign was not caught part-way"
+    interrupted = stored(out)
+    assert 0 < len(interrupted["trial_id"]) < 200
+    result = cli("collect", str(cfg), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    resumed = stored(out)
+    assert list(resumed["trial_id"]) == list(range(200))
+    fresh = tmp_path / "fresh"
+    run_campaign(CampaignSpec.load(cfg), fresh, progress=False)
+    assert_same(resumed, stored(fresh))
+    assert "resume" in (out / "log.txt").read_text()
+
+
+def snapshot(folder: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def test_bad_config_key_and_trial_count(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CONFIG.format(trials=10) + "trails_per_scene = 3\n")
+    with pytest.raises(ConfigError, match=r"bad\.toml: unknown key 'trails_per_scene'"):
+        CampaignSpec.load(bad)
+    bad.write_text(CONFIG.format(trials=0))
+    with pytest.raises(ConfigError, match="trials must be > 0"):
+        CampaignSpec.load(bad)
+    bad.write_text(CONFIG.format(trials=10) + "[roi]\nvar_threshold = 'high'\n")
+    with pytest.raises(ConfigError, match=r"roi\.var_threshold: expected a number"):
+        CampaignSpec.load(bad)
+    result = cli("collect", str(config(tmp_path)), "--out", str(tmp_path / "x"), "--trials", "0")
+    assert result.returncode == 2 and "positive integer" in result.stderr
+
+
+def test_a_folder_of_another_campaign_is_refused_untouched(tmp_path):
+    campaign = replace(CampaignSpec.load(config(tmp_path)), trials=5)
+    out = tmp_path / "run"
+    run_campaign(campaign, out, progress=False)
+    before = snapshot(out)
+    with pytest.raises(StoreError, match=r"different config \(seed: 12 here, 11 in the store\)"):
+        run_campaign(replace(campaign, seed=12), out, progress=False)
+    result = cli("collect", str(config(tmp_path)), "--out", str(out), "--seed", "12")
+    assert result.returncode == 2 and "different config" in result.stderr
+    assert snapshot(out) == before
+
+
+def test_a_folder_that_is_not_a_campaign_is_refused(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(StoreError, match="holds no campaign store"):
+        run_campaign(CampaignSpec.load(config(tmp_path, trials=5)), tmp_path, progress=False)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_other_schema_version_and_corrupt_db_are_refused_untouched(tmp_path):
+    campaign = replace(CampaignSpec.load(config(tmp_path)), trials=5)
+    out = tmp_path / "run"
+    run_campaign(campaign, out, progress=False)
+    db = sqlite3.connect(out / DB_NAME)
+    with db:
+        db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 1),))
+    db.close()
+    before = snapshot(out)
+    with pytest.raises(StoreError, match=f"schema version {SCHEMA_VERSION + 1}"):
+        run_campaign(campaign, out, progress=False)
+    assert snapshot(out) == before
+
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    (corrupt / DB_NAME).write_bytes(b"this is not a database" * 100)
+    before = snapshot(corrupt)
+    result = cli("collect", str(config(tmp_path)), "--out", str(corrupt))
+    assert result.returncode == 2 and "not a readable trial store" in result.stderr
+    result = cli("stats", str(corrupt))
+    assert result.returncode == 2 and "not a readable trial store" in result.stderr
+    assert snapshot(corrupt) == before
+
+
+def test_stats_export_and_report(tmp_path):
+    out = tmp_path / "run"
+    result = cli("collect", str(config(tmp_path, trials=20)), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    for name in ("summary.md", "summary.csv", "stats.json", "config.json", "log.txt", "contact_sheet.png",
+                 "roi_scene_00000.png"):
+        assert (out / name).exists(), name
+    stats = __import__("json").loads(cli("stats", str(out), "--json").stdout)
+    assert stats["trials"] == 20 and sum(b["n"] for b in stats["per_angle_bin"]) == stats["valid"]
+    result = cli("export", str(out), "--csv", str(tmp_path / "t.csv"), "--npz", str(tmp_path / "t.npz"),
+                 "--where", "valid = 1")
+    assert result.returncode == 0, result.stderr
+    arrays = np.load(tmp_path / "t.npz")
+    assert len(arrays["trial_id"]) == stats["valid"]
+    assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("trial_id,scene_index")
+    with TrialStore.open(out / DB_NAME, readonly=True) as store:
+        scene = store.scene(0)
+    assert scene["rgb"].dtype == np.uint8 and scene["depth"].dtype == np.float32
+    assert 0.5 < float(np.median(scene["depth"])) < 0.75  # metres: the table at 0.7 m
+    assert scene["roi_mask"].any()
