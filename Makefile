@@ -1,26 +1,34 @@
-# Quick start: `make demo` (set up, then run the demo) and `make test` (set up, then test).
+# Quick start: `make demo` (set up, then run the demo campaign) and `make test` (set up, then test).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test bench clean
+.PHONY: setup setup-test demo test bench clean
 
-$(BIN)/.installed: pyproject.toml
+$(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install --quiet -e .
+	touch $@
+
+$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $@
 
-setup: $(BIN)/.installed
+setup: $(VENV)/.installed
+setup-test: $(VENV)/.installed-test
 
 demo: setup
 	$(BIN)/selfsup-grasp demo --out runs/demo
 
-test: setup
+test: setup-test
 	$(BIN)/python -m pytest -q
 
 bench: setup
 	$(BIN)/selfsup-grasp bench sim
+	$(BIN)/selfsup-grasp bench collect
 
 clean:
 	rm -rf $(VENV) runs/demo

@@ -197,3 +197,10 @@ def test_stats_export_and_report(tmp_path):
     assert scene["rgb"].dtype == np.uint8 and scene["depth"].dtype == np.float32
     assert 0.5 < float(np.median(scene["depth"])) < 0.75  # metres: the table at 0.7 m
     assert scene["roi_mask"].any()
+
+
+def test_ray_backend_gives_the_same_trials(tmp_path, reference):
+    pytest.importorskip("ray")
+    campaign = replace(CampaignSpec.load(config(tmp_path)), backend="ray", workers=2)
+    run_campaign(campaign, tmp_path / "ray", progress=False)
+    assert_same(stored(tmp_path / "ray"), reference)
