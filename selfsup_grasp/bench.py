@@ -32,3 +32,53 @@ def bench_sim(scene: SceneSpec, scenes: int, per_scene: int, seed: int = 0,
         return figures
     finally:
         world.close()
+
+
+def bench_policy(decisions: int = 20, seed: int = 0) -> list[dict[str, float | str]]:
+    """Per preset: training patches/s, and the time of one grasp decision (MOG ROI + 800
+    patches x 18 angles + choice) in patch and dense mode, on a real 5-object scene."""
+    import torch
+
+    from selfsup_grasp.models.graspnet import GraspNet, executed_head_loss
+    from selfsup_grasp.perception.patches import patch_size_px
+    from selfsup_grasp.perception.roi import RoiSettings
+    from selfsup_grasp.policies.learned import LearnedPolicy
+    from selfsup_grasp.trials import background_rng, learn_background, settle_scene
+
+    torch.manual_seed(seed)
+    scene = SceneSpec.load("random_train5")
+    world = World(scene)
+    background = learn_background(world, RoiSettings(), background_rng(seed))
+    frame = settle_scene(world, seed, 0).frame
+    cam = scene.camera
+    bounds = (scene.workspace.x, scene.workspace.y)
+    results = []
+    for preset in ("small", "paper"):
+        net = GraspNet(preset)
+        s = net.preset.input_px
+        x, bins, labels = torch.rand(64, 3, s, s), torch.randint(0, 18, (64,)), torch.randint(0, 2, (64,))
+        optimiser = torch.optim.Adam(net.parameters())
+        net.train()
+        times = []
+        for i in range(6 if preset == "small" else 3):
+            start = time.perf_counter()
+            loss = executed_head_loss(net(x), bins, labels)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            times.append(time.perf_counter() - start)
+        row: dict[str, float | str] = {"preset": preset, "train_patches_per_s": 64 / statistics.median(times[1:])}
+        patch_px = patch_size_px(cam.intrinsics, cam.world_from_camera)
+        for mode in ("patch", "dense"):
+            policy = LearnedPolicy(net, patch_px, mode=mode)
+            rng = np.random.default_rng(seed)
+            times = []
+            for _ in range(decisions if preset == "small" else max(2, decisions // 10)):
+                start = time.perf_counter()
+                mask, regions = background.regions(frame.rgb)
+                policy.choose(rng, frame.rgb, frame.depth, cam.intrinsics, cam.world_from_camera, bounds, mask)
+                times.append(time.perf_counter() - start)
+            row[f"decision_ms_{mode}"] = 1000 * statistics.median(times)
+        results.append(row)
+    world.close()
+    return results

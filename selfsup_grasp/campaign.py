@@ -20,11 +20,11 @@ import numpy as np
 
 from selfsup_grasp.angles import angle_bin
 from selfsup_grasp.config import ConfigError, from_dict, load_toml, to_dict
-from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
+from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.policies.random_policy import random_region_grasp
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.store import DB_NAME, SceneRecord, StoreError, TrialStore
-from selfsup_grasp.trials import attempt_from_state, scene_rng, settle_scene
+from selfsup_grasp.trials import attempt_from_state, background_rng, learn_background, scene_rng, settle_scene
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parents[1] / "experiments"
 
@@ -87,21 +87,13 @@ class CampaignSpec:
         return [self.trials_per_scene] * full + ([rest] if rest else [])
 
 
-def background_rng(seed: int) -> np.random.Generator:
-    """Noise of the empty-table frames; a stream no scene uses."""
-    return np.random.default_rng([seed, 2**32])
-
-
 class SceneCollector:
     """Collects scenes in one process: its own PyBullet world and background model."""
 
     def __init__(self, campaign: CampaignSpec):
         self.campaign = campaign
         self.world = World(campaign.scene_spec())
-        self.world.load_objects([])
-        rng = background_rng(campaign.seed)
-        frames = [self.world.render(rng).rgb for _ in range(campaign.roi.background_frames)]
-        self.background = BackgroundModel(campaign.roi, frames)
+        self.background = learn_background(self.world, campaign.roi, background_rng(campaign.seed))
 
     def collect(self, scene_index: int, count: int) -> SceneRecord:
         """Scene `scene_index` and its first `count` trials."""

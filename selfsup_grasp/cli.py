@@ -168,6 +168,92 @@ def cmd_bench_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from selfsup_grasp.learning.train import TrainConfig, train
+
+    weights = tuple(args.weights) if args.weights else ()
+    config = TrainConfig(data=tuple(args.data), out=args.out, data_weights=weights, preset=args.preset,
+                         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                         augment=not args.no_augment, init_from=args.init_from)
+    for folder in config.data:
+        if not (Path(folder) / "trials.sqlite").is_file():
+            raise ConfigError(f"--data {folder}: no campaign store there (trials.sqlite)")
+    if config.init_from and not Path(config.init_from).is_file():
+        raise ConfigError(f"--init-from {config.init_from}: no such file")
+    final = train(config, progress=not args.quiet)
+    print(f"model: {args.out}/model.pt (best validation epoch), log: {args.out}/log.csv, curve: {args.out}/curve.png")
+    print(json.dumps(final))
+    return 0
+
+
+def cmd_testset(args: argparse.Namespace) -> int:
+    from selfsup_grasp.campaign import CampaignSpec
+    from selfsup_grasp.testset import build_testset
+
+    campaign = CampaignSpec.load(args.config)
+    if args.trials:
+        campaign = replace(campaign, trials=args.trials)
+    index = build_testset(campaign, args.out, args.size, args.oracle_points, args.seed, progress=not args.quiet)
+    print(f"test set {args.out}: {index['size']} points ({index['positives']} successes, {index['negatives']} "
+          f"failures), seed {index['seed']}, oracle labels at {len(index['oracle_trial_ids'])} points")
+    return 0
+
+
+def _jsonable(value):
+    from selfsup_grasp.evaluation.stats import Rate
+
+    if isinstance(value, Rate):
+        return {"k": value.k, "n": value.n, "rate": value.value, "interval": list(value.interval)}
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from selfsup_grasp.evaluation.grasp_eval import report_rows, score_report, testset_samples, write_report
+    from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.learning.train import load_model, predict
+
+    net, meta = load_model(args.model)
+    samples, index, oracle = testset_samples(args.test)
+    scores = predict(net, samples, np.arange(len(samples)))
+    report = score_report(scores, samples, oracle)
+    out = Path(args.out or Path(args.model).parent / f"eval_{Path(args.test).name}")
+    write_report(report, out, title=f"{args.model} on {args.test}")
+    from selfsup_grasp.evaluation.pictures import score_fans
+    score_fans(samples, scores, out / "test_patches.png")
+    if args.json:
+        print(json.dumps(_jsonable(report)))
+    else:
+        print(markdown_table(["figure", "value"], report_rows(report)))
+        print(f"written: {out}/evaluation.md, per_angle_bin.md, confusion.md, calibration.png, test_patches.png")
+    return 0
+
+
+def cmd_grasp(args: argparse.Namespace) -> int:
+    from selfsup_grasp.evaluation.robot_tests import grasp_success
+
+    rows = grasp_success(args.model, args.scene, args.trials, args.seed, rerank=args.rerank, mode=args.mode,
+                         random_baseline=not args.no_random, out=args.out)
+    from selfsup_grasp.evaluation.tables import markdown_table
+    print(markdown_table(["scene", "objects", "policy", "success"], rows))
+    return 0
+
+
+def cmd_bench_policy(args: argparse.Namespace) -> int:
+    from selfsup_grasp.bench import bench_policy
+
+    import torch
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; decision = MOG ROI + 800 patches x 18 "
+          f"angles + choice, median of runs")
+    for row in bench_policy(args.decisions):
+        print(f"  {row['preset']:5s}: train {row['train_patches_per_s']:7.0f} patches/s | decision: patch mode "
+              f"{row['decision_ms_patch']:7.1f} ms, dense mode {row['decision_ms_dense']:7.1f} ms")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The quick start: the demo campaign end to end, and a picture of grasps."""
     out = Path(args.out)
@@ -229,6 +315,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/picture/grasps.png")
     p.set_defaults(func=cmd_picture)
 
+    p = sub.add_parser("train", help="train the grasp net on campaign stores")
+    p.add_argument("--data", action="append", required=True, help="campaign folder (repeatable)")
+    p.add_argument("--weights", type=float, nargs="+", help="per --data sample weight (aggregation)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--preset", choices=["small", "paper"], default="small")
+    p.add_argument("--epochs", type=_positive, default=15)
+    p.add_argument("--batch-size", dest="batch_size", type=_positive, default=128)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--init-from", dest="init_from", help="our model.pt, or a local torchvision AlexNet state dict")
+    p.add_argument("--no-augment", dest="no_augment", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("testset", help="build the balanced novel-object test set with oracle labels")
+    p.add_argument("config", help="a campaign TOML on novel objects (experiments/novel_test.toml)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--size", type=_positive, default=1000, help="balanced test points")
+    p.add_argument("--oracle-points", dest="oracle_points", type=_non_negative, default=300)
+    p.add_argument("--trials", type=_positive)
+    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_testset)
+
+    p = sub.add_parser("evaluate", help="a model on the test set: accuracy, per-bin, calibration, oracle")
+    p.add_argument("--model", required=True)
+    p.add_argument("--test", required=True)
+    p.add_argument("--out")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("grasp", help="the learned policy in the env: success rate, against random")
+    p.add_argument("--model", required=True)
+    p.add_argument("--scene", action="append", required=True, help="scene TOML or name (repeatable)")
+    p.add_argument("--trials", type=_positive, default=50)
+    p.add_argument("--seed", type=_non_negative, default=5000)
+    p.add_argument("--rerank", action="store_true")
+    p.add_argument("--mode", choices=["patch", "dense"], default="patch")
+    p.add_argument("--no-random", dest="no_random", action="store_true", help="skip the random-policy baseline")
+    p.add_argument("--out")
+    p.set_defaults(func=cmd_grasp)
+
     bench = sub.add_parser("bench", help="benchmarks that print figures").add_subparsers(dest="what", required=True)
     p = bench.add_parser("sim", help="grasp attempts/s with and without scene reuse; render time")
     scene_arg(p)
@@ -241,6 +369,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=_positive, default=400)
     p.add_argument("--workers", type=_positive, nargs="+", default=[1, 2])
     p.set_defaults(func=cmd_bench_collect)
+    p = bench.add_parser("policy", help="training patches/s and grasp-decision time, patch and dense mode")
+    p.add_argument("--decisions", type=_positive, default=20)
+    p.set_defaults(func=cmd_bench_policy)
     return parser
 
 

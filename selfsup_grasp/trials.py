@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from selfsup_grasp.perception.depth import depth_foreground
+from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.policies.random_policy import PlanarGrasp, random_planar_grasp
 from selfsup_grasp.sim.camera import RGBD
 from selfsup_grasp.sim.grasp import GraspOutcome, execute_grasp, planar_grasp_pose
@@ -41,6 +42,17 @@ class SettledScene:
     frame: RGBD
     state: int
     """PyBullet saveState id of the settled scene, gripper parked."""
+
+
+def background_rng(seed: int) -> np.random.Generator:
+    """Noise of the empty-table frames: a stream no scene uses."""
+    return np.random.default_rng([seed, 2**32])
+
+
+def learn_background(world: World, settings: RoiSettings, rng: np.random.Generator) -> BackgroundModel:
+    """A MOG2 model of the empty table, from noisy frames of the world's own camera and renderer."""
+    world.load_objects([])
+    return BackgroundModel(settings, [world.render(rng).rgb for _ in range(settings.background_frames)])
 
 
 def settle_scene(world: World, seed: int, scene_index: int) -> SettledScene:

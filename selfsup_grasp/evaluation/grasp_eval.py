@@ -1,0 +1,99 @@
+"""A model on the test set: the paper's accuracy, per-bin accuracy, calibration, oracle rates.
+
+Paper metric: at each balanced test point, is the executed angle's head right about the
+outcome (threshold 0.5)? Oracle metric (simulation only): at the oracle points, how often does
+the net's best angle succeed, against the best any angle could do and a random angle?
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from selfsup_grasp.angles import ANGLE_BINS
+from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learning.dataset import GraspSamples, load_samples
+from selfsup_grasp.testset import load_testset
+
+
+def testset_samples(folder: str | Path) -> tuple[GraspSamples, dict, dict[int, np.ndarray]]:
+    folder = Path(folder)
+    index, oracle = load_testset(folder)
+    campaign = folder / index["campaign"]
+    samples = load_samples([campaign], trial_ids={str(campaign): set(index["trial_ids"])})
+    return samples, index, oracle
+
+
+def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np.ndarray]) -> dict[str, Any]:
+    """Metrics of 18-angle scores (N x 18, probabilities) on test samples."""
+    bins = samples.angle_bin
+    labels = samples.label > 0.5
+    executed = scores[np.arange(len(bins)), bins]
+    predicted = executed > 0.5
+    correct = predicted == labels
+    tp, fp = int((predicted & labels).sum()), int((predicted & ~labels).sum())
+    fn, tn = int((~predicted & labels).sum()), int((~predicted & ~labels).sum())
+    report: dict[str, Any] = {
+        "n": int(len(labels)), "accuracy": Rate(int(correct.sum()), len(labels)),
+        "precision": Rate(tp, tp + fp), "recall": Rate(tp, tp + fn),
+        "confusion": {"tp": tp, "fp": fp, "fn": fn, "tn": tn},
+        "per_bin": [Rate(int(correct[bins == b].sum()), int((bins == b).sum())) for b in range(ANGLE_BINS)],
+    }
+    ids = np.array([int(k.rsplit(":", 1)[1]) for k in samples.trial_key])
+    rows = [(i, k) for k, i in enumerate(ids) if int(i) in oracle]
+    if rows:
+        outcome = np.array([oracle[int(i)] for i, _ in rows])
+        best = scores[[k for _, k in rows]].argmax(axis=1)
+        report["oracle"] = {
+            "points": len(rows),
+            "net_best_angle": Rate(int(outcome[np.arange(len(rows)), best].sum()), len(rows)),
+            "oracle_best_possible": Rate(int(outcome.any(axis=1).sum()), len(rows)),
+            "random_angle": float(outcome.mean()),
+        }
+    # Calibration: mean predicted probability and observed success rate in 10 bins.
+    edges = np.linspace(0, 1, 11)
+    which = np.clip(np.digitize(executed, edges) - 1, 0, 9)
+    report["calibration"] = [(float(executed[which == k].mean()), float(labels[which == k].mean()), int((which == k).sum()))
+                             for k in range(10) if (which == k).any()]
+    return report
+
+
+def report_rows(report: dict[str, Any]) -> list[tuple[str, str]]:
+    c = report["confusion"]
+    rows = [("test points", str(report["n"])), ("accuracy", str(report["accuracy"])),
+            ("precision", str(report["precision"])), ("recall", str(report["recall"])),
+            ("confusion (tp, fp, fn, tn)", f"{c['tp']}, {c['fp']}, {c['fn']}, {c['tn']}")]
+    if "oracle" in report:
+        o = report["oracle"]
+        rows += [("oracle points", str(o["points"])), ("net's best angle succeeds", str(o["net_best_angle"])),
+                 ("best possible (any angle succeeds)", str(o["oracle_best_possible"])),
+                 ("a random angle succeeds", f"{100 * o['random_angle']:.1f}%")]
+    return rows
+
+
+def write_report(report: dict[str, Any], out: str | Path, title: str) -> Path:
+    out = Path(out)
+    md, _ = write_table(out, "evaluation", ["figure", "value"], report_rows(report), title=title)
+    write_table(out, "per_angle_bin", ["bin (deg)", "accuracy"],
+                [(f"{10 * b}-{10 * b + 10}", str(r)) for b, r in enumerate(report["per_bin"])])
+    c = report["confusion"]
+    write_table(out, "confusion", ["", "predicted success", "predicted failure"],
+                [("actual success", c["tp"], c["fn"]), ("actual failure", c["fp"], c["tn"])])
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(4, 4))
+    ax.plot([0, 1], [0, 1], "--", color="grey")
+    mean_p, observed, counts = zip(*report["calibration"])
+    ax.scatter(mean_p, observed, s=[10 + c / 2 for c in counts])
+    ax.plot(mean_p, observed, "-")
+    ax.set_xlabel("predicted success probability (executed angle)")
+    ax.set_ylabel("observed success rate")
+    ax.set_title("calibration")
+    fig.tight_layout()
+    fig.savefig(out / "calibration.png", dpi=100)
+    plt.close(fig)
+    return md

@@ -1,0 +1,63 @@
+"""Pictures of a model's predictions: 18-angle fans over test patches, dense graspability maps."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from selfsup_grasp.angles import ANGLE_BINS, bin_centre
+from selfsup_grasp.learning.dataset import GraspSamples
+from selfsup_grasp.perception.patches import extract_patch
+from selfsup_grasp.viz import GREEN, RED, grid, save_rgb
+
+
+def fan_tile(patch: np.ndarray, scores: np.ndarray, executed_bin: int, success: bool) -> np.ndarray:
+    """A patch with a bar per angle bin, as long as its predicted success probability; the
+    executed angle drawn thick, green if it succeeded, red if not."""
+    tile = patch.copy()
+    c = (tile.shape[1] - 1) / 2
+    length = 0.45 * tile.shape[0]
+    for b in range(ANGLE_BINS):
+        theta = float(bin_centre(b))
+        d = np.array([math.cos(theta), -math.sin(theta)]) * length * float(scores[b])
+        colour = tuple(int(255 * v) for v in (1 - scores[b], scores[b], 0.2))
+        width = 3 if b == executed_bin else 1
+        a, z = np.round([c - d[0], c - d[1]]).astype(int), np.round([c + d[0], c + d[1]]).astype(int)
+        cv2.line(tile, tuple(map(int, a)), tuple(map(int, z)), (GREEN if success else RED) if b == executed_bin
+                 else colour, width, cv2.LINE_AA)
+    cv2.rectangle(tile, (0, 0), (tile.shape[1] - 1, tile.shape[0] - 1), GREEN if success else RED, 2)
+    return tile
+
+
+def score_fans(samples: GraspSamples, scores: np.ndarray, path: str | Path, count: int = 40, px: int = 96) -> Path:
+    """A grid of test patches (half successes, half failures) with their 18-angle fans."""
+    wins, losses = np.flatnonzero(samples.label > 0.5), np.flatnonzero(samples.label <= 0.5)
+    picks = sorted([*wins[: count // 2], *losses[: count // 2]])
+    tiles = [fan_tile(extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i],
+                                    samples.patch_px, px), scores[i], int(samples.angle_bin[i]),
+                      bool(samples.label[i] > 0.5)) for i in picks]
+    return save_rgb(path, grid(tiles, columns=8))
+
+
+def dense_overlay(rgb: np.ndarray, centres: np.ndarray, scores: np.ndarray, path: str | Path) -> Path:
+    """The image beside its best-angle graspability map (jet colours, red = likely success),
+    with the best angle drawn at every fourth centre."""
+    h, w = rgb.shape[:2]
+    best = scores.max(axis=1)
+    xs, ys = np.unique(centres[:, 0]), np.unique(centres[:, 1])
+    heat = best.reshape(len(ys), len(xs))
+    heat_img = cv2.resize((heat * 255).astype(np.uint8), (int(xs[-1] - xs[0]) + 1, int(ys[-1] - ys[0]) + 1),
+                          interpolation=cv2.INTER_NEAREST)
+    canvas = np.zeros((h, w), np.uint8)
+    x0, y0 = int(xs[0]), int(ys[0])
+    canvas[y0:y0 + heat_img.shape[0], x0:x0 + heat_img.shape[1]] = heat_img[: h - y0, : w - x0]
+    colour = cv2.applyColorMap(canvas, cv2.COLORMAP_JET)[..., ::-1]
+    blend = (0.55 * rgb + 0.45 * colour).astype(np.uint8)
+    for (u, v), row in zip(centres[::4], scores[::4]):
+        b = int(row.argmax())
+        d = np.array([math.cos(bin_centre(b)), -math.sin(bin_centre(b))]) * 4
+        cv2.line(blend, (int(u - d[0]), int(v - d[1])), (int(u + d[0]), int(v + d[1])), (255, 255, 255), 1)
+    return save_rgb(path, np.concatenate([rgb, blend], axis=1), scale=2)

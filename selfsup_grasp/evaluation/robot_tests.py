@@ -1,0 +1,62 @@
+"""Robot tests in simulation: grasp success of a policy in the env, against the random policy
+on the same scenes and seeds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from selfsup_grasp.env import TabletopGraspEnv
+from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.perception.roi import RoiSettings
+from selfsup_grasp.policies.learned import LearnedPolicy
+from selfsup_grasp.policies.random_policy import random_region_grasp
+from selfsup_grasp.trials import background_rng, learn_background
+
+
+def grasp_success(model: str, scenes: list[str], trials: int, seed: int, rerank: bool = False,
+                  mode: str = "patch", random_baseline: bool = True, out: str | None = None) -> list[tuple]:
+    """One grasp per scene draw (seeds seed..seed+trials-1) for each policy; success rates."""
+    from tqdm import tqdm
+
+    from selfsup_grasp.learning.train import load_model
+
+    net, meta = load_model(model)
+    learned = LearnedPolicy(net, meta["patch_px"], rerank=rerank, mode=mode)
+    rows = []
+    for scene in scenes:
+        env = TabletopGraspEnv(scene)
+        spec = env.scene_spec
+        background = learn_background(env.world, RoiSettings(), background_rng(seed))
+        bounds = (spec.workspace.x, spec.workspace.y)
+        name = f"learned ({mode}{', re-ranked' if rerank else ''})"
+        wins = {name: 0, "random": 0}
+        policies = [name] + (["random"] if random_baseline else [])
+        for policy in policies:
+            for i in tqdm(range(trials), desc=f"{spec.name}: {policy}", unit="try", mininterval=1.0, leave=False):
+                obs, info = env.reset(seed=seed + i)
+                _, regions = background.regions(obs["rgb"])
+                rng = np.random.default_rng([seed, i, 3])
+                if policy == "random":
+                    grasp = random_region_grasp(rng, obs["depth"], spec.camera, bounds, [r.mask for r in regions])
+                else:
+                    mask = np.zeros(obs["depth"].shape, bool)
+                    for r in regions:
+                        mask |= r.mask
+                    decision = learned.choose(rng, obs["rgb"], obs["depth"], info["intrinsics"],
+                                              info["extrinsics"], bounds, mask)
+                    if decision is None:
+                        continue
+                    grasp = decision.grasp
+                action = np.clip(np.array(grasp.action, np.float32), env.action_space.low, env.action_space.high)
+                _, reward, *_ = env.step(action)
+                wins[policy] += int(reward > 0)
+            rows.append((spec.name, f"{spec.objects.count[0]}-{spec.objects.count[1]} {spec.objects.split}",
+                         policy, str(Rate(wins[policy], trials))))
+        env.close()
+    if out:
+        write_table(Path(out), "grasp_success", ["scene", "objects", "policy", "success"], rows,
+                    title=f"Grasp success of {model}, {trials} trials per scene, seeds {seed}..{seed + trials - 1}")
+    return rows

@@ -1,0 +1,225 @@
+"""Training the grasp net, top to bottom: data, split by scene, loop, checkpoints, curves.
+
+Each patch is trained only through the head of the angle that was executed. Successes and
+failures get equal total weight; a data folder's weight (aggregation: Gamma) multiplies its
+samples' weights. Deterministic on CPU given the seed (and the thread count).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from selfsup_grasp.config import ConfigError
+from selfsup_grasp.learning.dataset import balance_weights, load_samples, make_batch, split_by_scene
+from selfsup_grasp.models.graspnet import PRESETS, GraspNet, executed_head_loss, load_alexnet_convs
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    data: tuple[str, ...]
+    """Campaign folders to train on."""
+    out: str
+    """Run folder: checkpoint.pt, model.pt, log.csv, curve.png, config.json."""
+    data_weights: tuple[float, ...] = ()
+    """Per-folder sample weights (e.g. Gamma = 3 for the newest stage); empty: all 1."""
+    preset: str = "small"
+    epochs: int = 15
+    batch_size: int = 128
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    seed: int = 0
+    val_fraction: float = 0.1
+    augment: bool = True
+    """Rotate each patch by a random angle and relabel its grasp angle."""
+    init_from: str | None = None
+    """A model.pt of ours (fine-tuning, our pretraining) or a torchvision AlexNet state dict."""
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ConfigError(f"preset {self.preset!r} is not one of {', '.join(PRESETS)}")
+        if self.epochs <= 0 or self.batch_size <= 0 or self.lr <= 0:
+            raise ConfigError("epochs, batch_size and lr must be > 0")
+        if self.data_weights and len(self.data_weights) != len(self.data):
+            raise ConfigError(f"{len(self.data_weights)} data weights for {len(self.data)} data folders")
+        if not 0 < self.val_fraction < 1:
+            raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+
+
+@dataclass
+class History:
+    rows: list[dict] = field(default_factory=list)
+
+
+def model_version(net: GraspNet) -> str:
+    """A short content hash of the weights: the 'model version' recorded with each trial."""
+    h = hashlib.sha1()
+    for value in net.state_dict().values():
+        h.update(value.detach().cpu().numpy().tobytes())
+    return h.hexdigest()[:12]
+
+
+def save_model(net: GraspNet, path: Path, patch_px: float, extra: dict) -> str:
+    version = model_version(net)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"format": "selfsup-grasp-model-1", "preset": asdict(net.preset), "state_dict": net.state_dict(),
+                "patch_px": patch_px, "version": version, **extra}, tmp)
+    tmp.replace(path)
+    return version
+
+
+def load_model(path: str | Path) -> tuple[GraspNet, dict]:
+    """A model saved by `save_model`, in eval mode, and its metadata."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such model file")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same error to the user
+        raise ConfigError(f"{path}: not a readable model file ({exc.__class__.__name__})") from None
+    if not isinstance(data, dict) or data.get("format") != "selfsup-grasp-model-1":
+        raise ConfigError(f"{path}: not a selfsup-grasp model (no 'format' field)")
+    from selfsup_grasp.models.graspnet import NetPreset
+    preset = NetPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
+    net = GraspNet(preset)
+    net.load_state_dict(data["state_dict"])
+    net.eval()
+    return net, data
+
+
+def initialise(net: GraspNet, path: str) -> str:
+    """Weights from `path`: our model file (all layers that fit) or a torchvision AlexNet."""
+    data = torch.load(path, map_location="cpu", weights_only=False)
+    if isinstance(data, dict) and data.get("format") == "selfsup-grasp-model-1":
+        own = net.state_dict()
+        fits = {k: v for k, v in data["state_dict"].items() if k in own and own[k].shape == v.shape}
+        net.load_state_dict(fits, strict=False)
+        return f"{len(fits)} tensors from {path}"
+    return f"{load_alexnet_convs(net, path)} AlexNet conv layers from {path}"
+
+
+@torch.no_grad()
+def predict(net: GraspNet, samples, index: np.ndarray, batch_size: int = 512) -> np.ndarray:
+    """Sigmoid scores of all 18 heads for samples (N x 18)."""
+    net.eval()
+    out = []
+    for start in range(0, len(index), batch_size):
+        x, _, _ = make_batch(samples, index[start:start + batch_size], net.preset.input_px)
+        out.append(torch.sigmoid(net(x)).numpy())
+    return np.concatenate(out) if out else np.zeros((0, 18))
+
+
+def train(config: TrainConfig, progress: bool = True) -> dict:
+    """Train (or resume) a run; returns the final metrics."""
+    from tqdm import tqdm
+
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    torch.use_deterministic_algorithms(True)
+
+    samples = load_samples(list(config.data), list(config.data_weights) or None)
+    train_idx, val_idx = split_by_scene(samples, config.val_fraction, config.seed)
+    weights = balance_weights(samples, train_idx)
+    net = GraspNet(config.preset)
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    note = initialise(net, config.init_from) if config.init_from else "from scratch"
+
+    ckpt_path, history, start_epoch, best = out / "checkpoint.pt", [], 0, -1.0
+    config_json = json.dumps(asdict(config), indent=2)
+    if ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        if ckpt["config"] != config_json:
+            raise ConfigError(f"{out} holds a training run with another config; use another --out")
+        net.load_state_dict(ckpt["model"])
+        optimiser.load_state_dict(ckpt["optimiser"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        start_epoch, history, best = ckpt["epoch"], ckpt["history"], ckpt["best"]
+        note = f"resumed at epoch {start_epoch}"
+    else:
+        (out / "config.json").write_text(config_json)
+    print(f"train: {len(train_idx)} samples, val: {len(val_idx)} ({len(np.unique(samples.image))} scenes), "
+          f"positives {samples.label[train_idx].mean():.2f}, preset {config.preset}, {note}")
+
+    for epoch in range(start_epoch, config.epochs):
+        net.train()
+        rng = np.random.default_rng([config.seed, epoch])
+        order = rng.permutation(len(train_idx))
+        start, total, seen = time.perf_counter(), 0.0, 0
+        batches = range(0, len(order), config.batch_size)
+        for b in tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress,
+                      mininterval=1.0, leave=False):
+            pick = order[b:b + config.batch_size]
+            x, bins, labels = make_batch(samples, train_idx[pick], net.preset.input_px,
+                                         rng if config.augment else None)
+            loss = executed_head_loss(net(x), bins, labels, torch.from_numpy(weights[pick]))
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * len(pick)
+            seen += len(pick)
+        seconds = time.perf_counter() - start
+        metrics = evaluate_samples(net, samples, val_idx)
+        row = {"epoch": epoch + 1, "train_loss": total / seen, "val_accuracy": metrics["accuracy"],
+               "val_balanced_accuracy": metrics["balanced_accuracy"], "patches_per_s": seen / seconds,
+               "seconds": seconds}
+        history.append(row)
+        print(f"epoch {epoch + 1}: loss {row['train_loss']:.4f}, val acc {row['val_accuracy']:.3f} "
+              f"(balanced {row['val_balanced_accuracy']:.3f}), {row['patches_per_s']:.0f} patches/s")
+        if metrics["balanced_accuracy"] > best:
+            best = metrics["balanced_accuracy"]
+            save_model(net, out / "model.pt", samples.patch_px,
+                       {"trained_on": list(config.data), "data_weights": list(config.data_weights),
+                        "epoch": epoch + 1, "val": metrics, "init": note})
+        tmp = ckpt_path.with_suffix(".tmp")
+        torch.save({"model": net.state_dict(), "optimiser": optimiser.state_dict(), "epoch": epoch + 1,
+                    "history": history, "best": best, "config": config_json,
+                    "torch_rng": torch.get_rng_state()}, tmp)
+        tmp.replace(ckpt_path)  # a killed run resumes from the last whole epoch
+        _write_log(out, history)
+    return history[-1] if history else {}
+
+
+def evaluate_samples(net: GraspNet, samples, index: np.ndarray) -> dict:
+    """Accuracy of the executed angle's head at threshold 0.5 (plain and class-balanced)."""
+    if len(index) == 0:
+        return {"accuracy": float("nan"), "balanced_accuracy": float("nan"), "n": 0}
+    scores = predict(net, samples, index)
+    chosen = scores[np.arange(len(index)), samples.angle_bin[index]]
+    labels = samples.label[index] > 0.5
+    correct = (chosen > 0.5) == labels
+    recalls = [correct[labels == c].mean() for c in (True, False) if (labels == c).any()]
+    return {"accuracy": float(correct.mean()), "balanced_accuracy": float(np.mean(recalls)), "n": int(len(index))}
+
+
+def _write_log(out: Path, history: list[dict]) -> None:
+    with (out / "log.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(history[0]))
+        writer.writeheader()
+        writer.writerows(history)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    epochs = [r["epoch"] for r in history]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(epochs, [r["train_loss"] for r in history], "o-", label="train loss")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("weighted BCE")
+    ax2 = ax.twinx()
+    ax2.plot(epochs, [r["val_balanced_accuracy"] for r in history], "s-", color="C1", label="val balanced acc")
+    ax2.set_ylabel("validation balanced accuracy")
+    fig.legend(loc="upper center", ncol=2, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "curve.png", dpi=100)
+    plt.close(fig)

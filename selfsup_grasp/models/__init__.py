@@ -1,0 +1,1 @@
+"""Models: PyTorch nets that see images and know nothing of the simulator."""

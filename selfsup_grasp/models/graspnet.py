@@ -1,0 +1,127 @@
+"""Pinto & Gupta's grasp net: AlexNet-shaped, 18 binary heads, one per 10-degree angle bin.
+
+Five conv layers, fc6, fc7 and an 18-way output of independent sigmoids: output b is the
+probability that a grasp at the patch centre with angle bin b succeeds. Convolutions are
+unpadded, so the fully-connected layers can be recast as convolutions (`dense_scores`) and the
+net run over a whole image in one pass gives exactly the patch scores at stride-aligned centres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from selfsup_grasp.angles import ANGLE_BINS
+
+
+@dataclass(frozen=True)
+class NetPreset:
+    """Sizes of one preset of the same architecture."""
+
+    name: str
+    input_px: int
+    conv: tuple[int, int, int, int, int]
+    """Channels of conv1..conv5."""
+    kernels: tuple[int, int, int, int, int]
+    conv1_stride: int
+    fc6: int
+    fc7: int
+    pool: tuple[bool, bool, bool, bool, bool]
+    """Max-pool (3x3, stride 2) after each conv?"""
+
+
+PRESETS = {
+    # AlexNet as torchvision ships it (the one-tower variant), unpadded; 227 px as in the paper.
+    "paper": NetPreset("paper", 227, (64, 192, 384, 256, 256), (11, 5, 3, 3, 3), 4, 4096, 1024,
+                       (True, True, False, False, True)),
+    # Same shape, sized so an epoch over 50K patches takes about two minutes on 2 CPU cores.
+    "small": NetPreset("small", 48, (12, 24, 32, 32, 24), (5, 3, 3, 3, 3), 2, 128, 64,
+                       (True, False, False, False, False)),
+}
+
+
+class GraspNet(nn.Module):
+    """Patches (B x 3 x S x S, float in [0, 1]) -> 18 logits."""
+
+    def __init__(self, preset: NetPreset | str = "small"):
+        super().__init__()
+        self.preset = PRESETS[preset] if isinstance(preset, str) else preset
+        p = self.preset
+        layers, channels = [], 3
+        for i, (out, k, pool) in enumerate(zip(p.conv, p.kernels, p.pool)):
+            layers.append(nn.Conv2d(channels, out, k, stride=p.conv1_stride if i == 0 else 1))
+            layers.append(nn.ReLU(inplace=True))
+            if pool:
+                layers.append(nn.MaxPool2d(3, 2))
+            channels = out
+        self.features = nn.Sequential(*layers)
+        with torch.no_grad():
+            shape = self.features(torch.zeros(1, 3, p.input_px, p.input_px)).shape
+        self.feature_shape = tuple(shape[1:])
+        self.fc6 = nn.Linear(shape[1] * shape[2] * shape[3], p.fc6)
+        self.fc7 = nn.Linear(p.fc6, p.fc7)
+        self.fc8 = nn.Linear(p.fc7, ANGLE_BINS)
+        self.dropout = nn.Dropout(0.5)
+        for fc in (self.fc6, self.fc7, self.fc8):  # the paper: Gaussian initialisation of the fc layers
+            nn.init.normal_(fc.weight, std=0.01)
+            nn.init.zeros_(fc.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.features(x).flatten(1)
+        h = self.dropout(F.relu(self.fc6(h)))
+        h = self.dropout(F.relu(self.fc7(h)))
+        return self.fc8(h)
+
+    @property
+    def stride(self) -> int:
+        """Pixels of input between neighbouring outputs of `dense_scores`."""
+        p = self.preset
+        return p.conv1_stride * 2 ** sum(p.pool)
+
+    def dense_scores(self, image: torch.Tensor) -> torch.Tensor:
+        """Logits for every stride-aligned patch of an image (1 x 3 x H x W at the net's scale):
+        the fc layers as convolutions. Returns 18 x H' x W'; output (i, j) is the patch whose
+        top-left corner is input pixel (i * stride, j * stride)."""
+        c, h, w = self.feature_shape
+        features = self.features(image)
+        x = F.conv2d(features, self.fc6.weight.view(-1, c, h, w), self.fc6.bias)
+        x = F.conv2d(F.relu(x), self.fc7.weight[:, :, None, None], self.fc7.bias)
+        x = F.conv2d(F.relu(x), self.fc8.weight[:, :, None, None], self.fc8.bias)
+        return x[0]
+
+
+def executed_head_loss(logits: torch.Tensor, angle_bins: torch.Tensor, labels: torch.Tensor,
+                       weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Binary cross-entropy of the executed angle's head only: the other 17 get no gradient."""
+    chosen = logits.gather(1, angle_bins.long().view(-1, 1)).squeeze(1)
+    loss = F.binary_cross_entropy_with_logits(chosen, labels.float(), reduction="none")
+    if weights is None:
+        return loss.mean()
+    return (loss * weights).sum() / weights.sum()
+
+
+def load_alexnet_convs(net: GraspNet, path: str) -> int:
+    """Copy conv weights from a local torchvision-format AlexNet state dict (nothing is
+    downloaded); returns the number of conv layers loaded. Needs the 'paper' preset's widths."""
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    convs = [m for m in net.features if isinstance(m, nn.Conv2d)]
+    keys = sorted({k.rsplit(".", 1)[0] for k in state if k.startswith("features.") and k.endswith("weight")},
+                  key=lambda k: int(k.split(".")[1]))
+    if len(keys) != len(convs):
+        raise ValueError(f"{path}: expected {len(convs)} conv layers under 'features.', found {len(keys)}")
+    for conv, key in zip(convs, keys):
+        weight, bias = state[f"{key}.weight"], state[f"{key}.bias"]
+        if weight.shape != conv.weight.shape:
+            raise ValueError(f"{path}: {key}.weight has shape {tuple(weight.shape)}, the net's conv has "
+                             f"{tuple(conv.weight.shape)} (use --preset paper for AlexNet weights)")
+        with torch.no_grad():
+            conv.weight.copy_(weight)
+            conv.bias.copy_(bias)
+    return len(convs)
+
+
+def preset_dict(preset: NetPreset) -> dict:
+    return asdict(preset)

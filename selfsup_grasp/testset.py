@@ -1,0 +1,121 @@
+"""The held-out test set: random trials on novel objects, balanced, with oracle labels.
+
+As in the paper, a campaign on the novel objects only (never in any training set) is
+balanced between successes and failures by random subsampling. Because the simulator can
+replay a scene, each of a subset of test points is also tried at all 18 angles from the
+same settled scene (the oracle): how often the net's best angle really succeeds can then be
+set against the best any angle could do at the same points.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from selfsup_grasp.angles import ANGLE_BINS, bin_centre
+from selfsup_grasp.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.config import ConfigError
+from selfsup_grasp.policies.random_policy import PlanarGrasp
+from selfsup_grasp.sim.scene import World
+from selfsup_grasp.store import DB_NAME, TrialStore
+from selfsup_grasp.trials import attempt_from_state, settle_scene
+
+TESTSET_FILE = "testset.json"
+ORACLE_FILE = "oracle.npz"
+
+
+def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_points: int, seed: int = 0,
+                  progress: bool = True) -> dict:
+    """Collect (or resume) the novel-object campaign, balance it, compute oracle labels."""
+    out = Path(out)
+    spec = campaign.scene_spec()
+    if spec.objects.source == "random_urdfs" and spec.objects.split != "test" and not spec.exact_objects:
+        raise ConfigError(f"test-set campaign {campaign.name!r} draws {spec.objects.split!r} objects; "
+                          f"the test set must be novel objects (split = 'test')")
+    run_campaign(campaign, out / "campaign", progress=progress)
+    index_path = out / TESTSET_FILE
+    if index_path.exists():
+        index = json.loads(index_path.read_text())
+    else:
+        with TrialStore.open(out / "campaign" / DB_NAME, readonly=True) as store:
+            t = store.trials("valid = 1")
+        rng = np.random.default_rng([seed, 11])
+        wins, losses = t["trial_id"][t["success"] == 1], t["trial_id"][t["success"] == 0]
+        half = min(len(wins), len(losses), size // 2)
+        chosen = np.sort(np.r_[rng.choice(wins, half, replace=False), rng.choice(losses, half, replace=False)])
+        oracle = np.sort(rng.choice(chosen, min(oracle_points, len(chosen)), replace=False))
+        index = {"campaign": "campaign", "seed": seed, "size": int(len(chosen)), "positives": int(half),
+                 "negatives": int(half), "trial_ids": chosen.tolist(), "oracle_trial_ids": oracle.tolist(),
+                 "campaign_config": campaign.identity()}
+        tmp = index_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(index, indent=1))
+        tmp.replace(index_path)
+    if not (out / ORACLE_FILE).exists() and index["oracle_trial_ids"]:
+        outcomes = oracle_outcomes(campaign, out / "campaign", index["oracle_trial_ids"])
+        tmp = out / (ORACLE_FILE + ".tmp.npz")
+        np.savez(tmp, trial_id=np.array(index["oracle_trial_ids"]), success=outcomes)
+        tmp.replace(out / ORACLE_FILE)
+    return index
+
+
+def load_testset(folder: str | Path) -> tuple[dict, dict[int, np.ndarray]]:
+    """The test-set index and its oracle outcomes (trial id -> 18 success flags)."""
+    folder = Path(folder)
+    if not (folder / TESTSET_FILE).is_file():
+        raise ConfigError(f"{folder}: no test set here ({TESTSET_FILE} missing); build one with "
+                          f"'selfsup-grasp testset'")
+    index = json.loads((folder / TESTSET_FILE).read_text())
+    oracle = {}
+    if (folder / ORACLE_FILE).is_file():
+        data = np.load(folder / ORACLE_FILE)
+        oracle = {int(i): row for i, row in zip(data["trial_id"], data["success"])}
+    return index, oracle
+
+
+_world: World | None = None
+_campaign: CampaignSpec | None = None
+
+
+def _init(campaign: CampaignSpec) -> None:
+    global _world, _campaign
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(1)
+    _campaign, _world = campaign, World(campaign.scene_spec())
+
+
+def _oracle_scene(task: tuple[int, list[tuple[int, float, float, float, float]]]) -> list[tuple[int, list[int]]]:
+    scene_index, points = task
+    scene = settle_scene(_world, _campaign.seed, scene_index)
+    results = []
+    for trial_id, u, v, x, y in points:
+        row = [int(attempt_from_state(_world, scene, PlanarGrasp(u, v, x, y, float(bin_centre(b)))).success)
+               for b in range(ANGLE_BINS)]
+        results.append((trial_id, row))
+    _world.discard(scene.state)
+    return results
+
+
+def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int]) -> np.ndarray:
+    """Success of all 18 bin-centre angles at each test point, replayed from its scene."""
+    from tqdm import tqdm
+
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        t = store.trials(f"trial_id IN ({','.join(map(str, trial_ids))})")
+    by_scene: dict[int, list] = {}
+    for i in range(len(t["trial_id"])):
+        by_scene.setdefault(int(t["scene_index"][i]), []).append(
+            (int(t["trial_id"][i]), float(t["u"][i]), float(t["v"][i]), float(t["x"][i]), float(t["y"][i])))
+    tasks = sorted(by_scene.items())
+    results: dict[int, list[int]] = {}
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(max(1, min(campaign.workers, len(tasks))), initializer=_init, initargs=(replace(campaign),)) as pool:
+        bar = tqdm(total=len(trial_ids) * ANGLE_BINS, unit="try", desc="oracle", mininterval=1.0)
+        for rows in pool.imap_unordered(_oracle_scene, tasks):
+            results.update(rows)
+            bar.update(len(rows) * ANGLE_BINS)
+        bar.close()
+    return np.array([results[i] for i in trial_ids], dtype=np.int8)

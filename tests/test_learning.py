@@ -1,0 +1,90 @@
+"""The learner: executed-head loss, rotation relabelling, dense = patch scores, determinism."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from selfsup_grasp.angles import angle_bin
+from selfsup_grasp.models.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
+from selfsup_grasp.perception.patches import extract_patch
+from selfsup_grasp.policies.learned import LearnedPolicy
+
+
+def test_loss_touches_only_the_executed_head():
+    torch.manual_seed(0)
+    net = GraspNet("small").eval()  # no dropout: one deterministic pass
+    x = torch.rand(1, 3, 48, 48)
+    executed = 7
+    loss = executed_head_loss(net(x), torch.tensor([executed]), torch.tensor([1.0]))
+    loss.backward()
+    grad = net.fc8.weight.grad
+    assert grad[executed].abs().sum() > 0
+    others = [b for b in range(18) if b != executed]
+    assert torch.count_nonzero(grad[others]) == 0 and torch.count_nonzero(net.fc8.bias.grad[others]) == 0
+
+
+def bar_image(theta: float, size: int = 200) -> np.ndarray:
+    """A white bar on black along world angle theta (image v points to world -y)."""
+    image = np.zeros((size, size, 3), np.uint8)
+    c = (size - 1) / 2
+    d = np.array([math.cos(theta), -math.sin(theta)]) * 60
+    cv2.line(image, tuple(np.round([c - d[0], c - d[1]]).astype(int)), tuple(np.round([c + d[0], c + d[1]]).astype(int)),
+             (255, 255, 255), 5)
+    return image
+
+
+def bar_angle(patch: np.ndarray) -> float:
+    """World angle of the bar in a patch, from the principal axis of its bright pixels."""
+    rows, cols = np.nonzero(patch[..., 0] > 128)
+    pts = np.c_[cols - cols.mean(), -(rows - rows.mean())]  # to world axes: x right, y up
+    _, vectors = np.linalg.eigh(pts.T @ pts)
+    x, y = vectors[:, -1]
+    return math.atan2(y, x) % math.pi
+
+
+@pytest.mark.parametrize("theta, turn", [(0.2, 0.5), (1.0, 2.0), (2.8, 1.3), (0.7, 4.0)])
+def test_rotation_augmentation_relabels_the_angle(theta, turn):
+    image = bar_image(theta)
+    assert bar_angle(extract_patch(image, 99.5, 99.5, 150, 64)) == pytest.approx(theta, abs=0.03)
+    rotated = extract_patch(image, 99.5, 99.5, 150, 64, rotation=turn)
+    relabelled = (theta + turn) % math.pi
+    got = bar_angle(rotated)
+    assert min(abs(got - relabelled), math.pi - abs(got - relabelled)) < 0.04
+    assert angle_bin(got + 1e-9) in {angle_bin(relabelled), (angle_bin(relabelled) + 1) % 18,
+                                     (angle_bin(relabelled) - 1) % 18}
+
+
+@pytest.mark.parametrize("preset", ["small", "paper"])
+def test_dense_mode_matches_patch_mode(preset):
+    torch.manual_seed(1)
+    net = GraspNet(preset).eval()
+    rng = np.random.default_rng(0)
+    size = 480 if preset == "paper" else 160
+    rgb = cv2.GaussianBlur(rng.integers(0, 255, (size, size + 40, 3), dtype=np.uint8), (5, 5), 0)
+    with torch.no_grad():  # make the scores vary: a random net's fc8 is tiny
+        net.fc8.weight.mul_(300)
+    policy = LearnedPolicy(net, patch_px=net.preset.input_px * 1.37)
+    centres, dense = policy.dense_map(rgb)
+    pick = rng.choice(len(centres), 6, replace=False)
+    patch_scores = policy.score_patches(rgb, centres[pick])
+    assert dense.std() > 1e-3
+    assert np.abs(patch_scores - dense[pick]).max() < 2e-3
+
+
+def test_alexnet_state_dict_loads_from_a_local_file(tmp_path):
+    net = GraspNet("paper")
+    convs = [m for m in net.features if isinstance(m, torch.nn.Conv2d)]
+    state, positions = {}, [0, 3, 6, 8, 10]  # torchvision's layer indices
+    for pos, conv in zip(positions, convs):
+        state[f"features.{pos}.weight"] = torch.full_like(conv.weight, 0.5)
+        state[f"features.{pos}.bias"] = torch.zeros_like(conv.bias)
+    state["classifier.1.weight"] = torch.zeros(4096, 9216)
+    path = tmp_path / "alexnet.pth"
+    torch.save(state, path)
+    assert load_alexnet_convs(net, str(path)) == 5
+    assert torch.all(convs[2].weight == 0.5)
+    with pytest.raises(ValueError, match="use --preset paper"):
+        load_alexnet_convs(GraspNet("small"), str(path))
