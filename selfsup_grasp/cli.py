@@ -186,6 +186,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_pretrain(args: argparse.Namespace) -> int:
+    from selfsup_grasp.learning.pretrain import pretrain
+
+    for folder in args.data:
+        if not (Path(folder) / "trials.sqlite").is_file():
+            raise ConfigError(f"--data {folder}: no campaign store there (trials.sqlite)")
+    pretrain(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed)
+    print(f"pretrained: {args.out}/model.pt (use: selfsup-grasp train --init-from {args.out}/model.pt ...)")
+    return 0
+
+
 def cmd_testset(args: argparse.Namespace) -> int:
     from selfsup_grasp.campaign import CampaignSpec
     from selfsup_grasp.testset import build_testset
@@ -328,6 +339,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-augment", dest="no_augment", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("pretrain", help="our pretraining proxy: predict the MOG foreground of patches")
+    p.add_argument("--data", action="append", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--preset", choices=["small", "paper"], default="small")
+    p.add_argument("--epochs", type=_positive, default=5)
+    p.add_argument("--seed", type=_non_negative, default=0)
+    p.set_defaults(func=cmd_pretrain)
 
     p = sub.add_parser("testset", help="build the balanced novel-object test set with oracle labels")
     p.add_argument("config", help="a campaign TOML on novel objects (experiments/novel_test.toml)")

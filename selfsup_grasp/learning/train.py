@@ -72,7 +72,8 @@ def model_version(net: GraspNet) -> str:
 def save_model(net: GraspNet, path: Path, patch_px: float, extra: dict) -> str:
     version = model_version(net)
     tmp = path.with_suffix(".tmp")
-    torch.save({"format": "selfsup-grasp-model-1", "preset": asdict(net.preset), "state_dict": net.state_dict(),
+    torch.save({"format": "selfsup-grasp-model-1", "preset": asdict(net.preset), "outputs": net.fc8.out_features,
+                "state_dict": net.state_dict(),
                 "patch_px": patch_px, "version": version, **extra}, tmp)
     tmp.replace(path)
     return version
@@ -91,7 +92,7 @@ def load_model(path: str | Path) -> tuple[GraspNet, dict]:
         raise ConfigError(f"{path}: not a selfsup-grasp model (no 'format' field)")
     from selfsup_grasp.models.graspnet import NetPreset
     preset = NetPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
-    net = GraspNet(preset)
+    net = GraspNet(preset, outputs=data.get("outputs", 18))
     net.load_state_dict(data["state_dict"])
     net.eval()
     return net, data
@@ -119,8 +120,9 @@ def predict(net: GraspNet, samples, index: np.ndarray, batch_size: int = 512) ->
     return np.concatenate(out) if out else np.zeros((0, 18))
 
 
-def train(config: TrainConfig, progress: bool = True) -> dict:
-    """Train (or resume) a run; returns the final metrics."""
+def train(config: TrainConfig, progress: bool = True, stop_after: int | None = None) -> dict:
+    """Train (or resume) a run; returns the last epoch's metrics. `stop_after` ends this call
+    after that epoch (as if killed there): calling again resumes."""
     from tqdm import tqdm
 
     out = Path(config.out)
@@ -152,7 +154,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     print(f"train: {len(train_idx)} samples, val: {len(val_idx)} ({len(np.unique(samples.image))} scenes), "
           f"positives {samples.label[train_idx].mean():.2f}, preset {config.preset}, {note}")
 
-    for epoch in range(start_epoch, config.epochs):
+    for epoch in range(start_epoch, min(config.epochs, stop_after or config.epochs)):
         net.train()
         rng = np.random.default_rng([config.seed, epoch])
         order = rng.permutation(len(train_idx))

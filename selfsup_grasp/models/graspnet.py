@@ -46,7 +46,7 @@ PRESETS = {
 class GraspNet(nn.Module):
     """Patches (B x 3 x S x S, float in [0, 1]) -> 18 logits."""
 
-    def __init__(self, preset: NetPreset | str = "small"):
+    def __init__(self, preset: NetPreset | str = "small", outputs: int = ANGLE_BINS):
         super().__init__()
         self.preset = PRESETS[preset] if isinstance(preset, str) else preset
         p = self.preset
@@ -63,7 +63,7 @@ class GraspNet(nn.Module):
         self.feature_shape = tuple(shape[1:])
         self.fc6 = nn.Linear(shape[1] * shape[2] * shape[3], p.fc6)
         self.fc7 = nn.Linear(p.fc6, p.fc7)
-        self.fc8 = nn.Linear(p.fc7, ANGLE_BINS)
+        self.fc8 = nn.Linear(p.fc7, outputs)  # 18 angle heads (other counts: pretraining tasks)
         self.dropout = nn.Dropout(0.5)
         for fc in (self.fc6, self.fc7, self.fc8):  # the paper: Gaussian initialisation of the fc layers
             nn.init.normal_(fc.weight, std=0.01)

@@ -1,0 +1,106 @@
+"""Training, the test set and evaluation end to end on a tiny campaign (seconds, not minutes)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from selfsup_grasp.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.learning.dataset import load_samples, split_by_scene
+from selfsup_grasp.learning.train import TrainConfig, load_model, train
+
+CONFIG = """
+name = "{name}"
+scene = "{scene}"
+trials = {trials}
+trials_per_scene = 10
+workers = 1
+seed = {seed}
+"""
+
+
+def write(tmp: Path, name: str, scene: str, trials: int, seed: int) -> Path:
+    path = tmp / f"{name}.toml"
+    path.write_text(CONFIG.format(name=name, scene=scene, trials=trials, seed=seed))
+    return path
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("data")
+    run_campaign(CampaignSpec.load(write(tmp, "train", "random_train1", 80, 1)), tmp / "train", progress=False)
+    return tmp
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_validation_split_is_by_scene(data):
+    samples = load_samples([data / "train"])
+    train_idx, val_idx = split_by_scene(samples, 0.25, seed=0)
+    assert len(train_idx) + len(val_idx) == len(samples) and len(val_idx) > 0
+    assert not set(samples.image[train_idx]) & set(samples.image[val_idx])
+
+
+def test_training_is_deterministic_and_resumes(data, tmp_path):
+    def config(name):
+        return TrainConfig(data=(str(data / "train"),), out=str(tmp_path / name), epochs=3, batch_size=32)
+
+    def weights(name):
+        return torch.load(tmp_path / name / "checkpoint.pt", weights_only=False)["model"]
+
+    train(config("straight"), progress=False)
+    train(config("same"), progress=False)
+    train(config("killed"), progress=False, stop_after=2)  # as if killed after epoch 2
+    assert torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=False)["epoch"] == 2
+    train(config("killed"), progress=False)  # resumes at epoch 3
+    a, b, c = weights("straight"), weights("same"), weights("killed")
+    assert all(torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]) for k in a)
+    with pytest.raises(Exception, match="another config"):
+        train(TrainConfig(**{**config("straight").__dict__, "lr": 0.01}), progress=False)
+    net, meta = load_model(tmp_path / "straight" / "model.pt")
+    assert meta["patch_px"] > 30 and len(meta["version"]) == 12
+    for name in ("log.csv", "curve.png", "config.json"):
+        assert (tmp_path / "straight" / name).exists()
+
+
+def test_testset_evaluate_and_grasp_commands(data, tmp_path):
+    novel = write(tmp_path, "novel", "random_test1", 60, 2)
+    result = cli("testset", str(novel), "--out", str(tmp_path / "test"), "--size", "20", "--oracle-points", "3",
+                 "--quiet")
+    assert result.returncode == 0, result.stderr
+    index = json.loads((tmp_path / "test" / "testset.json").read_text())
+    assert index["positives"] == index["negatives"] > 0
+    oracle = np.load(tmp_path / "test" / "oracle.npz")
+    assert oracle["success"].shape == (3, 18)
+    result = cli("train", "--data", str(data / "train"), "--out", str(tmp_path / "m"), "--epochs", "1", "--quiet")
+    assert result.returncode == 0, result.stderr
+    result = cli("evaluate", "--model", str(tmp_path / "m" / "model.pt"), "--test", str(tmp_path / "test"), "--json")
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["n"] == index["size"] and report["oracle"]["points"] == 3
+    assert 0 <= report["accuracy"]["rate"] <= 1
+    for name in ("evaluation.md", "per_angle_bin.md", "confusion.md", "calibration.png", "test_patches.png"):
+        assert (tmp_path / "m" / "eval_test" / name).exists(), name
+    result = cli("grasp", "--model", str(tmp_path / "m" / "model.pt"), "--scene", "random_test1", "--trials", "2",
+                 "--rerank")
+    assert result.returncode == 0, result.stderr
+    assert "learned (patch, re-ranked)" in result.stdout and "random" in result.stdout
+
+
+def test_testset_refuses_training_objects(tmp_path):
+    result = cli("testset", str(write(tmp_path, "seen", "random_train1", 10, 3)), "--out", str(tmp_path / "t"))
+    assert result.returncode == 2 and "must be novel objects" in result.stderr
+
+
+def test_bad_model_file_is_a_clear_error(tmp_path):
+    bad = tmp_path / "model.pt"
+    bad.write_bytes(b"not a model")
+    result = cli("evaluate", "--model", str(bad), "--test", str(tmp_path))
+    assert result.returncode == 2 and "not a readable model file" in result.stderr
