@@ -31,6 +31,8 @@ class NetPreset:
     fc7: int
     pool: tuple[bool, bool, bool, bool, bool]
     """Max-pool (3x3, stride 2) after each conv?"""
+    dropout: float = 0.5
+    """Dropout after fc6 and fc7 (AlexNet's 0.5; less for the narrow CPU net)."""
 
 
 PRESETS = {
@@ -39,7 +41,7 @@ PRESETS = {
                        (True, True, False, False, True)),
     # Same shape, sized so an epoch over 50K patches takes about two minutes on 2 CPU cores.
     "small": NetPreset("small", 48, (12, 24, 32, 32, 24), (5, 3, 3, 3, 3), 2, 128, 64,
-                       (True, False, False, False, False)),
+                       (True, False, False, False, False), dropout=0.1),
 }
 
 
@@ -64,13 +66,15 @@ class GraspNet(nn.Module):
         self.fc6 = nn.Linear(shape[1] * shape[2] * shape[3], p.fc6)
         self.fc7 = nn.Linear(p.fc6, p.fc7)
         self.fc8 = nn.Linear(p.fc7, outputs)  # 18 angle heads (other counts: pretraining tasks)
-        self.dropout = nn.Dropout(0.5)
-        for fc in (self.fc6, self.fc7, self.fc8):  # the paper: Gaussian initialisation of the fc layers
-            nn.init.normal_(fc.weight, std=0.01)
+        self.dropout = nn.Dropout(p.dropout)
+        # Gaussian initialisation of the fc layers, as the paper; scaled to each layer's fan-in
+        # (He), since the paper's fixed std 0.01 left our from-scratch net stuck at ln 2.
+        for fc in (self.fc6, self.fc7, self.fc8):
+            nn.init.normal_(fc.weight, std=(2.0 / fc.in_features) ** 0.5)
             nn.init.zeros_(fc.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.features(x).flatten(1)
+        h = self.features(_normalise(x)).flatten(1)
         h = self.dropout(F.relu(self.fc6(h)))
         h = self.dropout(F.relu(self.fc7(h)))
         return self.fc8(h)
@@ -86,11 +90,16 @@ class GraspNet(nn.Module):
         the fc layers as convolutions. Returns 18 x H' x W'; output (i, j) is the patch whose
         top-left corner is input pixel (i * stride, j * stride)."""
         c, h, w = self.feature_shape
-        features = self.features(image)
+        features = self.features(_normalise(image))
         x = F.conv2d(features, self.fc6.weight.view(-1, c, h, w), self.fc6.bias)
         x = F.conv2d(F.relu(x), self.fc7.weight[:, :, None, None], self.fc7.bias)
         x = F.conv2d(F.relu(x), self.fc8.weight[:, :, None, None], self.fc8.bias)
         return x[0]
+
+
+def _normalise(x: torch.Tensor) -> torch.Tensor:
+    """Pixels in [0, 1] to roughly zero mean, unit spread (per pixel, so dense mode agrees)."""
+    return (x - 0.5) * 4.0
 
 
 def executed_head_loss(logits: torch.Tensor, angle_bins: torch.Tensor, labels: torch.Tensor,
