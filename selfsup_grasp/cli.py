@@ -233,13 +233,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     report = score_report(scores, samples, oracle)
     out = Path(args.out or Path(args.model).parent / f"eval_{Path(args.test).name}")
     write_report(report, out, title=f"{args.model} on {args.test}")
-    from selfsup_grasp.evaluation.pictures import score_fans
+    from selfsup_grasp.evaluation.pictures import dense_overlay, score_fans
+    from selfsup_grasp.policies.learned import LearnedPolicy
     score_fans(samples, scores, out / "test_patches.png")
+    rgb = samples.images[0]
+    dense_overlay(rgb, *LearnedPolicy(net, meta["patch_px"]).dense_map(rgb), out / "dense_map.png")
     if args.json:
         print(json.dumps(_jsonable(report)))
     else:
         print(markdown_table(["figure", "value"], report_rows(report)))
-        print(f"written: {out}/evaluation.md, per_angle_bin.md, confusion.md, calibration.png, test_patches.png")
+        print(f"written: {out}/evaluation.md, per_angle_bin.md, confusion.md, calibration.png, test_patches.png, "
+              f"dense_map.png")
     return 0
 
 

@@ -86,7 +86,8 @@ def test_testset_evaluate_and_grasp_commands(data, tmp_path):
     report = json.loads(result.stdout)
     assert report["n"] == index["size"] and report["oracle"]["points"] == 3
     assert 0 <= report["accuracy"]["rate"] <= 1
-    for name in ("evaluation.md", "per_angle_bin.md", "confusion.md", "calibration.png", "test_patches.png"):
+    for name in ("evaluation.md", "per_angle_bin.md", "confusion.md", "calibration.png", "test_patches.png",
+                 "dense_map.png"):
         assert (tmp_path / "m" / "eval_test" / name).exists(), name
     result = cli("grasp", "--model", str(tmp_path / "m" / "model.pt"), "--scene", "random_test1", "--trials", "2",
                  "--rerank")

@@ -44,7 +44,7 @@ def score_fans(samples: GraspSamples, scores: np.ndarray, path: str | Path, coun
 
 def dense_overlay(rgb: np.ndarray, centres: np.ndarray, scores: np.ndarray, path: str | Path) -> Path:
     """The image beside its best-angle graspability map (jet colours, red = likely success),
-    with the best angle drawn at every fourth centre."""
+    with the best angle drawn where it is likely to succeed."""
     h, w = rgb.shape[:2]
     best = scores.max(axis=1)
     xs, ys = np.unique(centres[:, 0]), np.unique(centres[:, 1])
@@ -56,7 +56,9 @@ def dense_overlay(rgb: np.ndarray, centres: np.ndarray, scores: np.ndarray, path
     canvas[y0:y0 + heat_img.shape[0], x0:x0 + heat_img.shape[1]] = heat_img[: h - y0, : w - x0]
     colour = cv2.applyColorMap(canvas, cv2.COLORMAP_JET)[..., ::-1]
     blend = (0.55 * rgb + 0.45 * colour).astype(np.uint8)
-    for (u, v), row in zip(centres[::4], scores[::4]):
+    for (u, v), row in zip(centres[::2], scores[::2]):
+        if row.max() < 0.5:
+            continue
         b = int(row.argmax())
         d = np.array([math.cos(bin_centre(b)), -math.sin(bin_centre(b))]) * 4
         cv2.line(blend, (int(u - d[0]), int(v - d[1])), (int(u + d[0]), int(v + d[1])), (255, 255, 255), 1)
