@@ -31,23 +31,24 @@ def patch_size_px(intrinsics: np.ndarray, world_from_camera: np.ndarray, spec: G
 
 
 def extract_patch(image: np.ndarray, u: float, v: float, size_px: float, out_px: int,
-                  rotation: float = 0.0) -> np.ndarray:
+                  rotation: float = 0.0, out: np.ndarray | None = None) -> np.ndarray:
     """A square patch of side `size_px` centred on (u, v), turned counter-clockwise by
     `rotation` (rad), resampled to out_px x out_px (bilinear; borders replicated)."""
     scale = out_px / size_px
-    # Map output pixels to input pixels: centre the output on (u, v), turned and scaled.
-    c, s = math.cos(rotation), math.sin(rotation)
+    c, s = math.cos(rotation) / scale, math.sin(rotation) / scale
     centre_out = (out_px - 1) / 2
-    # Input offset = R(rotation)^-1 applied on screen (v down), divided by scale.
-    a = np.array([[c, -s], [s, c]]) / scale  # output (du, dv) -> input (du, dv)
-    offset = np.array([u, v]) - a @ np.array([centre_out, centre_out])
-    matrix = np.c_[a, offset]
-    return cv2.warpAffine(image, matrix, (out_px, out_px), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                          borderMode=cv2.BORDER_REPLICATE)
+    # Output pixel (p, q) samples input (u, v) + R(rotation) (p - centre, q - centre) / scale: on
+    # screen (v down) that shows the input turned counter-clockwise by `rotation`.
+    matrix = np.array([[c, -s, u - (c - s) * centre_out], [s, c, v - (s + c) * centre_out]])
+    return cv2.warpAffine(image, matrix, (out_px, out_px), dst=out,
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
 
 
 def patches(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int,
             rotations: np.ndarray | None = None) -> np.ndarray:
     """N x out_px x out_px x C patches at centres (N x 2, (u, v) px)."""
     rotations = np.zeros(len(centres)) if rotations is None else rotations
-    return np.stack([extract_patch(image, u, v, size_px, out_px, r) for (u, v), r in zip(centres, rotations)])
+    batch = np.empty((len(centres), out_px, out_px, *image.shape[2:]), image.dtype)
+    for k, ((u, v), r) in enumerate(zip(centres, rotations)):
+        extract_patch(image, float(u), float(v), size_px, out_px, float(r), out=batch[k])
+    return batch
