@@ -21,7 +21,7 @@ import numpy as np
 from selfsup_grasp.angles import angle_bin
 from selfsup_grasp.config import ConfigError, from_dict, load_toml, to_dict
 from selfsup_grasp.perception.roi import RoiSettings
-from selfsup_grasp.policies.random_policy import random_region_grasp
+from selfsup_grasp.policies.random_policy import PlanarGrasp, random_region_grasp
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.store import DB_NAME, SceneRecord, StoreError, TrialStore
 from selfsup_grasp.trials import attempt_from_state, background_rng, learn_background, scene_rng, settle_scene
@@ -46,6 +46,11 @@ class CampaignSpec:
     stage: int = 0
     split: Literal["train", "test"] | None = None
     """Override the scene's random_urdfs split."""
+    policy: Literal["random", "prior"] = "random"
+    """'random' (stage 0) or 'prior': importance sampling on `model`'s 800 x 18 prior (stage k)."""
+    model: str | None = None
+    """The stage k-1 model.pt that scores the prior (policy 'prior')."""
+    prior_samples: int = 800
     backend: Literal["local", "ray"] = "local"
     ray_address: str | None = None
     """For backend 'ray': a cluster address for `ray.init`, or None for a local Ray."""
@@ -59,6 +64,10 @@ class CampaignSpec:
                              f"{self.trials_per_scene} and {self.workers}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if (self.policy == "prior") != (self.model is not None):
+            raise ValueError("policy 'prior' needs a model, and only it does")
+        if self.model is not None and not Path(self.model).is_file():
+            raise ValueError(f"model {self.model!r}: no such file")
 
     @classmethod
     def load(cls, path: str | Path) -> "CampaignSpec":
@@ -94,6 +103,16 @@ class SceneCollector:
         self.campaign = campaign
         self.world = World(campaign.scene_spec())
         self.background = learn_background(self.world, campaign.roi, background_rng(campaign.seed))
+        self.chooser, self.model_version = None, ""
+        if campaign.policy == "prior":
+            import torch
+
+            from selfsup_grasp.learning.train import load_model
+            from selfsup_grasp.policies.learned import LearnedPolicy
+            torch.set_num_threads(1)
+            net, meta = load_model(campaign.model)
+            self.chooser = LearnedPolicy(net, meta["patch_px"], samples=campaign.prior_samples)
+            self.model_version = meta["version"]
 
     def collect(self, scene_index: int, count: int) -> SceneRecord:
         """Scene `scene_index` and its first `count` trials."""
@@ -110,8 +129,7 @@ class SceneCollector:
         trials = []
         for j in range(count):
             t0 = time.perf_counter()
-            grasp = random_region_grasp(rng, scene.frame.depth, world.spec.camera, bounds,
-                                        [r.mask for r in regions])
+            grasp, prior = self.choose(rng, scene.frame, bounds, regions)
             o = attempt_from_state(world, scene, grasp)
             trials.append(dict(
                 trial_id=scene_index * c.trials_per_scene + j, scene_index=scene_index, trial_index=j,
@@ -121,8 +139,8 @@ class SceneCollector:
                 success=int(o.success), valid=int(o.valid), lifted_truth=int(o.lifted_truth),
                 truth_object=o.object_index, truth_object_name=o.object_name, gap=o.reading.gap,
                 pad_force_left=o.reading.pad_forces[0], pad_force_right=o.reading.pad_forces[1],
-                descent_blocked=int(o.descent_blocked), reason=o.reason, policy="random", model_version="",
-                prior_score=None, seconds=time.perf_counter() - t0,
+                descent_blocked=int(o.descent_blocked), reason=o.reason, policy=c.policy,
+                model_version=self.model_version, prior_score=prior, seconds=time.perf_counter() - t0,
             ))
         world.discard(scene.state)
         cam = world.spec.camera
@@ -130,6 +148,21 @@ class SceneCollector:
                            depth=scene.frame.depth, roi_mask=mask, regions=len(regions),
                            intrinsics=cam.intrinsics, extrinsics=cam.world_from_camera, seconds=setup,
                            trials=trials)
+
+    def choose(self, rng: np.random.Generator, frame, bounds, regions) -> tuple[PlanarGrasp, float | None]:
+        """A region at random, then a random point and angle in it (stage 0), or a draw from
+        the model's prior over patches and angles in it (stage k)."""
+        cam, masks = self.world.spec.camera, [r.mask for r in regions]
+        if self.chooser is None or not masks:
+            return random_region_grasp(rng, frame.depth, cam, bounds, masks), None
+        from selfsup_grasp.policies.learned import sample_by_prior  # torch only where a model is used
+
+        index = int(rng.integers(len(masks)))
+        drawn = sample_by_prior(self.chooser, rng, frame.rgb, frame.depth, cam.intrinsics, cam.world_from_camera,
+                                bounds, masks[index], index)
+        if drawn is None:  # the region lies outside the workspace
+            return random_region_grasp(rng, frame.depth, cam, bounds, masks), None
+        return drawn
 
     def close(self) -> None:
         self.world.close()

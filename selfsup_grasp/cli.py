@@ -269,6 +269,20 @@ def cmd_bench_policy(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_stage(args: argparse.Namespace) -> int:
+    from selfsup_grasp.evaluation.tables import markdown_table, write_table
+    from selfsup_grasp.stages import StagesSpec, run_stages
+
+    spec = StagesSpec.load(args.config)
+    summaries = run_stages(spec, args.out, progress=not args.quiet)
+    header = ["stage", "trials (valid)", "hard negatives", "val balanced acc", "model"]
+    rows = [(s["stage"], s["valid_trials"] or "-", s["hard_negatives"] if s["stage"] else "-",
+             f"{s.get('val_balanced_accuracy', float('nan')):.3f}", s["model"]) for s in summaries]
+    write_table(args.out, "stages", header, rows, title=f"Stages of {spec.name}")
+    print(markdown_table(header, rows))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The quick start: the demo campaign end to end, and a picture of grasps."""
     out = Path(args.out)
@@ -343,6 +357,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-augment", dest="no_augment", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("stage", help="multi-stage learning: random stage 0, then stages chosen by the net")
+    p.add_argument("config", help="stages TOML (experiments/stages_small.toml)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_stage)
 
     p = sub.add_parser("pretrain", help="our pretraining proxy: predict the MOG foreground of patches")
     p.add_argument("--data", action="append", required=True)

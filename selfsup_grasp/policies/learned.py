@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import torch
 
-from selfsup_grasp.angles import ANGLE_BINS, bin_centre
+from selfsup_grasp.angles import ANGLE_BINS, BIN_WIDTH, bin_centre
 from selfsup_grasp.models.graspnet import GraspNet
 from selfsup_grasp.perception.patches import patches
 from selfsup_grasp.policies.random_policy import Bounds, PlanarGrasp
@@ -116,6 +116,26 @@ class LearnedPolicy:
         x, y, _ = backproject(depth, intrinsics, world_from_camera, np.array([[u, v]]))[0]
         grasp = PlanarGrasp(float(u), float(v), float(x), float(y), float(bin_centre(b)))
         return Decision(grasp, float(scores[i, b]), centres, scores)
+
+
+def sample_by_prior(policy: LearnedPolicy, rng: np.random.Generator, rgb: np.ndarray, depth: np.ndarray,
+                    intrinsics: np.ndarray, world_from_camera: np.ndarray, bounds: Bounds,
+                    region: np.ndarray, region_index: int = -1) -> tuple[PlanarGrasp, float] | None:
+    """Stage k's trial (section 3.D): score `policy.samples` patches in the region into an
+    N x 18 graspability prior and draw the executed (patch, angle) with probability
+    proportional to it; the angle is uniform within the drawn bin. Returns the grasp and its
+    prior score (None if the region is empty)."""
+    region = _in_bounds(region, depth, intrinsics, world_from_camera, bounds)
+    centres, scores = policy.candidates(rng, rgb, region)
+    if len(centres) == 0:
+        return None
+    p = scores.ravel().astype(np.float64)
+    k = int(rng.choice(len(p), p=p / p.sum()))
+    i, b = divmod(k, ANGLE_BINS)
+    u, v = centres[i]
+    x, y, _ = backproject(depth, intrinsics, world_from_camera, np.array([[u, v]]))[0]
+    theta = float((b + rng.uniform()) * BIN_WIDTH)
+    return PlanarGrasp(float(u), float(v), float(x), float(y), theta, region_index), float(scores[i, b])
 
 
 def _in_bounds(region: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray, world_from_camera: np.ndarray,

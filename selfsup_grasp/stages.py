@@ -1,0 +1,90 @@
+"""Multi-stage learning (section 3.D): stage 0 random, stage k chosen by the stage k-1 net.
+
+Stage k's campaign draws each trial from the k-1 net's 800 x 18 prior (importance sampling),
+so its failures are the hard negatives. Training on the aggregate D_k = {D_(k-1), Gamma d_k}:
+the data of stages 1..k are weighted Gamma in the loss (weights, not repetition), stage 0 weight
+1, fine-tuned from the k-1 net; without aggregation stage k trains on d_k alone. Every step is
+resumable: a finished campaign or model is reused, a partial one continued.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from selfsup_grasp.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.learning.train import TrainConfig, train
+from selfsup_grasp.perception.roi import RoiSettings
+from selfsup_grasp.store import DB_NAME, TrialStore
+
+
+@dataclass(frozen=True)
+class StagesSpec:
+    """A staged run (TOML in `experiments/`)."""
+
+    name: str
+    scene: str
+    trials: list[int]
+    """Trials of stage 0, 1, ... (its length is the number of stages)."""
+    epochs: list[int]
+    """Training epochs of each stage (stage k > 0 fine-tunes)."""
+    trials_per_scene: int = 10
+    workers: int = 2
+    seed: int = 0
+    gamma: float = 3.0
+    aggregate: bool = True
+    preset: str = "small"
+    stage0: str | None = None
+    """An existing stage-0 campaign folder to reuse instead of collecting one."""
+    roi: RoiSettings = field(default_factory=RoiSettings)
+
+    def __post_init__(self) -> None:
+        if not self.trials or len(self.trials) != len(self.epochs):
+            raise ValueError(f"trials and epochs need one entry per stage, got {self.trials} and {self.epochs}")
+        if self.gamma <= 0:
+            raise ValueError(f"gamma must be > 0, got {self.gamma}")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "StagesSpec":
+        return from_dict(cls, load_toml(path), where=str(path))
+
+
+def stage_campaign(spec: StagesSpec, k: int, model: str | None) -> CampaignSpec:
+    return CampaignSpec(name=f"{spec.name}_stage{k}", scene=spec.scene, trials=spec.trials[k],
+                        trials_per_scene=spec.trials_per_scene, workers=spec.workers,
+                        seed=spec.seed + 1000 * k, stage=k, policy="prior" if model else "random",
+                        model=model, roi=spec.roi)
+
+
+def hard_negatives(folder: Path, threshold: float = 0.5) -> tuple[int, int]:
+    """(failed trials the chooser scored above `threshold`, all valid trials) of a campaign."""
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        return (store.count(f"valid = 1 AND success = 0 AND prior_score > {threshold}"), store.count("valid = 1"))
+
+
+def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list[dict]:
+    """All stages into `out/stage<k>/{campaign,model}`; returns one summary per stage."""
+    out = Path(out)
+    summaries, model, campaigns = [], None, []
+    for k in range(len(spec.trials)):
+        stage_dir = out / f"stage{k}"
+        if k == 0 and spec.stage0:
+            folder = Path(spec.stage0)
+            if not (folder / DB_NAME).is_file():
+                raise ConfigError(f"stage0 {folder}: no campaign store there")
+        else:
+            folder = stage_dir / "campaign"
+            run_campaign(stage_campaign(spec, k, model), folder, progress=progress)
+        campaigns.append(folder)
+        data = campaigns if spec.aggregate else [folder]
+        weights = [1.0 if i == 0 else spec.gamma for i in range(len(campaigns))] if spec.aggregate else [1.0]
+        config = TrainConfig(data=tuple(map(str, data)), out=str(stage_dir / "model"),
+                             data_weights=tuple(weights), preset=spec.preset, epochs=spec.epochs[k],
+                             seed=spec.seed, init_from=model)
+        metrics = train(config, progress=progress)
+        model = str(stage_dir / "model" / "model.pt")
+        hard, valid = hard_negatives(folder) if k > 0 else (0, 0)
+        summaries.append({"stage": k, "campaign": str(folder), "model": model, "hard_negatives": hard,
+                          "valid_trials": valid, **metrics})
+    return summaries

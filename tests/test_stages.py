@@ -1,0 +1,59 @@
+"""Stage k: trials drawn from the previous net's prior; staged runs resume and aggregate."""
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from selfsup_grasp.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.learning.train import load_model, save_model
+from selfsup_grasp.models.graspnet import GraspNet
+from selfsup_grasp.policies.learned import LearnedPolicy
+from selfsup_grasp.stages import StagesSpec, run_stages
+from selfsup_grasp.store import DB_NAME, TrialStore
+
+
+def opinionated_model(path: Path) -> Path:
+    """A net whose scores vary a lot between patches (an untrained net's barely do)."""
+    torch.manual_seed(3)
+    net = GraspNet("small").eval()
+    with torch.no_grad():
+        net.fc8.weight.mul_(20)
+    save_model(net, path, patch_px=65.6, extra={})
+    return path
+
+
+def test_stage_k_samples_by_the_prior(tmp_path):
+    model = opinionated_model(tmp_path / "model.pt")
+    campaign = CampaignSpec(name="k", scene="random_train1", trials=40, trials_per_scene=10, workers=1, seed=4,
+                            stage=1, policy="prior", model=str(model))
+    run_campaign(campaign, tmp_path / "c", progress=False)
+    net, meta = load_model(model)
+    policy = LearnedPolicy(net, meta["patch_px"])
+    rng = np.random.default_rng(0)
+    with TrialStore.open(tmp_path / "c" / DB_NAME, readonly=True) as store:
+        t = store.trials()
+        assert set(t["policy"]) == {"prior"} and set(t["model_version"]) == {meta["version"]}
+        assert np.all(np.isfinite(t["prior_score"]))
+        uniform = []
+        for k in store.scene_indices():
+            scene = store.scene(k)
+            rows, cols = np.nonzero(scene["roi_mask"])
+            pick = rng.integers(len(rows), size=200)
+            uniform.append(policy.score_patches(scene["rgb"], np.c_[cols[pick], rows[pick]].astype(float)).ravel())
+    executed, baseline = t["prior_score"].mean(), np.concatenate(uniform).mean()
+    assert executed > baseline + 0.05, (executed, baseline)
+
+
+def test_staged_run_aggregates_and_resumes(tmp_path):
+    config = tmp_path / "stages.toml"
+    config.write_text('name = "s"\nscene = "random_train1"\ntrials = [40, 20]\nepochs = [1, 1]\n'
+                      'trials_per_scene = 10\nworkers = 1\nseed = 2\n')
+    spec = StagesSpec.load(config)
+    summaries = run_stages(spec, tmp_path / "run", progress=False)
+    assert [s["stage"] for s in summaries] == [0, 1]
+    assert 0 <= summaries[1]["hard_negatives"] <= summaries[1]["valid_trials"] == 20
+    meta = load_model(tmp_path / "run" / "stage1" / "model" / "model.pt")[1]
+    assert meta["data_weights"] == [1.0, 3.0] and len(meta["trained_on"]) == 2
+    again = run_stages(spec, tmp_path / "run", progress=False)  # everything done: reused
+    assert again[1]["model"] == summaries[1]["model"]
