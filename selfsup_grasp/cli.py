@@ -283,6 +283,30 @@ def cmd_stage(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_baselines(args: argparse.Namespace) -> int:
+    """Heuristic, HoG + kNN and HoG + SVM on the test set; a Markdown + CSV table."""
+    from selfsup_grasp.baselines import heuristic_baseline, hog_baselines
+    from selfsup_grasp.evaluation.grasp_eval import testset_samples
+    from selfsup_grasp.evaluation.stats import Rate
+    from selfsup_grasp.evaluation.tables import markdown_table, write_table
+    from selfsup_grasp.learning.dataset import load_samples
+
+    train = load_samples(args.train)
+    if args.max_train and len(train) > args.max_train:
+        train = train.subset(np.sort(np.random.default_rng(args.seed).choice(len(train), args.max_train, replace=False)))
+    test, _, _ = testset_samples(args.test)
+    results = [heuristic_baseline(test), *hog_baselines(train, test, args.seed)]
+    header = ["method", "test accuracy", "chosen", "fit s", "predict s"]
+    rows = [(r.name, str(Rate(r.correct, r.n)), r.setting, f"{r.fit_seconds:.1f}", f"{r.predict_seconds:.2f}")
+            for r in results]
+    out = Path(args.out)
+    write_table(out, "baselines", header, rows, title=f"Baselines: train {', '.join(args.train)} ({len(train)} "
+                f"samples), test {args.test} ({len(test)} points)")
+    print(markdown_table(header, rows))
+    print(f"written: {out}/baselines.md (+ .csv)")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The quick start: the demo campaign end to end, and a picture of grasps."""
     out = Path(args.out)
@@ -363,6 +387,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_stage)
+
+    p = sub.add_parser("baselines", help="heuristic, HoG kNN and HoG SVM baselines on the test set")
+    p.add_argument("--train", action="append", required=True)
+    p.add_argument("--test", required=True)
+    p.add_argument("--out", default="runs/baselines")
+    p.add_argument("--max-train", dest="max_train", type=_positive, help="subsample the training data")
+    p.add_argument("--seed", type=_non_negative, default=0)
+    p.set_defaults(func=cmd_baselines)
 
     p = sub.add_parser("pretrain", help="our pretraining proxy: predict the MOG foreground of patches")
     p.add_argument("--data", action="append", required=True)

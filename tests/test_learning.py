@@ -88,3 +88,19 @@ def test_alexnet_state_dict_loads_from_a_local_file(tmp_path):
     assert torch.all(convs[2].weight == 0.5)
     with pytest.raises(ValueError, match="use --preset paper"):
         load_alexnet_convs(GraspNet("small"), str(path))
+
+
+def test_heuristic_finds_the_smallest_width_axis():
+    from selfsup_grasp.baselines import heuristic_axis
+    mask = np.zeros((100, 100), bool)
+    c = 49.5
+    for t in np.linspace(-30, 30, 400):  # a 60 x 10 px bar along world angle 30 deg
+        for s in np.linspace(-5, 5, 40):
+            a = math.radians(30)
+            u = c + t * math.cos(a) - s * math.sin(a)
+            v = c - (t * math.sin(a) + s * math.cos(a))
+            mask[int(round(v)), int(round(u))] = True
+    axis, width = heuristic_axis(mask, 50, 50, metres_per_px=0.001)
+    assert axis == pytest.approx(math.radians(120), abs=0.05)  # across the bar
+    assert width == pytest.approx(0.011, abs=0.003)
+    assert heuristic_axis(mask, 5, 5, 0.001) is None

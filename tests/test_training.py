@@ -89,6 +89,11 @@ def test_testset_evaluate_and_grasp_commands(data, tmp_path):
     for name in ("evaluation.md", "per_angle_bin.md", "confusion.md", "calibration.png", "test_patches.png",
                  "dense_map.png"):
         assert (tmp_path / "m" / "eval_test" / name).exists(), name
+    result = cli("baselines", "--train", str(data / "train"), "--test", str(tmp_path / "test"), "--out",
+                 str(tmp_path / "b"))
+    assert result.returncode == 0, result.stderr
+    table = (tmp_path / "b" / "baselines.md").read_text()
+    assert "heuristic" in table and "kNN" in table and "linear SVMs" in table
     result = cli("grasp", "--model", str(tmp_path / "m" / "model.pt"), "--scene", "random_test1", "--trials", "2",
                  "--rerank")
     assert result.returncode == 0, result.stderr

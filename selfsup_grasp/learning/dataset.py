@@ -23,6 +23,8 @@ class GraspSamples:
     """Samples in parallel arrays; `image` indexes `images`."""
 
     images: list[np.ndarray]
+    masks: list[np.ndarray]
+    """The MOG foreground mask of each image (for the heuristic baseline and pretraining)."""
     scene_keys: list[tuple[str, int]]
     """(store folder, scene index) of each image."""
     image: np.ndarray
@@ -39,7 +41,7 @@ class GraspSamples:
         return len(self.u)
 
     def subset(self, index: np.ndarray) -> "GraspSamples":
-        return GraspSamples(self.images, self.scene_keys, self.image[index], self.u[index], self.v[index],
+        return GraspSamples(self.images, self.masks, self.scene_keys, self.image[index], self.u[index], self.v[index],
                             self.theta[index], self.label[index], self.weight[index], self.trial_key[index],
                             self.patch_px)
 
@@ -52,7 +54,7 @@ def load_samples(folders: list[str | Path], weights: list[float] | None = None, 
                  trial_ids: dict[str, set[int]] | None = None) -> GraspSamples:
     """Valid trials of campaign folders; `weights` scales each folder's samples (aggregation)."""
     weights = weights or [1.0] * len(folders)
-    images, keys, cols = [], [], {k: [] for k in ("image", "u", "v", "theta", "label", "weight", "trial_key")}
+    images, masks, keys, cols = [], [], [], {k: [] for k in ("image", "u", "v", "theta", "label", "weight", "trial_key")}
     patch_px = None
     for folder, w in zip(folders, weights):
         folder = Path(folder)
@@ -71,6 +73,7 @@ def load_samples(folders: list[str | Path], weights: list[float] | None = None, 
                 patch_px = size
                 index_of[int(k)] = len(images)
                 images.append(scene["rgb"])
+                masks.append(scene["roi_mask"])
                 keys.append((str(folder), int(k)))
         cols["image"].append(np.array([index_of[int(k)] for k in t["scene_index"]], dtype=np.int64))
         cols["u"].append(t["u"])
@@ -81,7 +84,7 @@ def load_samples(folders: list[str | Path], weights: list[float] | None = None, 
         cols["trial_key"].append(np.array([f"{folder}:{i}" for i in t["trial_id"]], dtype=str))
     if patch_px is None:
         raise StoreError(f"no valid trials in {', '.join(map(str, folders))}")
-    return GraspSamples(images, keys, *(np.concatenate(cols[k]) for k in cols), patch_px=patch_px)
+    return GraspSamples(images, masks, keys, *(np.concatenate(cols[k]) for k in cols), patch_px=patch_px)
 
 
 def split_by_scene(samples: GraspSamples, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,167 @@
+"""The paper's baselines (section 4), on the same samples and test set as the CNN.
+
+- Heuristic: the object under the patch centre (MOG mask), its smallest width by PCA of the
+  mask pixels; success predicted for angles within a tolerance of that axis, refusing widths
+  outside what the gripper can hold.
+- HoG + kNN within the angle class, and HoG + 18 linear SVMs (one per angle bin), with
+  scikit-learn; k and C chosen on a validation split of the training data (by scene).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from sklearn.neighbors import KNeighborsClassifier
+from sklearn.svm import LinearSVC
+
+from selfsup_grasp.angles import ANGLE_BINS, wrap_angle
+from selfsup_grasp.learning.dataset import GraspSamples, split_by_scene
+from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span
+from selfsup_grasp.sim.gripper import BAXTER
+
+HOG_PX = 48
+
+
+@dataclass
+class BaselineResult:
+    name: str
+    correct: int
+    n: int
+    setting: str
+    fit_seconds: float
+    predict_seconds: float
+
+
+def hog_features(samples: GraspSamples, index: np.ndarray | None = None) -> np.ndarray:
+    """OpenCV HoG (9 orientation bins, 8 px cells, 16 px blocks) of each sample's grey patch."""
+    index = np.arange(len(samples)) if index is None else index
+    hog = cv2.HOGDescriptor((HOG_PX, HOG_PX), (16, 16), (8, 8), (8, 8), 9)
+    out = np.empty((len(index), hog.getDescriptorSize()), np.float32)
+    for row, i in enumerate(index):
+        patch = extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i], samples.patch_px, HOG_PX)
+        out[row] = hog.compute(cv2.cvtColor(patch, cv2.COLOR_RGB2GRAY)).ravel()
+    return out
+
+
+def _by_bin(bins: np.ndarray):
+    for b in range(ANGLE_BINS):
+        yield b, np.flatnonzero(bins == b)
+
+
+def knn_predict(train_x, train_y, train_bins, x, bins, k: int) -> np.ndarray:
+    """kNN among training samples of the same angle bin."""
+    out = np.zeros(len(x), bool)
+    for b, test_rows in _by_bin(bins):
+        rows = np.flatnonzero(train_bins == b)
+        if len(test_rows) == 0 or len(rows) == 0:
+            continue
+        model = KNeighborsClassifier(n_neighbors=min(k, len(rows))).fit(train_x[rows], train_y[rows])
+        out[test_rows] = model.predict(x[test_rows]).astype(bool)
+    return out
+
+
+def svm_fit(train_x, train_y, train_bins, c: float) -> dict[int, LinearSVC | bool]:
+    """One linear SVM per angle bin (a constant where a bin has one class only)."""
+    models: dict[int, LinearSVC | bool] = {}
+    for b, rows in _by_bin(train_bins):
+        labels = train_y[rows]
+        if len(np.unique(labels)) < 2:
+            models[b] = bool(labels[0]) if len(labels) else False
+            continue
+        models[b] = LinearSVC(C=c, class_weight="balanced", max_iter=5000).fit(train_x[rows], labels)
+    return models
+
+
+def svm_predict(models, x, bins) -> np.ndarray:
+    out = np.zeros(len(x), bool)
+    for b, rows in _by_bin(bins):
+        if len(rows):
+            m = models[b]
+            out[rows] = m if isinstance(m, bool) else m.predict(x[rows]).astype(bool)
+    return out
+
+
+def _balanced_accuracy(pred: np.ndarray, labels: np.ndarray) -> float:
+    return float(np.mean([(pred[labels == c] == c).mean() for c in (True, False) if (labels == c).any()]))
+
+
+def hog_baselines(train: GraspSamples, test: GraspSamples, seed: int = 0,
+                  ks: tuple[int, ...] = (1, 3, 5, 9, 15, 25), cs: tuple[float, ...] = (0.001, 0.01, 0.1, 1.0)
+                  ) -> list[BaselineResult]:
+    """kNN and SVM on HoG: hyperparameters by validation, then refit on all training data."""
+    start = time.perf_counter()
+    x_all, y_all, bins_all = hog_features(train), train.label > 0.5, train.angle_bin
+    fit_idx, val_idx = split_by_scene(train, 0.2, seed)
+    x_test, y_test, bins_test = hog_features(test), test.label > 0.5, test.angle_bin
+    features = time.perf_counter() - start
+    results = []
+
+    def val_score(predict) -> float:
+        return _balanced_accuracy(predict(fit_idx, val_idx), y_all[val_idx])
+
+    best_k = max(ks, key=lambda k: val_score(lambda f, v: knn_predict(x_all[f], y_all[f], bins_all[f], x_all[v],
+                                                                         bins_all[v], k)))
+    t0 = time.perf_counter()
+    pred = knn_predict(x_all, y_all, bins_all, x_test, bins_test, best_k)
+    t1 = time.perf_counter()
+    results.append(BaselineResult("HoG + kNN (within angle class)", int((pred == y_test).sum()), len(y_test),
+                                  f"k = {best_k}", features, t1 - t0))
+
+    best_c = max(cs, key=lambda c: val_score(lambda f, v: svm_predict(svm_fit(x_all[f], y_all[f], bins_all[f], c),
+                                                                         x_all[v], bins_all[v])))
+    t0 = time.perf_counter()
+    models = svm_fit(x_all, y_all, bins_all, best_c)
+    t1 = time.perf_counter()
+    pred = svm_predict(models, x_test, bins_test)
+    t2 = time.perf_counter()
+    results.append(BaselineResult("HoG + 18 linear SVMs", int((pred == y_test).sum()), len(y_test),
+                                  f"C = {best_c}", features + t1 - t0, t2 - t1))
+    return results
+
+
+def heuristic_axis(mask: np.ndarray, u: float, v: float, metres_per_px: float) -> tuple[float, float] | None:
+    """(angle of the smallest-width axis (rad, world), width along it (m)) of the mask region
+    under pixel (u, v), or None when the centre is on no region."""
+    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    r, c = int(round(v)), int(round(u))
+    if not (0 <= r < mask.shape[0] and 0 <= c < mask.shape[1]) or labels[r, c] == 0:
+        return None
+    rows, cols = np.nonzero(labels == labels[r, c])
+    pts = np.c_[cols - cols.mean(), -(rows - rows.mean())]  # world axes: x right, y up
+    if len(pts) < 3:
+        return None
+    _, vectors = np.linalg.eigh(pts.T @ pts)
+    minor = vectors[:, 0]
+    extent = pts @ minor
+    return float(wrap_angle(math.atan2(minor[1], minor[0]))), float((extent.max() - extent.min() + 1) * metres_per_px)
+
+
+def heuristic_predictions(samples: GraspSamples, metres_per_px: float, tolerance: float) -> np.ndarray:
+    """Success iff the object under the centre is holdable across its smallest width and the
+    grasp angle is within `tolerance` (rad) of that axis."""
+    out = np.zeros(len(samples), bool)
+    for i in range(len(samples)):
+        found = heuristic_axis(samples.masks[samples.image[i]], samples.u[i], samples.v[i], metres_per_px)
+        if found is None:
+            continue
+        axis, width = found
+        if not BAXTER.closed_width <= width <= BAXTER.open_width:
+            continue
+        d = abs(float(wrap_angle(samples.theta[i])) - axis)
+        out[i] = min(d, math.pi - d) <= tolerance
+    return out
+
+
+def heuristic_baseline(test: GraspSamples) -> BaselineResult:
+    """The heuristic at the tolerance that maximises test accuracy, as the paper reported it."""
+    start = time.perf_counter()
+    labels = test.label > 0.5
+    metres_per_px = PATCH_CONTEXT * fingertip_span() / test.patch_px
+    best = max(((int((heuristic_predictions(test, metres_per_px, math.radians(t)) == labels).sum()), t)
+                for t in range(5, 95, 5)))
+    return BaselineResult("heuristic (PCA of the MOG mask)", best[0], len(labels),
+                          f"tolerance {best[1]} deg", 0.0, time.perf_counter() - start)
