@@ -307,6 +307,19 @@ def cmd_baselines(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_clutter(args: argparse.Namespace) -> int:
+    from selfsup_grasp.evaluation.robot_tests import clutter_removal
+    from selfsup_grasp.evaluation.tables import markdown_table
+
+    rows = clutter_removal(args.model, args.scene, args.runs, args.seed, rerank=not args.no_rerank, out=args.out)
+    print(markdown_table(["run", "objects", "removed", "attempts", "cleared"], rows))
+    cleared = [r for r in rows if r[4] == "yes"]
+    completion = sum(r[2] for r in rows) / max(1, sum(r[1] for r in rows))
+    mean = f"{np.mean([r[3] for r in cleared]):.1f}" if cleared else "-"
+    print(f"cleared {len(cleared)}/{len(rows)} runs, mean attempts to clear {mean}, completion {100 * completion:.1f}%")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The quick start: the demo campaign end to end, and a picture of grasps."""
     out = Path(args.out)
@@ -395,6 +408,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-train", dest="max_train", type=_positive, help="subsample the training data")
     p.add_argument("--seed", type=_non_negative, default=0)
     p.set_defaults(func=cmd_baselines)
+
+    p = sub.add_parser("clutter", help="clutter removal with the learned policy: attempts to clear the table")
+    p.add_argument("--model", required=True)
+    p.add_argument("--scene", default="clutter_test10")
+    p.add_argument("--runs", type=_positive, default=5)
+    p.add_argument("--seed", type=_non_negative, default=7000)
+    p.add_argument("--no-rerank", dest="no_rerank", action="store_true")
+    p.add_argument("--out")
+    p.set_defaults(func=cmd_clutter)
 
     p = sub.add_parser("pretrain", help="our pretraining proxy: predict the MOG foreground of patches")
     p.add_argument("--data", action="append", required=True)

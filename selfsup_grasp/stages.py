@@ -84,7 +84,7 @@ def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list
                              seed=spec.seed, init_from=model)
         metrics = train(config, progress=progress)
         model = str(stage_dir / "model" / "model.pt")
-        hard, valid = hard_negatives(folder) if k > 0 else (0, 0)
+        hard, valid = hard_negatives(folder)
         summaries.append({"stage": k, "campaign": str(folder), "model": model, "hard_negatives": hard,
                           "valid_trials": valid, **metrics})
     return summaries

@@ -60,3 +60,39 @@ def grasp_success(model: str, scenes: list[str], trials: int, seed: int, rerank:
         write_table(Path(out), "grasp_success", ["scene", "objects", "policy", "success"], rows,
                     title=f"Grasp success of {model}, {trials} trials per scene, seeds {seed}..{seed + trials - 1}")
     return rows
+
+
+def clutter_removal(model: str, scene: str, runs: int, seed: int, rerank: bool = True,
+                    out: str | None = None) -> list[tuple]:
+    """Clear a cluttered table with the learned policy: attempts until clear (or the scene's
+    `max_attempts`), per run; what the paper reports (26 attempts for 10 objects)."""
+    from selfsup_grasp.learning.train import load_model
+
+    net, meta = load_model(model)
+    policy = LearnedPolicy(net, meta["patch_px"], rerank=rerank)
+    env = TabletopGraspEnv(scene)
+    spec = env.scene_spec
+    background = learn_background(env.world, RoiSettings(), background_rng(seed))
+    bounds = (spec.workspace.x, spec.workspace.y)
+    rows = []
+    for run in range(runs):
+        obs, info = env.reset(seed=seed + run)
+        objects, attempts, done = info["objects_left"], 0, False
+        rng = np.random.default_rng([seed, run, 4])
+        while not done:
+            _, regions = background.regions(obs["rgb"])
+            mask = np.zeros(obs["depth"].shape, bool)
+            for r in regions:
+                mask |= r.mask
+            decision = policy.choose(rng, obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], bounds, mask)
+            grasp = decision.grasp if decision else random_region_grasp(rng, obs["depth"], spec.camera, bounds, [])
+            action = np.clip(np.array(grasp.action, np.float32), env.action_space.low, env.action_space.high)
+            obs, _, terminated, truncated, info = env.step(action)
+            attempts += 1
+            done = terminated or truncated
+        rows.append((run, objects, objects - info["objects_left"], attempts, "yes" if terminated else "no"))
+    env.close()
+    if out:
+        write_table(Path(out), "clutter_removal", ["run", "objects", "removed", "attempts", "cleared"], rows,
+                    title=f"Clutter removal with {model} on {scene}, seeds {seed}..{seed + runs - 1}")
+    return rows
