@@ -193,13 +193,15 @@ def run_local(campaign: CampaignSpec, tasks: list[tuple[int, int]]) -> Iterator[
     if not tasks:
         return
     if campaign.workers == 1:
-        _single_thread()
-        collector = SceneCollector(campaign)
-        try:
-            for task in tasks:
-                yield collector.collect(*task)
-        finally:
-            collector.close()
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):  # as a worker would run; restored when the campaign ends
+            collector = SceneCollector(campaign)
+            try:
+                for task in tasks:
+                    yield collector.collect(*task)
+            finally:
+                collector.close()
         return
     ctx = multiprocessing.get_context("spawn")
     with ctx.Pool(min(campaign.workers, len(tasks)), initializer=_init_worker, initargs=(campaign,)) as pool:
