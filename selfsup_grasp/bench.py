@@ -60,7 +60,7 @@ def bench_policy(decisions: int = 20, seed: int = 0) -> list[dict[str, float | s
         optimiser = torch.optim.Adam(net.parameters())
         net.train()
         times = []
-        for i in range(6 if preset == "small" else 3):
+        for _ in range(6 if preset == "small" else 3):
             start = time.perf_counter()
             loss = executed_head_loss(net(x), bins, labels)
             optimiser.zero_grad()

@@ -9,7 +9,7 @@ resumable: a finished campaign or model is reused, a partial one continued.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from selfsup_grasp.campaign import CampaignSpec, run_campaign

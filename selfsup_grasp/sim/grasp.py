@@ -156,7 +156,7 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     The gripper is left at the top of the lift, still closed, so a caller can remove what it
     holds; call `world.gripper.park()` before the next render.
     """
-    gripper, c = world.gripper, world.client
+    gripper = world.gripper
     spec = gripper.spec
     before = world.object_poses()
     steps = 0

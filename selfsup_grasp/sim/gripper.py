@@ -115,7 +115,7 @@ def gripper_urdf(spec: GripperSpec) -> str:
     finger_x = ax + spec.finger_length / 2 - tcp
     finger_y = spec.pad_thickness + spec.finger_thickness / 2
     pad_size = (spec.pad_length, spec.pad_thickness, spec.finger_width)
-    parts = [f'<robot name="baxter_like_gripper">']
+    parts = ['<robot name="baxter_like_gripper">']
     parts.append(_box_link("palm", spec.palm_mass, spec.palm_size, (0, 0, 0), "0.2 0.2 0.25 1"))
     for side, sign in (("left", 1.0), ("right", -1.0)):
         parts.append(
