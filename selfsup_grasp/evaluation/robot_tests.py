@@ -10,7 +10,7 @@ import numpy as np
 from selfsup_grasp.env import TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
-from selfsup_grasp.perception.roi import RoiSettings
+from selfsup_grasp.perception.roi import RoiSettings, union
 from selfsup_grasp.policies.learned import LearnedPolicy
 from selfsup_grasp.policies.random_policy import random_region_grasp
 from selfsup_grasp.trials import background_rng, learn_background
@@ -42,11 +42,8 @@ def grasp_success(model: str, scenes: list[str], trials: int, seed: int, rerank:
                 if policy == "random":
                     grasp = random_region_grasp(rng, obs["depth"], spec.camera, bounds, [r.mask for r in regions])
                 else:
-                    mask = np.zeros(obs["depth"].shape, bool)
-                    for r in regions:
-                        mask |= r.mask
                     decision = learned.choose(rng, obs["rgb"], obs["depth"], info["intrinsics"],
-                                              info["extrinsics"], bounds, mask)
+                                              info["extrinsics"], bounds, union(regions, obs["depth"].shape))
                     if decision is None:
                         continue
                     grasp = decision.grasp
@@ -81,10 +78,8 @@ def clutter_removal(model: str, scene: str, runs: int, seed: int, rerank: bool =
         rng = np.random.default_rng([seed, run, 4])
         while not done:
             _, regions = background.regions(obs["rgb"])
-            mask = np.zeros(obs["depth"].shape, bool)
-            for r in regions:
-                mask |= r.mask
-            decision = policy.choose(rng, obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], bounds, mask)
+            decision = policy.choose(rng, obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], bounds,
+                                     union(regions, obs["depth"].shape))
             grasp = decision.grasp if decision else random_region_grasp(rng, obs["depth"], spec.camera, bounds, [])
             action = np.clip(np.array(grasp.action, np.float32), env.action_space.low, env.action_space.high)
             obs, _, terminated, truncated, info = env.step(action)

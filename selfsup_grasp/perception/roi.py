@@ -72,6 +72,14 @@ class BackgroundModel:
         return mask, regions
 
 
+def union(regions: list[Region], shape: tuple[int, int]) -> np.ndarray:
+    """All regions' pixels as one boolean mask."""
+    mask = np.zeros(shape, bool)
+    for region in regions:
+        mask |= region.mask
+    return mask
+
+
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
     union = np.logical_or(a, b).sum()
     return float(np.logical_and(a, b).sum() / union) if union else 1.0
