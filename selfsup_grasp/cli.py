@@ -385,7 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", action="append", required=True, help="campaign folder (repeatable)")
     p.add_argument("--weights", type=float, nargs="+", help="per --data sample weight (aggregation)")
     p.add_argument("--out", required=True)
-    p.add_argument("--preset", choices=["small", "paper"], default="small")
+    p.add_argument("--preset", choices=["small", "medium", "paper"], default="small")
     p.add_argument("--epochs", type=_positive, default=15)
     p.add_argument("--batch-size", dest="batch_size", type=_positive, default=128)
     p.add_argument("--lr", type=float, default=1e-3)

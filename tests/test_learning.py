@@ -57,7 +57,7 @@ def test_rotation_augmentation_relabels_the_angle(theta, turn):
                                      (angle_bin(relabelled) - 1) % 18}
 
 
-@pytest.mark.parametrize("preset", ["small", "paper"])
+@pytest.mark.parametrize("preset", ["small", "medium", "paper"])
 def test_dense_mode_matches_patch_mode(preset):
     torch.manual_seed(1)
     net = GraspNet(preset).eval()

@@ -42,6 +42,9 @@ PRESETS = {
     # Same shape, sized so an epoch over 50K patches takes about two minutes on 2 CPU cores.
     "small": NetPreset("small", 48, (12, 24, 32, 32, 24), (5, 3, 3, 3, 3), 2, 128, 64,
                        (True, False, False, False, False), dropout=0.1),
+    # Wider, for a CPU with time to spare: about 2 minutes an epoch over 50K patches here.
+    "medium": NetPreset("medium", 64, (32, 64, 96, 96, 64), (5, 3, 3, 3, 3), 2, 512, 256,
+                        (True, False, False, False, True), dropout=0.3),
 }
 
 
