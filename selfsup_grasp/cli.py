@@ -135,10 +135,16 @@ def cmd_stats(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from selfsup_grasp.store import DB_NAME, TrialStore
 
+    import sqlite3
+
     with TrialStore.open(Path(args.dir) / DB_NAME, readonly=True) as store:
+        try:
+            count = store.count(args.where)
+        except sqlite3.Error as exc:
+            raise ConfigError(f"--where {args.where!r}: not a valid filter on the trials table ({exc})") from None
         for path in filter(None, (args.csv, args.npz)):
             written = (store.export_csv if path == args.csv else store.export_npz)(path, args.where)
-            print(f"{written}: {store.count(args.where)} trials")
+            print(f"{written}: {count} trials")
     return 0
 
 

@@ -189,6 +189,8 @@ def test_stats_export_and_report(tmp_path):
     result = cli("export", str(out), "--csv", str(tmp_path / "t.csv"), "--npz", str(tmp_path / "t.npz"),
                  "--where", "valid = 1")
     assert result.returncode == 0, result.stderr
+    bad = cli("export", str(out), "--csv", str(tmp_path / "bad.csv"), "--where", "bogus = 1")
+    assert bad.returncode == 2 and "not a valid filter" in bad.stderr and not (tmp_path / "bad.csv").exists()
     arrays = np.load(tmp_path / "t.npz")
     assert len(arrays["trial_id"]) == stats["valid"]
     assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("trial_id,scene_index")
