@@ -326,6 +326,24 @@ def cmd_clutter(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ablate(args: argparse.Namespace) -> int:
+    from selfsup_grasp.ablations import AblationSpec, run_table
+    from selfsup_grasp.evaluation.tables import markdown_table
+
+    spec = AblationSpec.load(args.config)
+    if args.reuse_stage0:
+        spec = replace(spec, stage0_dir=args.reuse_stage0)
+    if args.reuse_testset:
+        spec = replace(spec, testset_dir=args.reuse_testset)
+    for folder, name in ((spec.stage0_dir, "stage-0 campaign"), (spec.testset_dir, "test set")):
+        if folder and not Path(folder).is_dir():
+            raise ConfigError(f"{name} to reuse {folder!r}: no such folder")
+    header, rows = run_table(spec, args.out, progress=not args.quiet)
+    print(markdown_table(header, rows))
+    print(f"written: {args.out}/table.md (+ .csv), report.md" + (", plot.png" if spec.table == "data_size" else ""))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The quick start: the demo campaign end to end, and a picture of grasps."""
     out = Path(args.out)
@@ -423,6 +441,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rerank", dest="no_rerank", action="store_true")
     p.add_argument("--out")
     p.set_defaults(func=cmd_clutter)
+
+    p = sub.add_parser("ablate", help="one of the paper's tables from its file in experiments/ablations/")
+    p.add_argument("config")
+    p.add_argument("--out", required=True)
+    p.add_argument("--reuse-stage0", dest="reuse_stage0", help="an existing stage-0 campaign folder")
+    p.add_argument("--reuse-testset", dest="reuse_testset", help="an existing test-set folder")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser("pretrain", help="our pretraining proxy: predict the MOG foreground of patches")
     p.add_argument("--data", action="append", required=True)

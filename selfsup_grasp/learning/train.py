@@ -44,6 +44,8 @@ class TrainConfig:
     init_from: str | None = None
     """A model.pt of ours (fine-tuning, our pretraining) or a torchvision AlexNet state dict."""
     threads: int = 2
+    max_train: int | None = None
+    """Train on this many training samples at most (drawn by the seed): the data-size ablation."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -133,6 +135,9 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
 
     samples = load_samples(list(config.data), list(config.data_weights) or None)
     train_idx, val_idx = split_by_scene(samples, config.val_fraction, config.seed)
+    if config.max_train and len(train_idx) > config.max_train:
+        keep = np.random.default_rng([config.seed, 17]).choice(len(train_idx), config.max_train, replace=False)
+        train_idx = train_idx[np.sort(keep)]
     weights = balance_weights(samples, train_idx)
     net = GraspNet(config.preset)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)

@@ -1,0 +1,200 @@
+"""The paper's tables, each from one declarative file: every cell is a cached, resumable run.
+
+A cell is a folder under `out/cells/`: a campaign, a training run or an evaluation, reused
+when it is complete and continued when it is not, so a table can be rerun after any
+interruption, and tables sharing cells (stage 0, the test set) compute them once when they
+share an `out`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from selfsup_grasp.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.config import from_dict, load_toml
+from selfsup_grasp.evaluation.grasp_eval import score_report, testset_samples
+from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learning.train import TrainConfig, load_model, predict, train
+from selfsup_grasp.stages import StagesSpec, run_stages
+from selfsup_grasp.testset import TESTSET_FILE, build_testset
+
+Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation"]
+
+PAPER = {
+    "methods": {"heuristic": "62.11%", "HoG + kNN": "69.4%", "HoG + SVM": "73.3%", "CNN stage 0": "76.9%",
+                "CNN after stages": "79.5%"},
+    "pretraining": {"scratch": "64.6%", "pretrained": "76.9% (ImageNet)"},
+    "stages": {0: "76.9%", 1: "79.3%", 2: "-", 3: "79.5%"},
+    "aggregation": {"with aggregation": "79.3%", "without (current stage only)": "72.3%"},
+}
+
+
+@dataclass(frozen=True)
+class AblationSpec:
+    """One table (TOML in `experiments/ablations/`)."""
+
+    table: Table
+    variant: str
+    """'small' (this laptop) or 'paper' (the paper's scale)."""
+    stage0: str
+    """Stage-0 campaign TOML."""
+    testset: str
+    """Novel-object campaign TOML for the test set."""
+    stages: str | None = None
+    """Stages TOML (tables methods, stages, aggregation)."""
+    stage0_dir: str | None = None
+    """An existing stage-0 campaign folder to reuse instead of out/cells/stage0."""
+    testset_dir: str | None = None
+    """An existing test-set folder to reuse instead of out/cells/testset."""
+    test_size: int = 1000
+    oracle_points: int = 300
+    epochs: int = 12
+    preset: str = "small"
+    data_sizes: list[int] | None = None
+    """Training-sample counts of the data-size curve."""
+    seed: int = 0
+
+    @classmethod
+    def load(cls, path: str | Path) -> "AblationSpec":
+        return from_dict(cls, load_toml(path), where=str(path))
+
+
+class Cells:
+    """The shared, cached building blocks of the tables."""
+
+    def __init__(self, spec: AblationSpec, out: Path, progress: bool):
+        self.spec, self.out, self.progress = spec, out, progress
+        (out / "cells").mkdir(parents=True, exist_ok=True)
+
+    def stage0(self) -> Path:
+        if self.spec.stage0_dir:
+            return Path(self.spec.stage0_dir)
+        folder = self.out / "cells" / "stage0"
+        run_campaign(CampaignSpec.load(self.spec.stage0), folder, progress=self.progress)
+        return folder
+
+    def testset(self) -> Path:
+        if self.spec.testset_dir:
+            return Path(self.spec.testset_dir)
+        folder = self.out / "cells" / "testset"
+        if not (folder / TESTSET_FILE).exists() or not (folder / "oracle.npz").exists():
+            build_testset(CampaignSpec.load(self.spec.testset), folder, self.spec.test_size, self.spec.oracle_points,
+                          self.spec.seed, progress=self.progress)
+        return folder
+
+    def cnn(self, name: str, data: list[Path], **options: Any) -> Path:
+        """A trained model (cell `cnn_<name>`), resumed or reused."""
+        folder = self.out / "cells" / f"cnn_{name}"
+        config = TrainConfig(data=tuple(map(str, data)), out=str(folder), preset=self.spec.preset,
+                             epochs=self.spec.epochs, seed=self.spec.seed, **options)
+        train(config, progress=self.progress)
+        return folder / "model.pt"
+
+    def evaluate(self, model: Path) -> dict[str, Any]:
+        """Test-set metrics of a model, cached next to it."""
+        cache = model.parent / "testset_metrics.json"
+        if cache.exists() and cache.stat().st_mtime >= model.stat().st_mtime:
+            return json.loads(cache.read_text())
+        net, _ = load_model(model)
+        samples, _, oracle = testset_samples(self.testset())
+        report = score_report(predict(net, samples, np.arange(len(samples))), samples, oracle)
+        metrics = {"accuracy": report["accuracy"].value, "interval": list(report["accuracy"].interval),
+                   "text": str(report["accuracy"]), "n": report["n"]}
+        if "oracle" in report:
+            metrics["oracle_best_angle"] = str(report["oracle"]["net_best_angle"])
+        cache.write_text(json.dumps(metrics))
+        return metrics
+
+    def staged(self, aggregate: bool = True) -> list[dict]:
+        spec = StagesSpec.load(self.spec.stages)
+        spec = replace(spec, stage0=str(self.stage0()), aggregate=aggregate, preset=self.spec.preset)
+        return run_stages(spec, self.out / "cells" / ("stages" if aggregate else "stages_no_aggregation"),
+                          progress=self.progress)
+
+
+def run_table(spec: AblationSpec, out: str | Path, progress: bool = True) -> tuple[list[str], list[tuple]]:
+    """Compute (or reuse) every cell of the table; write table.md/.csv, report.md, plot.png."""
+    out = Path(out)
+    cells = Cells(spec, out, progress)
+    table = spec.table
+    if table == "methods":
+        from selfsup_grasp.baselines import heuristic_baseline, hog_baselines
+        from selfsup_grasp.evaluation.stats import Rate
+        from selfsup_grasp.learning.dataset import load_samples
+
+        stage0, test_dir = cells.stage0(), cells.testset()
+        test, _, _ = testset_samples(test_dir)
+        results = [heuristic_baseline(test), *hog_baselines(load_samples([stage0]), test, spec.seed)]
+        rows = [(name, str(Rate(r.correct, r.n)), r.setting, PAPER[table][name])
+                for name, r in zip(("heuristic", "HoG + kNN", "HoG + SVM"), results)]
+        rows.append(("CNN stage 0", cells.evaluate(cells.cnn("stage0", [stage0]))["text"], spec.preset,
+                     PAPER[table]["CNN stage 0"]))
+        if spec.stages:
+            last = cells.staged()[-1]
+            rows.append((f"CNN after {last['stage']} stage(s)", cells.evaluate(Path(last["model"]))["text"],
+                         spec.preset, PAPER[table]["CNN after stages"]))
+        header = ["method", "test accuracy (ours)", "setting", "paper"]
+    elif table == "data_size":
+        stage0 = cells.stage0()
+        points = [(n, cells.evaluate(cells.cnn(f"n{n}", [stage0], max_train=n)))
+                  for n in spec.data_sizes or [1000, 2000, 5000, 10000, 20000]]
+        rows = [(n, m["text"], "rises until ~20K") for n, m in points]
+        header = ["training points", "test accuracy (ours)", "paper"]
+        _plot_data_size(points, out / "plot.png")
+    elif table == "pretraining":
+        from selfsup_grasp.learning.pretrain import pretrain
+
+        stage0 = cells.stage0()
+        pre = out / "cells" / "pretrain"
+        if not (pre / "model.pt").exists():
+            pretrain([str(stage0)], str(pre), preset=spec.preset, seed=spec.seed)
+        rows = [("scratch", cells.evaluate(cells.cnn("stage0", [stage0]))["text"], PAPER[table]["scratch"]),
+                ("our pretraining (MOG foreground)",
+                 cells.evaluate(cells.cnn("pretrained", [stage0], init_from=str(pre / "model.pt")))["text"],
+                 PAPER[table]["pretrained"])]
+        header = ["initialisation", "test accuracy (ours)", "paper"]
+    elif table == "stages":
+        rows = []
+        for s in cells.staged():
+            m = cells.evaluate(Path(s["model"]))
+            rows.append((s["stage"], m["text"], s["hard_negatives"] if s["stage"] else "-",
+                         PAPER[table].get(s["stage"], "-")))
+        header = ["stage", "test accuracy (ours)", "hard negatives", "paper"]
+    else:  # aggregation
+        with_agg, without = cells.staged(True)[-1], cells.staged(False)[-1]
+        rows = [("with aggregation", cells.evaluate(Path(with_agg["model"]))["text"],
+                 PAPER[table]["with aggregation"]),
+                ("without (current stage only)", cells.evaluate(Path(without["model"]))["text"],
+                 PAPER[table]["without (current stage only)"])]
+        header = ["training data", "test accuracy (ours)", "paper"]
+    title = f"{table} ({spec.variant})"
+    write_table(out, "table", header, rows, title=title)
+    (out / "report.md").write_text(
+        f"# {title}\n\nMade {time.strftime('%Y-%m-%d %H:%M')} by `selfsup-grasp ablate` into `{out}`.\n"
+        f"Test accuracy on the balanced novel-object test set, 95% Wilson intervals; the paper's figure beside.\n\n"
+        + (out / "table.md").read_text().split("\n", 2)[2])
+    return header, rows
+
+
+def _plot_data_size(points: list[tuple[int, dict]], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    sizes = [n for n, _ in points]
+    values = np.array([100 * m["accuracy"] for _, m in points])
+    bounds = np.array([[100 * m["interval"][0], 100 * m["interval"][1]] for _, m in points])
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.errorbar(sizes, values, yerr=[values - bounds[:, 0], bounds[:, 1] - values], fmt="o-", capsize=3)
+    ax.set_xscale("log")
+    ax.set_xlabel("training points")
+    ax.set_ylabel("test accuracy (%)")
+    ax.set_title("accuracy against training data")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,44 @@
+"""Each table from one file, on tiny campaigns: cells are computed once and reused."""
+
+from pathlib import Path
+
+import pytest
+
+from selfsup_grasp.ablations import AblationSpec, run_table
+
+CAMPAIGN = 'name = "{name}"\nscene = "{scene}"\ntrials = {trials}\ntrials_per_scene = 10\nworkers = 1\nseed = {seed}\n'
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("abl")
+    (tmp / "s0.toml").write_text(CAMPAIGN.format(name="s0", scene="random_train1", trials=40, seed=1))
+    (tmp / "novel.toml").write_text(CAMPAIGN.format(name="novel", scene="random_test1", trials=60, seed=2))
+    (tmp / "stages.toml").write_text('name = "st"\nscene = "random_train1"\ntrials = [40, 20]\nepochs = [1, 1]\n'
+                                     'trials_per_scene = 10\nworkers = 1\nseed = 3\n')
+    return tmp
+
+
+def spec(files: Path, table: str, **extra) -> AblationSpec:
+    return AblationSpec(table=table, variant="tiny", stage0=str(files / "s0.toml"), testset=str(files / "novel.toml"),
+                        stages=str(files / "stages.toml"), test_size=20, oracle_points=2, epochs=1, **extra)
+
+
+def test_methods_and_stages_tables_share_cells(files, tmp_path):
+    header, rows = run_table(spec(files, "methods"), tmp_path, progress=False)
+    names = [r[0] for r in rows]
+    assert names[:4] == ["heuristic", "HoG + kNN", "HoG + SVM", "CNN stage 0"] and names[4].startswith("CNN after")
+    assert all("%" in r[1] for r in rows) and rows[3][3] == "76.9%"
+    model = tmp_path / "cells" / "stages" / "stage1" / "model" / "model.pt"
+    stamp = model.stat().st_mtime
+    _, stage_rows = run_table(spec(files, "stages"), tmp_path, progress=False)
+    assert [r[0] for r in stage_rows] == [0, 1] and model.stat().st_mtime == stamp  # reused, not retrained
+    assert (tmp_path / "table.md").read_text().startswith("# stages (tiny)")
+    assert "paper" in (tmp_path / "report.md").read_text()
+
+
+def test_data_size_table_plots_the_curve(files, tmp_path):
+    _, rows = run_table(spec(files, "data_size", data_sizes=[10, 30]), tmp_path, progress=False)
+    assert [r[0] for r in rows] == [10, 30]
+    assert (tmp_path / "plot.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "table.csv").read_text().splitlines()[0] == "training points,test accuracy (ours),paper"
