@@ -24,7 +24,7 @@ from selfsup_grasp.learning.train import TrainConfig, load_model, predict, train
 from selfsup_grasp.stages import StagesSpec, run_stages
 from selfsup_grasp.testset import TESTSET_FILE, build_testset
 
-Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation"]
+Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot"]
 
 PAPER = {
     "methods": {"heuristic": "62.11%", "HoG + kNN": "69.4%", "HoG + SVM": "73.3%", "CNN stage 0": "76.9%",
@@ -32,6 +32,8 @@ PAPER = {
     "pretraining": {"scratch": "64.6%", "pretrained": "76.9% (ImageNet)"},
     "stages": {0: "76.9%", 1: "79.3%", 2: "-", 3: "79.5%"},
     "aggregation": {"with aggregation": "79.3%", "without (current stage only)": "72.3%"},
+    "robot": {"novel": "- (not in our notes)", "seen": "- (not in our notes)",
+              "clutter": "26 attempts to clear 10 objects (5 runs)"},
 }
 
 
@@ -58,6 +60,9 @@ class AblationSpec:
     preset: str = "small"
     data_sizes: list[int] | None = None
     """Training-sample counts of the data-size curve."""
+    robot_trials: int = 50
+    """Grasps per scene kind in the robot table."""
+    clutter_runs: int = 5
     seed: int = 0
 
     @classmethod
@@ -119,9 +124,11 @@ class Cells:
 
 
 def run_table(spec: AblationSpec, out: str | Path, progress: bool = True) -> tuple[list[str], list[tuple]]:
-    """Compute (or reuse) every cell of the table; write table.md/.csv, report.md, plot.png."""
+    """Compute (or reuse) every cell of the table (under `out/cells/`); write its table.md/.csv,
+    report.md and plot.png under `out/<table>/`."""
     out = Path(out)
     cells = Cells(spec, out, progress)
+    folder = out / spec.table
     table = spec.table
     if table == "methods":
         from selfsup_grasp.baselines import heuristic_baseline, hog_baselines
@@ -146,7 +153,8 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True) -> tup
                   for n in spec.data_sizes or [1000, 2000, 5000, 10000, 20000]]
         rows = [(n, m["text"], "rises until ~20K") for n, m in points]
         header = ["training points", "test accuracy (ours)", "paper"]
-        _plot_data_size(points, out / "plot.png")
+        folder.mkdir(parents=True, exist_ok=True)
+        _plot_data_size(points, folder / "plot.png")
     elif table == "pretraining":
         from selfsup_grasp.learning.pretrain import pretrain
 
@@ -166,6 +174,22 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True) -> tup
             rows.append((s["stage"], m["text"], s["hard_negatives"] if s["stage"] else "-",
                          PAPER[table].get(s["stage"], "-")))
         header = ["stage", "test accuracy (ours)", "hard negatives", "paper"]
+    elif table == "robot":
+        from selfsup_grasp.evaluation.robot_tests import clutter_removal, grasp_success
+
+        model = str(cells.cnn("stage0", [cells.stage0()]))
+        success = grasp_success(model, ["random_test1", "random_train1"], spec.robot_trials, 5000, rerank=True,
+                                random_baseline=False)
+        rows = [(f"{kind} objects, one per scene, re-ranked", r[3], PAPER[table][kind])
+                for kind, r in zip(("novel", "seen"), success)]
+        clutter = clutter_removal(model, "clutter_test10", spec.clutter_runs, 7000)
+        cleared = [r[3] for r in clutter if r[4] == "yes"]
+        removed = sum(r[2] for r in clutter) / max(1, sum(r[1] for r in clutter))
+        rows.append(("clutter removal, 10 novel objects, cap 40",
+                     f"{len(cleared)}/{len(clutter)} cleared"
+                     + (f" in {np.mean(cleared):.1f} attempts" if cleared else "") + f", {100 * removed:.0f}% removed",
+                     PAPER[table]["clutter"]))
+        header = ["robot test", "ours", "paper"]
     else:  # aggregation
         with_agg, without = cells.staged(True)[-1], cells.staged(False)[-1]
         rows = [("with aggregation", cells.evaluate(Path(with_agg["model"]))["text"],
@@ -174,11 +198,11 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True) -> tup
                  PAPER[table]["without (current stage only)"])]
         header = ["training data", "test accuracy (ours)", "paper"]
     title = f"{table} ({spec.variant})"
-    write_table(out, "table", header, rows, title=title)
-    (out / "report.md").write_text(
-        f"# {title}\n\nMade {time.strftime('%Y-%m-%d %H:%M')} by `selfsup-grasp ablate` into `{out}`.\n"
+    write_table(folder, "table", header, rows, title=title)
+    (folder / "report.md").write_text(
+        f"# {title}\n\nMade {time.strftime('%Y-%m-%d %H:%M')} by `selfsup-grasp ablate` into `{folder}`.\n"
         f"Test accuracy on the balanced novel-object test set, 95% Wilson intervals; the paper's figure beside.\n\n"
-        + (out / "table.md").read_text().split("\n", 2)[2])
+        + (folder / "table.md").read_text().split("\n", 2)[2])
     return header, rows
 
 

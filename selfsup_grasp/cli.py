@@ -340,7 +340,8 @@ def cmd_ablate(args: argparse.Namespace) -> int:
             raise ConfigError(f"{name} to reuse {folder!r}: no such folder")
     header, rows = run_table(spec, args.out, progress=not args.quiet)
     print(markdown_table(header, rows))
-    print(f"written: {args.out}/table.md (+ .csv), report.md" + (", plot.png" if spec.table == "data_size" else ""))
+    print(f"written: {args.out}/{spec.table}/table.md (+ .csv), report.md"
+          + (", plot.png" if spec.table == "data_size" else ""))
     return 0
 
 

@@ -33,12 +33,19 @@ def test_methods_and_stages_tables_share_cells(files, tmp_path):
     stamp = model.stat().st_mtime
     _, stage_rows = run_table(spec(files, "stages"), tmp_path, progress=False)
     assert [r[0] for r in stage_rows] == [0, 1] and model.stat().st_mtime == stamp  # reused, not retrained
-    assert (tmp_path / "table.md").read_text().startswith("# stages (tiny)")
-    assert "paper" in (tmp_path / "report.md").read_text()
+    assert (tmp_path / "stages" / "table.md").read_text().startswith("# stages (tiny)")
+    assert "paper" in (tmp_path / "stages" / "report.md").read_text()
+    assert (tmp_path / "methods" / "table.md").exists()
 
 
 def test_data_size_table_plots_the_curve(files, tmp_path):
     _, rows = run_table(spec(files, "data_size", data_sizes=[10, 30]), tmp_path, progress=False)
     assert [r[0] for r in rows] == [10, 30]
-    assert (tmp_path / "plot.png").read_bytes()[:4] == b"\x89PNG"
-    assert (tmp_path / "table.csv").read_text().splitlines()[0] == "training points,test accuracy (ours),paper"
+    assert (tmp_path / "data_size" / "plot.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "data_size" / "table.csv").read_text().splitlines()[0] == "training points,test accuracy (ours),paper"
+
+
+def test_robot_table(files, tmp_path):
+    _, rows = run_table(spec(files, "robot", robot_trials=2, clutter_runs=1), tmp_path, progress=False)
+    assert [r[0].split(",")[0] for r in rows] == ["novel objects", "seen objects", "clutter removal"]
+    assert "%" in rows[0][1] and "cleared" in rows[2][1]
