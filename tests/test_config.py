@@ -62,3 +62,20 @@ def test_bad_exact_object_names_its_index(tmp_path: Path):
     bad.write_text('[[exact_objects]]\nshape = "cube"\nsize = [0.1]\n')
     with pytest.raises(ConfigError, match=r"exact_objects\[0\]\.shape: 'cube' is not one of"):
         SceneSpec.load(bad)
+
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+@pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("**/*.toml")), ids=lambda p: p.stem)
+def test_every_experiment_file_loads(path):
+    from selfsup_grasp.ablations import AblationSpec
+    from selfsup_grasp.campaign import CampaignSpec
+    from selfsup_grasp.stages import StagesSpec
+    if path.parent.name == "ablations":
+        spec = AblationSpec.load(path)
+        assert CampaignSpec.load(spec.stage0).trials >= 20000 and spec.variant in path.stem
+    elif path.stem.startswith("stages_"):
+        assert len(StagesSpec.load(path).trials) >= 2
+    else:
+        assert CampaignSpec.load(path).scene_spec().name
