@@ -123,7 +123,8 @@ class Cells:
                           progress=self.progress)
 
 
-def run_table(spec: AblationSpec, out: str | Path, progress: bool = True) -> tuple[list[str], list[tuple]]:
+def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
+              command: str = "selfsup-grasp ablate") -> tuple[list[str], list[tuple]]:
     """Compute (or reuse) every cell of the table (under `out/cells/`); write its table.md/.csv,
     report.md and plot.png under `out/<table>/`."""
     out = Path(out)
@@ -200,7 +201,7 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True) -> tup
     title = f"{table} ({spec.variant})"
     write_table(folder, "table", header, rows, title=title)
     (folder / "report.md").write_text(
-        f"# {title}\n\nMade {time.strftime('%Y-%m-%d %H:%M')} by `selfsup-grasp ablate` into `{folder}`.\n"
+        f"# {title}\n\nMade {time.strftime('%Y-%m-%d %H:%M')} by `{command}`.\n"
         f"Test accuracy on the balanced novel-object test set, 95% Wilson intervals; the paper's figure beside.\n\n"
         + (folder / "table.md").read_text().split("\n", 2)[2])
     return header, rows

@@ -338,7 +338,8 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     for folder, name in ((spec.stage0_dir, "stage-0 campaign"), (spec.testset_dir, "test set")):
         if folder and not Path(folder).is_dir():
             raise ConfigError(f"{name} to reuse {folder!r}: no such folder")
-    header, rows = run_table(spec, args.out, progress=not args.quiet)
+    command = "selfsup-grasp " + " ".join(sys.argv[1:])
+    header, rows = run_table(spec, args.out, progress=not args.quiet, command=command)
     print(markdown_table(header, rows))
     print(f"written: {args.out}/{spec.table}/table.md (+ .csv), report.md"
           + (", plot.png" if spec.table == "data_size" else ""))
