@@ -176,7 +176,7 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
                          PAPER[table].get(s["stage"], "-")))
         header = ["stage", "test accuracy (ours)", "hard negatives", "paper"]
     elif table == "robot":
-        from selfsup_grasp.evaluation.robot_tests import clutter_removal, grasp_success
+        from selfsup_grasp.evaluation.robot_tests import clutter_removal, clutter_summary, grasp_success
 
         model = str(cells.cnn("stage0", [cells.stage0()]))
         success = grasp_success(model, ["random_test1", "random_train1"], spec.robot_trials, 5000, rerank=True,
@@ -184,12 +184,7 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
         rows = [(f"{kind} objects, one per scene, re-ranked", r[3], PAPER[table][kind])
                 for kind, r in zip(("novel", "seen"), success)]
         clutter = clutter_removal(model, "clutter_test10", spec.clutter_runs, 7000)
-        cleared = [r[3] for r in clutter if r[4] == "yes"]
-        removed = sum(r[2] for r in clutter) / max(1, sum(r[1] for r in clutter))
-        rows.append(("clutter removal, 10 novel objects, cap 40",
-                     f"{len(cleared)}/{len(clutter)} cleared"
-                     + (f" in {np.mean(cleared):.1f} attempts" if cleared else "") + f", {100 * removed:.0f}% removed",
-                     PAPER[table]["clutter"]))
+        rows.append(("clutter removal, 10 novel objects, cap 40", clutter_summary(clutter), PAPER[table]["clutter"]))
         header = ["robot test", "ours", "paper"]
     else:  # aggregation
         with_agg, without = cells.staged(True)[-1], cells.staged(False)[-1]

@@ -181,9 +181,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     config = TrainConfig(data=tuple(args.data), out=args.out, data_weights=weights, preset=args.preset,
                          epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          augment=not args.no_augment, init_from=args.init_from)
-    for folder in config.data:
-        if not (Path(folder) / "trials.sqlite").is_file():
-            raise ConfigError(f"--data {folder}: no campaign store there (trials.sqlite)")
+    _check_stores(config.data)
     if config.init_from and not Path(config.init_from).is_file():
         raise ConfigError(f"--init-from {config.init_from}: no such file")
     final = train(config, progress=not args.quiet)
@@ -195,9 +193,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_pretrain(args: argparse.Namespace) -> int:
     from selfsup_grasp.learning.pretrain import pretrain
 
-    for folder in args.data:
-        if not (Path(folder) / "trials.sqlite").is_file():
-            raise ConfigError(f"--data {folder}: no campaign store there (trials.sqlite)")
+    _check_stores(args.data)
     pretrain(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed)
     print(f"pretrained: {args.out}/model.pt (use: selfsup-grasp train --init-from {args.out}/model.pt ...)")
     return 0
@@ -214,6 +210,12 @@ def cmd_testset(args: argparse.Namespace) -> int:
     print(f"test set {args.out}: {index['size']} points ({index['positives']} successes, {index['negatives']} "
           f"failures), seed {index['seed']}, oracle labels at {len(index['oracle_trial_ids'])} points")
     return 0
+
+
+def _check_stores(folders) -> None:
+    for folder in folders:
+        if not (Path(folder) / "trials.sqlite").is_file():
+            raise ConfigError(f"--data {folder}: no campaign store there (trials.sqlite)")
 
 
 def _jsonable(value):
@@ -314,15 +316,12 @@ def cmd_baselines(args: argparse.Namespace) -> int:
 
 
 def cmd_clutter(args: argparse.Namespace) -> int:
-    from selfsup_grasp.evaluation.robot_tests import clutter_removal
+    from selfsup_grasp.evaluation.robot_tests import clutter_removal, clutter_summary
     from selfsup_grasp.evaluation.tables import markdown_table
 
     rows = clutter_removal(args.model, args.scene, args.runs, args.seed, rerank=not args.no_rerank, out=args.out)
     print(markdown_table(["run", "objects", "removed", "attempts", "cleared"], rows))
-    cleared = [r for r in rows if r[4] == "yes"]
-    completion = sum(r[2] for r in rows) / max(1, sum(r[1] for r in rows))
-    mean = f"{np.mean([r[3] for r in cleared]):.1f}" if cleared else "-"
-    print(f"cleared {len(cleared)}/{len(rows)} runs, mean attempts to clear {mean}, completion {100 * completion:.1f}%")
+    print(clutter_summary(rows))
     return 0
 
 

@@ -91,3 +91,11 @@ def clutter_removal(model: str, scene: str, runs: int, seed: int, rerank: bool =
         write_table(Path(out), "clutter_removal", ["run", "objects", "removed", "attempts", "cleared"], rows,
                     title=f"Clutter removal with {model} on {scene}, seeds {seed}..{seed + runs - 1}")
     return rows
+
+
+def clutter_summary(rows: list[tuple]) -> str:
+    """One line over clutter-removal runs: tables cleared, mean attempts to clear, share removed."""
+    cleared = [r[3] for r in rows if r[4] == "yes"]
+    removed = sum(r[2] for r in rows) / max(1, sum(r[1] for r in rows))
+    mean = f" in {np.mean(cleared):.1f} attempts on average" if cleared else ""
+    return f"{len(cleared)}/{len(rows)} cleared{mean}, {100 * removed:.0f}% of objects removed"
