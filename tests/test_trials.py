@@ -39,3 +39,15 @@ def test_sampled_scenes_use_their_split(world):
         objects = sample_objects(spec.objects, np.random.default_rng(0), (spec.workspace.x, spec.workspace.y), 0.1)
         assert len(objects) == 5
         assert all(o.split == split and (int(o.name[-3:]) % 10 == 0) == (split == "test") for o in objects)
+
+
+def test_mog_roi_matches_the_objects(world):
+    from selfsup_grasp.perception.roi import RoiSettings, mask_iou
+    from selfsup_grasp.trials import background_rng, learn_background
+    background = learn_background(world, RoiSettings(), background_rng(0))
+    for k in range(3):
+        frame = settle_scene(world, 21, k).frame
+        mask, regions = background.regions(frame.rgb)
+        truth = np.isin(frame.segmentation, [o.body for o in world.objects])
+        assert mask_iou(mask, truth) > 0.9  # measured 0.97-0.99
+        assert 1 <= len(regions) <= len(world.objects)

@@ -8,7 +8,7 @@ net run over a whole image in one pass gives exactly the patch scores at stride-
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -133,7 +133,3 @@ def load_alexnet_convs(net: GraspNet, path: str) -> int:
             conv.weight.copy_(weight)
             conv.bias.copy_(bias)
     return len(convs)
-
-
-def preset_dict(preset: NetPreset) -> dict:
-    return asdict(preset)

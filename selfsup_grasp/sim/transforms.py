@@ -7,11 +7,6 @@ import math
 import numpy as np
 
 
-def top_down_quat(theta: float) -> tuple:
-    """Quaternion of a TCP frame approaching straight down with closing direction at theta."""
-    return quat_from_matrix(top_down_matrix(theta))
-
-
 def top_down_matrix(theta: float) -> np.ndarray:
     approach = np.array([0.0, 0.0, -1.0])
     closing = np.array([math.cos(theta), math.sin(theta), 0.0])
