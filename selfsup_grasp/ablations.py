@@ -19,9 +19,12 @@ import numpy as np
 from selfsup_grasp.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.config import from_dict, load_toml
 from selfsup_grasp.evaluation.grasp_eval import score_report, testset_samples
+from selfsup_grasp.evaluation.stats import PairedComparison, Rate
 from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learning.dataset import load_samples
 from selfsup_grasp.learning.train import TrainConfig, load_model, predict, train
 from selfsup_grasp.stages import StagesSpec, run_stages
+from selfsup_grasp.store import DB_NAME, TrialStore
 from selfsup_grasp.testset import TESTSET_FILE, build_testset
 
 Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot"]
@@ -34,6 +37,17 @@ PAPER = {
     "aggregation": {"with aggregation": "79.3%", "without (current stage only)": "72.3%"},
     "robot": {"novel": "- (not in our notes)", "seen": "- (not in our notes)",
               "clutter": "26 attempts to clear 10 objects (5 runs)"},
+}
+
+COLUMNS = {
+    "stages": "'vs stage 0 (paired)': the stage's accuracy minus stage 0's on the same points, from the points "
+              "where the two nets disagree, with the exact McNemar test. 'accuracy on grasps the stage-0 net "
+              "chooses': a balanced draw of novel-object grasps chosen by importance sampling on the stage-0 "
+              "net's prior, the distribution stage-k data come from. 'its prior's grasp success': the share of "
+              "such importance-sampled grasps that succeed when the stage's own net chooses, on the same novel "
+              "scenes for every stage. Hard negatives: failed stage-k trials its chooser scored above 0.5.\n\n",
+    "aggregation": "'vs with aggregation (paired)': the difference on the same test points, with the exact "
+                   "McNemar test.\n\n",
 }
 
 
@@ -63,6 +77,10 @@ class AblationSpec:
     robot_trials: int = 50
     """Grasps per scene kind in the robot table."""
     clutter_runs: int = 5
+    policy_trials: int = 0
+    """Table stages: novel-object trials chosen by each stage's net (importance sampling on its
+    prior, the same scenes for every stage), giving the policy's success and a second test set of
+    the grasps the stage-0 net chooses. 0: skip."""
     seed: int = 0
 
     @classmethod
@@ -102,19 +120,46 @@ class Cells:
         return folder / "model.pt"
 
     def evaluate(self, model: Path) -> dict[str, Any]:
-        """Test-set metrics of a model, cached next to it."""
+        """Test-set metrics of a model (with each point's right/wrong, for paired comparisons),
+        cached next to it for this test set."""
+        test = self.testset()
+        key = f"{test.resolve()}@{(test / TESTSET_FILE).stat().st_mtime_ns}"
         cache = model.parent / "testset_metrics.json"
         if cache.exists() and cache.stat().st_mtime >= model.stat().st_mtime:
-            return json.loads(cache.read_text())
+            metrics = json.loads(cache.read_text())
+            if metrics.get("testset") == key:
+                return metrics
         net, _ = load_model(model)
-        samples, _, oracle = testset_samples(self.testset())
+        samples, _, oracle = testset_samples(test)
         report = score_report(predict(net, samples, np.arange(len(samples))), samples, oracle)
         metrics = {"accuracy": report["accuracy"].value, "interval": list(report["accuracy"].interval),
-                   "text": str(report["accuracy"]), "n": report["n"]}
+                   "text": str(report["accuracy"]), "n": report["n"], "auc": report["auc"],
+                   "correct": report["correct"].astype(int).tolist(), "testset": key}
         if "oracle" in report:
             metrics["oracle_best_angle"] = str(report["oracle"]["net_best_angle"])
         cache.write_text(json.dumps(metrics))
         return metrics
+
+    def policy_campaign(self, k: int, model: Path) -> Path:
+        """Novel-object trials chosen by `model`'s prior; every stage's on the same scenes."""
+        test = CampaignSpec.load(self.spec.testset)
+        campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=self.spec.policy_trials, stage=k,
+                           seed=test.seed + 500, policy="prior", model=str(model))
+        folder = self.out / "cells" / "policy_test" / f"stage{k}"
+        run_campaign(campaign, folder, progress=self.progress)
+        return folder
+
+    def policy_accuracy(self, model: Path, campaign: Path) -> tuple[Rate, np.ndarray]:
+        """Accuracy on a balanced draw of a policy campaign's trials (the grasps a net chose)."""
+        samples = load_samples([campaign])
+        wins, losses = np.flatnonzero(samples.label > 0.5), np.flatnonzero(samples.label <= 0.5)
+        rng = np.random.default_rng([self.spec.seed, 13])
+        half = min(len(wins), len(losses))
+        index = np.sort(np.r_[rng.choice(wins, half, replace=False), rng.choice(losses, half, replace=False)])
+        net, _ = load_model(model)
+        scores = predict(net, samples, index)
+        correct = (scores[np.arange(len(index)), samples.angle_bin[index]] > 0.5) == (samples.label[index] > 0.5)
+        return Rate(int(correct.sum()), len(index)), correct
 
     def staged(self, aggregate: bool = True) -> list[dict]:
         spec = StagesSpec.load(self.spec.stages)
@@ -133,8 +178,6 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
     table = spec.table
     if table == "methods":
         from selfsup_grasp.baselines import heuristic_baseline, hog_baselines
-        from selfsup_grasp.evaluation.stats import Rate
-        from selfsup_grasp.learning.dataset import load_samples
 
         stage0, test_dir = cells.stage0(), cells.testset()
         test, _, _ = testset_samples(test_dir)
@@ -169,12 +212,26 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
                  PAPER[table]["pretrained"])]
         header = ["initialisation", "test accuracy (ours)", "paper"]
     elif table == "stages":
-        rows = []
-        for s in cells.staged():
-            m = cells.evaluate(Path(s["model"]))
-            rows.append((s["stage"], m["text"], s["hard_negatives"] if s["stage"] else "-",
-                         PAPER[table].get(s["stage"], "-")))
-        header = ["stage", "test accuracy (ours)", "hard negatives", "paper"]
+        stages = cells.staged()
+        first = cells.evaluate(Path(stages[0]["model"]))
+        rows, header = [], ["stage", "test accuracy (ours)", "vs stage 0 (paired)", "ROC AUC"]
+        if spec.policy_trials:
+            header += ["accuracy on grasps the stage-0 net chooses", "vs stage 0 (paired)",
+                       "its prior's grasp success, novel objects"]
+            chosen = cells.policy_campaign(0, Path(stages[0]["model"]))
+            base = cells.policy_accuracy(Path(stages[0]["model"]), chosen)[1]
+        header += ["hard negatives", "paper"]
+        for s in stages:
+            m, model = cells.evaluate(Path(s["model"])), Path(s["model"])
+            versus = str(PairedComparison.of(np.array(first["correct"]), np.array(m["correct"]))) if s["stage"] else "-"
+            row = [s["stage"], m["text"], versus, f"{m['auc']:.3f}"]
+            if spec.policy_trials:
+                rate, correct = cells.policy_accuracy(model, chosen)
+                with TrialStore.open(cells.policy_campaign(s["stage"], model) / DB_NAME, readonly=True) as store:
+                    won, valid = store.count("valid = 1 AND success = 1"), store.count("valid = 1")
+                row += [str(rate), str(PairedComparison.of(base, correct)) if s["stage"] else "-",
+                        str(Rate(won, valid))]
+            rows.append(tuple(row + [s["hard_negatives"] if s["stage"] else "-", PAPER[table].get(s["stage"], "-")]))
     elif table == "robot":
         from selfsup_grasp.evaluation.robot_tests import clutter_removal, clutter_summary, grasp_success
 
@@ -188,17 +245,18 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
         header = ["robot test", "ours", "paper"]
     else:  # aggregation
         with_agg, without = cells.staged(True)[-1], cells.staged(False)[-1]
-        rows = [("with aggregation", cells.evaluate(Path(with_agg["model"]))["text"],
-                 PAPER[table]["with aggregation"]),
-                ("without (current stage only)", cells.evaluate(Path(without["model"]))["text"],
+        a, b = cells.evaluate(Path(with_agg["model"])), cells.evaluate(Path(without["model"]))
+        rows = [("with aggregation", a["text"], "-", PAPER[table]["with aggregation"]),
+                ("without (current stage only)", b["text"],
+                 str(PairedComparison.of(np.array(a["correct"]), np.array(b["correct"]))),
                  PAPER[table]["without (current stage only)"])]
-        header = ["training data", "test accuracy (ours)", "paper"]
+        header = ["training data", "test accuracy (ours)", "vs with aggregation (paired)", "paper"]
     title = f"{table} ({spec.variant})"
     write_table(folder, "table", header, rows, title=title)
     (folder / "report.md").write_text(
         f"# {title}\n\nMade {time.strftime('%Y-%m-%d %H:%M')} by `{command}`.\n"
-        f"Test accuracy on the balanced novel-object test set, 95% Wilson intervals; the paper's figure beside.\n\n"
-        + (folder / "table.md").read_text().split("\n", 2)[2])
+        f"Test accuracy on the balanced novel-object test set, 95% Wilson intervals; the paper's figure beside.\n"
+        + COLUMNS.get(table, "\n") + (folder / "table.md").read_text().split("\n", 2)[2])
     return header, rows
 
 

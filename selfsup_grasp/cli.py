@@ -227,6 +227,8 @@ def _jsonable(value):
         return {k: _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.astype(int).tolist() if value.dtype == bool else value.tolist()
     return value
 
 

@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 
 from selfsup_grasp.ablations import AblationSpec, run_table
+from selfsup_grasp.store import DB_NAME, TrialStore
 
 CAMPAIGN = 'name = "{name}"\nscene = "{scene}"\ntrials = {trials}\ntrials_per_scene = 10\nworkers = 1\nseed = {seed}\n'
 
@@ -31,8 +32,14 @@ def test_methods_and_stages_tables_share_cells(files, tmp_path):
     assert all("%" in r[1] for r in rows) and rows[3][3] == "76.9%"
     model = tmp_path / "cells" / "stages" / "stage1" / "model" / "model.pt"
     stamp = model.stat().st_mtime
-    _, stage_rows = run_table(spec(files, "stages"), tmp_path, progress=False)
+    header, stage_rows = run_table(spec(files, "stages", policy_trials=20), tmp_path, progress=False)
     assert [r[0] for r in stage_rows] == [0, 1] and model.stat().st_mtime == stamp  # reused, not retrained
+    assert "McNemar" in stage_rows[1][2] and stage_rows[0][2] == "-"
+    assert "its prior's grasp success, novel objects" in header and all("/20)" in r[6] for r in stage_rows)
+    policy = [tmp_path / "cells" / "policy_test" / f"stage{k}" for k in (0, 1)]
+    with TrialStore.open(policy[0] / DB_NAME, readonly=True) as a, TrialStore.open(policy[1] / DB_NAME, readonly=True) as b:
+        assert a.trials("1")["seed"].tolist() == b.trials("1")["seed"].tolist()  # the same scenes for every stage
+        assert set(a.trials("1")["stage"]) == {0} and set(b.trials("1")["object_split"]) == {"test"}
     assert (tmp_path / "stages" / "table.md").read_text().startswith("# stages (tiny)")
     assert "paper" in (tmp_path / "stages" / "report.md").read_text()
     assert (tmp_path / "methods" / "table.md").exists()

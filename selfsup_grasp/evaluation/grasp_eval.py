@@ -1,7 +1,8 @@
 """A model on the test set: the paper's accuracy, per-bin accuracy, calibration, oracle rates.
 
 Paper metric: at each balanced test point, is the executed angle's head right about the
-outcome (threshold 0.5)? Oracle metric (simulation only): at the oracle points, how often does
+outcome (threshold 0.5)? ROC AUC beside it says whether a change is in ranking or only in
+calibration (where the 0.5 threshold falls). Oracle metric (simulation only): at the oracle points, how often does
 the net's best angle succeed, against the best any angle could do and a random angle?
 """
 
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sklearn.metrics import roc_auc_score
 
 from selfsup_grasp.angles import ANGLE_BINS
 from selfsup_grasp.evaluation.stats import Rate
@@ -37,7 +39,8 @@ def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np
     tp, fp = int((predicted & labels).sum()), int((predicted & ~labels).sum())
     fn, tn = int((~predicted & labels).sum()), int((~predicted & ~labels).sum())
     report: dict[str, Any] = {
-        "n": int(len(labels)), "accuracy": Rate(int(correct.sum()), len(labels)),
+        "n": int(len(labels)), "accuracy": Rate(int(correct.sum()), len(labels)), "correct": correct,
+        "auc": float(roc_auc_score(labels, executed)) if 0 < labels.sum() < len(labels) else float("nan"),
         "precision": Rate(tp, tp + fp), "recall": Rate(tp, tp + fn),
         "confusion": {"tp": tp, "fp": fp, "fn": fn, "tn": tn},
         "per_bin": [Rate(int(correct[bins == b].sum()), int((bins == b).sum())) for b in range(ANGLE_BINS)],
@@ -64,7 +67,7 @@ def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np
 def report_rows(report: dict[str, Any]) -> list[tuple[str, str]]:
     c = report["confusion"]
     rows = [("test points", str(report["n"])), ("accuracy", str(report["accuracy"])),
-            ("precision", str(report["precision"])), ("recall", str(report["recall"])),
+            ("ROC AUC (threshold-free)", f"{report['auc']:.3f}"), ("precision", str(report["precision"])), ("recall", str(report["recall"])),
             ("confusion (tp, fp, fn, tn)", f"{c['tp']}, {c['fp']}, {c['fn']}, {c['tn']}")]
     if "oracle" in report:
         o = report["oracle"]

@@ -1,9 +1,11 @@
-"""Binomial rates with Wilson score intervals."""
+"""Binomial rates with Wilson score intervals, and paired comparisons of two classifiers."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -34,3 +36,50 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Two classifiers judged on the same points: B's accuracy minus A's, from the points where
+    they disagree. Paired, so it resolves differences far smaller than two separate intervals do."""
+
+    n: int
+    b_only: int
+    """Points B gets right and A wrong."""
+    a_only: int
+    """Points A gets right and B wrong."""
+
+    @classmethod
+    def of(cls, a_correct: np.ndarray, b_correct: np.ndarray) -> "PairedComparison":
+        a, b = np.asarray(a_correct, bool), np.asarray(b_correct, bool)
+        if a.shape != b.shape:
+            raise ValueError(f"paired comparison needs the same points, got {a.shape} and {b.shape}")
+        return cls(int(a.size), int((b & ~a).sum()), int((a & ~b).sum()))
+
+    @property
+    def difference(self) -> float:
+        return (self.b_only - self.a_only) / self.n if self.n else float("nan")
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        """95% normal interval of the paired difference of proportions."""
+        if not self.n:
+            return float("nan"), float("nan")
+        d = self.difference
+        var = ((self.b_only + self.a_only) / self.n - d * d) / self.n
+        half = 1.959964 * math.sqrt(max(var, 0.0))
+        return d - half, d + half
+
+    @property
+    def p_value(self) -> float:
+        """Exact two-sided McNemar test: is the split of the disagreements off 50/50?"""
+        m, k = self.b_only + self.a_only, min(self.b_only, self.a_only)
+        if m == 0:
+            return 1.0
+        tail = sum(math.comb(m, i) for i in range(k + 1)) / 2 ** m  # exact big-int division
+        return min(1.0, 2 * tail)
+
+    def __str__(self) -> str:
+        lo, hi = self.interval
+        return (f"{100 * self.difference:+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}], "
+                f"McNemar p = {self.p_value:.3g}")
