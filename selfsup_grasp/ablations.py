@@ -45,7 +45,9 @@ COLUMNS = {
               "chooses': a balanced draw of novel-object grasps chosen by importance sampling on the stage-0 "
               "net's prior, the distribution stage-k data come from. 'its prior's grasp success': the share of "
               "such importance-sampled grasps that succeed when the stage's own net chooses, on the same novel "
-              "scenes for every stage. Hard negatives: failed stage-k trials its chooser scored above 0.5.\n\n",
+              "scenes for every stage. 'its best grasp': one grasp per single-novel-object scene at the net's "
+              "best (patch, angle), the same seeds for every stage. Hard negatives: failed stage-k trials "
+              "its chooser scored above 0.5.\n\n",
     "aggregation": "'vs with aggregation (paired)': the difference on the same test points, with the exact "
                    "McNemar test.\n\n",
 }
@@ -81,6 +83,9 @@ class AblationSpec:
     """Table stages: novel-object trials chosen by each stage's net (importance sampling on its
     prior, the same scenes for every stage), giving the policy's success and a second test set of
     the grasps the stage-0 net chooses. 0: skip."""
+    stage_grasps: int = 0
+    """Table stages: one grasp per single-novel-object scene by each stage's net (its best
+    patch and angle), on the same seeds for every stage. 0: skip."""
     seed: int = 0
 
     @classmethod
@@ -148,6 +153,17 @@ class Cells:
         folder = self.out / "cells" / "policy_test" / f"stage{k}"
         run_campaign(campaign, folder, progress=self.progress)
         return folder
+
+    def grasps(self, model: Path, scene: str, trials: int, seed: int) -> np.ndarray:
+        """Outcomes of one grasp per scene draw by `model`'s best (patch, angle), cached beside it."""
+        from selfsup_grasp.evaluation.robot_tests import grasp_outcomes, learned_policy
+
+        cache = model.parent / f"grasps_{Path(scene).stem}_{seed}_{trials}.json"
+        if cache.exists() and cache.stat().st_mtime >= model.stat().st_mtime:
+            return np.array(json.loads(cache.read_text()), bool)
+        outcomes = grasp_outcomes(scene, trials, seed, learned_policy(str(model)))
+        cache.write_text(json.dumps(outcomes.astype(int).tolist()))
+        return outcomes
 
     def policy_accuracy(self, model: Path, campaign: Path) -> tuple[Rate, np.ndarray]:
         """Accuracy on a balanced draw of a policy campaign's trials (the grasps a net chose)."""
@@ -220,6 +236,9 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
                        "its prior's grasp success, novel objects"]
             chosen = cells.policy_campaign(0, Path(stages[0]["model"]))
             base = cells.policy_accuracy(Path(stages[0]["model"]), chosen)[1]
+        if spec.stage_grasps:
+            header += ["its best grasp, one novel object", "vs stage 0 (paired)"]
+            first_grasps = cells.grasps(Path(stages[0]["model"]), "random_test1", spec.stage_grasps, 5000)
         header += ["hard negatives", "paper"]
         for s in stages:
             m, model = cells.evaluate(Path(s["model"])), Path(s["model"])
@@ -231,6 +250,10 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
                     won, valid = store.count("valid = 1 AND success = 1"), store.count("valid = 1")
                 row += [str(rate), str(PairedComparison.of(base, correct)) if s["stage"] else "-",
                         str(Rate(won, valid))]
+            if spec.stage_grasps:
+                wins = cells.grasps(model, "random_test1", spec.stage_grasps, 5000)
+                row += [str(Rate(int(wins.sum()), len(wins))),
+                        str(PairedComparison.of(first_grasps, wins)) if s["stage"] else "-"]
             rows.append(tuple(row + [s["hard_negatives"] if s["stage"] else "-", PAPER[table].get(s["stage"], "-")]))
     elif table == "robot":
         from selfsup_grasp.evaluation.robot_tests import clutter_removal, clutter_summary, grasp_success

@@ -32,10 +32,11 @@ def test_methods_and_stages_tables_share_cells(files, tmp_path):
     assert all("%" in r[1] for r in rows) and rows[3][3] == "76.9%"
     model = tmp_path / "cells" / "stages" / "stage1" / "model" / "model.pt"
     stamp = model.stat().st_mtime
-    header, stage_rows = run_table(spec(files, "stages", policy_trials=20), tmp_path, progress=False)
+    header, stage_rows = run_table(spec(files, "stages", policy_trials=20, stage_grasps=3), tmp_path, progress=False)
     assert [r[0] for r in stage_rows] == [0, 1] and model.stat().st_mtime == stamp  # reused, not retrained
     assert "McNemar" in stage_rows[1][2] and stage_rows[0][2] == "-"
     assert "its prior's grasp success, novel objects" in header and all("/20)" in r[6] for r in stage_rows)
+    assert all("/3)" in r[7] for r in stage_rows) and "McNemar" in stage_rows[1][8]
     policy = [tmp_path / "cells" / "policy_test" / f"stage{k}" for k in (0, 1)]
     with TrialStore.open(policy[0] / DB_NAME, readonly=True) as a, TrialStore.open(policy[1] / DB_NAME, readonly=True) as b:
         assert a.trials("1")["seed"].tolist() == b.trials("1")["seed"].tolist()  # the same scenes for every stage

@@ -13,46 +13,59 @@ from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.perception.roi import RoiSettings, union
 from selfsup_grasp.policies.learned import LearnedPolicy
 from selfsup_grasp.policies.random_policy import random_region_grasp
+from selfsup_grasp.sim.scene import SceneSpec
 from selfsup_grasp.trials import background_rng, learn_background
+
+
+def grasp_outcomes(scene: str, trials: int, seed: int, policy: LearnedPolicy | None) -> np.ndarray:
+    """Success of one grasp per scene draw, seeds seed..seed+trials-1 (`policy` None: the random
+    policy); the same seeds give the same scenes to every policy, so outcomes pair up."""
+    from tqdm import tqdm
+
+    env = TabletopGraspEnv(scene)
+    spec = env.scene_spec
+    background = learn_background(env.world, RoiSettings(), background_rng(seed))
+    bounds = (spec.workspace.x, spec.workspace.y)
+    outcomes = np.zeros(trials, bool)
+    for i in tqdm(range(trials), desc=f"{spec.name}: {'learned' if policy else 'random'}", unit="try",
+                  mininterval=1.0, leave=False):
+        obs, info = env.reset(seed=seed + i)
+        _, regions = background.regions(obs["rgb"])
+        rng = np.random.default_rng([seed, i, 3])
+        if policy is None:
+            grasp = random_region_grasp(rng, obs["depth"], spec.camera, bounds, [r.mask for r in regions])
+        else:
+            decision = policy.choose(rng, obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], bounds,
+                                     union(regions, obs["depth"].shape))
+            if decision is None:
+                continue
+            grasp = decision.grasp
+        action = np.clip(np.array(grasp.action, np.float32), env.action_space.low, env.action_space.high)
+        _, reward, *_ = env.step(action)
+        outcomes[i] = reward > 0
+    env.close()
+    return outcomes
+
+
+def learned_policy(model: str, rerank: bool = False, mode: str = "patch") -> LearnedPolicy:
+    from selfsup_grasp.learning.train import load_model
+
+    net, meta = load_model(model)
+    return LearnedPolicy(net, meta["patch_px"], rerank=rerank, mode=mode)
 
 
 def grasp_success(model: str, scenes: list[str], trials: int, seed: int, rerank: bool = False,
                   mode: str = "patch", random_baseline: bool = True, out: str | None = None) -> list[tuple]:
-    """One grasp per scene draw (seeds seed..seed+trials-1) for each policy; success rates."""
-    from tqdm import tqdm
-
-    from selfsup_grasp.learning.train import load_model
-
-    net, meta = load_model(model)
-    learned = LearnedPolicy(net, meta["patch_px"], rerank=rerank, mode=mode)
+    """One grasp per scene draw for the learned (and the random) policy; success rates."""
+    learned = learned_policy(model, rerank, mode)
+    name = f"learned ({mode}{', re-ranked' if rerank else ''})"
     rows = []
     for scene in scenes:
-        env = TabletopGraspEnv(scene)
-        spec = env.scene_spec
-        background = learn_background(env.world, RoiSettings(), background_rng(seed))
-        bounds = (spec.workspace.x, spec.workspace.y)
-        name = f"learned ({mode}{', re-ranked' if rerank else ''})"
-        wins = {name: 0, "random": 0}
-        policies = [name] + (["random"] if random_baseline else [])
-        for policy in policies:
-            for i in tqdm(range(trials), desc=f"{spec.name}: {policy}", unit="try", mininterval=1.0, leave=False):
-                obs, info = env.reset(seed=seed + i)
-                _, regions = background.regions(obs["rgb"])
-                rng = np.random.default_rng([seed, i, 3])
-                if policy == "random":
-                    grasp = random_region_grasp(rng, obs["depth"], spec.camera, bounds, [r.mask for r in regions])
-                else:
-                    decision = learned.choose(rng, obs["rgb"], obs["depth"], info["intrinsics"],
-                                              info["extrinsics"], bounds, union(regions, obs["depth"].shape))
-                    if decision is None:
-                        continue
-                    grasp = decision.grasp
-                action = np.clip(np.array(grasp.action, np.float32), env.action_space.low, env.action_space.high)
-                _, reward, *_ = env.step(action)
-                wins[policy] += int(reward > 0)
+        spec = SceneSpec.load(scene)
+        for policy_name, policy in [(name, learned)] + ([("random", None)] if random_baseline else []):
+            wins = grasp_outcomes(scene, trials, seed, policy)
             rows.append((spec.name, f"{spec.objects.count[0]}-{spec.objects.count[1]} {spec.objects.split}",
-                         policy, str(Rate(wins[policy], trials))))
-        env.close()
+                         policy_name, str(Rate(int(wins.sum()), trials))))
     if out:
         write_table(Path(out), "grasp_success", ["scene", "objects", "policy", "success"], rows,
                     title=f"Grasp success of {model}, {trials} trials per scene, seeds {seed}..{seed + trials - 1}")
@@ -63,10 +76,7 @@ def clutter_removal(model: str, scene: str, runs: int, seed: int, rerank: bool =
                     out: str | None = None) -> list[tuple]:
     """Clear a cluttered table with the learned policy: attempts until clear (or the scene's
     `max_attempts`), per run; what the paper reports (26 attempts for 10 objects)."""
-    from selfsup_grasp.learning.train import load_model
-
-    net, meta = load_model(model)
-    policy = LearnedPolicy(net, meta["patch_px"], rerank=rerank)
+    policy = learned_policy(model, rerank)
     env = TabletopGraspEnv(scene)
     spec = env.scene_spec
     background = learn_background(env.world, RoiSettings(), background_rng(seed))
