@@ -46,8 +46,9 @@ COLUMNS = {
               "net's prior, the distribution stage-k data come from. 'its prior's grasp success': the share of "
               "such importance-sampled grasps that succeed when the stage's own net chooses, on the same novel "
               "scenes for every stage. 'its best grasp': one grasp per single-novel-object scene at the net's "
-              "best (patch, angle), the same seeds for every stage. Hard negatives: failed stage-k trials "
-              "its chooser scored above 0.5.\n\n",
+              "best (patch, angle), the same seeds for every stage. 'its campaign's success': stage k's own "
+              "training trials (seen objects), chosen by importance sampling on stage k-1's net. Hard "
+              "negatives: failed stage-k trials its chooser scored above 0.5.\n\n",
     "aggregation": "'vs with aggregation (paired)': the difference on the same test points, with the exact "
                    "McNemar test.\n\n",
 }
@@ -239,22 +240,21 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
         if spec.stage_grasps:
             header += ["its best grasp, one novel object", "vs stage 0 (paired)"]
             first_grasps = cells.grasps(Path(stages[0]["model"]), "random_test1", spec.stage_grasps, 5000)
-        header += ["hard negatives", "paper"]
+        header += ["its campaign's success (chosen by stage k-1)", "hard negatives", "paper"]
         for s in stages:
             m, model = cells.evaluate(Path(s["model"])), Path(s["model"])
             versus = str(PairedComparison.of(np.array(first["correct"]), np.array(m["correct"]))) if s["stage"] else "-"
             row = [s["stage"], m["text"], versus, f"{m['auc']:.3f}"]
             if spec.policy_trials:
                 rate, correct = cells.policy_accuracy(model, chosen)
-                with TrialStore.open(cells.policy_campaign(s["stage"], model) / DB_NAME, readonly=True) as store:
-                    won, valid = store.count("valid = 1 AND success = 1"), store.count("valid = 1")
                 row += [str(rate), str(PairedComparison.of(base, correct)) if s["stage"] else "-",
-                        str(Rate(won, valid))]
+                        str(campaign_success(cells.policy_campaign(s["stage"], model)))]
             if spec.stage_grasps:
                 wins = cells.grasps(model, "random_test1", spec.stage_grasps, 5000)
                 row += [str(Rate(int(wins.sum()), len(wins))),
                         str(PairedComparison.of(first_grasps, wins)) if s["stage"] else "-"]
-            rows.append(tuple(row + [s["hard_negatives"] if s["stage"] else "-", PAPER[table].get(s["stage"], "-")]))
+            rows.append(tuple(row + [str(campaign_success(Path(s["campaign"]))) if s["stage"] else "random",
+                                     s["hard_negatives"] if s["stage"] else "-", PAPER[table].get(s["stage"], "-")]))
     elif table == "robot":
         from selfsup_grasp.evaluation.robot_tests import clutter_removal, clutter_summary, grasp_success
 
@@ -281,6 +281,12 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
         f"Test accuracy on the balanced novel-object test set, 95% Wilson intervals; the paper's figure beside.\n"
         + COLUMNS.get(table, "\n") + (folder / "table.md").read_text().split("\n", 2)[2])
     return header, rows
+
+
+def campaign_success(folder: Path) -> Rate:
+    """Gripper-sensed successes among a campaign's valid trials."""
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        return Rate(store.count("valid = 1 AND success = 1"), store.count("valid = 1"))
 
 
 def _plot_data_size(points: list[tuple[int, dict]], path: Path) -> None:
