@@ -29,3 +29,21 @@ def test_paired_comparison_of_large_samples_and_bad_input():
     assert PairedComparison(10, 0, 0).p_value == 1.0
     with pytest.raises(ValueError, match="same points"):
         PairedComparison.of(np.ones(3, bool), np.ones(4, bool))
+
+
+def test_score_report_tells_calibration_from_ranking():
+    from selfsup_grasp.evaluation.grasp_eval import score_report
+    from selfsup_grasp.learning.dataset import GraspSamples
+
+    n = 200
+    labels = np.r_[np.ones(n // 2), np.zeros(n // 2)].astype(np.float32)
+    theta = np.full(n, np.deg2rad(45.0))  # bin 4
+    samples = GraspSamples([], [], [], np.zeros(n, int), np.zeros(n), np.zeros(n), theta, labels, np.ones(n, np.float32),
+                           np.array([f"f:{i}" for i in range(n)]), patch_px=64.0)
+    ranking = np.r_[np.linspace(0.30, 0.45, n // 2), np.linspace(0.05, 0.29, n // 2)]  # perfect order, all below 0.5
+    scores = np.zeros((n, 18))
+    scores[:, 4] = ranking
+    report = score_report(scores, samples, oracle={})
+    assert report["accuracy"].value == 0.5 and report["recall"].value == 0.0  # 0.5 calls every point a failure
+    assert report["auc"] == 1.0 and report["best_threshold"][1] == 1.0 and 0.29 <= report["best_threshold"][0] < 0.30
+    assert report["correct"].sum() == n // 2 and abs(report["mean_score"] - ranking.mean()) < 1e-9

@@ -41,6 +41,7 @@ def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np
     report: dict[str, Any] = {
         "n": int(len(labels)), "accuracy": Rate(int(correct.sum()), len(labels)), "correct": correct,
         "auc": float(roc_auc_score(labels, executed)) if 0 < labels.sum() < len(labels) else float("nan"),
+        "mean_score": float(executed.mean()), "best_threshold": best_threshold(executed, labels),
         "precision": Rate(tp, tp + fp), "recall": Rate(tp, tp + fn),
         "confusion": {"tp": tp, "fp": fp, "fn": fn, "tn": tn},
         "per_bin": [Rate(int(correct[bins == b].sum()), int((bins == b).sum())) for b in range(ANGLE_BINS)],
@@ -64,10 +65,23 @@ def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np
     return report
 
 
+def best_threshold(scores: np.ndarray, labels: np.ndarray) -> tuple[float, float]:
+    """(threshold, accuracy) of the threshold that does best on these very points: optimistic,
+    but it tells a change in calibration (where 0.5 falls) from one in ranking."""
+    thresholds = np.linspace(0.05, 0.95, 91)
+    accuracy = [float(((scores > t) == labels).mean()) for t in thresholds]
+    k = int(np.argmax(accuracy))
+    return float(thresholds[k]), accuracy[k]
+
+
 def report_rows(report: dict[str, Any]) -> list[tuple[str, str]]:
     c = report["confusion"]
     rows = [("test points", str(report["n"])), ("accuracy", str(report["accuracy"])),
-            ("ROC AUC (threshold-free)", f"{report['auc']:.3f}"), ("precision", str(report["precision"])), ("recall", str(report["recall"])),
+            ("ROC AUC (threshold-free)", f"{report['auc']:.3f}"),
+            ("mean score of the executed angle", f"{report['mean_score']:.3f}"),
+            ("accuracy at the best threshold (optimistic)",
+             f"{100 * report['best_threshold'][1]:.1f}% at {report['best_threshold'][0]:.2f}"),
+            ("precision", str(report["precision"])), ("recall", str(report["recall"])),
             ("confusion (tp, fp, fn, tn)", f"{c['tp']}, {c['fp']}, {c['fn']}, {c['tn']}")]
     if "oracle" in report:
         o = report["oracle"]
