@@ -34,7 +34,7 @@ PAPER = {
                 "CNN after stages": "79.5%"},
     "pretraining": {"scratch": "64.6%", "pretrained": "76.9% (ImageNet)"},
     "stages": {0: "76.9%", 1: "79.3%", 2: "-", 3: "79.5%"},
-    "aggregation": {"with aggregation": "79.3%", "without (current stage only)": "72.3%"},
+    "aggregation": {"with aggregation": "76.9%", "without (current stage only)": "72.3%"},
     "robot": {"novel": "- (not in our notes)", "seen": "- (not in our notes)",
               "clutter": "26 attempts to clear 10 objects (5 runs)"},
 }

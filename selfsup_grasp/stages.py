@@ -66,6 +66,10 @@ def hard_negatives(folder: Path, threshold: float = 0.5) -> tuple[int, int]:
 def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list[dict]:
     """All stages into `out/stage<k>/{campaign,model}`; returns one summary per stage."""
     out = Path(out)
+    objects = stage_campaign(spec, 0, None).scene_spec().objects
+    if objects.source == "random_urdfs" and objects.split == "test":
+        raise ConfigError(f"staged run {spec.name!r}: scene {spec.scene!r} draws the novel test objects; "
+                          f"stages train on training objects only")
     summaries, model, campaigns = [], None, []
     for k in range(len(spec.trials)):
         stage_dir = out / f"stage{k}"

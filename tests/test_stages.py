@@ -3,9 +3,11 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from selfsup_grasp.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.config import ConfigError
 from selfsup_grasp.learning.train import load_model, save_model
 from selfsup_grasp.models.graspnet import GraspNet
 from selfsup_grasp.policies.learned import LearnedPolicy
@@ -57,3 +59,10 @@ def test_staged_run_aggregates_and_resumes(tmp_path):
     assert meta["data_weights"] == [1.0, 3.0] and len(meta["trained_on"]) == 2
     again = run_stages(spec, tmp_path / "run", progress=False)  # everything done: reused
     assert again[1]["model"] == summaries[1]["model"]
+
+
+def test_stages_refuse_the_novel_test_objects(tmp_path):
+    spec = StagesSpec(name="s", scene="random_test1", trials=[20], epochs=[1])
+    with pytest.raises(ConfigError, match="novel test objects"):
+        run_stages(spec, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
