@@ -162,7 +162,7 @@ class Cells:
         cache = model.parent / f"grasps_{Path(scene).stem}_{seed}_{trials}.json"
         if cache.exists() and cache.stat().st_mtime >= model.stat().st_mtime:
             return np.array(json.loads(cache.read_text()), bool)
-        outcomes = grasp_outcomes(scene, trials, seed, learned_policy(str(model)))
+        outcomes = grasp_outcomes(scene, trials, seed, learned_policy(str(model)), self.progress)
         cache.write_text(json.dumps(outcomes.astype(int).tolist()))
         return outcomes
 
@@ -260,7 +260,7 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
 
         model = str(cells.cnn("stage0", [cells.stage0()]))
         success = grasp_success(model, ["random_test1", "random_train1"], spec.robot_trials, 5000, rerank=True,
-                                random_baseline=False)
+                                random_baseline=False, progress=progress)
         rows = [(f"{kind} objects, one per scene, re-ranked", r[3], PAPER[table][kind])
                 for kind, r in zip(("novel", "seen"), success)]
         clutter = clutter_removal(model, "clutter_test10", spec.clutter_runs, 7000)

@@ -17,7 +17,8 @@ from selfsup_grasp.sim.scene import SceneSpec
 from selfsup_grasp.trials import background_rng, learn_background
 
 
-def grasp_outcomes(scene: str, trials: int, seed: int, policy: LearnedPolicy | None) -> np.ndarray:
+def grasp_outcomes(scene: str, trials: int, seed: int, policy: LearnedPolicy | None,
+                   progress: bool = True) -> np.ndarray:
     """Success of one grasp per scene draw, seeds seed..seed+trials-1 (`policy` None: the random
     policy); the same seeds give the same scenes to every policy, so outcomes pair up."""
     from tqdm import tqdm
@@ -28,7 +29,7 @@ def grasp_outcomes(scene: str, trials: int, seed: int, policy: LearnedPolicy | N
     bounds = (spec.workspace.x, spec.workspace.y)
     outcomes = np.zeros(trials, bool)
     for i in tqdm(range(trials), desc=f"{spec.name}: {'learned' if policy else 'random'}", unit="try",
-                  mininterval=1.0, leave=False):
+                  mininterval=1.0, leave=False, disable=not progress):
         obs, info = env.reset(seed=seed + i)
         _, regions = background.regions(obs["rgb"])
         rng = np.random.default_rng([seed, i, 3])
@@ -55,7 +56,8 @@ def learned_policy(model: str, rerank: bool = False, mode: str = "patch") -> Lea
 
 
 def grasp_success(model: str, scenes: list[str], trials: int, seed: int, rerank: bool = False,
-                  mode: str = "patch", random_baseline: bool = True, out: str | None = None) -> list[tuple]:
+                  mode: str = "patch", random_baseline: bool = True, out: str | None = None,
+                  progress: bool = True) -> list[tuple]:
     """One grasp per scene draw for the learned (and the random) policy; success rates."""
     learned = learned_policy(model, rerank, mode)
     name = f"learned ({mode}{', re-ranked' if rerank else ''})"
@@ -63,7 +65,7 @@ def grasp_success(model: str, scenes: list[str], trials: int, seed: int, rerank:
     for scene in scenes:
         spec = SceneSpec.load(scene)
         for policy_name, policy in [(name, learned)] + ([("random", None)] if random_baseline else []):
-            wins = grasp_outcomes(scene, trials, seed, policy)
+            wins = grasp_outcomes(scene, trials, seed, policy, progress)
             rows.append((spec.name, f"{spec.objects.count[0]}-{spec.objects.count[1]} {spec.objects.split}",
                          policy_name, str(Rate(int(wins.sum()), trials))))
     if out:
