@@ -37,11 +37,15 @@ class StagesSpec:
     preset: str = "small"
     stage0: str | None = None
     """An existing stage-0 campaign folder to reuse instead of collecting one."""
+    stage_scenes: list[str] | None = None
+    """A scene per stage (e.g. new training objects in later stages); default: `scene` for all."""
     roi: RoiSettings = field(default_factory=RoiSettings)
 
     def __post_init__(self) -> None:
         if not self.trials or len(self.trials) != len(self.epochs):
             raise ValueError(f"trials and epochs need one entry per stage, got {self.trials} and {self.epochs}")
+        if self.stage_scenes is not None and len(self.stage_scenes) != len(self.trials):
+            raise ValueError(f"stage_scenes needs one scene per stage ({len(self.trials)}), got {self.stage_scenes}")
         if self.gamma <= 0:
             raise ValueError(f"gamma must be > 0, got {self.gamma}")
 
@@ -51,7 +55,8 @@ class StagesSpec:
 
 
 def stage_campaign(spec: StagesSpec, k: int, model: str | None) -> CampaignSpec:
-    return CampaignSpec(name=f"{spec.name}_stage{k}", scene=spec.scene, trials=spec.trials[k],
+    scene = spec.stage_scenes[k] if spec.stage_scenes else spec.scene
+    return CampaignSpec(name=f"{spec.name}_stage{k}", scene=scene, trials=spec.trials[k],
                         trials_per_scene=spec.trials_per_scene, workers=spec.workers,
                         seed=spec.seed + 1000 * k, stage=k, policy="prior" if model else "random",
                         model=model, roi=spec.roi)
@@ -66,10 +71,12 @@ def hard_negatives(folder: Path, threshold: float = 0.5) -> tuple[int, int]:
 def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list[dict]:
     """All stages into `out/stage<k>/{campaign,model}`; returns one summary per stage."""
     out = Path(out)
-    objects = stage_campaign(spec, 0, None).scene_spec().objects
-    if objects.source == "random_urdfs" and objects.split == "test":
-        raise ConfigError(f"staged run {spec.name!r}: scene {spec.scene!r} draws the novel test objects; "
-                          f"stages train on training objects only")
+    for k in range(len(spec.trials)):
+        campaign = stage_campaign(spec, k, None)
+        objects = campaign.scene_spec().objects
+        if objects.source == "random_urdfs" and objects.split == "test":
+            raise ConfigError(f"staged run {spec.name!r}: stage {k}'s scene {campaign.scene!r} draws the novel "
+                              f"test objects; stages train on training objects only")
     summaries, model, campaigns = [], None, []
     for k in range(len(spec.trials)):
         stage_dir = out / f"stage{k}"

@@ -50,19 +50,25 @@ def test_stage_k_samples_by_the_prior(tmp_path):
 def test_staged_run_aggregates_and_resumes(tmp_path):
     config = tmp_path / "stages.toml"
     config.write_text('name = "s"\nscene = "random_train1"\ntrials = [40, 20]\nepochs = [1, 1]\n'
-                      'trials_per_scene = 10\nworkers = 1\nseed = 2\n')
+                      'trials_per_scene = 10\nworkers = 1\nseed = 2\nstage_scenes = ["random_train1", "random_train5"]\n')
     spec = StagesSpec.load(config)
     summaries = run_stages(spec, tmp_path / "run", progress=False)
     assert [s["stage"] for s in summaries] == [0, 1]
     assert 0 <= summaries[1]["hard_negatives"] <= summaries[1]["valid_trials"] == 20
     meta = load_model(tmp_path / "run" / "stage1" / "model" / "model.pt")[1]
     assert meta["data_weights"] == [1.0, 3.0] and len(meta["trained_on"]) == 2
+    with TrialStore.open(tmp_path / "run" / "stage1" / "campaign" / DB_NAME, readonly=True) as store:
+        assert len(store.scene(0)["objects"]) == 5  # stage 1 on its own scene: five objects
     again = run_stages(spec, tmp_path / "run", progress=False)  # everything done: reused
     assert again[1]["model"] == summaries[1]["model"]
 
 
 def test_stages_refuse_the_novel_test_objects(tmp_path):
-    spec = StagesSpec(name="s", scene="random_test1", trials=[20], epochs=[1])
-    with pytest.raises(ConfigError, match="novel test objects"):
-        run_stages(spec, tmp_path / "run", progress=False)
+    for spec in (StagesSpec(name="s", scene="random_test1", trials=[20], epochs=[1]),
+                 StagesSpec(name="s", scene="random_train1", trials=[20, 20], epochs=[1, 1],
+                            stage_scenes=["random_train1", "random_test5"])):
+        with pytest.raises(ConfigError, match="novel test objects"):
+            run_stages(spec, tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
+    with pytest.raises(ValueError, match="one scene per stage"):
+        StagesSpec(name="s", scene="random_train1", trials=[20, 20], epochs=[1, 1], stage_scenes=["random_train5"])
