@@ -21,11 +21,11 @@ from selfsup_grasp.config import from_dict, load_toml
 from selfsup_grasp.evaluation.grasp_eval import score_report, testset_samples
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
 from selfsup_grasp.evaluation.tables import write_table
-from selfsup_grasp.learning.dataset import load_samples
+from selfsup_grasp.learning.dataset import GraspSamples, load_samples
 from selfsup_grasp.learning.train import TrainConfig, load_model, predict, train
 from selfsup_grasp.stages import StagesSpec, run_stages
 from selfsup_grasp.store import DB_NAME, TrialStore
-from selfsup_grasp.testset import TESTSET_FILE, build_testset
+from selfsup_grasp.testset import TESTSET_FILE, balanced_draw, build_testset
 
 Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot"]
 
@@ -135,9 +135,8 @@ class Cells:
             metrics = json.loads(cache.read_text())
             if metrics.get("testset") == key:
                 return metrics
-        net, _ = load_model(model)
         samples, _, oracle = testset_samples(test)
-        report = score_report(predict(net, samples, np.arange(len(samples))), samples, oracle)
+        report = model_report(model, samples, oracle)
         metrics = {"accuracy": report["accuracy"].value, "interval": list(report["accuracy"].interval),
                    "text": str(report["accuracy"]), "n": report["n"], "auc": report["auc"],
                    "correct": report["correct"].astype(int).tolist(), "testset": key}
@@ -166,17 +165,10 @@ class Cells:
         cache.write_text(json.dumps(outcomes.astype(int).tolist()))
         return outcomes
 
-    def policy_accuracy(self, model: Path, campaign: Path) -> tuple[Rate, np.ndarray]:
-        """Accuracy on a balanced draw of a policy campaign's trials (the grasps a net chose)."""
+    def chosen_testset(self, campaign: Path) -> GraspSamples:
+        """A balanced draw of a policy campaign's trials: a test set of the grasps a net chose."""
         samples = load_samples([campaign])
-        wins, losses = np.flatnonzero(samples.label > 0.5), np.flatnonzero(samples.label <= 0.5)
-        rng = np.random.default_rng([self.spec.seed, 13])
-        half = min(len(wins), len(losses))
-        index = np.sort(np.r_[rng.choice(wins, half, replace=False), rng.choice(losses, half, replace=False)])
-        net, _ = load_model(model)
-        scores = predict(net, samples, index)
-        correct = (scores[np.arange(len(index)), samples.angle_bin[index]] > 0.5) == (samples.label[index] > 0.5)
-        return Rate(int(correct.sum()), len(index)), correct
+        return samples.subset(balanced_draw(samples.label > 0.5, np.random.default_rng([self.spec.seed, 13])))
 
     def staged(self, aggregate: bool = True) -> list[dict]:
         spec = StagesSpec.load(self.spec.stages)
@@ -235,8 +227,8 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
         if spec.policy_trials:
             header += ["accuracy on grasps the stage-0 net chooses", "vs stage 0 (paired)",
                        "its prior's grasp success, novel objects"]
-            chosen = cells.policy_campaign(0, Path(stages[0]["model"]))
-            base = cells.policy_accuracy(Path(stages[0]["model"]), chosen)[1]
+            chosen = cells.chosen_testset(cells.policy_campaign(0, Path(stages[0]["model"])))
+            base = model_report(Path(stages[0]["model"]), chosen)["correct"]
         if spec.stage_grasps:
             header += ["its best grasp, one novel object", "vs stage 0 (paired)"]
             first_grasps = cells.grasps(Path(stages[0]["model"]), "random_test1", spec.stage_grasps, 5000)
@@ -246,8 +238,8 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
             versus = str(PairedComparison.of(np.array(first["correct"]), np.array(m["correct"]))) if s["stage"] else "-"
             row = [s["stage"], m["text"], versus, f"{m['auc']:.3f}"]
             if spec.policy_trials:
-                rate, correct = cells.policy_accuracy(model, chosen)
-                row += [str(rate), str(PairedComparison.of(base, correct)) if s["stage"] else "-",
+                report = model_report(model, chosen)
+                row += [str(report["accuracy"]), str(PairedComparison.of(base, report["correct"])) if s["stage"] else "-",
                         str(campaign_success(cells.policy_campaign(s["stage"], model)))]
             if spec.stage_grasps:
                 wins = cells.grasps(model, "random_test1", spec.stage_grasps, 5000)
@@ -281,6 +273,12 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
         f"Test accuracy on the balanced novel-object test set, 95% Wilson intervals; the paper's figure beside.\n"
         + COLUMNS.get(table, "\n") + (folder / "table.md").read_text().split("\n", 2)[2])
     return header, rows
+
+
+def model_report(model: Path, samples: GraspSamples, oracle: dict[int, np.ndarray] | None = None) -> dict[str, Any]:
+    """`score_report` of a model file on test samples."""
+    net, _ = load_model(model)
+    return score_report(predict(net, samples, np.arange(len(samples))), samples, oracle or {})
 
 
 def campaign_success(folder: Path) -> Rate:

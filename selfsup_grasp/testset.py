@@ -44,12 +44,10 @@ def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_poi
         with TrialStore.open(out / "campaign" / DB_NAME, readonly=True) as store:
             t = store.trials("valid = 1")
         rng = np.random.default_rng([seed, 11])
-        wins, losses = t["trial_id"][t["success"] == 1], t["trial_id"][t["success"] == 0]
-        half = min(len(wins), len(losses), size // 2)
-        chosen = np.sort(np.r_[rng.choice(wins, half, replace=False), rng.choice(losses, half, replace=False)])
+        chosen = t["trial_id"][balanced_draw(t["success"] == 1, rng, size // 2)]
         oracle = np.sort(rng.choice(chosen, min(oracle_points, len(chosen)), replace=False))
-        index = {"campaign": "campaign", "seed": seed, "size": int(len(chosen)), "positives": int(half),
-                 "negatives": int(half), "trial_ids": chosen.tolist(), "oracle_trial_ids": oracle.tolist(),
+        index = {"campaign": "campaign", "seed": seed, "size": int(len(chosen)), "positives": len(chosen) // 2,
+                 "negatives": len(chosen) // 2, "trial_ids": chosen.tolist(), "oracle_trial_ids": oracle.tolist(),
                  "campaign_config": campaign.identity()}
         tmp = index_path.with_suffix(".tmp")
         tmp.write_text(json.dumps(index, indent=1))
@@ -60,6 +58,14 @@ def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_poi
         np.savez(tmp, trial_id=np.array(index["oracle_trial_ids"]), success=outcomes)
         tmp.replace(out / ORACLE_FILE)
     return index
+
+
+def balanced_draw(labels: np.ndarray, rng: np.random.Generator, half: int | None = None) -> np.ndarray:
+    """Sorted indices of as many successes as failures (`half` of each at most), drawn at random:
+    how the paper balances its test set."""
+    wins, losses = np.flatnonzero(labels), np.flatnonzero(~np.asarray(labels, bool))
+    half = min(len(wins), len(losses), len(labels) if half is None else half)
+    return np.sort(np.r_[rng.choice(wins, half, replace=False), rng.choice(losses, half, replace=False)])
 
 
 def load_testset(folder: str | Path) -> tuple[dict, dict[int, np.ndarray]]:
