@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from selfsup_grasp.config import ConfigError
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.sim.scene import SceneSpec, World
-from selfsup_grasp.store import StoreError
+from selfsup_grasp.data.store import StoreError
 
 
 def _scene(name: str) -> SceneSpec:
@@ -27,9 +28,9 @@ def _scene(name: str) -> SceneSpec:
 
 def cmd_labels(args: argparse.Namespace) -> int:
     """Label noise: random grasps at objects, gripper-sensed label against simulator truth."""
-    from selfsup_grasp.evaluation.label_noise import LabelNoise
+    from selfsup_grasp.pipeline.label_noise import LabelNoise
     from selfsup_grasp.evaluation.tables import write_table
-    from selfsup_grasp.trials import random_attempts
+    from selfsup_grasp.pipeline.trials import random_attempts
 
     scene = _scene(args.scene)
     scenes = -(-args.attempts // args.per_scene)
@@ -55,7 +56,7 @@ def cmd_labels(args: argparse.Namespace) -> int:
 
 def cmd_picture(args: argparse.Namespace) -> int:
     """A head-camera image of one scene with random grasps drawn: green success, red failure."""
-    from selfsup_grasp.trials import random_attempts, settle_scene
+    from selfsup_grasp.pipeline.trials import random_attempts, settle_scene
     from selfsup_grasp.viz import GREEN, RED, draw_grasp, save_rgb
 
     scene = _scene(args.scene)
@@ -74,7 +75,7 @@ def cmd_picture(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_sim(args: argparse.Namespace) -> int:
-    from selfsup_grasp.bench import bench_sim
+    from selfsup_grasp.pipeline.bench import bench_sim
 
     scene = _scene(args.scene)
     figures = bench_sim(scene, args.scenes, args.per_scene, args.seed)
@@ -91,7 +92,7 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
 
 
 def _campaign(args: argparse.Namespace):
-    from selfsup_grasp.campaign import CampaignSpec
+    from selfsup_grasp.pipeline.campaign import CampaignSpec
 
     campaign = CampaignSpec.load(args.config)
     overrides = {k: getattr(args, k) for k in ("trials", "workers", "seed", "backend", "ray_address")
@@ -104,10 +105,10 @@ def _campaign(args: argparse.Namespace):
 
 def cmd_collect(args: argparse.Namespace) -> int:
     """Run (or resume) a collection campaign into --out, then write its report."""
-    from selfsup_grasp.campaign import run_campaign
+    from selfsup_grasp.pipeline.campaign import run_campaign
     from selfsup_grasp.evaluation.campaign_report import stats_rows, write_report
     from selfsup_grasp.evaluation.tables import markdown_table
-    from selfsup_grasp.store import DB_NAME, TrialStore
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
 
     campaign = _campaign(args)
     out = Path(args.out)
@@ -124,7 +125,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
 def cmd_stats(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.campaign_report import campaign_stats, stats_rows
     from selfsup_grasp.evaluation.tables import markdown_table
-    from selfsup_grasp.store import DB_NAME, TrialStore
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
 
     with TrialStore.open(Path(args.dir) / DB_NAME, readonly=True) as store:
         stats = campaign_stats(store)
@@ -133,7 +134,7 @@ def cmd_stats(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from selfsup_grasp.store import DB_NAME, TrialStore
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
 
     import sqlite3
 
@@ -153,9 +154,9 @@ def cmd_bench_collect(args: argparse.Namespace) -> int:
     import resource
     import tempfile
 
-    from selfsup_grasp.campaign import CampaignSpec, run_campaign
+    from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
     from selfsup_grasp.evaluation.campaign_report import campaign_stats
-    from selfsup_grasp.store import DB_NAME, TrialStore
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
 
     campaign = CampaignSpec.load(args.config)
     print(f"campaign {campaign.name} ({campaign.scene}), {args.trials} trials, "
@@ -175,7 +176,7 @@ def cmd_bench_collect(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from selfsup_grasp.learning.train import TrainConfig, train
+    from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 
     weights = tuple(args.weights) if args.weights else ()
     config = TrainConfig(data=tuple(args.data), out=args.out, data_weights=weights, preset=args.preset,
@@ -191,7 +192,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_pretrain(args: argparse.Namespace) -> int:
-    from selfsup_grasp.learning.pretrain import pretrain
+    from selfsup_grasp.learners.pinto_gupta.pretrain import pretrain
 
     _check_stores(args.data)
     pretrain(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed)
@@ -200,8 +201,8 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
 
 
 def cmd_testset(args: argparse.Namespace) -> int:
-    from selfsup_grasp.campaign import CampaignSpec
-    from selfsup_grasp.testset import build_testset
+    from selfsup_grasp.pipeline.campaign import CampaignSpec
+    from selfsup_grasp.pipeline.testset import build_testset
 
     campaign = CampaignSpec.load(args.config)
     if args.trials:
@@ -235,7 +236,7 @@ def _jsonable(value):
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.grasp_eval import report_rows, score_report, testset_samples, write_report
     from selfsup_grasp.evaluation.tables import markdown_table
-    from selfsup_grasp.learning.train import load_model, predict
+    from selfsup_grasp.learners.pinto_gupta.train import load_model, predict
 
     net, meta = load_model(args.model)
     samples, index, oracle = testset_samples(args.test)
@@ -244,10 +245,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out = Path(args.out or Path(args.model).parent / f"eval_{Path(args.test).name}")
     write_report(report, out, title=f"{args.model} on {args.test}")
     from selfsup_grasp.evaluation.pictures import dense_overlay, score_fans
-    from selfsup_grasp.policies.learned import LearnedPolicy
+    from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
     score_fans(samples, scores, out / "test_patches.png")
     rgb = samples.images[0]
-    dense_overlay(rgb, *LearnedPolicy(net, meta["patch_px"]).dense_map(rgb), out / "dense_map.png")
+    dense_overlay(rgb, *CnnPolicy(net, meta["patch_px"]).dense_map(rgb), out / "dense_map.png")
     if args.json:
         print(json.dumps(_jsonable(report)))
     else:
@@ -258,17 +259,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_grasp(args: argparse.Namespace) -> int:
-    from selfsup_grasp.evaluation.robot_tests import grasp_success
-
-    rows = grasp_success(args.model, args.scene, args.trials, args.seed, rerank=args.rerank, mode=args.mode,
-                         random_baseline=not args.no_random, out=args.out)
+    """One grasp per scene draw for each --policy, on the same seeds (paired)."""
     from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.pipeline.robot_tests import grasp_success
+    from selfsup_grasp.policies.registry import make_policy
+
+    policies = [make_policy(spec) for spec in args.policy]
+    rows = grasp_success(policies, args.scene, args.trials, args.seed, out=args.out, progress=not args.quiet)
     print(markdown_table(["scene", "objects", "policy", "success"], rows))
     return 0
 
 
 def cmd_bench_policy(args: argparse.Namespace) -> int:
-    from selfsup_grasp.bench import bench_policy
+    from selfsup_grasp.pipeline.bench import bench_policy
 
     import torch
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; decision = MOG ROI + 800 patches x 18 "
@@ -281,7 +284,7 @@ def cmd_bench_policy(args: argparse.Namespace) -> int:
 
 def cmd_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
-    from selfsup_grasp.stages import StagesSpec, run_stages
+    from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
 
     spec = StagesSpec.load(args.config)
     summaries = run_stages(spec, args.out, progress=not args.quiet)
@@ -295,15 +298,15 @@ def cmd_stage(args: argparse.Namespace) -> int:
 
 def cmd_baselines(args: argparse.Namespace) -> int:
     """Heuristic, HoG + kNN and HoG + SVM on the test set; a Markdown + CSV table."""
-    from selfsup_grasp.baselines import heuristic_baseline, hog_baselines
+    from selfsup_grasp.learners.pinto_gupta.baselines import heuristic_baseline, hog_baselines
     from selfsup_grasp.evaluation.grasp_eval import testset_samples
     from selfsup_grasp.evaluation.stats import Rate
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
-    from selfsup_grasp.learning.dataset import load_samples
+    from selfsup_grasp.learners.pinto_gupta.dataset import load_samples
 
     train = load_samples(args.train)
     if args.max_train and len(train) > args.max_train:
-        train = train.subset(np.sort(np.random.default_rng(args.seed).choice(len(train), args.max_train, replace=False)))
+        train = train.subset(np.sort(seeding.TRAIN_SUBSAMPLE.rng(args.seed).choice(len(train), args.max_train, replace=False)))
     test, _, _ = testset_samples(args.test)
     results = [heuristic_baseline(test), *hog_baselines(train, test, args.seed)]
     header = ["method", "test accuracy", "chosen", "fit s", "predict s"]
@@ -318,17 +321,22 @@ def cmd_baselines(args: argparse.Namespace) -> int:
 
 
 def cmd_clutter(args: argparse.Namespace) -> int:
-    from selfsup_grasp.evaluation.robot_tests import clutter_removal, clutter_summary
     from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.pipeline.robot_tests import CLUTTER_HEADER, EpisodeRule, clutter_removal, clutter_rows, clutter_summary
+    from selfsup_grasp.policies.registry import make_policy
 
-    rows = clutter_removal(args.model, args.scene, args.runs, args.seed, rerank=not args.no_rerank, out=args.out)
-    print(markdown_table(["run", "objects", "removed", "attempts", "cleared"], rows))
-    print(clutter_summary(rows))
+    rule = None
+    if args.max_attempts or args.max_failures:
+        rule = EpisodeRule(args.max_attempts or _scene(args.scene).max_attempts, args.max_failures)
+    episodes = clutter_removal(make_policy(args.policy), args.scene, args.runs, args.seed, rule, out=args.out,
+                               progress=not args.quiet)
+    print(markdown_table(CLUTTER_HEADER, clutter_rows(episodes)))
+    print(clutter_summary(episodes))
     return 0
 
 
 def cmd_ablate(args: argparse.Namespace) -> int:
-    from selfsup_grasp.ablations import AblationSpec, run_table
+    from selfsup_grasp.pipeline.ablations import AblationSpec, run_table
     from selfsup_grasp.evaluation.tables import markdown_table
 
     spec = AblationSpec.load(args.config)
@@ -358,6 +366,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+POLICY_HELP = ("a policy spec NAME[:TARGET][?OPTION=VALUE&...], e.g. random, heuristic, cnn:runs/cnn0/model.pt, "
+               "cnn:runs/cnn0/model.pt?rerank=1&mode=dense")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="selfsup-grasp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -367,7 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=int, default=0)
 
     p = sub.add_parser("demo", help="quick start: the demo campaign end to end, and a picture of grasps")
-    p.add_argument("--config", default="experiments/demo.toml")
+    p.add_argument("--config", default="demo", help="campaign TOML, or a shipped name (default %(default)s)")
     p.add_argument("--trials", type=_positive, default=None)
     p.add_argument("--out", default="runs/demo")
     p.set_defaults(func=cmd_demo)
@@ -436,12 +448,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_non_negative, default=0)
     p.set_defaults(func=cmd_baselines)
 
-    p = sub.add_parser("clutter", help="clutter removal with the learned policy: attempts to clear the table")
-    p.add_argument("--model", required=True)
+    p = sub.add_parser("clutter", help="clutter removal with a policy: attempts to clear the table")
+    p.add_argument("--policy", required=True, help=POLICY_HELP)
     p.add_argument("--scene", default="clutter_test10")
     p.add_argument("--runs", type=_positive, default=5)
     p.add_argument("--seed", type=_non_negative, default=7000)
-    p.add_argument("--no-rerank", dest="no_rerank", action="store_true")
+    p.add_argument("--max-attempts", dest="max_attempts", type=_positive, help="cap (default: the scene's)")
+    p.add_argument("--max-failures", dest="max_failures", type=_positive, help="end after K failures in a row")
+    p.add_argument("--quiet", action="store_true")
     p.add_argument("--out")
     p.set_defaults(func=cmd_clutter)
 
@@ -478,14 +492,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("grasp", help="the learned policy in the env: success rate, against random")
-    p.add_argument("--model", required=True)
+    p = sub.add_parser("grasp", help="one grasp per scene for each policy, on the same seeds: success rates")
+    p.add_argument("--policy", action="append", required=True, help=POLICY_HELP + " (repeatable)")
     p.add_argument("--scene", action="append", required=True, help="scene TOML or name (repeatable)")
     p.add_argument("--trials", type=_positive, default=50)
     p.add_argument("--seed", type=_non_negative, default=5000)
-    p.add_argument("--rerank", action="store_true")
-    p.add_argument("--mode", choices=["patch", "dense"], default="patch")
-    p.add_argument("--no-random", dest="no_random", action="store_true", help="skip the random-policy baseline")
+    p.add_argument("--quiet", action="store_true")
     p.add_argument("--out")
     p.set_defaults(func=cmd_grasp)
 
@@ -497,7 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_sim)
     p = bench.add_parser("collect", help="campaign trials/s with 1 and 2 workers, bytes/trial, memory")
-    p.add_argument("--config", default="experiments/demo.toml")
+    p.add_argument("--config", default="demo", help="campaign TOML, or a shipped name (default %(default)s)")
     p.add_argument("--trials", type=_positive, default=400)
     p.add_argument("--workers", type=_positive, nargs="+", default=[1, 2])
     p.set_defaults(func=cmd_bench_collect)

@@ -18,12 +18,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from selfsup_grasp.config import ConfigError, from_dict
+from selfsup_grasp.core.config import ConfigError, from_dict
+from selfsup_grasp.core.geometry import matrix_from_rotvec, project
+from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp, PoseGrasp
 from selfsup_grasp.sim.camera import RGBD
-from selfsup_grasp.sim.grasp import GraspOutcome, GraspPose, execute_grasp, planar_grasp_pose
+from selfsup_grasp.sim.grasp import GraspOutcome, execute_action
 from selfsup_grasp.sim.objects import ObjectSpec
 from selfsup_grasp.sim.scene import SceneSpec, World
-from selfsup_grasp.sim.transforms import matrix_from_rotvec
 from selfsup_grasp.viz import GREEN, RED, draw_grasp
 
 DEFAULT_SCENE = "random_train5"
@@ -80,11 +81,12 @@ class TabletopGraspEnv(gym.Env):
                              f"[{self.action_space.low.tolist()}, {self.action_space.high.tolist()}]")
         return a
 
-    def grasp_pose(self, action: np.ndarray) -> GraspPose:
-        """The grasp an action asks for; planar: height from the current depth image."""
-        x, y, theta = action
-        return planar_grasp_pose(self._frame.depth, self.scene_spec.camera, x, y, theta % math.pi,
-                                 self.world.gripper.spec)
+    def grasp_action(self, action: np.ndarray) -> GraspAction:
+        """The grasp an action array asks for (planar: the executor takes its height from depth)."""
+        x, y, theta = (float(v) for v in action)
+        u, v = project(np.array([[x, y, 0.0]]), self.scene_spec.camera.intrinsics,
+                       self.scene_spec.camera.world_from_camera)[0]
+        return PlanarGrasp(float(u), float(v), x, y, theta % math.pi)
 
     # --- gym API ----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -104,8 +106,7 @@ class TabletopGraspEnv(gym.Env):
     def step(self, action):
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
-        pose = self.grasp_pose(self._check_action(action))
-        outcome = execute_grasp(self.world, pose)
+        outcome = execute_action(self.world, self.grasp_action(self._check_action(action)), self._frame.depth)
         if outcome.success:  # clutter removal: what the gripper holds leaves the table
             for body in outcome.held_bodies:
                 obj = self.world.object_by_body(body)
@@ -166,5 +167,5 @@ class TabletopGrasp6DoFEnv(TabletopGraspEnv):
                           np.array([ws.x[1], ws.y[1], MAX_GRASP_HEIGHT, math.pi, math.pi, math.pi], np.float32),
                           dtype=np.float32)
 
-    def grasp_pose(self, action: np.ndarray) -> GraspPose:
-        return GraspPose(np.array(action[:3], float), matrix_from_rotvec(action[3:]))
+    def grasp_action(self, action: np.ndarray) -> GraspAction:
+        return PoseGrasp(np.array(action[:3], float), matrix_from_rotvec(action[3:]))

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from selfsup_grasp.sim.camera import CameraSpec, backproject, depth_from_buffer, project
+from selfsup_grasp.core.geometry import CameraSpec, backproject, depth_from_buffer, project
 from selfsup_grasp.sim.objects import ObjectSpec
 
 

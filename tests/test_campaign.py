@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from selfsup_grasp.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.config import ConfigError
-from selfsup_grasp.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.data.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
 
 CONFIG = """
 name = "tiny"
@@ -196,9 +196,9 @@ def test_stats_export_and_report(tmp_path):
     assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("trial_id,scene_index")
     with TrialStore.open(out / DB_NAME, readonly=True) as store:
         scene = store.scene(0)
-    assert scene["rgb"].dtype == np.uint8 and scene["depth"].dtype == np.float32
-    assert 0.5 < float(np.median(scene["depth"])) < 0.75  # metres: the table at 0.7 m
-    assert scene["roi_mask"].any()
+    assert scene.rgb.dtype == np.uint8 and scene.depth.dtype == np.float32
+    assert 0.5 < float(np.median(scene.depth)) < 0.75  # metres: the table at 0.7 m
+    assert scene.roi_mask.any()
 
 
 def test_ray_backend_gives_the_same_trials(tmp_path, reference):

@@ -2,11 +2,12 @@ from pathlib import Path
 
 import pytest
 
-from selfsup_grasp.config import ConfigError
-from selfsup_grasp.sim.scene import ENVS_DIR, SceneSpec
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.resources import shipped_dir
+from selfsup_grasp.sim.scene import SceneSpec
 
 
-@pytest.mark.parametrize("path", sorted(ENVS_DIR.glob("*.toml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(shipped_dir("envs").glob("*.toml")), ids=lambda p: p.stem)
 def test_every_scene_file_loads(path):
     spec = SceneSpec.load(path)
     assert spec.name == path.stem
@@ -69,9 +70,9 @@ EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
 @pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("**/*.toml")), ids=lambda p: p.stem)
 def test_every_experiment_file_loads(path):
-    from selfsup_grasp.ablations import AblationSpec
-    from selfsup_grasp.campaign import CampaignSpec
-    from selfsup_grasp.stages import StagesSpec
+    from selfsup_grasp.pipeline.ablations import AblationSpec
+    from selfsup_grasp.pipeline.campaign import CampaignSpec
+    from selfsup_grasp.pipeline.stages import StagesSpec
     if path.parent.name == "ablations":
         spec = AblationSpec.load(path)
         assert CampaignSpec.load(spec.stage0).trials >= 20000 and spec.variant in path.stem

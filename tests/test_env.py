@@ -7,8 +7,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import selfsup_grasp  # noqa: F401  (registers the envs)
-from selfsup_grasp.config import ConfigError
-from selfsup_grasp.sim.transforms import rotvec_from_matrix, top_down_matrix
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.geometry import rotvec_from_matrix, top_down_matrix
 
 IDS = ["selfsup_grasp/TabletopGrasp-v0", "selfsup_grasp/TabletopGrasp6DoF-v0"]
 CYLINDER = {"shape": "cylinder", "size": [0.05, 0.08], "position": [0.05, 0.0]}

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from selfsup_grasp.angles import angle_bin
-from selfsup_grasp.models.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
+from selfsup_grasp.core.angles import angle_bin
+from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
 from selfsup_grasp.perception.patches import extract_patch
-from selfsup_grasp.policies.learned import LearnedPolicy
+from selfsup_grasp.learners.pinto_gupta.policy import LearnedPolicy
 
 
 def test_loss_touches_only_the_executed_head():
@@ -91,7 +91,7 @@ def test_alexnet_state_dict_loads_from_a_local_file(tmp_path):
 
 
 def test_heuristic_finds_the_smallest_width_axis():
-    from selfsup_grasp.baselines import heuristic_axis
+    from selfsup_grasp.learners.pinto_gupta.baselines import heuristic_axis
     mask = np.zeros((100, 100), bool)
     c = 49.5
     for t in np.linspace(-30, 30, 400):  # a 60 x 10 px bar along world angle 30 deg

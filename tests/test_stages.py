@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from selfsup_grasp.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.config import ConfigError
-from selfsup_grasp.learning.train import load_model, save_model
-from selfsup_grasp.models.graspnet import GraspNet
-from selfsup_grasp.policies.learned import LearnedPolicy
-from selfsup_grasp.stages import StagesSpec, run_stages
-from selfsup_grasp.store import DB_NAME, TrialStore
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.learners.pinto_gupta.train import load_model, save_model
+from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
+from selfsup_grasp.learners.pinto_gupta.policy import LearnedPolicy
+from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
+from selfsup_grasp.data.store import DB_NAME, TrialStore
 
 
 def opinionated_model(path: Path) -> Path:
@@ -40,9 +40,9 @@ def test_stage_k_samples_by_the_prior(tmp_path):
         uniform = []
         for k in store.scene_indices():
             scene = store.scene(k)
-            rows, cols = np.nonzero(scene["roi_mask"])
+            rows, cols = np.nonzero(scene.roi_mask)
             pick = rng.integers(len(rows), size=200)
-            uniform.append(policy.score_patches(scene["rgb"], np.c_[cols[pick], rows[pick]].astype(float)).ravel())
+            uniform.append(policy.score_patches(scene.rgb, np.c_[cols[pick], rows[pick]].astype(float)).ravel())
     executed, baseline = t["prior_score"].mean(), np.concatenate(uniform).mean()
     assert executed > baseline + 0.05, (executed, baseline)
 
@@ -58,7 +58,7 @@ def test_staged_run_aggregates_and_resumes(tmp_path):
     meta = load_model(tmp_path / "run" / "stage1" / "model" / "model.pt")[1]
     assert meta["data_weights"] == [1.0, 3.0] and len(meta["trained_on"]) == 2
     with TrialStore.open(tmp_path / "run" / "stage1" / "campaign" / DB_NAME, readonly=True) as store:
-        assert len(store.scene(0)["objects"]) == 5  # stage 1 on its own scene: five objects
+        assert len(store.scene(0).objects) == 5  # stage 1 on its own scene: five objects
     again = run_stages(spec, tmp_path / "run", progress=False)  # everything done: reused
     assert again[1]["model"] == summaries[1]["model"]
 

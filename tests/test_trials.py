@@ -3,7 +3,7 @@
 import numpy as np
 
 from selfsup_grasp.sim.objects import random_urdf_ids
-from selfsup_grasp.trials import random_attempts, settle_scene
+from selfsup_grasp.pipeline.trials import random_attempts, settle_scene
 
 
 def labels(world, seed, reuse=True):
@@ -43,8 +43,9 @@ def test_sampled_scenes_use_their_split(world):
 
 def test_mog_roi_matches_the_objects(world):
     from selfsup_grasp.perception.roi import RoiSettings, mask_iou
-    from selfsup_grasp.trials import background_rng, learn_background
-    background = learn_background(world, RoiSettings(), background_rng(0))
+    from selfsup_grasp.core import seeding
+    from selfsup_grasp.pipeline.trials import learn_background
+    background = learn_background(world, RoiSettings(), seeding.BACKGROUND.rng(0))
     for k in range(3):
         frame = settle_scene(world, 21, k).frame
         mask, regions = background.regions(frame.rgb)

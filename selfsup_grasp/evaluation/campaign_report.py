@@ -9,10 +9,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from selfsup_grasp.angles import ANGLE_BINS
+from selfsup_grasp.core.angles import ANGLE_BINS
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
-from selfsup_grasp.store import TrialStore
+from selfsup_grasp.data.store import TrialStore
 from selfsup_grasp.viz import grid, roi_picture, save_rgb, trial_tile
 
 
@@ -74,9 +74,9 @@ def write_report(store: TrialStore, out: str | Path, roi_scenes: int = 3, tiles:
     scenes = store.scene_indices()
     for k in scenes[:roi_scenes]:
         scene = store.scene(k)
-        mask = scene["roi_mask"]
+        mask = scene.roi_mask
         count, _, boxes, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-        save_rgb(out / f"roi_scene_{k:05d}.png", roi_picture(scene["rgb"], mask, [tuple(b[:4]) for b in boxes[1:]]),
+        save_rgb(out / f"roi_scene_{k:05d}.png", roi_picture(scene.rgb, mask, [tuple(b[:4]) for b in boxes[1:]]),
                  scale=2)
     t = store.trials("valid = 1")
     if len(t["trial_id"]):
@@ -88,7 +88,7 @@ def write_report(store: TrialStore, out: str | Path, roi_scenes: int = 3, tiles:
         for i in picks:
             k = int(t["scene_index"][i])
             scene = cache.setdefault(k, store.scene(k))
-            sheet.append(trial_tile(scene["rgb"], scene["intrinsics"], scene["extrinsics"], t["u"][i], t["v"][i],
+            sheet.append(trial_tile(scene.rgb, scene.intrinsics, scene.extrinsics, t["u"][i], t["v"][i],
                                     t["x"][i], t["y"][i], t["z"][i], t["theta"][i], bool(t["success"][i]), patch_px))
         save_rgb(out / "contact_sheet.png", grid(sheet, columns=8))
     return stats

@@ -8,8 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from selfsup_grasp.angles import ANGLE_BINS, bin_centre
-from selfsup_grasp.learning.dataset import GraspSamples
+from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
+from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples
 from selfsup_grasp.perception.patches import extract_patch
 from selfsup_grasp.viz import GREEN, RED, grid, save_rgb
 

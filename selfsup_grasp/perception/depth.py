@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from selfsup_grasp.sim.camera import CameraSpec, backproject
+from selfsup_grasp.core.geometry import CameraSpec, backproject
 
 
 def height_map(depth: np.ndarray, camera: CameraSpec) -> np.ndarray:

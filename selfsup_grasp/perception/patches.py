@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 
-from selfsup_grasp.sim.gripper import BAXTER, GripperSpec
+from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 
 PATCH_CONTEXT = 1.5
 

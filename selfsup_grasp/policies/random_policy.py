@@ -1,49 +1,31 @@
-"""The paper's stage-0 policy: a region at random, a point uniform in it, an angle uniform
-in [0, pi)."""
+"""Random policies: the paper's stage-0 trials, and the random baselines of the robot tests."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from selfsup_grasp.sim.camera import CameraSpec, backproject, project
-
-Bounds = tuple[tuple[float, float], tuple[float, float]]
-
-
-@dataclass(frozen=True)
-class PlanarGrasp:
-    """A planar grasp in pixels and in the world frame."""
-
-    u: float
-    v: float
-    """Grasp point (px)."""
-    x: float
-    y: float
-    """Grasp point (m, world), from depth."""
-    theta: float
-    """Closing direction from world x (rad, [0, pi))."""
-    region: int = -1
-    """Index of the region it was drawn in; -1: none (anywhere in bounds)."""
-
-    @property
-    def action(self) -> tuple[float, float, float]:
-        return self.x, self.y, self.theta
+from selfsup_grasp.core.geometry import backproject, project
+from selfsup_grasp.core.grasps import PlanarGrasp
+from selfsup_grasp.policies.base import Bounds, Decision, Observation, Policy
 
 
-def random_planar_grasp(rng: np.random.Generator, depth: np.ndarray, camera: CameraSpec, bounds: Bounds,
-                        region: np.ndarray | None = None, region_index: int = -1) -> PlanarGrasp:
-    """A pixel drawn uniformly from `region` (a boolean mask) among those whose world point
-    lies within `bounds` ((x0, x1), (y0, y1)), or anywhere in bounds if there is none."""
-    K, pose = camera.intrinsics, camera.world_from_camera
+def random_point_grasp(rng: np.random.Generator, observation: Observation, region: np.ndarray | None,
+                       region_index: int = -1, blind: bool = True) -> PlanarGrasp | None:
+    """A pixel drawn uniformly from `region` (a boolean mask; None: the whole image) among those
+    whose surface point lies within reach, and an angle uniform in [0, pi). With nothing to aim
+    at: a point uniform in reach at table height if `blind` (the paper's trials always run),
+    else None."""
+    depth, K, pose = observation.depth, observation.intrinsics, observation.extrinsics
     rows, cols = np.nonzero(region if region is not None else np.ones(depth.shape, bool))
     points = backproject(depth, K, pose, np.c_[cols, rows])
-    (x0, x1), (y0, y1) = bounds
+    (x0, x1), (y0, y1) = observation.reach
     inside = np.flatnonzero((points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0) & (points[:, 1] <= y1))
     theta = float(rng.uniform(0.0, math.pi))
-    if len(inside) == 0:  # nothing to aim at: a point uniform in the workspace, at table height
+    if len(inside) == 0:
+        if not blind:
+            return None
         x, y = float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))
         u, v = project(np.array([[x, y, 0.0]]), K, pose)[0]
         return PlanarGrasp(float(u), float(v), x, y, theta, -1)
@@ -52,10 +34,28 @@ def random_planar_grasp(rng: np.random.Generator, depth: np.ndarray, camera: Cam
                        region_index)
 
 
-def random_region_grasp(rng: np.random.Generator, depth: np.ndarray, camera: CameraSpec, bounds: Bounds,
-                        regions: list[np.ndarray]) -> PlanarGrasp:
+def random_region_grasp(rng: np.random.Generator, observation: Observation, blind: bool = True) -> PlanarGrasp | None:
     """The paper's random trial: one of the foreground regions at random, then a point in it."""
+    regions = observation.regions
     if not regions:
-        return random_planar_grasp(rng, depth, camera, bounds, np.zeros(depth.shape, bool))
+        return random_point_grasp(rng, observation, np.zeros(observation.depth.shape, bool), blind=blind)
     index = int(rng.integers(len(regions)))
-    return random_planar_grasp(rng, depth, camera, bounds, regions[index], index)
+    return random_point_grasp(rng, observation, regions[index], index, blind=blind)
+
+
+class RandomPlanarPolicy(Policy):
+    """Stage 0 (section 3.A): a region at random, a point in it, an angle uniform in [0, pi).
+
+    `blind` (collection): with no region in reach it still grasps, at a random point of the
+    reachable area, as the paper's robot did; robot tests use `blind=False`, so that a policy
+    that sees nothing says so."""
+
+    name = "random"
+
+    def __init__(self, blind: bool = False):
+        super().__init__()
+        self.blind = blind
+
+    def act(self, observation: Observation) -> Decision:
+        grasp = random_region_grasp(self.rng, observation, self.blind)
+        return Decision(grasp, reason="" if grasp else "no foreground region in reach")

@@ -14,10 +14,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as pb
 
-from selfsup_grasp.sim.camera import CameraSpec, backproject, project
-from selfsup_grasp.sim.gripper import GripperReading, GripperSpec
+from selfsup_grasp.core.geometry import CameraSpec, backproject, project, quat_from_matrix, top_down_matrix
+from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp
+from selfsup_grasp.core.gripper import GripperSpec
+from selfsup_grasp.sim.gripper import GripperReading
 from selfsup_grasp.sim.scene import World
-from selfsup_grasp.sim.transforms import quat_from_matrix, top_down_matrix
 
 
 @dataclass(frozen=True)
@@ -148,6 +149,19 @@ def planar_grasp_pose(depth: np.ndarray, camera: CameraSpec, x: float, y: float,
     z = max(spec.pad_height + protocol.table_clearance, top - protocol.grasp_depth)
     clear = footprint_height(depth, camera, x, y, theta, spec) + protocol.contact_zone + spec.pad_height
     return GraspPose.top_down(x, y, z, theta, slow_zone=max(protocol.contact_zone, clear - z))
+
+
+def grasp_pose(action: GraspAction, depth: np.ndarray, camera: CameraSpec, spec: GripperSpec) -> GraspPose:
+    """The TCP pose an action asks for; a planar grasp takes its height from the depth image."""
+    if isinstance(action, PlanarGrasp):
+        return planar_grasp_pose(depth, camera, action.x, action.y, action.theta % math.pi, spec)
+    return GraspPose(np.asarray(action.position, float), np.asarray(action.rotation, float))
+
+
+def execute_action(world: World, action: GraspAction, depth: np.ndarray) -> GraspOutcome:
+    """The one grasp path: every campaign trial, oracle replay and env step runs through here.
+    `depth` is the frame the action was chosen on (a planar grasp's height comes from it)."""
+    return execute_grasp(world, grasp_pose(action, depth, world.spec.camera, world.gripper.spec))
 
 
 def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTOCOL) -> GraspOutcome:

@@ -9,12 +9,14 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from selfsup_grasp.config import ConfigError, from_dict, load_toml
-from selfsup_grasp.sim.camera import RGBD, CameraSpec, Renderer, quiet_stdout
-from selfsup_grasp.sim.gripper import BAXTER, Gripper, GripperSpec
+from selfsup_grasp.core.config import from_dict, load_toml
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.geometry import CameraSpec
+from selfsup_grasp.sim.camera import RGBD, Renderer, quiet_stdout
+from selfsup_grasp.core.gripper import BAXTER, GripperSpec
+from selfsup_grasp.sim.gripper import Gripper
 from selfsup_grasp.sim.objects import ObjectSource, ObjectSpec, sample_objects
 
-ENVS_DIR = Path(__file__).resolve().parents[2] / "envs"
 TABLE_SIZE = (1.4, 1.2, 0.05)
 """Table box extents (m); its top face is the world plane z = 0."""
 TABLE_RGBA = (0.9, 0.9, 0.87, 1.0)
@@ -78,22 +80,16 @@ class SceneSpec:
         if self.renderer not in ("egl", "tiny"):
             raise ValueError(f"renderer must be 'egl' or 'tiny', got {self.renderer!r}")
 
+    @property
+    def reach(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Where grasps may be aimed (world x, y ranges, m): the policies' bounds."""
+        return self.workspace.x, self.workspace.y
+
     @classmethod
     def load(cls, path: str | Path) -> "SceneSpec":
-        """Load a scene TOML; a bare name is looked up in `envs/` (e.g. 'random_train5')."""
-        path = resolve_scene_path(path)
+        """Load a scene TOML: a path, or the name of a shipped scene in `envs/` (e.g. 'random_train5')."""
+        path = resolve("envs", path)
         return from_dict(cls, load_toml(path), where=str(path))
-
-
-def resolve_scene_path(path: str | Path) -> Path:
-    path = Path(path)
-    if path.is_file():
-        return path
-    candidate = ENVS_DIR / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
-    if candidate.is_file():
-        return candidate
-    known = ", ".join(sorted(p.stem for p in ENVS_DIR.glob("*.toml")))
-    raise ConfigError(f"{path}: no such scene file (scenes in envs/: {known})")
 
 
 @dataclass

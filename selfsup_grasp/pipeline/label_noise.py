@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from selfsup_grasp.evaluation.stats import Rate
-from selfsup_grasp.trials import Attempt
+from selfsup_grasp.pipeline.trials import Attempt
 
 
 @dataclass

@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from selfsup_grasp.angles import angle_bin
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.perception.patches import extract_patch, patch_size_px
-from selfsup_grasp.store import DB_NAME, StoreError, TrialStore
+from selfsup_grasp.data.store import DB_NAME, StoreError, TrialStore
 
 
 @dataclass
@@ -66,14 +67,14 @@ def load_samples(folders: list[str | Path], weights: list[float] | None = None, 
             index_of = {}
             for k in np.unique(t["scene_index"]):
                 scene = store.scene(int(k))
-                size = patch_size_px(scene["intrinsics"], scene["extrinsics"])
+                size = patch_size_px(scene.intrinsics, scene.extrinsics)
                 if patch_px is not None and abs(size - patch_px) > 0.5:
                     raise StoreError(f"{folder}: patch size {size:.1f} px differs from {patch_px:.1f} px of the "
                                      f"other data (another camera); patches would not be comparable")
                 patch_px = size
                 index_of[int(k)] = len(images)
-                images.append(scene["rgb"])
-                masks.append(scene["roi_mask"])
+                images.append(scene.rgb)
+                masks.append(scene.roi_mask)
                 keys.append((str(folder), int(k)))
         cols["image"].append(np.array([index_of[int(k)] for k in t["scene_index"]], dtype=np.int64))
         cols["u"].append(t["u"])
@@ -89,7 +90,7 @@ def load_samples(folders: list[str | Path], weights: list[float] | None = None, 
 
 def split_by_scene(samples: GraspSamples, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Indices of (train, validation) samples, whole scenes to one side: never split a scene."""
-    rng = np.random.default_rng([seed, 7])
+    rng = seeding.SPLIT.rng(seed)
     scenes = np.unique(samples.image)
     held = set(rng.choice(scenes, size=max(1, int(round(fraction * len(scenes)))), replace=False).tolist())
     in_val = np.isin(samples.image, sorted(held))

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from selfsup_grasp.config import ConfigError
-from selfsup_grasp.learning.dataset import balance_weights, load_samples, make_batch, split_by_scene
-from selfsup_grasp.models.graspnet import PRESETS, GraspNet, executed_head_loss, load_alexnet_convs
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.learners.pinto_gupta.dataset import balance_weights, load_samples, make_batch, split_by_scene
+from selfsup_grasp.learners.pinto_gupta.graspnet import PRESETS, GraspNet, executed_head_loss, load_alexnet_convs
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,7 @@ def load_model(path: str | Path) -> tuple[GraspNet, dict]:
         raise ConfigError(f"{path}: not a readable model file ({exc.__class__.__name__})") from None
     if not isinstance(data, dict) or data.get("format") != "selfsup-grasp-model-1":
         raise ConfigError(f"{path}: not a selfsup-grasp model (no 'format' field)")
-    from selfsup_grasp.models.graspnet import NetPreset
+    from selfsup_grasp.learners.pinto_gupta.graspnet import NetPreset
     preset = NetPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
     net = GraspNet(preset, outputs=data.get("outputs", 18))
     net.load_state_dict(data["state_dict"])
@@ -136,7 +137,7 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
     samples = load_samples(list(config.data), list(config.data_weights) or None)
     train_idx, val_idx = split_by_scene(samples, config.val_fraction, config.seed)
     if config.max_train and len(train_idx) > config.max_train:
-        keep = np.random.default_rng([config.seed, 17]).choice(len(train_idx), config.max_train, replace=False)
+        keep = seeding.MAX_TRAIN.rng(config.seed).choice(len(train_idx), config.max_train, replace=False)
         train_idx = train_idx[np.sort(keep)]
     weights = balance_weights(samples, train_idx)
     net = GraspNet(config.preset)
@@ -161,7 +162,7 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
 
     for epoch in range(start_epoch, min(config.epochs, stop_after or config.epochs)):
         net.train()
-        rng = np.random.default_rng([config.seed, epoch])
+        rng = seeding.EPOCH.rng(config.seed, epoch)
         order = rng.permutation(len(train_idx))
         start, total, seen = time.perf_counter(), 0.0, 0
         batches = range(0, len(order), config.batch_size)

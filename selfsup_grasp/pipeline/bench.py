@@ -8,7 +8,8 @@ import time
 import numpy as np
 
 from selfsup_grasp.sim.scene import SceneSpec, World
-from selfsup_grasp.trials import random_attempts, scene_rng
+from selfsup_grasp.core import seeding
+from selfsup_grasp.pipeline.trials import random_attempts
 
 
 def bench_sim(scene: SceneSpec, scenes: int, per_scene: int, seed: int = 0,
@@ -21,7 +22,7 @@ def bench_sim(scene: SceneSpec, scenes: int, per_scene: int, seed: int = 0,
             start = time.perf_counter()
             n = sum(1 for _ in random_attempts(world, seed, scenes, per_scene, reuse=reuse))
             figures[f"attempts_per_s_{'reuse' if reuse else 'no_reuse'}"] = n / (time.perf_counter() - start)
-        world.sample_scene(scene_rng(seed, 0))
+        world.sample_scene(seeding.SCENE.rng(seed, 0))
         times = []
         for _ in range(renders):
             start = time.perf_counter()
@@ -39,19 +40,20 @@ def bench_policy(decisions: int = 20, seed: int = 0) -> list[dict[str, float | s
     patches x 18 angles + choice) in patch and dense mode, on a real 5-object scene."""
     import torch
 
-    from selfsup_grasp.models.graspnet import GraspNet, executed_head_loss
+    from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss
     from selfsup_grasp.perception.patches import patch_size_px
     from selfsup_grasp.perception.roi import RoiSettings
-    from selfsup_grasp.policies.learned import LearnedPolicy
-    from selfsup_grasp.trials import background_rng, learn_background, settle_scene
+    from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
+    from selfsup_grasp.pipeline.trials import observe
+    from selfsup_grasp.policies.base import decide
+    from selfsup_grasp.pipeline.trials import learn_background, settle_scene
 
     torch.manual_seed(seed)
     scene = SceneSpec.load("random_train5")
     world = World(scene)
-    background = learn_background(world, RoiSettings(), background_rng(seed))
+    background = learn_background(world, RoiSettings(), seeding.BACKGROUND.rng(seed))
     frame = settle_scene(world, seed, 0).frame
     cam = scene.camera
-    bounds = (scene.workspace.x, scene.workspace.y)
     results = []
     for preset in ("small", "paper"):
         net = GraspNet(preset)
@@ -70,13 +72,13 @@ def bench_policy(decisions: int = 20, seed: int = 0) -> list[dict[str, float | s
         row: dict[str, float | str] = {"preset": preset, "train_patches_per_s": 64 / statistics.median(times[1:])}
         patch_px = patch_size_px(cam.intrinsics, cam.world_from_camera)
         for mode in ("patch", "dense"):
-            policy = LearnedPolicy(net, patch_px, mode=mode)
-            rng = np.random.default_rng(seed)
+            policy = CnnPolicy(net, patch_px, mode=mode)
+            policy.reset(seed)
             times = []
             for _ in range(decisions if preset == "small" else max(2, decisions // 10)):
                 start = time.perf_counter()
-                mask, regions = background.regions(frame.rgb)
-                policy.choose(rng, frame.rgb, frame.depth, cam.intrinsics, cam.world_from_camera, bounds, mask)
+                _, regions = background.regions(frame.rgb)
+                decide(policy, observe(frame, cam, scene.reach, [r.mask for r in regions]))
                 times.append(time.perf_counter() - start)
             row[f"decision_ms_{mode}"] = 1000 * statistics.median(times)
         results.append(row)

@@ -20,10 +20,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from selfsup_grasp.learning.train import save_model
-from selfsup_grasp.models.graspnet import GraspNet
+from selfsup_grasp.core import seeding
+from selfsup_grasp.learners.pinto_gupta.train import save_model
+from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
 from selfsup_grasp.perception.patches import extract_patch, patch_size_px
-from selfsup_grasp.store import DB_NAME, TrialStore
+from selfsup_grasp.data.store import DB_NAME, TrialStore
 
 GRID = 4
 
@@ -33,15 +34,15 @@ def pretrain(data: list[str], out: str, preset: str = "small", epochs: int = 5, 
     """Train GraspNet's layers on the foreground task; writes `out/model.pt` for --init-from."""
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True)
-    rng = np.random.default_rng([seed, 13])
+    rng = seeding.PRETRAIN.rng(seed)
     images, masks, patch_px = [], [], None
     for folder in data:
         with TrialStore.open(Path(folder) / DB_NAME, readonly=True) as store:
             for k in store.scene_indices()[:max_scenes]:
                 scene = store.scene(k)
-                images.append(scene["rgb"])
-                masks.append(scene["roi_mask"].astype(np.float32))
-                patch_px = patch_size_px(scene["intrinsics"], scene["extrinsics"])
+                images.append(scene.rgb)
+                masks.append(scene.roi_mask.astype(np.float32))
+                patch_px = patch_size_px(scene.intrinsics, scene.extrinsics)
     # Centres: half on the foreground, half anywhere.
     centres = []
     for i, mask in enumerate(masks):

@@ -16,16 +16,18 @@ from typing import Any, Literal
 
 import numpy as np
 
-from selfsup_grasp.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.config import from_dict, load_toml
+from selfsup_grasp.core import seeding
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.config import from_dict, load_toml
 from selfsup_grasp.evaluation.grasp_eval import score_report, testset_samples
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
 from selfsup_grasp.evaluation.tables import write_table
-from selfsup_grasp.learning.dataset import GraspSamples, load_samples
-from selfsup_grasp.learning.train import TrainConfig, load_model, predict, train
-from selfsup_grasp.stages import StagesSpec, run_stages
-from selfsup_grasp.store import DB_NAME, TrialStore
-from selfsup_grasp.testset import TESTSET_FILE, balanced_draw, build_testset
+from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples
+from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, load_model, predict, train
+from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
+from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.pipeline.testset import TESTSET_FILE, balanced_draw, build_testset
 
 Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot"]
 
@@ -91,6 +93,7 @@ class AblationSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> "AblationSpec":
+        path = resolve("experiments", path)
         return from_dict(cls, load_toml(path), where=str(path))
 
 
@@ -149,26 +152,27 @@ class Cells:
         """Novel-object trials chosen by `model`'s prior; every stage's on the same scenes."""
         test = CampaignSpec.load(self.spec.testset)
         campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=self.spec.policy_trials, stage=k,
-                           seed=test.seed + 500, policy="prior", model=str(model))
+                           seed=seeding.policy_test_seed(test.seed), policy="prior", model=str(model))
         folder = self.out / "cells" / "policy_test" / f"stage{k}"
         run_campaign(campaign, folder, progress=self.progress)
         return folder
 
     def grasps(self, model: Path, scene: str, trials: int, seed: int) -> np.ndarray:
         """Outcomes of one grasp per scene draw by `model`'s best (patch, angle), cached beside it."""
-        from selfsup_grasp.evaluation.robot_tests import grasp_outcomes, learned_policy
+        from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
+        from selfsup_grasp.policies.registry import make_policy
 
         cache = model.parent / f"grasps_{Path(scene).stem}_{seed}_{trials}.json"
         if cache.exists() and cache.stat().st_mtime >= model.stat().st_mtime:
             return np.array(json.loads(cache.read_text()), bool)
-        outcomes = grasp_outcomes(scene, trials, seed, learned_policy(str(model)), self.progress)
+        outcomes = grasp_outcomes(scene, trials, seed, make_policy(f"cnn:{model}"), self.progress)
         cache.write_text(json.dumps(outcomes.astype(int).tolist()))
         return outcomes
 
     def chosen_testset(self, campaign: Path) -> GraspSamples:
         """A balanced draw of a policy campaign's trials: a test set of the grasps a net chose."""
         samples = load_samples([campaign])
-        return samples.subset(balanced_draw(samples.label > 0.5, np.random.default_rng([self.spec.seed, 13])))
+        return samples.subset(balanced_draw(samples.label > 0.5, seeding.CHOSEN_TESTSET.rng(self.spec.seed)))
 
     def staged(self, aggregate: bool = True) -> list[dict]:
         spec = StagesSpec.load(self.spec.stages)
@@ -186,7 +190,7 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
     folder = out / spec.table
     table = spec.table
     if table == "methods":
-        from selfsup_grasp.baselines import heuristic_baseline, hog_baselines
+        from selfsup_grasp.learners.pinto_gupta.baselines import heuristic_baseline, hog_baselines
 
         stage0, test_dir = cells.stage0(), cells.testset()
         test, _, _ = testset_samples(test_dir)
@@ -209,7 +213,7 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
         folder.mkdir(parents=True, exist_ok=True)
         _plot_data_size(points, folder / "plot.png")
     elif table == "pretraining":
-        from selfsup_grasp.learning.pretrain import pretrain
+        from selfsup_grasp.learners.pinto_gupta.pretrain import pretrain
 
         stage0 = cells.stage0()
         pre = out / "cells" / "pretrain"
@@ -248,14 +252,14 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
             rows.append(tuple(row + [str(campaign_success(Path(s["campaign"]))) if s["stage"] else "random",
                                      s["hard_negatives"] if s["stage"] else "-", PAPER[table].get(s["stage"], "-")]))
     elif table == "robot":
-        from selfsup_grasp.evaluation.robot_tests import clutter_removal, clutter_summary, grasp_success
+        from selfsup_grasp.pipeline.robot_tests import clutter_removal, clutter_summary, grasp_success
+        from selfsup_grasp.policies.registry import make_policy
 
-        model = str(cells.cnn("stage0", [cells.stage0()]))
-        success = grasp_success(model, ["random_test1", "random_train1"], spec.robot_trials, 5000, rerank=True,
-                                random_baseline=False, progress=progress)
+        policy = make_policy(f"cnn:{cells.cnn('stage0', [cells.stage0()])}?rerank=1")
+        success = grasp_success([policy], ["random_test1", "random_train1"], spec.robot_trials, 5000, progress=progress)
         rows = [(f"{kind} objects, one per scene, re-ranked", r[3], PAPER[table][kind])
                 for kind, r in zip(("novel", "seen"), success)]
-        clutter = clutter_removal(model, "clutter_test10", spec.clutter_runs, 7000)
+        clutter = clutter_removal(policy, "clutter_test10", spec.clutter_runs, 7000, progress=progress)
         rows.append(("clutter removal, 10 novel objects, cap 40", clutter_summary(clutter), PAPER[table]["clutter"]))
         header = ["robot test", "ours", "paper"]
     else:  # aggregation

@@ -12,11 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from selfsup_grasp.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.config import ConfigError, from_dict, load_toml
-from selfsup_grasp.learning.train import TrainConfig, train
+from selfsup_grasp.core import seeding
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.perception.roi import RoiSettings
-from selfsup_grasp.store import DB_NAME, TrialStore
+from selfsup_grasp.data.store import DB_NAME, TrialStore
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,7 @@ class StagesSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> "StagesSpec":
+        path = resolve("experiments", path)
         return from_dict(cls, load_toml(path), where=str(path))
 
 
@@ -58,7 +61,7 @@ def stage_campaign(spec: StagesSpec, k: int, model: str | None) -> CampaignSpec:
     scene = spec.stage_scenes[k] if spec.stage_scenes else spec.scene
     return CampaignSpec(name=f"{spec.name}_stage{k}", scene=scene, trials=spec.trials[k],
                         trials_per_scene=spec.trials_per_scene, workers=spec.workers,
-                        seed=spec.seed + 1000 * k, stage=k, policy="prior" if model else "random",
+                        seed=seeding.stage_seed(spec.seed, k), stage=k, policy="prior" if model else "random",
                         model=model, roi=spec.roi)
 
 

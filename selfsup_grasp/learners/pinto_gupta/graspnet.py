@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from selfsup_grasp.angles import ANGLE_BINS
+from selfsup_grasp.core.angles import ANGLE_BINS
 
 
 @dataclass(frozen=True)

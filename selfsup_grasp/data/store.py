@@ -13,6 +13,7 @@ masks, which stored patches would fix once and for all.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import sqlite3
 from dataclasses import dataclass
@@ -22,12 +23,16 @@ from typing import Any
 import cv2
 import numpy as np
 
-SCHEMA_VERSION = 1
+from selfsup_grasp.data.records import TRIAL_COLUMNS, Trial, trial_column_sql, trial_defaults
+
+SCHEMA_VERSION = 2
+"""2: the trials table gained processing_ms and inference_ms (the policy's decision time);
+version-1 stores are migrated when opened for writing and read as they are otherwise."""
 DEPTH_UNIT = 1e-4
 """Metres per unit of the stored 16-bit depth."""
 DB_NAME = "trials.sqlite"
 
-SCHEMA = """
+SCHEMA = f"""
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE scenes (
     scene_index INTEGER PRIMARY KEY,
@@ -42,44 +47,16 @@ CREATE TABLE scenes (
     seconds REAL NOT NULL           -- settle + render + ROI
 );
 CREATE TABLE trials (
-    trial_id INTEGER PRIMARY KEY,   -- scene_index * trials_per_scene + trial_index
-    scene_index INTEGER NOT NULL REFERENCES scenes(scene_index),
-    trial_index INTEGER NOT NULL,
-    campaign TEXT NOT NULL,
-    stage INTEGER NOT NULL,
-    seed INTEGER NOT NULL,
-    object_split TEXT NOT NULL,     -- split of the scene's objects: train, test, custom, mixed
-    roi_index INTEGER NOT NULL,     -- region the grasp was drawn in; -1: no region, whole workspace
-    u REAL NOT NULL, v REAL NOT NULL,                -- grasp point in pixels
-    x REAL NOT NULL, y REAL NOT NULL, z REAL NOT NULL, -- grasp (TCP) in the world, metres
-    theta REAL NOT NULL,            -- closing direction from world x, radians in [0, pi)
-    angle_bin INTEGER NOT NULL,     -- 0..17, 10 degrees each
-    success INTEGER NOT NULL,       -- label: gripper-sensed
-    valid INTEGER NOT NULL,         -- 0: physics failed, the label means nothing
-    lifted_truth INTEGER NOT NULL,  -- simulator truth: an object rose with the gripper
-    truth_object INTEGER NOT NULL,  -- its index in the scene's objects, -1 none
-    truth_object_name TEXT NOT NULL,
-    gap REAL NOT NULL, pad_force_left REAL NOT NULL, pad_force_right REAL NOT NULL,
-    descent_blocked INTEGER NOT NULL,
-    reason TEXT NOT NULL,
-    policy TEXT NOT NULL,
-    model_version TEXT NOT NULL,
-    prior_score REAL,               -- stage k: the chooser's score of the executed grasp
-    seconds REAL NOT NULL,
+    {", ".join(trial_column_sql())},
     UNIQUE (scene_index, trial_index)
 );
 CREATE INDEX trials_by_scene ON trials(scene_index);
 """
 
-TRIAL_COLUMNS: dict[str, str] = {
-    "trial_id": "i8", "scene_index": "i8", "trial_index": "i8", "campaign": "U", "stage": "i8", "seed": "i8",
-    "object_split": "U", "roi_index": "i8", "u": "f8", "v": "f8", "x": "f8", "y": "f8", "z": "f8",
-    "theta": "f8", "angle_bin": "i8", "success": "i8", "valid": "i8", "lifted_truth": "i8",
-    "truth_object": "i8", "truth_object_name": "U", "gap": "f8", "pad_force_left": "f8",
-    "pad_force_right": "f8", "descent_blocked": "i8", "reason": "U", "policy": "U", "model_version": "U",
-    "prior_score": "f8", "seconds": "f8",
-}
-"""Trial columns and their NumPy dtypes (prior_score is NaN where no model chose the grasp)."""
+FINGERPRINT_COLUMNS = ("trial_id", "scene_index", "trial_index", "roi_index", "u", "v", "x", "y", "z", "theta",
+                       "angle_bin", "success", "valid", "lifted_truth", "truth_object", "truth_object_name", "gap",
+                       "pad_force_left", "pad_force_right", "descent_blocked", "reason")
+"""What makes two campaigns' trials the same (timings excluded)."""
 
 
 class StoreError(RuntimeError):
@@ -100,8 +77,20 @@ class SceneRecord:
     intrinsics: np.ndarray
     extrinsics: np.ndarray
     seconds: float
-    trials: list[dict[str, Any]]
-    """Rows for the trials table, keyed by TRIAL_COLUMNS."""
+    trials: list[Trial]
+
+
+@dataclass
+class StoredScene:
+    """A scene as read back: images (RGB uint8, depth float32 m, ROI mask bool), camera, objects."""
+
+    objects: list[dict[str, Any]]
+    rgb: np.ndarray
+    depth: np.ndarray
+    roi_mask: np.ndarray
+    regions: int
+    intrinsics: np.ndarray
+    extrinsics: np.ndarray
 
 
 def _png(image: np.ndarray) -> bytes:
@@ -159,10 +148,12 @@ class TrialStore:
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{path}: not a readable trial store ({exc})") from None
         version = rows.get("schema_version")
-        if version != str(SCHEMA_VERSION):
+        if version not in {str(v) for v in range(1, SCHEMA_VERSION + 1)}:
             db.close()
-            raise StoreError(f"{path}: schema version {version}, this selfsup-grasp reads version "
+            raise StoreError(f"{path}: schema version {version}, this selfsup-grasp reads versions 1 to "
                              f"{SCHEMA_VERSION}; collect it anew or use a matching release")
+        if version != str(SCHEMA_VERSION) and not readonly:
+            _migrate(db)
         return cls(path, db)
 
     def close(self) -> None:
@@ -211,7 +202,7 @@ class TrialStore:
             before = self.db.total_changes
             self.db.executemany(
                 f"INSERT OR IGNORE INTO trials ({', '.join(TRIAL_COLUMNS)}) VALUES ({placeholders})",
-                [tuple(t[c] for c in TRIAL_COLUMNS) for t in scene.trials],
+                [t.row() for t in scene.trials],
             )
             return self.db.total_changes - before
 
@@ -221,31 +212,43 @@ class TrialStore:
 
     def trials(self, where: str = "1", params: tuple = ()) -> dict[str, np.ndarray]:
         """Trial columns as NumPy arrays, in trial_id order (optionally filtered by SQL)."""
-        rows = self.db.execute(f"SELECT {', '.join(TRIAL_COLUMNS)} FROM trials WHERE {where} "
+        rows = self.db.execute(f"SELECT {self._select_list()} FROM trials WHERE {where} "
                                f"ORDER BY trial_id", params).fetchall()
         columns = list(zip(*rows)) if rows else [()] * len(TRIAL_COLUMNS)
         return {name: np.array(values, dtype=dtype) for (name, dtype), values in zip(TRIAL_COLUMNS.items(), columns)}
 
+    def _select_list(self) -> str:
+        """Every trial column; those a version-1 store lacks read as their defaults."""
+        present = {r[1] for r in self.db.execute("PRAGMA table_info(trials)")}
+        defaults = trial_defaults()
+        return ", ".join(c if c in present else f"{defaults[c]!r} AS {c}" for c in TRIAL_COLUMNS)
+
+    def fingerprint(self) -> str:
+        """SHA-256 of every trial's ids, grasp, label, truth and readings, in trial order: two
+        campaigns with the same fingerprint collected the same trials."""
+        digest = hashlib.sha256()
+        for row in self.db.execute(f"SELECT {', '.join(FINGERPRINT_COLUMNS)} FROM trials ORDER BY trial_id"):
+            digest.update(repr(row).encode())
+        return digest.hexdigest()
+
     def scene_indices(self) -> list[int]:
         return [r[0] for r in self.db.execute("SELECT scene_index FROM scenes ORDER BY scene_index")]
 
-    def scene(self, scene_index: int) -> dict[str, Any]:
-        """A scene's images (RGB uint8, depth float32 m, ROI mask bool), camera and objects."""
+    def scene(self, scene_index: int) -> StoredScene:
+        """A scene's images, camera and objects."""
         row = self.db.execute("SELECT objects, rgb, depth, roi_mask, regions, intrinsics, extrinsics "
                               "FROM scenes WHERE scene_index = ?", (scene_index,)).fetchone()
         if row is None:
             raise StoreError(f"{self.path}: no scene {scene_index}")
         objects, rgb, depth, mask, regions, K, T = row
-        return {
-            "objects": json.loads(objects), "rgb": _unpng(rgb)[..., ::-1].copy(),
-            "depth": _unpng(depth).astype(np.float32) * DEPTH_UNIT, "roi_mask": _unpng(mask) > 0,
-            "regions": regions, "intrinsics": np.array(json.loads(K)), "extrinsics": np.array(json.loads(T)),
-        }
+        return StoredScene(objects=json.loads(objects), rgb=_unpng(rgb)[..., ::-1].copy(),
+                           depth=_unpng(depth).astype(np.float32) * DEPTH_UNIT, roi_mask=_unpng(mask) > 0,
+                           regions=regions, intrinsics=np.array(json.loads(K)), extrinsics=np.array(json.loads(T)))
 
     def export_csv(self, path: str | Path, where: str = "1") -> Path:
         """Every trial column (no images) as CSV, for inspection."""
         path = Path(path)
-        rows = self.db.execute(f"SELECT {', '.join(TRIAL_COLUMNS)} FROM trials WHERE {where} ORDER BY trial_id")
+        rows = self.db.execute(f"SELECT {self._select_list()} FROM trials WHERE {where} ORDER BY trial_id")
         tmp = path.with_name(path.name + ".tmp")
         with tmp.open("w", newline="") as f:
             writer = csv.writer(f)
@@ -261,3 +264,13 @@ class TrialStore:
         np.savez_compressed(tmp, **self.trials(where))
         tmp.replace(path)
         return path
+
+
+def _migrate(db: sqlite3.Connection) -> None:
+    """Version 1 -> 2 in one transaction: add the decision-time columns."""
+    present = {r[1] for r in db.execute("PRAGMA table_info(trials)")}
+    with db:
+        for column, sql in zip(TRIAL_COLUMNS, trial_column_sql()):
+            if column not in present:
+                db.execute(f"ALTER TABLE trials ADD COLUMN {sql}")
+        db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),))

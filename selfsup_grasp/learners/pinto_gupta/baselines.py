@@ -18,10 +18,13 @@ import numpy as np
 from sklearn.neighbors import KNeighborsClassifier
 from sklearn.svm import LinearSVC
 
-from selfsup_grasp.angles import ANGLE_BINS, wrap_angle
-from selfsup_grasp.learning.dataset import GraspSamples, split_by_scene
+from selfsup_grasp.core.angles import ANGLE_BINS, wrap_angle
+from selfsup_grasp.core.grasps import PlanarGrasp
+from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
 from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span
-from selfsup_grasp.sim.gripper import BAXTER
+from selfsup_grasp.core.geometry import backproject
+from selfsup_grasp.core.gripper import BAXTER
+from selfsup_grasp.policies.base import Decision, Observation, Policy
 
 HOG_PX = 48
 
@@ -123,14 +126,19 @@ def hog_baselines(train: GraspSamples, test: GraspSamples, seed: int = 0,
     return results
 
 
-def heuristic_axis(mask: np.ndarray, u: float, v: float, metres_per_px: float) -> tuple[float, float] | None:
+def heuristic_axis(mask: np.ndarray, u: float, v: float, metres_per_px: float,
+                   label_known: bool = False) -> tuple[float, float] | None:
     """(angle of the smallest-width axis (rad, world), width along it (m)) of the mask region
-    under pixel (u, v), or None when the centre is on no region."""
-    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    r, c = int(round(v)), int(round(u))
-    if not (0 <= r < mask.shape[0] and 0 <= c < mask.shape[1]) or labels[r, c] == 0:
-        return None
-    rows, cols = np.nonzero(labels == labels[r, c])
+    under pixel (u, v), or None when the centre is on no region; `label_known`: the mask is
+    one region already (u, v unused)."""
+    if label_known:
+        rows, cols = np.nonzero(mask)
+    else:
+        count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+        r, c = int(round(v)), int(round(u))
+        if not (0 <= r < mask.shape[0] and 0 <= c < mask.shape[1]) or labels[r, c] == 0:
+            return None
+        rows, cols = np.nonzero(labels == labels[r, c])
     pts = np.c_[cols - cols.mean(), -(rows - rows.mean())]  # world axes: x right, y up
     if len(pts) < 3:
         return None
@@ -165,3 +173,42 @@ def heuristic_baseline(test: GraspSamples) -> BaselineResult:
                 for t in range(5, 95, 5)))
     return BaselineResult("heuristic (PCA of the MOG mask)", best[0], len(labels),
                           f"tolerance {best[1]} deg", 0.0, time.perf_counter() - start)
+
+
+class HeuristicPolicy(Policy):
+    """The heuristic as a policy: candidate points in the reachable ROI, each scored 1 where the
+    region under it is holdable across its smallest width (PCA of the mask) and 0 elsewhere;
+    it grasps the holdable candidate nearest its region's centre, across that width."""
+
+    name = "heuristic"
+
+    def __init__(self, samples: int = 800):
+        super().__init__()
+        self.samples = samples
+
+    def act(self, observation: Observation) -> Decision:
+        reachable = observation.reachable(observation.roi_mask)
+        rows, cols = np.nonzero(reachable)
+        if len(rows) == 0:
+            return Decision(None, reason="no foreground region in reach")
+        pick = self.rng.integers(len(rows), size=self.samples)
+        metres_per_px = float(observation.extrinsics[2, 3]) / float(observation.intrinsics[0, 0])
+        count, labels = cv2.connectedComponents(reachable.astype(np.uint8), connectivity=8)
+        best: tuple[float, int, float] | None = None  # (distance to its region's centre, candidate, axis)
+        for label in np.unique(labels[rows[pick], cols[pick]]):
+            found = heuristic_axis(labels == label, 0.0, 0.0, metres_per_px, label_known=True)
+            if found is None or not BAXTER.closed_width <= found[1] <= BAXTER.open_width:
+                continue
+            mine = pick[labels[rows[pick], cols[pick]] == label]
+            r, c = np.nonzero(labels == label)
+            distance = np.hypot(rows[mine] - r.mean(), cols[mine] - c.mean())
+            k = int(np.argmin(distance))
+            if best is None or distance[k] < best[0]:
+                best = (float(distance[k]), int(mine[k]), found[0])
+        if best is None:
+            return Decision(None, reason="no holdable region in reach")
+        _, k, axis = best
+        u, v = float(cols[k]), float(rows[k])
+        x, y, _ = backproject(observation.depth, observation.intrinsics, observation.extrinsics,
+                              np.array([[u, v]]))[0]
+        return Decision(PlanarGrasp(u, v, float(x), float(y), float(wrap_angle(axis))), score=1.0)

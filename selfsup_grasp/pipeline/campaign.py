@@ -18,15 +18,17 @@ from typing import Any, Literal
 
 import numpy as np
 
-from selfsup_grasp.angles import angle_bin
-from selfsup_grasp.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.angles import angle_bin
+from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.data.records import Trial
+from selfsup_grasp.data.store import DB_NAME, SceneRecord, StoreError, TrialStore
 from selfsup_grasp.perception.roi import RoiSettings
-from selfsup_grasp.policies.random_policy import PlanarGrasp, random_region_grasp
+from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
+from selfsup_grasp.policies.base import Policy
+from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
 from selfsup_grasp.sim.scene import SceneSpec, World
-from selfsup_grasp.store import DB_NAME, SceneRecord, StoreError, TrialStore
-from selfsup_grasp.trials import attempt_from_state, background_rng, learn_background, scene_rng, settle_scene
-
-EXPERIMENTS_DIR = Path(__file__).resolve().parents[1] / "experiments"
 
 
 @dataclass(frozen=True)
@@ -71,9 +73,8 @@ class CampaignSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> "CampaignSpec":
-        path = Path(path)
-        if not path.is_file() and (EXPERIMENTS_DIR / path).is_file():
-            path = EXPERIMENTS_DIR / path
+        """A campaign TOML: a path, or the name of a shipped one in `experiments/` (e.g. 'demo')."""
+        path = resolve("experiments", path)
         return from_dict(cls, load_toml(path), where=str(path))
 
     def scene_spec(self) -> SceneSpec:
@@ -97,22 +98,13 @@ class CampaignSpec:
 
 
 class SceneCollector:
-    """Collects scenes in one process: its own PyBullet world and background model."""
+    """Collects scenes in one process: its own PyBullet world, background model and policy."""
 
     def __init__(self, campaign: CampaignSpec):
         self.campaign = campaign
         self.world = World(campaign.scene_spec())
-        self.background = learn_background(self.world, campaign.roi, background_rng(campaign.seed))
-        self.chooser, self.model_version = None, ""
-        if campaign.policy == "prior":
-            import torch
-
-            from selfsup_grasp.learning.train import load_model
-            from selfsup_grasp.policies.learned import LearnedPolicy
-            torch.set_num_threads(1)
-            net, meta = load_model(campaign.model)
-            self.chooser = LearnedPolicy(net, meta["patch_px"], samples=campaign.prior_samples)
-            self.model_version = meta["version"]
+        self.background = learn_background(self.world, campaign.roi, seeding.BACKGROUND.rng(campaign.seed))
+        self.policy, self.model_version = collection_policy(campaign)
 
     def collect(self, scene_index: int, count: int) -> SceneRecord:
         """Scene `scene_index` and its first `count` trials."""
@@ -124,14 +116,13 @@ class SceneCollector:
         objects = [dict(to_dict(o.spec), index=o.index) for o in world.objects]
         splits = {o["split"] for o in objects}
         split = splits.pop() if len(splits) == 1 else ("mixed" if splits else "none")
-        rng = scene_rng(c.seed, scene_index, stream=1)
-        bounds = (world.spec.workspace.x, world.spec.workspace.y)
+        observation = observe(scene.frame, world.spec.camera, world.spec.reach, [r.mask for r in regions])
+        self.policy.reset(seeding.GRASPS.entropy(c.seed, scene_index))
         trials = []
-        for j in range(count):
-            t0 = time.perf_counter()
-            grasp, prior = self.choose(rng, scene.frame, bounds, regions)
-            o = attempt_from_state(world, scene, grasp)
-            trials.append(dict(
+        for j, (decision, o, seconds) in enumerate(scene_policy_attempts(world, scene, observation, self.policy,
+                                                                        count)):
+            grasp = decision.action
+            trials.append(Trial(
                 trial_id=scene_index * c.trials_per_scene + j, scene_index=scene_index, trial_index=j,
                 campaign=c.name, stage=c.stage, seed=c.seed, object_split=split, roi_index=grasp.region,
                 u=grasp.u, v=grasp.v, x=float(o.pose.position[0]), y=float(o.pose.position[1]),
@@ -140,7 +131,8 @@ class SceneCollector:
                 truth_object=o.object_index, truth_object_name=o.object_name, gap=o.reading.gap,
                 pad_force_left=o.reading.pad_forces[0], pad_force_right=o.reading.pad_forces[1],
                 descent_blocked=int(o.descent_blocked), reason=o.reason, policy=c.policy,
-                model_version=self.model_version, prior_score=prior, seconds=time.perf_counter() - t0,
+                model_version=self.model_version, prior_score=decision.score, seconds=seconds,
+                processing_ms=decision.processing_ms, inference_ms=decision.inference_ms,
             ))
         world.discard(scene.state)
         cam = world.spec.camera
@@ -149,23 +141,23 @@ class SceneCollector:
                            intrinsics=cam.intrinsics, extrinsics=cam.world_from_camera, seconds=setup,
                            trials=trials)
 
-    def choose(self, rng: np.random.Generator, frame, bounds, regions) -> tuple[PlanarGrasp, float | None]:
-        """A region at random, then a random point and angle in it (stage 0), or a draw from
-        the model's prior over patches and angles in it (stage k)."""
-        cam, masks = self.world.spec.camera, [r.mask for r in regions]
-        if self.chooser is None or not masks:
-            return random_region_grasp(rng, frame.depth, cam, bounds, masks), None
-        from selfsup_grasp.policies.learned import sample_by_prior  # torch only where a model is used
-
-        index = int(rng.integers(len(masks)))
-        drawn = sample_by_prior(self.chooser, rng, frame.rgb, frame.depth, cam.intrinsics, cam.world_from_camera,
-                                bounds, masks[index], index)
-        if drawn is None:  # the region lies outside the workspace
-            return random_region_grasp(rng, frame.depth, cam, bounds, masks), None
-        return drawn
-
     def close(self) -> None:
         self.world.close()
+
+
+def collection_policy(campaign: CampaignSpec) -> tuple[Policy, str]:
+    """The campaign's chooser and its model version: random trials (stage 0) that always grasp,
+    or importance sampling on the stage k-1 model's prior (stage k)."""
+    if campaign.policy == "random":
+        return RandomPlanarPolicy(blind=True), ""
+    import torch
+
+    from selfsup_grasp.learners.pinto_gupta.policy import PriorSamplingPolicy  # torch only where a model is used
+    from selfsup_grasp.learners.pinto_gupta.train import load_model
+
+    torch.set_num_threads(1)
+    net, meta = load_model(campaign.model)
+    return PriorSamplingPolicy(net, meta["patch_px"], samples=campaign.prior_samples), meta["version"]
 
 
 # --- backends: where scene tasks run -----------------------------------------------------------
@@ -307,7 +299,7 @@ def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True)
         for record in backend(campaign, tasks):
             new = store.add_scene(record)
             added += new
-            successes += sum(t["success"] for t in record.trials[-new:]) if new else 0
+            successes += sum(t.success for t in record.trials[-new:]) if new else 0
             bar.update(new)
             bar.set_postfix(success=f"{successes / max(added, 1):.2f}", refresh=False)
         bar.close()

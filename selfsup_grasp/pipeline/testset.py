@@ -16,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from selfsup_grasp.angles import ANGLE_BINS, bin_centre
-from selfsup_grasp.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.config import ConfigError
-from selfsup_grasp.policies.random_policy import PlanarGrasp
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.sim.scene import World
-from selfsup_grasp.store import DB_NAME, TrialStore
-from selfsup_grasp.trials import attempt_from_state, settle_scene
+from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 
 TESTSET_FILE = "testset.json"
 ORACLE_FILE = "oracle.npz"
@@ -43,7 +44,7 @@ def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_poi
     else:
         with TrialStore.open(out / "campaign" / DB_NAME, readonly=True) as store:
             t = store.trials("valid = 1")
-        rng = np.random.default_rng([seed, 11])
+        rng = seeding.TESTSET_DRAW.rng(seed)
         chosen = t["trial_id"][balanced_draw(t["success"] == 1, rng, size // 2)]
         oracle = np.sort(rng.choice(chosen, min(oracle_points, len(chosen)), replace=False))
         index = {"campaign": "campaign", "seed": seed, "size": int(len(chosen)), "positives": len(chosen) // 2,

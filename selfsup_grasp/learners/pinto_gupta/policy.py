@@ -1,0 +1,160 @@
+"""The Pinto-Gupta policies: sample patches in the ROI, score 18 angles each, then choose.
+
+Patch mode (the paper): 800 patch centres drawn in the ROI, all scored in one batched
+forward pass into an 800 x 18 graspability prior. Optional re-ranking (section 4.F): the top
+10 (patch, angle) pairs are re-scored by the mean best-angle score of 10 patches around
+each. Dense mode: the same net run fully-convolutionally over the whole image gives the
+18-angle map at every stride-aligned centre in one pass. `PriorSamplingPolicy` is a stage-k
+trial (section 3.D): it draws the executed (patch, angle) in proportion to that prior.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from selfsup_grasp.core.angles import ANGLE_BINS, BIN_WIDTH, bin_centre
+from selfsup_grasp.core.geometry import backproject
+from selfsup_grasp.core.grasps import PlanarGrasp
+from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
+from selfsup_grasp.perception.patches import patches
+from selfsup_grasp.policies.base import Decision, Observation, Policy
+from selfsup_grasp.policies.random_policy import random_region_grasp
+
+
+class CnnPolicy(Policy):
+    """Chooses planar grasps with a trained `GraspNet`: the best (patch, angle) in the reachable ROI."""
+
+    name = "cnn"
+
+    def __init__(self, net: GraspNet, patch_px: float, samples: int = 800, rerank: bool = False,
+                 mode: str = "patch", top: int = 10, neighbours: int = 10):
+        super().__init__()
+        if mode not in ("patch", "dense"):
+            raise ValueError(f"mode must be 'patch' or 'dense', got {mode!r}")
+        self.net, self.patch_px = net.eval(), patch_px
+        self.samples, self.rerank, self.mode = samples, rerank, mode
+        self.top, self.neighbours = top, neighbours
+        self._inference_s = 0.0
+
+    @classmethod
+    def from_model(cls, path: str | Path, **options) -> "CnnPolicy":
+        """The policy of a saved model (`selfsup-grasp train`'s model.pt)."""
+        from selfsup_grasp.learners.pinto_gupta.train import load_model
+
+        net, meta = load_model(path)
+        return cls(net, meta["patch_px"], **options)
+
+    # --- scoring ----------------------------------------------------------------------------
+    @torch.no_grad()
+    def score_patches(self, rgb: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        """Success probabilities (N x 18) of patches at centres (N x 2, (u, v) px)."""
+        if len(centres) == 0:
+            return np.zeros((0, ANGLE_BINS), np.float32)
+        x = patches(rgb, centres, self.patch_px, self.net.preset.input_px)
+        x = torch.from_numpy(x).permute(0, 3, 1, 2).float().div_(255.0)
+        start = time.perf_counter()
+        scores = torch.sigmoid(self.net(x)).numpy()
+        self._inference_s += time.perf_counter() - start
+        return scores
+
+    @torch.no_grad()
+    def dense_map(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(centres (M x 2 px), scores (M x 18)) for every stride-aligned patch of the image."""
+        s = self.net.preset.input_px / self.patch_px
+        h, w = rgb.shape[:2]
+        size = (int(math.floor(w * s)), int(math.floor(h * s)))
+        # Same bilinear sampling as `extract_patch`: scaled pixel q samples original q / s.
+        scaled = cv2.warpAffine(rgb, np.array([[1 / s, 0, 0], [0, 1 / s, 0]]), size,
+                                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        x = torch.from_numpy(scaled).permute(2, 0, 1)[None].float().div_(255.0)
+        start = time.perf_counter()
+        logits = self.net.dense_scores(x)  # 18 x H' x W'
+        self._inference_s += time.perf_counter() - start
+        rows, cols = np.indices(logits.shape[1:])
+        half = (self.net.preset.input_px - 1) / 2
+        stride = self.net.stride
+        centres = np.c_[(cols.ravel() * stride + half) / s, (rows.ravel() * stride + half) / s]
+        return centres, torch.sigmoid(logits).reshape(ANGLE_BINS, -1).T.numpy()
+
+    def candidates(self, region: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Centres in the region and their 18-angle scores, by patch or dense mode."""
+        rng = self.rng
+        if self.mode == "dense":
+            centres, scores = self.dense_map(rgb)
+            u, v = np.round(centres).astype(int).T
+            keep = region[np.clip(v, 0, region.shape[0] - 1), np.clip(u, 0, region.shape[1] - 1)]
+            centres, scores = centres[keep], scores[keep]
+            if len(centres) > self.samples:
+                pick = np.sort(rng.choice(len(centres), self.samples, replace=False))
+                centres, scores = centres[pick], scores[pick]
+            return centres, scores
+        rows, cols = np.nonzero(region)
+        if len(rows) == 0:
+            return np.zeros((0, 2)), np.zeros((0, ANGLE_BINS), np.float32)
+        pick = rng.integers(len(rows), size=self.samples)
+        centres = np.c_[cols[pick], rows[pick]].astype(np.float64)
+        return centres, self.score_patches(rgb, centres)
+
+    # --- choosing ---------------------------------------------------------------------------
+    def act(self, observation: Observation) -> Decision:
+        """The best (patch, angle) in the reachable ROI."""
+        self._inference_s = 0.0
+        region = observation.reachable(observation.roi_mask)
+        centres, scores = self.candidates(region, observation.rgb)
+        if len(centres) == 0:
+            return Decision(None, reason="no foreground region in reach")
+        flat = scores.ravel()
+        if self.rerank:
+            order = np.argsort(-flat)[: self.top]
+            refined = []
+            radius = self.patch_px / 8
+            for k in order:
+                i = k // ANGLE_BINS
+                angle = self.rng.uniform(0, 2 * math.pi, self.neighbours)
+                r = radius * np.sqrt(self.rng.uniform(0, 1, self.neighbours))
+                around = centres[i] + np.c_[r * np.cos(angle), r * np.sin(angle)]
+                refined.append(self.score_patches(observation.rgb, around).max(axis=1).mean())
+            best = int(order[int(np.argmax(refined))])
+        else:
+            best = int(np.argmax(flat))
+        i, b = divmod(best, ANGLE_BINS)
+        grasp = _grasp_at(observation, centres[i], float(bin_centre(b)))
+        return Decision(grasp, float(scores[i, b]), inference_ms=1000 * self._inference_s, candidates=centres,
+                        candidate_scores=scores)
+
+
+class PriorSamplingPolicy(CnnPolicy):
+    """A stage-k trial (section 3.D): a region at random, `samples` patches in it scored into an
+    N x 18 graspability prior, the executed (patch, angle) drawn with probability proportional
+    to it, the angle uniform within the drawn bin. Where the region is out of reach (or there is
+    none) the trial is a random one, as at stage 0. The decision's score is the prior's."""
+
+    name = "cnn-prior"
+
+    def act(self, observation: Observation) -> Decision:
+        self._inference_s = 0.0
+        regions = observation.regions
+        if not regions:
+            return Decision(random_region_grasp(self.rng, observation))
+        index = int(self.rng.integers(len(regions)))
+        centres, scores = self.candidates(observation.reachable(regions[index]), observation.rgb)
+        if len(centres) == 0:
+            return Decision(random_region_grasp(self.rng, observation))
+        p = scores.ravel().astype(np.float64)
+        k = int(self.rng.choice(len(p), p=p / p.sum()))
+        i, b = divmod(k, ANGLE_BINS)
+        theta = float((b + self.rng.uniform()) * BIN_WIDTH)
+        return Decision(_grasp_at(observation, centres[i], theta, index), float(scores[i, b]),
+                        inference_ms=1000 * self._inference_s)
+
+
+def _grasp_at(observation: Observation, centre: np.ndarray, theta: float, region: int = -1) -> PlanarGrasp:
+    u, v = centre
+    x, y, _ = backproject(observation.depth, observation.intrinsics, observation.extrinsics, np.array([[u, v]]))[0]
+    return PlanarGrasp(float(u), float(v), float(x), float(y), theta, region)

@@ -1,1 +1,0 @@
-"""Models: PyTorch nets that see images and know nothing of the simulator."""

@@ -1,0 +1,188 @@
+"""Robot tests in simulation: any Policy, episode by episode, in the env.
+
+An episode is one env reset (seeded, so every policy meets the same scenes) and then grasps
+until its rule ends it: one grasp (single-grasp tests), or clutter removal, where what the
+gripper holds leaves the table and the run ends when the table is clear, when the policy sees
+nothing to grasp, at the attempt cap, or after K consecutive failures. The runner knows nothing
+of how a policy decides (VGN's clutter experiment takes its planner the same way).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from selfsup_grasp.core import seeding
+from selfsup_grasp.env import TabletopGrasp6DoFEnv, TabletopGraspEnv
+from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
+from selfsup_grasp.pipeline.trials import learn_background
+from selfsup_grasp.policies.base import Observation, Policy, decide
+
+
+@dataclass(frozen=True)
+class EpisodeRule:
+    """When an episode ends (besides a clear table)."""
+
+    max_attempts: int
+    max_consecutive_failures: int | None = None
+    """K: end after K failed grasps in a row; None: no such rule."""
+
+
+@dataclass(frozen=True)
+class AttemptRecord:
+    """One decision and what came of it."""
+
+    success: bool
+    score: float | None
+    reason: str
+    """The outcome's reason ('' on success), or why the policy chose nothing."""
+    processing_ms: float
+    inference_ms: float
+    executed: bool = True
+
+
+@dataclass
+class Episode:
+    seed: int
+    objects: int
+    """Objects on the table after the reset."""
+    objects_left: int = 0
+    attempts: list[AttemptRecord] = field(default_factory=list)
+    end: str = ""
+    """'cleared', 'nothing to grasp', 'attempt cap' or 'consecutive failures'."""
+
+    @property
+    def removed(self) -> int:
+        return self.objects - self.objects_left
+
+    @property
+    def executed(self) -> list[AttemptRecord]:
+        return [a for a in self.attempts if a.executed]
+
+    @property
+    def successes(self) -> int:
+        return sum(a.success for a in self.executed)
+
+
+class RobotTest:
+    """One scene kind in the env, with the MOG background learned once, running any policy."""
+
+    def __init__(self, scene: str, policy_kind: str = "planar", roi: RoiSettings | None = None, seed: int = 0):
+        env_class = TabletopGrasp6DoFEnv if policy_kind == "pose" else TabletopGraspEnv
+        self.env = env_class(scene)
+        self.spec = self.env.scene_spec
+        self.background: BackgroundModel = learn_background(self.env.world, roi or RoiSettings(),
+                                                            seeding.BACKGROUND.rng(seed))
+
+    def observation(self, obs: dict, info: dict) -> Observation:
+        _, regions = self.background.regions(obs["rgb"])
+        return Observation(obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], self.spec.reach,
+                           tuple(r.mask for r in regions))
+
+    def episode(self, policy: Policy, seed: int, index: int, rule: EpisodeRule) -> Episode:
+        """Reset to scene `seed + index`, seed the policy for the episode, grasp until the rule ends it."""
+        env = self.env
+        obs, info = env.reset(seed=seed + index)
+        policy.reset(seeding.EPISODE_POLICY.entropy(seed, index))
+        episode = Episode(seed=seed + index, objects=info["objects_left"], objects_left=info["objects_left"])
+        failures = 0
+        while True:
+            decision = decide(policy, self.observation(obs, info))
+            if decision.action is None:
+                episode.attempts.append(AttemptRecord(False, None, decision.reason, decision.processing_ms,
+                                                      decision.inference_ms, executed=False))
+                episode.end = "nothing to grasp"
+                break
+            action = np.clip(decision.action.as_array(), env.action_space.low, env.action_space.high)
+            obs, reward, terminated, _, info = env.step(action)
+            success = reward > 0
+            episode.attempts.append(AttemptRecord(success, decision.score, info["reason"], decision.processing_ms,
+                                                  decision.inference_ms))
+            episode.objects_left = info["objects_left"]
+            failures = 0 if success else failures + 1
+            if terminated:
+                episode.end = "cleared"
+            elif len(episode.executed) >= rule.max_attempts:
+                episode.end = "attempt cap"
+            elif rule.max_consecutive_failures is not None and failures >= rule.max_consecutive_failures:
+                episode.end = "consecutive failures"
+            if episode.end:
+                break
+        return episode
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def run_episodes(scene: str, policy: Policy, episodes: int, seed: int, rule: EpisodeRule | None,
+                 progress: bool = True, desc: str = "") -> Iterator[Episode]:
+    """`episodes` episodes of `policy` on scene draws seed, seed + 1, ...; `rule` None: one grasp each."""
+    from tqdm import tqdm
+
+    test = RobotTest(scene, policy.kind, seed=seed)
+    rule = rule or EpisodeRule(max_attempts=1)
+    try:
+        for i in tqdm(range(episodes), desc=desc or f"{test.spec.name}: {policy.name}", unit="episode",
+                      mininterval=1.0, leave=False, disable=not progress):
+            yield test.episode(policy, seed, i, rule)
+    finally:
+        test.close()
+
+
+def grasp_outcomes(scene: str, trials: int, seed: int, policy: Policy, progress: bool = True) -> np.ndarray:
+    """Success of one grasp per scene draw, seeds seed..seed+trials-1; the same seeds give the
+    same scenes to every policy, so outcomes pair up (a policy that grasps nothing fails)."""
+    return np.array([e.successes > 0 for e in run_episodes(scene, policy, trials, seed, None, progress)], bool)
+
+
+def grasp_success(policies: list[Policy], scenes: list[str], trials: int, seed: int, out: str | None = None,
+                  progress: bool = True) -> list[tuple]:
+    """One grasp per scene draw for each policy on each scene; success rates (paired seeds)."""
+    from selfsup_grasp.sim.scene import SceneSpec
+
+    rows = []
+    for scene in scenes:
+        spec = SceneSpec.load(scene)
+        for policy in policies:
+            wins = grasp_outcomes(scene, trials, seed, policy, progress)
+            rows.append((spec.name, f"{spec.objects.count[0]}-{spec.objects.count[1]} {spec.objects.split}",
+                         policy.name, str(Rate(int(wins.sum()), trials))))
+    if out:
+        write_table(Path(out), "grasp_success", ["scene", "objects", "policy", "success"], rows,
+                    title=f"Grasp success, {trials} trials per scene, seeds {seed}..{seed + trials - 1}")
+    return rows
+
+
+CLUTTER_HEADER = ["run", "objects", "removed", "attempts", "cleared", "ended by"]
+
+
+def clutter_removal(policy: Policy, scene: str, runs: int, seed: int, rule: EpisodeRule | None = None,
+                    out: str | None = None, progress: bool = True) -> list[Episode]:
+    """Clear a cluttered table: attempts until the rule ends each run (default: the scene's
+    `max_attempts` as the cap); what the paper reports (26 attempts for 10 objects)."""
+    from selfsup_grasp.sim.scene import SceneSpec
+
+    rule = rule or EpisodeRule(max_attempts=SceneSpec.load(scene).max_attempts)
+    episodes = list(run_episodes(scene, policy, runs, seed, rule, progress, desc=f"clutter: {policy.name}"))
+    if out:
+        write_table(Path(out), "clutter_removal", CLUTTER_HEADER, clutter_rows(episodes),
+                    title=f"Clutter removal with {policy.name} on {scene}, seeds {seed}..{seed + runs - 1}")
+    return episodes
+
+
+def clutter_rows(episodes: list[Episode]) -> list[tuple]:
+    return [(i, e.objects, e.removed, len(e.executed), "yes" if e.end == "cleared" else "no", e.end)
+            for i, e in enumerate(episodes)]
+
+
+def clutter_summary(episodes: list[Episode]) -> str:
+    """One line over clutter-removal runs: tables cleared, mean attempts to clear, share removed."""
+    cleared = [len(e.executed) for e in episodes if e.end == "cleared"]
+    removed = sum(e.removed for e in episodes) / max(1, sum(e.objects for e in episodes))
+    mean = f" in {np.mean(cleared):.1f} attempts on average" if cleared else ""
+    return f"{len(cleared)}/{len(episodes)} cleared{mean}, {100 * removed:.0f}% of objects removed"

@@ -1,0 +1,109 @@
+"""Many grasp attempts per settled scene via save/restore: the fast path of campaigns.
+
+One settled scene is rendered once and snapshotted; every attempt restores the snapshot, so
+each sees exactly the scene in the image. Seeds derive from (seed, scene index) alone, so
+scene k is the same whatever ran before it. Attempts run through `sim.grasp.execute_action`,
+the path the env's step takes too.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.geometry import CameraSpec
+from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp
+from selfsup_grasp.perception.depth import depth_foreground
+from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
+from selfsup_grasp.policies.base import Bounds, Decision, Observation, Policy, decide
+from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
+from selfsup_grasp.sim.camera import RGBD
+from selfsup_grasp.sim.grasp import GraspOutcome, execute_action
+from selfsup_grasp.sim.scene import World
+
+
+@dataclass
+class Attempt:
+    scene_index: int
+    attempt_index: int
+    grasp: PlanarGrasp
+    outcome: GraspOutcome
+    seconds: float
+
+
+@dataclass
+class SettledScene:
+    index: int
+    frame: RGBD
+    state: int
+    """PyBullet saveState id of the settled scene, gripper parked."""
+
+
+def learn_background(world: World, settings: RoiSettings, rng: np.random.Generator) -> BackgroundModel:
+    """A MOG2 model of the empty table, from noisy frames of the world's own camera and renderer."""
+    world.load_objects([])
+    return BackgroundModel(settings, [world.render(rng).rgb for _ in range(settings.background_frames)])
+
+
+def settle_scene(world: World, seed: int, scene_index: int) -> SettledScene:
+    """Draw scene `scene_index`, let it settle, render it once (with sensor noise), snapshot it."""
+    rng = seeding.SCENE.rng(seed, scene_index)
+    world.sample_scene(rng)
+    frame = world.render(rng)
+    return SettledScene(scene_index, frame, world.save())
+
+
+def observe(frame: RGBD, camera: CameraSpec, reach: Bounds, regions: Sequence[np.ndarray] = ()) -> Observation:
+    """What a policy sees of a frame: the images, the camera, the reach and the MOG regions."""
+    return Observation(frame.rgb, frame.depth, camera.intrinsics, camera.world_from_camera, reach, tuple(regions))
+
+
+def attempt_from_state(world: World, scene: SettledScene, action: GraspAction) -> GraspOutcome:
+    """One grasp from the scene's snapshot; the world is restored before and after."""
+    world.restore(scene.state)
+    outcome = execute_action(world, action, scene.frame.depth)
+    world.restore(scene.state)
+    return outcome
+
+
+def random_attempts(world: World, seed: int, scenes: int, per_scene: int, first_scene: int = 0,
+                    reuse: bool = True) -> Iterator[Attempt]:
+    """Random grasps at depth-foreground points: `per_scene` from each of `scenes` scenes.
+
+    With `reuse=False` every attempt rebuilds, settles and renders its scene afresh (the
+    slow baseline the benchmark compares against); it draws the same scenes and grasps.
+    """
+    camera, reach = world.spec.camera, world.spec.reach
+    policy = RandomPlanarPolicy(blind=True)
+    for k in range(first_scene, first_scene + scenes):
+        scene = settle_scene(world, seed, k)
+        observation = observe(scene.frame, camera, reach, [depth_foreground(scene.frame.depth, camera)])
+        policy.reset(seeding.GRASPS.entropy(seed, k))
+        for j in range(per_scene):
+            start = time.perf_counter()
+            if not reuse and j > 0:
+                world.discard(scene.state)
+                scene = settle_scene(world, seed, k)
+                observation = observe(scene.frame, camera, reach, [depth_foreground(scene.frame.depth, camera)])
+            grasp = decide(policy, observation).action
+            outcome = attempt_from_state(world, scene, grasp)
+            yield Attempt(k, j, grasp, outcome, time.perf_counter() - start)
+        world.discard(scene.state)
+
+
+def scene_policy_attempts(world: World, scene: SettledScene, observation: Observation, policy: Policy,
+                          count: int) -> Iterator[tuple[Decision, GraspOutcome, float]]:
+    """`count` decisions of `policy` on one settled scene, each executed from its snapshot:
+    (decision, outcome, seconds). The caller seeds the policy."""
+    for _ in range(count):
+        start = time.perf_counter()
+        decision = decide(policy, observation)
+        if decision.action is None:
+            raise RuntimeError(f"policy {policy.name!r} chose no grasp ({decision.reason}); campaign policies "
+                               f"must always grasp")
+        outcome = attempt_from_state(world, scene, decision.action)
+        yield decision, outcome, time.perf_counter() - start
