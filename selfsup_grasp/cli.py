@@ -7,6 +7,7 @@ Markdown + CSV, pictures as PNG) and prints a short summary.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -224,6 +225,8 @@ def _jsonable(value):
 
     if isinstance(value, Rate):
         return {"k": value.k, "n": value.n, "rate": value.value, "interval": list(value.interval)}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, dict):
         return {k: _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -289,8 +292,8 @@ def cmd_stage(args: argparse.Namespace) -> int:
     spec = StagesSpec.load(args.config)
     summaries = run_stages(spec, args.out, progress=not args.quiet)
     header = ["stage", "trials (valid)", "hard negatives", "val balanced acc", "model"]
-    rows = [(s["stage"], s["valid_trials"] or "-", s["hard_negatives"] if s["stage"] else "-",
-             f"{s.get('val_balanced_accuracy', float('nan')):.3f}", s["model"]) for s in summaries]
+    rows = [(s.stage, s.valid_trials or "-", s.hard_negatives if s.stage else "-", f"{s.val_balanced_accuracy:.3f}",
+             s.model) for s in summaries]
     write_table(args.out, "stages", header, rows, title=f"Stages of {spec.name}")
     print(markdown_table(header, rows))
     return 0
@@ -308,15 +311,17 @@ def cmd_baselines(args: argparse.Namespace) -> int:
     if args.max_train and len(train) > args.max_train:
         train = train.subset(np.sort(seeding.TRAIN_SUBSAMPLE.rng(args.seed).choice(len(train), args.max_train, replace=False)))
     test, _, _ = testset_samples(args.test)
-    results = [heuristic_baseline(test), *hog_baselines(train, test, args.seed)]
+    hog_results, models = hog_baselines(train, test, args.seed)
+    results = [heuristic_baseline(test), *hog_results]
     header = ["method", "test accuracy", "chosen", "fit s", "predict s"]
     rows = [(r.name, str(Rate(r.correct, r.n)), r.setting, f"{r.fit_seconds:.1f}", f"{r.predict_seconds:.2f}")
             for r in results]
     out = Path(args.out)
     write_table(out, "baselines", header, rows, title=f"Baselines: train {', '.join(args.train)} ({len(train)} "
                 f"samples), test {args.test} ({len(test)} points)")
+    models.save(out)
     print(markdown_table(header, rows))
-    print(f"written: {out}/baselines.md (+ .csv)")
+    print(f"written: {out}/baselines.md (+ .csv), {out}/hog_models.joblib (policies knn:{out}, svm:{out})")
     return 0
 
 

@@ -32,7 +32,9 @@ def test_methods_and_stages_tables_share_cells(files, tmp_path):
     assert all("%" in r[1] for r in rows) and rows[3][3] == "76.9%"
     model = tmp_path / "cells" / "stages" / "stage1" / "model" / "model.pt"
     stamp = model.stat().st_mtime
-    header, stage_rows = run_table(spec(files, "stages", policy_trials=20, stage_grasps=3), tmp_path, progress=False)
+    header, stage_rows = run_table(spec(files, "stages", policy_trials=20, stage_grasps=3,
+                                                stage_grasps_scene="random_test1", stage_grasps_seed=5000),
+                                      tmp_path, progress=False)
     assert [r[0] for r in stage_rows] == [0, 1] and model.stat().st_mtime == stamp  # reused, not retrained
     assert "McNemar" in stage_rows[1][2] and stage_rows[0][2] == "-"
     assert "its prior's grasp success, novel objects" in header and all("/20)" in r[6] for r in stage_rows)
@@ -55,6 +57,18 @@ def test_data_size_table_plots_the_curve(files, tmp_path):
 
 
 def test_robot_table(files, tmp_path):
-    _, rows = run_table(spec(files, "robot", robot_trials=2, clutter_runs=1), tmp_path, progress=False)
+    _, rows = run_table(spec(files, "robot", robot_trials=2, clutter_runs=1, robot_scenes=["random_test1", "random_train1"],
+                             robot_seed=5000, clutter_scene="clutter_test10", clutter_seed=7000), tmp_path,
+                        progress=False)
     assert [r[0].split(",")[0] for r in rows] == ["novel objects", "seen objects", "clutter removal"]
     assert "%" in rows[0][1] and "cleared" in rows[2][1]
+
+
+def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tmp_path):
+    from typing import get_args
+
+    from selfsup_grasp.core.config import ConfigError
+    from selfsup_grasp.pipeline.ablations import TABLES, Table
+    assert set(TABLES) == set(get_args(Table))
+    with pytest.raises(ConfigError, match="needs 'robot_scenes' in its file"):
+        run_table(spec(files, "robot", robot_trials=2), tmp_path, progress=False)

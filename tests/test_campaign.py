@@ -206,3 +206,16 @@ def test_ray_backend_gives_the_same_trials(tmp_path, reference):
     campaign = replace(CampaignSpec.load(config(tmp_path)), backend="ray", workers=2)
     run_campaign(campaign, tmp_path / "ray", progress=False)
     assert_same(stored(tmp_path / "ray"), reference)
+
+
+DEMO_40_FINGERPRINT = "d2877bf1e938b95ebf5edf6de52354dc437a451201a7be488fd46ac216e0a314"
+"""The first 40 trials of the demo campaign (seed 0), as collected before the Policy-seam redesign
+(df0527a) and after it: ids, grasps, labels, truth and gripper readings."""
+
+
+def test_the_demo_campaign_collects_the_trials_it_always_did(tmp_path):
+    campaign = replace(CampaignSpec.load("demo"), trials=40, workers=1)
+    run_campaign(campaign, tmp_path / "demo", progress=False)
+    with TrialStore.open(tmp_path / "demo" / DB_NAME, readonly=True) as store:
+        assert store.count() == 40
+        assert store.fingerprint() == DEMO_40_FINGERPRINT

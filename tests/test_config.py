@@ -65,15 +65,15 @@ def test_bad_exact_object_names_its_index(tmp_path: Path):
         SceneSpec.load(bad)
 
 
-EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
-
-
-@pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("**/*.toml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(shipped_dir("experiments").glob("**/*.toml")), ids=lambda p: p.stem)
 def test_every_experiment_file_loads(path):
     from selfsup_grasp.pipeline.ablations import AblationSpec
     from selfsup_grasp.pipeline.campaign import CampaignSpec
     from selfsup_grasp.pipeline.stages import StagesSpec
-    if path.parent.name == "ablations":
+    if path.stem == "paper_figures":
+        from selfsup_grasp.pipeline.ablations import TABLES, paper_figures
+        assert set(paper_figures()) == set(TABLES)
+    elif path.parent.name == "ablations":
         spec = AblationSpec.load(path)
         assert CampaignSpec.load(spec.stage0).trials >= 20000 and spec.variant in path.stem
     elif path.stem.startswith("stages_"):

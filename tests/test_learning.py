@@ -10,7 +10,7 @@ import torch
 from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
 from selfsup_grasp.perception.patches import extract_patch
-from selfsup_grasp.learners.pinto_gupta.policy import LearnedPolicy
+from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 
 
 def test_loss_touches_only_the_executed_head():
@@ -66,7 +66,7 @@ def test_dense_mode_matches_patch_mode(preset):
     rgb = cv2.GaussianBlur(rng.integers(0, 255, (size, size + 40, 3), dtype=np.uint8), (5, 5), 0)
     with torch.no_grad():  # make the scores vary: a random net's fc8 is tiny
         net.fc8.weight.mul_(300)
-    policy = LearnedPolicy(net, patch_px=net.preset.input_px * 1.37)
+    policy = CnnPolicy(net, patch_px=net.preset.input_px * 1.37)
     centres, dense = policy.dense_map(rgb)
     pick = rng.choice(len(centres), 6, replace=False)
     patch_scores = policy.score_patches(rgb, centres[pick])

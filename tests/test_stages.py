@@ -10,7 +10,7 @@ from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.learners.pinto_gupta.train import load_model, save_model
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
-from selfsup_grasp.learners.pinto_gupta.policy import LearnedPolicy
+from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 
@@ -31,7 +31,7 @@ def test_stage_k_samples_by_the_prior(tmp_path):
                             stage=1, policy="prior", model=str(model))
     run_campaign(campaign, tmp_path / "c", progress=False)
     net, meta = load_model(model)
-    policy = LearnedPolicy(net, meta["patch_px"])
+    policy = CnnPolicy(net, meta["patch_px"])
     rng = np.random.default_rng(0)
     with TrialStore.open(tmp_path / "c" / DB_NAME, readonly=True) as store:
         t = store.trials()
@@ -53,14 +53,14 @@ def test_staged_run_aggregates_and_resumes(tmp_path):
                       'trials_per_scene = 10\nworkers = 1\nseed = 2\nstage_scenes = ["random_train1", "random_train5"]\n')
     spec = StagesSpec.load(config)
     summaries = run_stages(spec, tmp_path / "run", progress=False)
-    assert [s["stage"] for s in summaries] == [0, 1]
-    assert 0 <= summaries[1]["hard_negatives"] <= summaries[1]["valid_trials"] == 20
+    assert [s.stage for s in summaries] == [0, 1]
+    assert 0 <= summaries[1].hard_negatives <= summaries[1].valid_trials == 20
     meta = load_model(tmp_path / "run" / "stage1" / "model" / "model.pt")[1]
     assert meta["data_weights"] == [1.0, 3.0] and len(meta["trained_on"]) == 2
     with TrialStore.open(tmp_path / "run" / "stage1" / "campaign" / DB_NAME, readonly=True) as store:
         assert len(store.scene(0).objects) == 5  # stage 1 on its own scene: five objects
     again = run_stages(spec, tmp_path / "run", progress=False)  # everything done: reused
-    assert again[1]["model"] == summaries[1]["model"]
+    assert again[1].model == summaries[1].model
 
 
 def test_stages_refuse_the_novel_test_objects(tmp_path):

@@ -44,6 +44,6 @@ def test_score_report_tells_calibration_from_ranking():
     scores = np.zeros((n, 18))
     scores[:, 4] = ranking
     report = score_report(scores, samples, oracle={})
-    assert report["accuracy"].value == 0.5 and report["recall"].value == 0.0  # 0.5 calls every point a failure
-    assert report["auc"] == 1.0 and report["best_threshold"][1] == 1.0 and 0.29 <= report["best_threshold"][0] < 0.30
-    assert report["correct"].sum() == n // 2 and abs(report["mean_score"] - ranking.mean()) < 1e-9
+    assert report.accuracy.value == 0.5 and report.recall.value == 0.0  # 0.5 calls every point a failure
+    assert report.auc == 1.0 and report.best_threshold[1] == 1.0 and 0.29 <= report.best_threshold[0] < 0.30
+    assert report.correct.sum() == n // 2 and abs(report.mean_score - ranking.mean()) < 1e-9

@@ -94,10 +94,14 @@ def test_testset_evaluate_and_grasp_commands(data, tmp_path):
     assert result.returncode == 0, result.stderr
     table = (tmp_path / "b" / "baselines.md").read_text()
     assert "heuristic" in table and "kNN" in table and "linear SVMs" in table
-    result = cli("grasp", "--model", str(tmp_path / "m" / "model.pt"), "--scene", "random_test1", "--trials", "2",
-                 "--rerank")
+    model = tmp_path / "m" / "model.pt"
+    baselines = tmp_path / "b"
+    result = cli("grasp", "--policy", f"cnn:{model}?rerank=1", "--policy", "random", "--policy", f"svm:{baselines}",
+                 "--policy", f"knn:{baselines}?samples=100", "--policy", "heuristic", "--scene", "random_test1",
+                 "--trials", "2")
     assert result.returncode == 0, result.stderr
-    assert "learned (patch, re-ranked)" in result.stdout and "random" in result.stdout
+    for name in (f"cnn:{model}?rerank=1", "random", f"svm:{baselines}", f"knn:{baselines}?samples=100", "heuristic"):
+        assert f"| {name} |" in result.stdout, name
 
 
 def test_testset_refuses_training_objects(tmp_path):

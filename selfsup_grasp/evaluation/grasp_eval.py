@@ -8,8 +8,8 @@ the net's best angle succeed, against the best any angle could do and a random a
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from sklearn.metrics import roc_auc_score
@@ -18,7 +18,7 @@ from selfsup_grasp.core.angles import ANGLE_BINS
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples
-from selfsup_grasp.pipeline.testset import load_testset
+from selfsup_grasp.data.testsets import load_testset
 
 
 def testset_samples(folder: str | Path) -> tuple[GraspSamples, dict, dict[int, np.ndarray]]:
@@ -29,7 +29,38 @@ def testset_samples(folder: str | Path) -> tuple[GraspSamples, dict, dict[int, n
     return samples, index, oracle
 
 
-def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np.ndarray]) -> dict[str, Any]:
+@dataclass(frozen=True)
+class OracleReport:
+    """At the oracle points: the net's best angle against the best any angle could do."""
+
+    points: int
+    net_best_angle: Rate
+    oracle_best_possible: Rate
+    random_angle: float
+
+
+@dataclass(frozen=True)
+class ScoreReport:
+    """Metrics of 18-angle scores on test samples (`score_report`)."""
+
+    n: int
+    accuracy: Rate
+    correct: np.ndarray
+    """Per point: the executed angle's head was right at 0.5."""
+    auc: float
+    mean_score: float
+    best_threshold: tuple[float, float]
+    precision: Rate
+    recall: Rate
+    confusion: dict[str, int]
+    """tp, fp, fn, tn."""
+    per_bin: list[Rate]
+    calibration: list[tuple[float, float, int]]
+    """(mean predicted, observed success rate, count) in 10 score bins."""
+    oracle: OracleReport | None = None
+
+
+def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np.ndarray]) -> ScoreReport:
     """Metrics of 18-angle scores (N x 18, probabilities) on test samples."""
     bins = samples.angle_bin
     labels = samples.label > 0.5
@@ -38,31 +69,25 @@ def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np
     correct = predicted == labels
     tp, fp = int((predicted & labels).sum()), int((predicted & ~labels).sum())
     fn, tn = int((~predicted & labels).sum()), int((~predicted & ~labels).sum())
-    report: dict[str, Any] = {
-        "n": int(len(labels)), "accuracy": Rate(int(correct.sum()), len(labels)), "correct": correct,
-        "auc": float(roc_auc_score(labels, executed)) if 0 < labels.sum() < len(labels) else float("nan"),
-        "mean_score": float(executed.mean()), "best_threshold": best_threshold(executed, labels),
-        "precision": Rate(tp, tp + fp), "recall": Rate(tp, tp + fn),
-        "confusion": {"tp": tp, "fp": fp, "fn": fn, "tn": tn},
-        "per_bin": [Rate(int(correct[bins == b].sum()), int((bins == b).sum())) for b in range(ANGLE_BINS)],
-    }
     ids = np.array([int(k.rsplit(":", 1)[1]) for k in samples.trial_key])
     rows = [(i, k) for k, i in enumerate(ids) if int(i) in oracle]
+    oracle_report = None
     if rows:
         outcome = np.array([oracle[int(i)] for i, _ in rows])
         best = scores[[k for _, k in rows]].argmax(axis=1)
-        report["oracle"] = {
-            "points": len(rows),
-            "net_best_angle": Rate(int(outcome[np.arange(len(rows)), best].sum()), len(rows)),
-            "oracle_best_possible": Rate(int(outcome.any(axis=1).sum()), len(rows)),
-            "random_angle": float(outcome.mean()),
-        }
-    # Calibration: mean predicted probability and observed success rate in 10 bins.
+        oracle_report = OracleReport(len(rows), Rate(int(outcome[np.arange(len(rows)), best].sum()), len(rows)),
+                                     Rate(int(outcome.any(axis=1).sum()), len(rows)), float(outcome.mean()))
     edges = np.linspace(0, 1, 11)
     which = np.clip(np.digitize(executed, edges) - 1, 0, 9)
-    report["calibration"] = [(float(executed[which == k].mean()), float(labels[which == k].mean()), int((which == k).sum()))
-                             for k in range(10) if (which == k).any()]
-    return report
+    calibration = [(float(executed[which == k].mean()), float(labels[which == k].mean()), int((which == k).sum()))
+                   for k in range(10) if (which == k).any()]
+    return ScoreReport(
+        n=int(len(labels)), accuracy=Rate(int(correct.sum()), len(labels)), correct=correct,
+        auc=float(roc_auc_score(labels, executed)) if 0 < labels.sum() < len(labels) else float("nan"),
+        mean_score=float(executed.mean()), best_threshold=best_threshold(executed, labels),
+        precision=Rate(tp, tp + fp), recall=Rate(tp, tp + fn), confusion={"tp": tp, "fp": fp, "fn": fn, "tn": tn},
+        per_bin=[Rate(int(correct[bins == b].sum()), int((bins == b).sum())) for b in range(ANGLE_BINS)],
+        calibration=calibration, oracle=oracle_report)
 
 
 def best_threshold(scores: np.ndarray, labels: np.ndarray) -> tuple[float, float]:
@@ -74,29 +99,29 @@ def best_threshold(scores: np.ndarray, labels: np.ndarray) -> tuple[float, float
     return float(thresholds[k]), accuracy[k]
 
 
-def report_rows(report: dict[str, Any]) -> list[tuple[str, str]]:
-    c = report["confusion"]
-    rows = [("test points", str(report["n"])), ("accuracy", str(report["accuracy"])),
-            ("ROC AUC (threshold-free)", f"{report['auc']:.3f}"),
-            ("mean score of the executed angle", f"{report['mean_score']:.3f}"),
+def report_rows(report: ScoreReport) -> list[tuple[str, str]]:
+    c = report.confusion
+    rows = [("test points", str(report.n)), ("accuracy", str(report.accuracy)),
+            ("ROC AUC (threshold-free)", f"{report.auc:.3f}"),
+            ("mean score of the executed angle", f"{report.mean_score:.3f}"),
             ("accuracy at the best threshold (optimistic)",
-             f"{100 * report['best_threshold'][1]:.1f}% at {report['best_threshold'][0]:.2f}"),
-            ("precision", str(report["precision"])), ("recall", str(report["recall"])),
+             f"{100 * report.best_threshold[1]:.1f}% at {report.best_threshold[0]:.2f}"),
+            ("precision", str(report.precision)), ("recall", str(report.recall)),
             ("confusion (tp, fp, fn, tn)", f"{c['tp']}, {c['fp']}, {c['fn']}, {c['tn']}")]
-    if "oracle" in report:
-        o = report["oracle"]
-        rows += [("oracle points", str(o["points"])), ("net's best angle succeeds", str(o["net_best_angle"])),
-                 ("best possible (any angle succeeds)", str(o["oracle_best_possible"])),
-                 ("a random angle succeeds", f"{100 * o['random_angle']:.1f}%")]
+    if report.oracle:
+        o = report.oracle
+        rows += [("oracle points", str(o.points)), ("net's best angle succeeds", str(o.net_best_angle)),
+                 ("best possible (any angle succeeds)", str(o.oracle_best_possible)),
+                 ("a random angle succeeds", f"{100 * o.random_angle:.1f}%")]
     return rows
 
 
-def write_report(report: dict[str, Any], out: str | Path, title: str) -> Path:
+def write_report(report: ScoreReport, out: str | Path, title: str) -> Path:
     out = Path(out)
     md, _ = write_table(out, "evaluation", ["figure", "value"], report_rows(report), title=title)
     write_table(out, "per_angle_bin", ["bin (deg)", "accuracy"],
-                [(f"{10 * b}-{10 * b + 10}", str(r)) for b, r in enumerate(report["per_bin"])])
-    c = report["confusion"]
+                [(f"{10 * b}-{10 * b + 10}", str(r)) for b, r in enumerate(report.per_bin)])
+    c = report.confusion
     write_table(out, "confusion", ["", "predicted success", "predicted failure"],
                 [("actual success", c["tp"], c["fn"]), ("actual failure", c["fp"], c["tn"])])
     import matplotlib
@@ -104,7 +129,7 @@ def write_report(report: dict[str, Any], out: str | Path, title: str) -> Path:
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(4, 4))
     ax.plot([0, 1], [0, 1], "--", color="grey")
-    mean_p, observed, counts = zip(*report["calibration"])
+    mean_p, observed, counts = zip(*report.calibration)
     ax.scatter(mean_p, observed, s=[10 + c / 2 for c in counts])
     ax.plot(mean_p, observed, "-")
     ax.set_xlabel("predicted success probability (executed angle)")

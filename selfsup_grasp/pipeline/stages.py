@@ -71,7 +71,20 @@ def hard_negatives(folder: Path, threshold: float = 0.5) -> tuple[int, int]:
         return (store.count(f"valid = 1 AND success = 0 AND prior_score > {threshold}"), store.count("valid = 1"))
 
 
-def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list[dict]:
+@dataclass(frozen=True)
+class StageSummary:
+    """What one stage made: its campaign, its model and the figures of both."""
+
+    stage: int
+    campaign: Path
+    model: Path
+    hard_negatives: int
+    valid_trials: int
+    val_balanced_accuracy: float
+    """The model's class-balanced accuracy on its validation scenes (last epoch)."""
+
+
+def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list[StageSummary]:
     """All stages into `out/stage<k>/{campaign,model}`; returns one summary per stage."""
     out = Path(out)
     for k in range(len(spec.trials)):
@@ -99,6 +112,6 @@ def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list
         metrics = train(config, progress=progress)
         model = str(stage_dir / "model" / "model.pt")
         hard, valid = hard_negatives(folder)
-        summaries.append({"stage": k, "campaign": str(folder), "model": model, "hard_negatives": hard,
-                          "valid_trials": valid, **metrics})
+        summaries.append(StageSummary(k, folder, Path(model), hard, valid,
+                                      float(metrics.get("val_balanced_accuracy", float("nan")))))
     return summaries

@@ -23,10 +23,9 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.sim.scene import World
 from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.testsets import ORACLE_FILE, TESTSET_FILE
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 
-TESTSET_FILE = "testset.json"
-ORACLE_FILE = "oracle.npz"
 
 
 def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_points: int, seed: int = 0,
@@ -67,20 +66,6 @@ def balanced_draw(labels: np.ndarray, rng: np.random.Generator, half: int | None
     wins, losses = np.flatnonzero(labels), np.flatnonzero(~np.asarray(labels, bool))
     half = min(len(wins), len(losses), len(labels) if half is None else half)
     return np.sort(np.r_[rng.choice(wins, half, replace=False), rng.choice(losses, half, replace=False)])
-
-
-def load_testset(folder: str | Path) -> tuple[dict, dict[int, np.ndarray]]:
-    """The test-set index and its oracle outcomes (trial id -> 18 success flags)."""
-    folder = Path(folder)
-    if not (folder / TESTSET_FILE).is_file():
-        raise ConfigError(f"{folder}: no test set here ({TESTSET_FILE} missing); build one with "
-                          f"'selfsup-grasp testset'")
-    index = json.loads((folder / TESTSET_FILE).read_text())
-    oracle = {}
-    if (folder / ORACLE_FILE).is_file():
-        data = np.load(folder / ORACLE_FILE)
-        oracle = {int(i): row for i, row in zip(data["trial_id"], data["success"])}
-    return index, oracle
 
 
 _world: World | None = None

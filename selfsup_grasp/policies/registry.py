@@ -8,6 +8,8 @@ A policy spec reads `NAME[:TARGET][?OPTION=VALUE&...]`:
     cnn:runs/cnn0/model.pt?mode=dense        ... scored fully convolutionally
     cnn-prior:runs/cnn0/model.pt             a stage-k trial: importance sampling on the prior
     heuristic                                the PCA-of-the-MOG-mask heuristic as a policy
+    svm:runs/baselines                       HoG + linear SVMs (fitted by `selfsup-grasp baselines`)
+    knn:runs/baselines?samples=200           HoG + kNN
 
 TARGET is what the policy loads (a model file or a folder); OPTIONS are its keyword
 arguments (integers, floats, and 0/1/true/false for switches). Entry points are
@@ -43,6 +45,10 @@ POLICIES: dict[str, PolicyEntry] = {
                        "the patch CNN's best (patch, angle) in the reachable ROI"),
     "cnn-prior": PolicyEntry("selfsup_grasp.learners.pinto_gupta.policy:PriorSamplingPolicy.from_model",
                              "model file", "a stage-k trial: (patch, angle) drawn in proportion to the CNN's prior"),
+    "svm": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:SvmPolicy", "folder",
+                       "HoG + 18 linear SVMs scoring 800 patches x 18 angles (a `baselines --out` folder)"),
+    "knn": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:KnnPolicy", "folder",
+                       "HoG + kNN within the angle class, scoring 800 patches x 18 angles"),
     "heuristic": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:HeuristicPolicy", "none",
                              "grasp across the smallest width (PCA) of a holdable foreground region"),
 }

@@ -12,16 +12,18 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 from sklearn.neighbors import KNeighborsClassifier
 from sklearn.svm import LinearSVC
 
-from selfsup_grasp.core.angles import ANGLE_BINS, wrap_angle
+from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre, wrap_angle
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
-from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span
+from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span, patches
 from selfsup_grasp.core.geometry import backproject
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.policies.base import Decision, Observation, Policy
@@ -39,15 +41,69 @@ class BaselineResult:
     predict_seconds: float
 
 
+def _hog() -> cv2.HOGDescriptor:
+    """OpenCV HoG: 9 orientation bins, 8 px cells, 16 px blocks, on HOG_PX grey patches."""
+    return cv2.HOGDescriptor((HOG_PX, HOG_PX), (16, 16), (8, 8), (8, 8), 9)
+
+
 def hog_features(samples: GraspSamples, index: np.ndarray | None = None) -> np.ndarray:
-    """OpenCV HoG (9 orientation bins, 8 px cells, 16 px blocks) of each sample's grey patch."""
+    """HoG of each sample's grey patch."""
     index = np.arange(len(samples)) if index is None else index
-    hog = cv2.HOGDescriptor((HOG_PX, HOG_PX), (16, 16), (8, 8), (8, 8), 9)
+    hog = _hog()
     out = np.empty((len(index), hog.getDescriptorSize()), np.float32)
     for row, i in enumerate(index):
         patch = extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i], samples.patch_px, HOG_PX)
         out[row] = hog.compute(cv2.cvtColor(patch, cv2.COLOR_RGB2GRAY)).ravel()
     return out
+
+
+def hog_of_patches(rgb_patches: np.ndarray) -> np.ndarray:
+    """HoG of N x HOG_PX x HOG_PX x 3 RGB patches, as `hog_features` computes it."""
+    hog = _hog()
+    out = np.empty((len(rgb_patches), hog.getDescriptorSize()), np.float32)
+    for row, patch in enumerate(rgb_patches):
+        out[row] = hog.compute(cv2.cvtColor(patch, cv2.COLOR_RGB2GRAY)).ravel()
+    return out
+
+
+HOG_MODELS = "hog_models.joblib"
+
+
+@dataclass
+class HogModels:
+    """The HoG baselines as fitted on all training data: what their policies score with."""
+
+    patch_px: float
+    k: int
+    c: float
+    features: np.ndarray
+    """Training HoG features (kNN keeps its data)."""
+    labels: np.ndarray
+    bins: np.ndarray
+    svms: dict[int, LinearSVC | bool]
+
+    def save(self, folder: str | Path) -> Path:
+        import joblib
+
+        path = Path(folder) / HOG_MODELS
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        joblib.dump(self, tmp)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "HogModels":
+        import joblib
+
+        path = Path(folder) / HOG_MODELS
+        if not path.is_file():
+            raise ConfigError(f"{folder}: no fitted HoG baselines here ({HOG_MODELS}); make them with "
+                              f"'selfsup-grasp baselines --out {folder}'")
+        models = joblib.load(path)
+        if not isinstance(models, cls):
+            raise ConfigError(f"{path}: not the HoG baselines of this selfsup-grasp")
+        return models
 
 
 def _by_bin(bins: np.ndarray):
@@ -94,8 +150,9 @@ def _balanced_accuracy(pred: np.ndarray, labels: np.ndarray) -> float:
 
 def hog_baselines(train: GraspSamples, test: GraspSamples, seed: int = 0,
                   ks: tuple[int, ...] = (1, 3, 5, 9, 15, 25), cs: tuple[float, ...] = (0.001, 0.01, 0.1, 1.0)
-                  ) -> list[BaselineResult]:
-    """kNN and SVM on HoG: hyperparameters by validation, then refit on all training data."""
+                  ) -> tuple[list[BaselineResult], HogModels]:
+    """kNN and SVM on HoG: hyperparameters by validation, then refit on all training data;
+    their results on the test set, and the fitted models."""
     start = time.perf_counter()
     x_all, y_all, bins_all = hog_features(train), train.label > 0.5, train.angle_bin
     fit_idx, val_idx = split_by_scene(train, 0.2, seed)
@@ -123,7 +180,7 @@ def hog_baselines(train: GraspSamples, test: GraspSamples, seed: int = 0,
     t2 = time.perf_counter()
     results.append(BaselineResult("HoG + 18 linear SVMs", int((pred == y_test).sum()), len(y_test),
                                   f"C = {best_c}", features + t1 - t0, t2 - t1))
-    return results
+    return results, HogModels(train.patch_px, best_k, best_c, x_all, y_all, bins_all, models)
 
 
 def heuristic_axis(mask: np.ndarray, u: float, v: float, metres_per_px: float,
@@ -212,3 +269,69 @@ class HeuristicPolicy(Policy):
         x, y, _ = backproject(observation.depth, observation.intrinsics, observation.extrinsics,
                               np.array([[u, v]]))[0]
         return Decision(PlanarGrasp(u, v, float(x), float(y), float(wrap_angle(axis))), score=1.0)
+
+
+class HogPolicy(Policy):
+    """A HoG baseline as a policy: `samples` candidate patches in the reachable ROI, each scored
+    at all 18 angles by the fitted per-bin classifiers (as the CNN scores them); the best
+    (patch, angle) is grasped."""
+
+    method = "svm"
+
+    def __init__(self, path: str | Path, samples: int = 800):
+        super().__init__()
+        self.models, self.samples = HogModels.load(path), samples
+        self.name = f"{self.method}:{path}"
+        self._knn: dict[int, KNeighborsClassifier | bool] = {}
+
+    def scores(self, features: np.ndarray) -> np.ndarray:
+        """Success scores (N x 18) of HoG features."""
+        raise NotImplementedError
+
+    def act(self, observation: Observation) -> Decision:
+        rows, cols = np.nonzero(observation.reachable(observation.roi_mask))
+        if len(rows) == 0:
+            return Decision(None, reason="no foreground region in reach")
+        pick = self.rng.integers(len(rows), size=self.samples)
+        centres = np.c_[cols[pick], rows[pick]].astype(np.float64)
+        features = hog_of_patches(patches(observation.rgb, centres, self.models.patch_px, HOG_PX))
+        start = time.perf_counter()
+        scores = self.scores(features)
+        inference_ms = 1000 * (time.perf_counter() - start)
+        i, b = divmod(int(np.argmax(scores)), ANGLE_BINS)
+        u, v = centres[i]
+        x, y, _ = backproject(observation.depth, observation.intrinsics, observation.extrinsics, np.array([[u, v]]))[0]
+        return Decision(PlanarGrasp(float(u), float(v), float(x), float(y), float(bin_centre(b))),
+                        float(scores[i, b]), inference_ms=inference_ms, candidates=centres, candidate_scores=scores)
+
+
+class SvmPolicy(HogPolicy):
+    """HoG + 18 linear SVMs; a bin's score is the logistic of its SVM's margin."""
+
+    method = "svm"
+
+    def scores(self, features: np.ndarray) -> np.ndarray:
+        out = np.empty((len(features), ANGLE_BINS))
+        for b in range(ANGLE_BINS):
+            m = self.models.svms.get(b, False)
+            out[:, b] = float(m) if isinstance(m, bool) else 1 / (1 + np.exp(-m.decision_function(features)))
+        return out
+
+
+class KnnPolicy(HogPolicy):
+    """HoG + kNN within the angle class; a bin's score is the share of successes among the k
+    nearest training patches of that bin."""
+
+    method = "knn"
+
+    def scores(self, features: np.ndarray) -> np.ndarray:
+        m = self.models
+        out = np.zeros((len(features), ANGLE_BINS))
+        for b in range(ANGLE_BINS):
+            if b not in self._knn:
+                rows = np.flatnonzero(m.bins == b)
+                self._knn[b] = (KNeighborsClassifier(n_neighbors=min(m.k, len(rows))).fit(m.features[rows], m.labels[rows])
+                                if len(np.unique(m.labels[rows])) == 2 else bool(len(rows) and m.labels[rows][0]))
+            knn = self._knn[b]
+            out[:, b] = float(knn) if isinstance(knn, bool) else knn.predict_proba(features)[:, 1]
+        return out

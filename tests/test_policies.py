@@ -1,0 +1,79 @@
+"""The Policy seam: every method behind one interface, named one way, run by one runner."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.geometry import CameraSpec
+from selfsup_grasp.core.grasps import PlanarGrasp
+from selfsup_grasp.pipeline.robot_tests import EpisodeRule, RobotTest, clutter_removal, grasp_outcomes
+from selfsup_grasp.policies.base import Decision, Observation, Policy
+from selfsup_grasp.policies.registry import make_policy, parse_spec
+from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
+
+ARCHITECTURE = Path(__file__).resolve().parents[1] / "ARCHITECTURE.md"
+
+
+def documented_policy() -> type[Policy]:
+    """The twenty-line example policy of ARCHITECTURE.md, executed as written."""
+    blocks = re.findall(r"```python\n(.*?)```", ARCHITECTURE.read_text(), re.S)
+    namespace: dict = {}
+    exec(next(b for b in blocks if "class BiggestRegionPolicy" in b), namespace)  # noqa: S102 - our own doc
+    return namespace["BiggestRegionPolicy"]
+
+
+def test_the_documented_policy_runs_through_the_robot_tests():
+    test = RobotTest("exact_box_cylinder")
+    try:
+        episode = test.episode(documented_policy()(), seed=0, index=0, rule=EpisodeRule(max_attempts=3))
+    finally:
+        test.close()
+    assert episode.objects == 2 and 1 <= len(episode.executed) <= 3
+    assert episode.end in {"cleared", "attempt cap", "nothing to grasp"}
+    assert all(a.processing_ms > 0 for a in episode.attempts)
+
+
+def test_policy_specs_read_one_way_everywhere():
+    assert parse_spec("random") == ("random", None, {})
+    assert parse_spec("cnn:runs/m/model.pt?rerank=1&mode=dense") == ("cnn", "runs/m/model.pt",
+                                                                     {"rerank": True, "mode": "dense"})
+    assert parse_spec("heuristic?samples=200") == ("heuristic", None, {"samples": 200})
+    for spec, match in [("nope", "unknown policy 'nope'"), ("cnn", "needs a model file"),
+                        ("random:x.pt", "takes no target"), ("random?speed=3", "unknown option 'speed'"),
+                        ("cnn:missing.pt", "no such model file")]:
+        with pytest.raises(ConfigError, match=match):
+            make_policy(spec)
+    assert make_policy("random?blind=0").name == "random?blind=0"
+
+
+def test_a_policy_that_sees_nothing_ends_the_episode_instead_of_grasping_blind():
+    camera = CameraSpec()
+    empty = Observation(np.zeros((240, 320, 3), np.uint8), np.full((240, 320), 0.7, np.float32), camera.intrinsics,
+                        camera.world_from_camera, ((-0.2, 0.2), (-0.2, 0.2)), ())
+    decision = RandomPlanarPolicy().act(empty)
+    assert decision.action is None and "no foreground region" in decision.reason
+    assert isinstance(RandomPlanarPolicy(blind=True).act(empty).action, PlanarGrasp)  # collection still grasps
+
+
+class AlwaysMisses(Policy):
+    """Grasps a corner of the table, where nothing ever is."""
+
+    def act(self, observation: Observation) -> Decision:
+        return Decision(PlanarGrasp(0.0, 0.0, -0.19, -0.19, 0.0), score=0.5)
+
+
+def test_clutter_removal_ends_after_k_consecutive_failures_and_says_so():
+    episodes = clutter_removal(AlwaysMisses(), "exact_box_cylinder", runs=1, seed=0,
+                               rule=EpisodeRule(max_attempts=10, max_consecutive_failures=2), progress=False)
+    assert [e.end for e in episodes] == ["consecutive failures"] and len(episodes[0].executed) == 2
+    assert episodes[0].removed == 0 and all(not a.success for a in episodes[0].attempts)
+
+
+def test_heuristic_policy_grasps_the_box_across_its_width():
+    wins = grasp_outcomes("exact_box_cylinder", 2, 0, make_policy("heuristic"), progress=False)
+    assert wins.dtype == bool and wins.any()
