@@ -19,8 +19,8 @@ from tqdm import tqdm
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.sim.scene import SceneSpec, World
 
 
 def _scene(name: str) -> SceneSpec:
@@ -29,8 +29,8 @@ def _scene(name: str) -> SceneSpec:
 
 def cmd_labels(args: argparse.Namespace) -> int:
     """Label noise: random grasps at objects, gripper-sensed label against simulator truth."""
-    from selfsup_grasp.pipeline.label_noise import LabelNoise
     from selfsup_grasp.evaluation.tables import write_table
+    from selfsup_grasp.pipeline.label_noise import LabelNoise
     from selfsup_grasp.pipeline.trials import random_attempts
 
     scene = _scene(args.scene)
@@ -106,10 +106,10 @@ def _campaign(args: argparse.Namespace):
 
 def cmd_collect(args: argparse.Namespace) -> int:
     """Run (or resume) a collection campaign into --out, then write its report."""
-    from selfsup_grasp.pipeline.campaign import run_campaign
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
     from selfsup_grasp.evaluation.campaign_report import stats_rows, write_report
     from selfsup_grasp.evaluation.tables import markdown_table
-    from selfsup_grasp.data.store import DB_NAME, TrialStore
+    from selfsup_grasp.pipeline.campaign import run_campaign
 
     campaign = _campaign(args)
     out = Path(args.out)
@@ -124,9 +124,9 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 
 def cmd_stats(args: argparse.Namespace) -> int:
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
     from selfsup_grasp.evaluation.campaign_report import campaign_stats, stats_rows
     from selfsup_grasp.evaluation.tables import markdown_table
-    from selfsup_grasp.data.store import DB_NAME, TrialStore
 
     with TrialStore.open(Path(args.dir) / DB_NAME, readonly=True) as store:
         stats = campaign_stats(store)
@@ -135,9 +135,9 @@ def cmd_stats(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from selfsup_grasp.data.store import DB_NAME, TrialStore
-
     import sqlite3
+
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
 
     with TrialStore.open(Path(args.dir) / DB_NAME, readonly=True) as store:
         try:
@@ -155,9 +155,9 @@ def cmd_bench_collect(args: argparse.Namespace) -> int:
     import resource
     import tempfile
 
-    from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
-    from selfsup_grasp.evaluation.campaign_report import campaign_stats
     from selfsup_grasp.data.store import DB_NAME, TrialStore
+    from selfsup_grasp.evaluation.campaign_report import campaign_stats
+    from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 
     campaign = CampaignSpec.load(args.config)
     print(f"campaign {campaign.name} ({campaign.scene}), {args.trials} trials, "
@@ -274,9 +274,9 @@ def cmd_grasp(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_policy(args: argparse.Namespace) -> int:
-    from selfsup_grasp.pipeline.bench import bench_policy
-
     import torch
+
+    from selfsup_grasp.pipeline.bench import bench_policy
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; decision = MOG ROI + 800 patches x 18 "
           f"angles + choice, median of runs")
     for row in bench_policy(args.decisions):
@@ -301,15 +301,16 @@ def cmd_stage(args: argparse.Namespace) -> int:
 
 def cmd_baselines(args: argparse.Namespace) -> int:
     """Heuristic, HoG + kNN and HoG + SVM on the test set; a Markdown + CSV table."""
-    from selfsup_grasp.learners.pinto_gupta.baselines import heuristic_baseline, hog_baselines
     from selfsup_grasp.evaluation.grasp_eval import testset_samples
     from selfsup_grasp.evaluation.stats import Rate
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
+    from selfsup_grasp.learners.pinto_gupta.baselines import heuristic_baseline, hog_baselines
     from selfsup_grasp.learners.pinto_gupta.dataset import load_samples
 
     train = load_samples(args.train)
     if args.max_train and len(train) > args.max_train:
-        train = train.subset(np.sort(seeding.TRAIN_SUBSAMPLE.rng(args.seed).choice(len(train), args.max_train, replace=False)))
+        keep = seeding.TRAIN_SUBSAMPLE.rng(args.seed).choice(len(train), args.max_train, replace=False)
+        train = train.subset(np.sort(keep))
     test, _, _ = testset_samples(args.test)
     hog_results, models = hog_baselines(train, test, args.seed)
     results = [heuristic_baseline(test), *hog_results]
@@ -327,7 +328,13 @@ def cmd_baselines(args: argparse.Namespace) -> int:
 
 def cmd_clutter(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.tables import markdown_table
-    from selfsup_grasp.pipeline.robot_tests import CLUTTER_HEADER, EpisodeRule, clutter_removal, clutter_rows, clutter_summary
+    from selfsup_grasp.pipeline.robot_tests import (
+        CLUTTER_HEADER,
+        EpisodeRule,
+        clutter_removal,
+        clutter_rows,
+        clutter_summary,
+    )
     from selfsup_grasp.policies.registry import make_policy
 
     rule = None
@@ -341,8 +348,8 @@ def cmd_clutter(args: argparse.Namespace) -> int:
 
 
 def cmd_ablate(args: argparse.Namespace) -> int:
-    from selfsup_grasp.pipeline.ablations import AblationSpec, run_table
     from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.pipeline.ablations import AblationSpec, run_table
 
     spec = AblationSpec.load(args.config)
     if args.reuse_stage0:

@@ -10,9 +10,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from selfsup_grasp.core.geometry import project
+from selfsup_grasp.core.geometry import project, top_down_matrix
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
-from selfsup_grasp.core.geometry import top_down_matrix
 
 GREEN, RED, YELLOW = (40, 200, 40), (230, 40, 40), (250, 210, 40)
 

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from selfsup_grasp.pipeline.ablations import AblationSpec, run_table
 from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.pipeline.ablations import AblationSpec, run_table
 
 CAMPAIGN = 'name = "{name}"\nscene = "{scene}"\ntrials = {trials}\ntrials_per_scene = 10\nworkers = 1\nseed = {seed}\n'
 

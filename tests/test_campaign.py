@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 
 CONFIG = """
 name = "tiny"

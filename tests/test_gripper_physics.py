@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from selfsup_grasp.sim.gripper import BAXTER, gripper_urdf
 from selfsup_grasp.sim.grasp import execute_grasp, planar_grasp_pose
+from selfsup_grasp.sim.gripper import BAXTER, gripper_urdf
 from selfsup_grasp.sim.objects import ObjectSpec
 
 

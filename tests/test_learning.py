@@ -9,8 +9,8 @@ import torch
 
 from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
-from selfsup_grasp.perception.patches import extract_patch
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
+from selfsup_grasp.perception.patches import extract_patch
 
 
 def test_loss_touches_only_the_executed_head():

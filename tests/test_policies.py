@@ -13,8 +13,8 @@ from selfsup_grasp.core.geometry import CameraSpec
 from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.pipeline.robot_tests import EpisodeRule, RobotTest, clutter_removal, grasp_outcomes
 from selfsup_grasp.policies.base import Decision, Observation, Policy
-from selfsup_grasp.policies.registry import make_policy, parse_spec
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
+from selfsup_grasp.policies.registry import make_policy, parse_spec
 
 ARCHITECTURE = Path(__file__).resolve().parents[1] / "ARCHITECTURE.md"
 

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.learners.pinto_gupta.train import load_model, save_model
+from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
+from selfsup_grasp.learners.pinto_gupta.train import load_model, save_model
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
-from selfsup_grasp.data.store import DB_NAME, TrialStore
 
 
 def opinionated_model(path: Path) -> Path:

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.learners.pinto_gupta.dataset import load_samples, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, load_model, train
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 
 CONFIG = """
 name = "{name}"

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from selfsup_grasp.sim.objects import random_urdf_ids
 from selfsup_grasp.pipeline.trials import random_attempts, settle_scene
+from selfsup_grasp.sim.objects import random_urdf_ids
 
 
 def labels(world, seed, reuse=True):
@@ -42,8 +42,8 @@ def test_sampled_scenes_use_their_split(world):
 
 
 def test_mog_roi_matches_the_objects(world):
-    from selfsup_grasp.perception.roi import RoiSettings, mask_iou
     from selfsup_grasp.core import seeding
+    from selfsup_grasp.perception.roi import RoiSettings, mask_iou
     from selfsup_grasp.pipeline.trials import learn_background
     background = learn_background(world, RoiSettings(), seeding.BACKGROUND.rng(0))
     for k in range(3):

@@ -15,10 +15,10 @@ import numpy as np
 from sklearn.metrics import roc_auc_score
 
 from selfsup_grasp.core.angles import ANGLE_BINS
+from selfsup_grasp.data.testsets import load_testset
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples
-from selfsup_grasp.data.testsets import load_testset
 
 
 def testset_samples(folder: str | Path) -> tuple[GraspSamples, dict, dict[int, np.ndarray]]:

@@ -25,14 +25,14 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict
 from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.testsets import TESTSET_FILE
 from selfsup_grasp.evaluation.grasp_eval import ScoreReport, score_report, testset_samples
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, load_model, predict, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.pipeline.stages import StageSummary, StagesSpec, run_stages
-from selfsup_grasp.data.testsets import TESTSET_FILE
+from selfsup_grasp.pipeline.stages import StagesSpec, StageSummary, run_stages
 from selfsup_grasp.pipeline.testset import balanced_draw, build_testset
 
 Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot"]

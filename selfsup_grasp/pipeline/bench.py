@@ -7,9 +7,9 @@ import time
 
 import numpy as np
 
-from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.core import seeding
 from selfsup_grasp.pipeline.trials import random_attempts
+from selfsup_grasp.sim.scene import SceneSpec, World
 
 
 def bench_sim(scene: SceneSpec, scenes: int, per_scene: int, seed: int = 0,
@@ -41,12 +41,11 @@ def bench_policy(decisions: int = 20, seed: int = 0) -> list[dict[str, float | s
     import torch
 
     from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss
+    from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
     from selfsup_grasp.perception.patches import patch_size_px
     from selfsup_grasp.perception.roi import RoiSettings
-    from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
-    from selfsup_grasp.pipeline.trials import observe
+    from selfsup_grasp.pipeline.trials import learn_background, observe, settle_scene
     from selfsup_grasp.policies.base import decide
-    from selfsup_grasp.pipeline.trials import learn_background, settle_scene
 
     torch.manual_seed(seed)
     scene = SceneSpec.load("random_train5")

@@ -16,8 +16,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
-
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict

@@ -13,12 +13,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.perception.roi import RoiSettings
-from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 
 
 @dataclass(frozen=True)

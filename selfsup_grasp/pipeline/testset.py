@@ -18,14 +18,13 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
-from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.grasps import PlanarGrasp
-from selfsup_grasp.sim.scene import World
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.data.testsets import ORACLE_FILE, TESTSET_FILE
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
-
+from selfsup_grasp.sim.scene import World
 
 
 def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_points: int, seed: int = 0,

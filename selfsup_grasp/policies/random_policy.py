@@ -8,7 +8,7 @@ import numpy as np
 
 from selfsup_grasp.core.geometry import backproject, project
 from selfsup_grasp.core.grasps import PlanarGrasp
-from selfsup_grasp.policies.base import Bounds, Decision, Observation, Policy
+from selfsup_grasp.policies.base import Decision, Observation, Policy
 
 
 def random_point_grasp(rng: np.random.Generator, observation: Observation, region: np.ndarray | None,

@@ -19,8 +19,6 @@ import pybullet as pb
 
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 
-
-
 # Link indices in the generated URDF, in joint order.
 LEFT_FINGER, LEFT_PAD, RIGHT_FINGER, RIGHT_PAD = 0, 1, 2, 3
 PADS = (LEFT_PAD, RIGHT_PAD)

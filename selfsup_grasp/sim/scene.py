@@ -10,10 +10,10 @@ import pybullet as pb
 import pybullet_data
 
 from selfsup_grasp.core.config import from_dict, load_toml
-from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.core.geometry import CameraSpec
-from selfsup_grasp.sim.camera import RGBD, Renderer, quiet_stdout
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.sim.camera import RGBD, Renderer, quiet_stdout
 from selfsup_grasp.sim.gripper import Gripper
 from selfsup_grasp.sim.objects import ObjectSource, ObjectSpec, sample_objects
 

@@ -21,11 +21,11 @@ from sklearn.svm import LinearSVC
 
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre, wrap_angle
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.geometry import backproject
 from selfsup_grasp.core.grasps import PlanarGrasp
+from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
 from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span, patches
-from selfsup_grasp.core.geometry import backproject
-from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.policies.base import Decision, Observation, Policy
 
 HOG_PX = 48
@@ -330,8 +330,11 @@ class KnnPolicy(HogPolicy):
         for b in range(ANGLE_BINS):
             if b not in self._knn:
                 rows = np.flatnonzero(m.bins == b)
-                self._knn[b] = (KNeighborsClassifier(n_neighbors=min(m.k, len(rows))).fit(m.features[rows], m.labels[rows])
-                                if len(np.unique(m.labels[rows])) == 2 else bool(len(rows) and m.labels[rows][0]))
+                if len(np.unique(m.labels[rows])) == 2:
+                    knn = KNeighborsClassifier(n_neighbors=min(m.k, len(rows)))
+                    self._knn[b] = knn.fit(m.features[rows], m.labels[rows])
+                else:  # one class only: a constant
+                    self._knn[b] = bool(len(rows) and m.labels[rows][0])
             knn = self._knn[b]
             out[:, b] = float(knn) if isinstance(knn, bool) else knn.predict_proba(features)[:, 1]
         return out
