@@ -5,7 +5,9 @@ colours (per the scene spec), and the camera's sensor noise. Success: the grippe
 sensing after the lift (`GripperReading.holding`). Units: metres and radians, world frame
 with the table top at z = 0. An episode is clutter removal: every object the gripper holds
 is taken off the table, and the episode ends when the table is clear (terminated) or after
-`max_attempts` attempts (truncated).
+`max_attempts` attempts (truncated). The action space is the scene's reach (`SceneSpec.reach`),
+which may be wider than the area objects are dropped in; `info` counts the objects that fell
+off the table and those left outside the reach.
 """
 
 from __future__ import annotations
@@ -62,12 +64,13 @@ class TabletopGraspEnv(gym.Env):
         self._frame: RGBD | None = None
         self._last: GraspOutcome | None = None
         self._attempts = 0
+        self._fallen = 0
 
     # --- actions ----------------------------------------------------------------------------
     def _make_action_space(self) -> spaces.Box:
-        ws = self.scene_spec.workspace
-        return spaces.Box(np.array([ws.x[0], ws.y[0], 0.0], np.float32),
-                          np.array([ws.x[1], ws.y[1], math.pi], np.float32), dtype=np.float32)
+        (x0, x1), (y0, y1) = self.scene_spec.reach_bounds
+        return spaces.Box(np.array([x0, y0, 0.0], np.float32), np.array([x1, y1, math.pi], np.float32),
+                          dtype=np.float32)
 
     def _check_action(self, action) -> np.ndarray:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -99,7 +102,7 @@ class TabletopGraspEnv(gym.Env):
             self.world.load_objects(parse_objects(options["objects"]))
         else:
             self.world.sample_scene(self.np_random)
-        self._attempts, self._last = 0, None
+        self._attempts, self._last, self._fallen = 0, None, 0
         self._frame = self.world.render(self.np_random)
         return self._observation(), self._info()
 
@@ -113,7 +116,7 @@ class TabletopGraspEnv(gym.Env):
                 if obj is not None:
                     self.world.remove_object(obj)
         self.world.gripper.park()
-        self.world.remove_fallen()
+        self._fallen += len(self.world.remove_fallen())
         self._attempts += 1
         self._last = outcome
         self._frame = self.world.render(self.np_random)
@@ -145,6 +148,7 @@ class TabletopGraspEnv(gym.Env):
         info: dict[str, Any] = {
             "intrinsics": cam.intrinsics, "extrinsics": cam.world_from_camera,
             "objects_left": len(self.world.objects), "attempts": self._attempts,
+            "objects_fallen": self._fallen, "objects_out_of_reach": self._out_of_reach(),
         }
         if outcome is not None:
             info.update(
@@ -157,14 +161,22 @@ class TabletopGraspEnv(gym.Env):
         return info
 
 
+    def _out_of_reach(self) -> int:
+        """Objects on the table whose centre lies outside the reach (simulator truth, for the
+        record only: policies never see it)."""
+        (x0, x1), (y0, y1) = self.scene_spec.reach_bounds
+        poses = self.world.object_poses()
+        return int(np.sum((poses[:, 0] < x0) | (poses[:, 0] > x1) | (poses[:, 1] < y0) | (poses[:, 1] > y1)))
+
+
 class TabletopGrasp6DoFEnv(TabletopGraspEnv):
     """SE(3) grasps: action = TCP position (m) + rotation vector (rad), gripper frame with
     x = approach and y = closing. The top-down planar grasp is approach = -z."""
 
     def _make_action_space(self) -> spaces.Box:
-        ws = self.scene_spec.workspace
-        return spaces.Box(np.array([ws.x[0], ws.y[0], 0.0, -math.pi, -math.pi, -math.pi], np.float32),
-                          np.array([ws.x[1], ws.y[1], MAX_GRASP_HEIGHT, math.pi, math.pi, math.pi], np.float32),
+        (x0, x1), (y0, y1) = self.scene_spec.reach_bounds
+        return spaces.Box(np.array([x0, y0, 0.0, -math.pi, -math.pi, -math.pi], np.float32),
+                          np.array([x1, y1, MAX_GRASP_HEIGHT, math.pi, math.pi, math.pi], np.float32),
                           dtype=np.float32)
 
     def grasp_action(self, action: np.ndarray) -> GraspAction:

@@ -77,3 +77,51 @@ def test_clutter_removal_ends_after_k_consecutive_failures_and_says_so():
 def test_heuristic_policy_grasps_the_box_across_its_width():
     wins = grasp_outcomes("exact_box_cylinder", 2, 0, make_policy("heuristic"), progress=False)
     assert wins.dtype == bool and wins.any()
+
+
+def test_the_cnn_policy_does_not_repeat_a_failure_in_an_unchanged_scene():
+    import math
+
+    import torch
+
+    from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
+    from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
+
+    torch.manual_seed(0)
+    net = GraspNet("small").eval()
+    with torch.no_grad():
+        net.fc8.weight.mul_(300)  # scores that vary
+    test = RobotTest("exact_box_cylinder")
+    try:
+        obs, info = test.env.reset(seed=0)
+        observation = test.observation(obs, info)
+    finally:
+        test.close()
+    for avoid, moves in ((True, True), (False, False)):
+        policy = CnnPolicy(net, 60.0, samples=200, avoid_failures=avoid)
+        policy.reset(0)
+        first = policy.act(observation)
+        policy.feedback(first, success=False)
+        policy.reset(0) if not avoid else None
+        second = policy.act(observation)
+        a, b = first.action, second.action
+        apart = math.hypot(a.x - b.x, a.y - b.y) > 0.015 or abs((a.theta - b.theta + math.pi / 2) % math.pi
+                                                                 - math.pi / 2) > math.radians(20)
+        assert apart == moves, (avoid, a, b)
+
+
+def test_clutter_scenes_reach_the_whole_table_the_camera_sees():
+    from selfsup_grasp.env import TabletopGraspEnv
+    from selfsup_grasp.sim.scene import SceneSpec, camera_table_view
+
+    spec = SceneSpec.load("clutter_test10")
+    (x0, x1), (y0, y1) = camera_table_view(spec.camera)
+    assert x0 < spec.workspace.x[0] - 0.1 and y1 > spec.workspace.y[1] + 0.1  # wider than the drop area
+    env = TabletopGraspEnv("clutter_test5")
+    try:
+        assert env.action_space.low[:2] == pytest.approx([x0, y0]) and env.action_space.high[:2] == pytest.approx([x1, y1])
+        _, info = env.reset(seed=0)
+        assert info["objects_out_of_reach"] == 0 and info["objects_fallen"] == 0
+    finally:
+        env.close()
+    assert SceneSpec.load("random_train5").reach_bounds == ((-0.2, 0.2), (-0.2, 0.2))  # campaigns: the drop area

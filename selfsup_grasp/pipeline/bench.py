@@ -77,7 +77,7 @@ def bench_policy(decisions: int = 20, seed: int = 0) -> list[dict[str, float | s
             for _ in range(decisions if preset == "small" else max(2, decisions // 10)):
                 start = time.perf_counter()
                 _, regions = background.regions(frame.rgb)
-                decide(policy, observe(frame, cam, scene.reach, [r.mask for r in regions]))
+                decide(policy, observe(frame, cam, scene.reach_bounds, [r.mask for r in regions]))
                 times.append(time.perf_counter() - start)
             row[f"decision_ms_{mode}"] = 1000 * statistics.median(times)
         results.append(row)

@@ -114,7 +114,7 @@ class SceneCollector:
         objects = [dict(to_dict(o.spec), index=o.index) for o in world.objects]
         splits = {o["split"] for o in objects}
         split = splits.pop() if len(splits) == 1 else ("mixed" if splits else "none")
-        observation = observe(scene.frame, world.spec.camera, world.spec.reach, [r.mask for r in regions])
+        observation = observe(scene.frame, world.spec.camera, world.spec.reach_bounds, [r.mask for r in regions])
         self.policy.reset(seeding.GRASPS.entropy(c.seed, scene_index))
         trials = []
         for j, (decision, o, seconds) in enumerate(scene_policy_attempts(world, scene, observation, self.policy,

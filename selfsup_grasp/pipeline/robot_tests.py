@@ -55,6 +55,10 @@ class Episode:
     attempts: list[AttemptRecord] = field(default_factory=list)
     end: str = ""
     """'cleared', 'nothing to grasp', 'attempt cap' or 'consecutive failures'."""
+    fell_off: int = 0
+    """Objects that left the table (knocked off, or dropped outside it)."""
+    out_of_reach: int = 0
+    """Objects left on the table outside the reach at the end."""
 
     @property
     def removed(self) -> int:
@@ -81,7 +85,7 @@ class RobotTest:
 
     def observation(self, obs: dict, info: dict) -> Observation:
         _, regions = self.background.regions(obs["rgb"])
-        return Observation(obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], self.spec.reach,
+        return Observation(obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], self.spec.reach_bounds,
                            tuple(r.mask for r in regions))
 
     def episode(self, policy: Policy, seed: int, index: int, rule: EpisodeRule) -> Episode:
@@ -89,7 +93,8 @@ class RobotTest:
         env = self.env
         obs, info = env.reset(seed=seed + index)
         policy.reset(seeding.EPISODE_POLICY.entropy(seed, index))
-        episode = Episode(seed=seed + index, objects=info["objects_left"], objects_left=info["objects_left"])
+        episode = Episode(seed=seed + index, objects=info["objects_left"], objects_left=info["objects_left"],
+                          out_of_reach=info["objects_out_of_reach"])
         failures = 0
         while True:
             decision = decide(policy, self.observation(obs, info))
@@ -104,6 +109,8 @@ class RobotTest:
             episode.attempts.append(AttemptRecord(success, decision.score, info["reason"], decision.processing_ms,
                                                   decision.inference_ms))
             episode.objects_left = info["objects_left"]
+            episode.fell_off, episode.out_of_reach = info["objects_fallen"], info["objects_out_of_reach"]
+            policy.feedback(decision, success)
             failures = 0 if success else failures + 1
             if terminated:
                 episode.end = "cleared"
@@ -158,16 +165,17 @@ def grasp_success(policies: list[Policy], scenes: list[str], trials: int, seed: 
     return rows
 
 
-CLUTTER_HEADER = ["run", "objects", "removed", "attempts", "cleared", "ended by"]
+CLUTTER_HEADER = ["run", "objects", "removed", "attempts", "cleared", "ended by", "fell off", "out of reach"]
 
 
 def clutter_removal(policy: Policy, scene: str, runs: int, seed: int, rule: EpisodeRule | None = None,
                     out: str | None = None, progress: bool = True) -> list[Episode]:
     """Clear a cluttered table: attempts until the rule ends each run (default: the scene's
-    `max_attempts` as the cap); what the paper reports (26 attempts for 10 objects)."""
+    `max_attempts` cap and `max_consecutive_failures`); the paper: 26 attempts for 10 objects."""
     from selfsup_grasp.sim.scene import SceneSpec
 
-    rule = rule or EpisodeRule(max_attempts=SceneSpec.load(scene).max_attempts)
+    spec = SceneSpec.load(scene)
+    rule = rule or EpisodeRule(spec.max_attempts, spec.max_consecutive_failures)
     episodes = list(run_episodes(scene, policy, runs, seed, rule, progress, desc=f"clutter: {policy.name}"))
     if out:
         write_table(Path(out), "clutter_removal", CLUTTER_HEADER, clutter_rows(episodes),
@@ -176,8 +184,8 @@ def clutter_removal(policy: Policy, scene: str, runs: int, seed: int, rule: Epis
 
 
 def clutter_rows(episodes: list[Episode]) -> list[tuple]:
-    return [(i, e.objects, e.removed, len(e.executed), "yes" if e.end == "cleared" else "no", e.end)
-            for i, e in enumerate(episodes)]
+    return [(i, e.objects, e.removed, len(e.executed), "yes" if e.end == "cleared" else "no", e.end, e.fell_off,
+             e.out_of_reach) for i, e in enumerate(episodes)]
 
 
 def clutter_summary(episodes: list[Episode]) -> str:

@@ -77,7 +77,7 @@ def random_attempts(world: World, seed: int, scenes: int, per_scene: int, first_
     With `reuse=False` every attempt rebuilds, settles and renders its scene afresh (the
     slow baseline the benchmark compares against); it draws the same scenes and grasps.
     """
-    camera, reach = world.spec.camera, world.spec.reach
+    camera, reach = world.spec.camera, world.spec.reach_bounds
     policy = RandomPlanarPolicy(blind=True)
     for k in range(first_scene, first_scene + scenes):
         scene = settle_scene(world, seed, k)

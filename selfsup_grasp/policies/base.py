@@ -98,6 +98,10 @@ class Policy(ABC):
     def act(self, observation: Observation) -> Decision:
         """Choose a grasp for this observation."""
 
+    def feedback(self, decision: Decision, success: bool) -> None:
+        """What came of the last decision, as the gripper sensed it (within an episode); a
+        policy may use it, e.g. not to repeat a failure. Default: ignored."""
+
 
 def decide(policy: Policy, observation: Observation) -> Decision:
     """`policy.act`, timed: the decision's processing time is its total less its inference time."""

@@ -26,7 +26,8 @@ FLOOR_Z = -0.75
 
 @dataclass(frozen=True)
 class Workspace:
-    """Where objects are dropped and grasps may be aimed (world frame, m)."""
+    """Where objects are dropped (world frame, m); grasps may be aimed here too unless the
+    scene names a wider `Reach`."""
 
     x: tuple[float, float] = (-0.2, 0.2)
     y: tuple[float, float] = (-0.2, 0.2)
@@ -36,6 +37,25 @@ class Workspace:
     def __post_init__(self) -> None:
         if not (self.x[0] < self.x[1] and self.y[0] < self.y[1]):
             raise ValueError(f"workspace ranges must be (low, high), got x={list(self.x)} y={list(self.y)}")
+
+
+@dataclass(frozen=True)
+class Reach:
+    """Where grasps may be aimed (world frame, m): the action space and every policy's bounds.
+    Unset, it is the drop area (`Workspace`), as every campaign so far was collected."""
+
+    x: tuple[float, float] | None = None
+    y: tuple[float, float] | None = None
+    camera_view: bool = False
+    """The part of the table the head camera sees (overrides x and y): what a robot can aim at
+    once objects are pushed beyond where they were dropped."""
+
+    def __post_init__(self) -> None:
+        if (self.x is None) != (self.y is None):
+            raise ValueError("reach needs both x and y ranges, or neither")
+        for r in (self.x, self.y):
+            if r is not None and not r[0] < r[1]:
+                raise ValueError(f"reach ranges must be (low, high), got {list(r)}")
 
 
 @dataclass(frozen=True)
@@ -62,6 +82,7 @@ class SceneSpec:
     name: str = "scene"
     objects: ObjectSource = field(default_factory=ObjectSource)
     workspace: Workspace = field(default_factory=Workspace)
+    reach: Reach = field(default_factory=Reach)
     camera: CameraSpec = field(default_factory=CameraSpec)
     physics: Physics = field(default_factory=Physics)
     exact_objects: list[ObjectSpec] = field(default_factory=list)
@@ -69,6 +90,8 @@ class SceneSpec:
     `objects` is not sampled."""
     max_attempts: int = 20
     """Episode step limit (truncation) for clutter removal."""
+    max_consecutive_failures: int | None = None
+    """Clutter removal ends after this many failed grasps in a row (None: only the cap)."""
     renderer: str = "tiny"
     """'tiny' (TinyRenderer: bit-reproducible, as fast as EGL at 320x240) or 'egl' (~3x faster
     at 640x480, falls back to tiny where the plugin does not load; its images were seen to
@@ -81,8 +104,12 @@ class SceneSpec:
             raise ValueError(f"renderer must be 'egl' or 'tiny', got {self.renderer!r}")
 
     @property
-    def reach(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Where grasps may be aimed (world x, y ranges, m): the policies' bounds."""
+    def reach_bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Where grasps may be aimed ((x0, x1), (y0, y1), world, m): the policies' bounds."""
+        if self.reach.camera_view:
+            return camera_table_view(self.camera)
+        if self.reach.x is not None:
+            return self.reach.x, self.reach.y
         return self.workspace.x, self.workspace.y
 
     @classmethod
@@ -90,6 +117,27 @@ class SceneSpec:
         """Load a scene TOML: a path, or the name of a shipped scene in `envs/` (e.g. 'random_train5')."""
         path = resolve("envs", path)
         return from_dict(cls, load_toml(path), where=str(path))
+
+
+def camera_table_view(camera: CameraSpec, margin: float = 0.01) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The table area (world x, y ranges, m) the camera sees, `margin` inside the image border
+    and the table's edges."""
+    h, w = camera.height, camera.width
+    corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], float)
+    ground = _table_points(corners, camera)
+    x0, x1 = max(ground[:, 0].min(), -TABLE_SIZE[0] / 2), min(ground[:, 0].max(), TABLE_SIZE[0] / 2)
+    y0, y1 = max(ground[:, 1].min(), -TABLE_SIZE[1] / 2), min(ground[:, 1].max(), TABLE_SIZE[1] / 2)
+    return (float(x0 + margin), float(x1 - margin)), (float(y0 + margin), float(y1 - margin))
+
+
+def _table_points(pixels: np.ndarray, camera: CameraSpec) -> np.ndarray:
+    """Where the rays of `pixels` meet the table plane z = 0 (N x 3, world)."""
+    K, pose = camera.intrinsics, camera.world_from_camera
+    rays = np.c_[(pixels[:, 0] - K[0, 2]) / K[0, 0], (pixels[:, 1] - K[1, 2]) / K[1, 1], np.ones(len(pixels))]
+    directions = rays @ pose[:3, :3].T
+    origin = pose[:3, 3]
+    t = -origin[2] / directions[:, 2]
+    return origin + t[:, None] * directions
 
 
 @dataclass

@@ -26,21 +26,48 @@ from selfsup_grasp.perception.patches import patches
 from selfsup_grasp.policies.base import Decision, Observation, Policy
 from selfsup_grasp.policies.random_policy import random_region_grasp
 
+SCENE_CHANGE_PIXELS = 30
+"""A scene changed if more pixels than this moved by over 1 cm in depth (5 x 5 median): sensor
+noise alone moves none (measured), an object pushed by 1 cm moves ~200."""
+
 
 class CnnPolicy(Policy):
-    """Chooses planar grasps with a trained `GraspNet`: the best (patch, angle) in the reachable ROI."""
+    """Chooses planar grasps with a trained `GraspNet`: the best (patch, angle) in the reachable ROI.
+
+    Options beyond the paper (all off by default, so its tables are unchanged): `smooth` adds
+    that weight of the two neighbouring angle bins' scores to each bin's when choosing (the
+    10 degree bins are not independent); `avoid_failures` lowers, by `avoid_factor`, the score of
+    grasps within `avoid_radius` (m) and `avoid_degrees` of one that failed earlier in the episode,
+    while the scene has not changed since."""
 
     name = "cnn"
 
     def __init__(self, net: GraspNet, patch_px: float, samples: int = 800, rerank: bool = False,
-                 mode: str = "patch", top: int = 10, neighbours: int = 10):
+                 mode: str = "patch", top: int = 10, neighbours: int = 10, smooth: float = 0.0,
+                 avoid_failures: bool = False, avoid_radius: float = 0.015, avoid_degrees: float = 20.0,
+                 avoid_factor: float = 0.1):
         super().__init__()
         if mode not in ("patch", "dense"):
             raise ValueError(f"mode must be 'patch' or 'dense', got {mode!r}")
+        if not 0 <= smooth <= 1 or not 0 <= avoid_factor <= 1:
+            raise ValueError(f"smooth and avoid_factor must lie in [0, 1], got {smooth} and {avoid_factor}")
         self.net, self.patch_px = net.eval(), patch_px
         self.samples, self.rerank, self.mode = samples, rerank, mode
         self.top, self.neighbours = top, neighbours
+        self.smooth, self.avoid_failures = smooth, bool(avoid_failures)
+        self.avoid_radius, self.avoid_angle, self.avoid_factor = avoid_radius, math.radians(avoid_degrees), avoid_factor
         self._inference_s = 0.0
+        self._failures: list[tuple[float, float, float, np.ndarray]] = []
+        self._depth: np.ndarray | None = None
+
+    def reset(self, seed) -> None:
+        super().reset(seed)
+        self._failures, self._depth = [], None
+
+    def feedback(self, decision: Decision, success: bool) -> None:
+        grasp = decision.action
+        if self.avoid_failures and not success and isinstance(grasp, PlanarGrasp) and self._depth is not None:
+            self._failures.append((grasp.x, grasp.y, grasp.theta, self._depth))
 
     @classmethod
     def from_model(cls, path: str | Path, **options) -> "CnnPolicy":
@@ -102,6 +129,26 @@ class CnnPolicy(Policy):
         return centres, self.score_patches(rgb, centres)
 
     # --- choosing ---------------------------------------------------------------------------
+    def choice_scores(self, observation: Observation, centres: np.ndarray, scores: np.ndarray) -> np.ndarray:
+        """What the choice ranks by: the heads' scores, smoothed across neighbouring angle bins
+        and lowered near failures in an unchanged scene (the options); the raw scores without them."""
+        out = scores
+        if self.smooth:
+            out = (out + self.smooth * (np.roll(out, 1, axis=1) + np.roll(out, -1, axis=1))) / (1 + 2 * self.smooth)
+        if self.avoid_failures:
+            depth = cv2.medianBlur(np.ascontiguousarray(observation.depth, np.float32), 5)
+            self._depth = depth
+            same = [f for f in self._failures if int((np.abs(f[3] - depth) > 0.01).sum()) <= SCENE_CHANGE_PIXELS]
+            if same:
+                points = backproject(observation.depth, observation.intrinsics, observation.extrinsics, centres)
+                angles = bin_centre(np.arange(ANGLE_BINS))
+                out = out.copy()
+                for x, y, theta, _ in same:
+                    near = np.hypot(points[:, 0] - x, points[:, 1] - y) <= self.avoid_radius
+                    turn = np.abs((angles - theta + math.pi / 2) % math.pi - math.pi / 2) <= self.avoid_angle
+                    out[np.ix_(near, turn)] *= self.avoid_factor
+        return out
+
     def act(self, observation: Observation) -> Decision:
         """The best (patch, angle) in the reachable ROI."""
         self._inference_s = 0.0
@@ -109,7 +156,7 @@ class CnnPolicy(Policy):
         centres, scores = self.candidates(region, observation.rgb)
         if len(centres) == 0:
             return Decision(None, reason="no foreground region in reach")
-        flat = scores.ravel()
+        flat = self.choice_scores(observation, centres, scores).ravel()
         if self.rerank:
             order = np.argsort(-flat)[: self.top]
             refined = []
