@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.data.store import DB_NAME, StoreError
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 
@@ -216,7 +216,7 @@ def cmd_testset(args: argparse.Namespace) -> int:
 
 def _check_stores(folders) -> None:
     for folder in folders:
-        if not (Path(folder) / "trials.sqlite").is_file():
+        if not (Path(folder) / DB_NAME).is_file():
             raise ConfigError(f"--data {folder}: no campaign store there (trials.sqlite)")
 
 

@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from selfsup_grasp.core import seeding
+from selfsup_grasp.core.angles import ANGLE_BINS
 from selfsup_grasp.pipeline.trials import random_attempts
 from selfsup_grasp.sim.scene import SceneSpec, World
 
@@ -57,7 +58,7 @@ def bench_policy(decisions: int = 20, seed: int = 0) -> list[dict[str, float | s
     for preset in ("small", "paper"):
         net = GraspNet(preset)
         s = net.preset.input_px
-        x, bins, labels = torch.rand(64, 3, s, s), torch.randint(0, 18, (64,)), torch.randint(0, 2, (64,))
+        x, bins, labels = torch.rand(64, 3, s, s), torch.randint(0, ANGLE_BINS, (64,)), torch.randint(0, 2, (64,))
         optimiser = torch.optim.Adam(net.parameters())
         net.train()
         times = []

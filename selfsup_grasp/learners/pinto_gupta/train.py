@@ -11,13 +11,14 @@ import csv
 import hashlib
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from selfsup_grasp.core import seeding
+from selfsup_grasp.core.angles import ANGLE_BINS
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.learners.pinto_gupta.dataset import balance_weights, load_samples, make_batch, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.graspnet import PRESETS, GraspNet, executed_head_loss, load_alexnet_convs
@@ -59,11 +60,6 @@ class TrainConfig:
             raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
 
 
-@dataclass
-class History:
-    rows: list[dict] = field(default_factory=list)
-
-
 def model_version(net: GraspNet) -> str:
     """A short content hash of the weights: the 'model version' recorded with each trial."""
     h = hashlib.sha1()
@@ -95,7 +91,7 @@ def load_model(path: str | Path) -> tuple[GraspNet, dict]:
         raise ConfigError(f"{path}: not a selfsup-grasp model (no 'format' field)")
     from selfsup_grasp.learners.pinto_gupta.graspnet import NetPreset
     preset = NetPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
-    net = GraspNet(preset, outputs=data.get("outputs", 18))
+    net = GraspNet(preset, outputs=data.get("outputs", ANGLE_BINS))
     net.load_state_dict(data["state_dict"])
     net.eval()
     return net, data
@@ -120,7 +116,7 @@ def predict(net: GraspNet, samples, index: np.ndarray, batch_size: int = 512) ->
     for start in range(0, len(index), batch_size):
         x, _, _ = make_batch(samples, index[start:start + batch_size], net.preset.input_px)
         out.append(torch.sigmoid(net(x)).numpy())
-    return np.concatenate(out) if out else np.zeros((0, 18))
+    return np.concatenate(out) if out else np.zeros((0, ANGLE_BINS))
 
 
 def train(config: TrainConfig, progress: bool = True, stop_after: int | None = None) -> dict:
