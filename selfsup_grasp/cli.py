@@ -182,7 +182,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     weights = tuple(args.weights) if args.weights else ()
     config = TrainConfig(data=tuple(args.data), out=args.out, data_weights=weights, preset=args.preset,
                          epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         augment=not args.no_augment, init_from=args.init_from)
+                         augment=not args.no_augment, init_from=args.init_from, input=args.input)
     _check_stores(config.data)
     if config.init_from and not Path(config.init_from).is_file():
         raise ConfigError(f"--init-from {config.init_from}: no such file")
@@ -242,7 +242,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from selfsup_grasp.learners.pinto_gupta.train import load_model, predict
 
     net, meta = load_model(args.model)
-    samples, index, oracle = testset_samples(args.test)
+    samples, index, oracle = testset_samples(args.test, meta["input"])
     scores = predict(net, samples, np.arange(len(samples)))
     report = score_report(scores, samples, oracle)
     out = Path(args.out or Path(args.model).parent / f"eval_{Path(args.test).name}")
@@ -250,8 +250,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.pictures import dense_overlay, score_fans
     from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
     score_fans(samples, scores, out / "test_patches.png")
-    rgb = samples.images[0]
-    dense_overlay(rgb, *CnnPolicy(net, meta["patch_px"]).dense_map(rgb), out / "dense_map.png")
+    image = samples.images[0]
+    dense_overlay(image[..., :3], *CnnPolicy(net, meta["patch_px"]).dense_map(image), out / "dense_map.png")
     if args.json:
         print(json.dumps(_jsonable(report)))
     else:
@@ -443,6 +443,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_non_negative, default=0)
     p.add_argument("--init-from", dest="init_from", help="our model.pt, or a local torchvision AlexNet state dict")
     p.add_argument("--no-augment", dest="no_augment", action="store_true")
+    p.add_argument("--input", choices=["rgb", "rgbd"], default="rgb",
+                   help="rgb (the paper) or rgbd: a fourth channel, the height above the table")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
 

@@ -19,13 +19,15 @@ from selfsup_grasp.data.testsets import load_testset
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples
+from selfsup_grasp.perception.depth import NetInput
 
 
-def testset_samples(folder: str | Path) -> tuple[GraspSamples, dict, dict[int, np.ndarray]]:
+def testset_samples(folder: str | Path, net_input: NetInput = "rgb") -> tuple[GraspSamples, dict, dict[int, np.ndarray]]:
+    """The test set's samples (images with the channels a net reads), its index and oracle outcomes."""
     folder = Path(folder)
     index, oracle = load_testset(folder)
     campaign = folder / index["campaign"]
-    samples = load_samples([campaign], trial_ids={str(campaign): set(index["trial_ids"])})
+    samples = load_samples([campaign], trial_ids={str(campaign): set(index["trial_ids"])}, net_input=net_input)
     return samples, index, oracle
 
 

@@ -36,7 +36,7 @@ def score_fans(samples: GraspSamples, scores: np.ndarray, path: str | Path, coun
     """A grid of test patches (half successes, half failures) with their 18-angle fans."""
     wins, losses = np.flatnonzero(samples.label > 0.5), np.flatnonzero(samples.label <= 0.5)
     picks = sorted([*wins[: count // 2], *losses[: count // 2]])
-    tiles = [fan_tile(extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i],
+    tiles = [fan_tile(extract_patch(samples.images[samples.image[i]][..., :3], samples.u[i], samples.v[i],
                                     samples.patch_px, px), scores[i], int(samples.angle_bin[i]),
                       bool(samples.label[i] > 0.5)) for i in picks]
     return save_rgb(path, grid(tiles, columns=8))

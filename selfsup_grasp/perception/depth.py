@@ -1,16 +1,23 @@
-"""Height above the table from metric depth, and the foreground it implies."""
+"""Height above the table from metric depth: the foreground it implies, and the depth channel
+of RGB-D patches."""
 
 from __future__ import annotations
+
+from typing import Literal
 
 import cv2
 import numpy as np
 
 from selfsup_grasp.core.geometry import CameraSpec, backproject
 
+NetInput = Literal["rgb", "rgbd"]
+HEIGHT_UNIT = 0.001
+"""Metres per level of the uint8 height channel: 1 mm, up to 255 mm above the table."""
 
-def height_map(depth: np.ndarray, camera: CameraSpec) -> np.ndarray:
+
+def height_map(depth: np.ndarray, intrinsics: np.ndarray, world_from_camera: np.ndarray) -> np.ndarray:
     """Height (m) of every pixel's surface point above the table plane z = 0 (H x W)."""
-    points = backproject(depth, camera.intrinsics, camera.world_from_camera)
+    points = backproject(depth, intrinsics, world_from_camera)
     return points[:, 2].reshape(depth.shape).astype(np.float32)
 
 
@@ -18,5 +25,15 @@ def depth_foreground(depth: np.ndarray, camera: CameraSpec, min_height: float = 
     """Boolean mask of pixels standing `min_height` (m) above the table. A 5x5 median filter
     and a 3x3 opening keep sensor noise (~3 mm at 0.7 m) from making specks of foreground."""
     smooth = cv2.medianBlur(np.ascontiguousarray(depth, np.float32), 5)
-    mask = (height_map(smooth, camera) > min_height).astype(np.uint8)
+    mask = (height_map(smooth, camera.intrinsics, camera.world_from_camera) > min_height).astype(np.uint8)
     return cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+
+
+def net_image(rgb: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray, world_from_camera: np.ndarray,
+              net_input: NetInput) -> np.ndarray:
+    """The image patches are cut from: RGB (H x W x 3), or RGB and the height above the table in
+    mm (H x W x 4, uint8; the depth channel that tells a graspable edge from a painted one)."""
+    if net_input == "rgb":
+        return rgb
+    height = height_map(depth, intrinsics, world_from_camera) / HEIGHT_UNIT
+    return np.dstack([rgb, np.clip(np.rint(height), 0, 255).astype(np.uint8)])

@@ -62,6 +62,8 @@ class AblationSpec:
     preset: str = "small"
     seed: int = 0
     """Seed of the nets, the test-set draw and the baselines' validation split."""
+    input: str = "rgb"
+    """What the nets read: 'rgb' (the paper's tables) or 'rgbd' (the height channel beside)."""
     data_sizes: list[int] | None = None
     """Table data_size: training-sample counts of the curve."""
     robot_trials: int = 50
@@ -166,9 +168,9 @@ class Cells:
 
     def cnn(self, name: str, data: list[Path], **options: Any) -> Path:
         """A trained model (cell `cnn_<name>`), resumed or reused."""
-        folder = self.out / "cells" / f"cnn_{name}"
+        folder = self.out / "cells" / (f"cnn_{name}" if self.spec.input == "rgb" else f"cnn_{name}_{self.spec.input}")
         config = TrainConfig(data=tuple(map(str, data)), out=str(folder), preset=self.spec.preset,
-                             epochs=self.spec.epochs, seed=self.spec.seed, **options)
+                             epochs=self.spec.epochs, seed=self.spec.seed, input=self.spec.input, **options)
         self.cached(folder, {"config": to_dict(config), "data": [_store_key(d) for d in data]},
                     lambda: train(config, progress=self.progress))
         return folder / "model.pt"
@@ -179,7 +181,7 @@ class Cells:
         key = {"model": _file_hash(model), "testset": _file_hash(test / TESTSET_FILE)}
 
         def compute() -> dict:
-            samples, _, oracle = testset_samples(test)
+            samples, _, oracle = testset_samples(test, model_input(model))
             return asdict(TestMetrics.of(model_report(model, samples, oracle)))
 
         value = self.cached(model.parent / "testset_metrics", key, compute)
@@ -354,8 +356,8 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
     out = Path(out)
     figures = paper_figures()[spec.table]
     result = TABLES[spec.table](spec, Cells(spec, out, progress), figures["paper"])
-    folder = out / spec.table
-    title = f"{spec.table} ({spec.variant})"
+    folder = out / (spec.table if spec.input == "rgb" else f"{spec.table}_{spec.input}")
+    title = f"{spec.table} ({spec.variant}{', ' + spec.input.upper() if spec.input != 'rgb' else ''})"
     write_table(folder, "table", result.header, result.rows, title=title)
     if result.plot:
         result.plot(folder / "plot.png")
@@ -369,6 +371,11 @@ def model_report(model: Path, samples: GraspSamples, oracle: dict[int, np.ndarra
     """`score_report` of a model file on test samples."""
     net, _ = load_model(model)
     return score_report(predict(net, samples, np.arange(len(samples))), samples, oracle or {})
+
+
+def model_input(model: Path) -> str:
+    """'rgb' or 'rgbd': what a model file reads."""
+    return load_model(model)[1]["input"]
 
 
 def campaign_success(folder: Path) -> Rate:

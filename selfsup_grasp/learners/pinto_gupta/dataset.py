@@ -16,6 +16,7 @@ import torch
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.data.store import DB_NAME, StoreError, TrialStore
+from selfsup_grasp.perception.depth import NetInput, net_image
 from selfsup_grasp.perception.patches import extract_patch, patch_size_px
 
 
@@ -52,8 +53,9 @@ class GraspSamples:
 
 
 def load_samples(folders: list[str | Path], weights: list[float] | None = None, where: str = "valid = 1",
-                 trial_ids: dict[str, set[int]] | None = None) -> GraspSamples:
-    """Valid trials of campaign folders; `weights` scales each folder's samples (aggregation)."""
+                 trial_ids: dict[str, set[int]] | None = None, net_input: NetInput = "rgb") -> GraspSamples:
+    """Valid trials of campaign folders; `weights` scales each folder's samples (aggregation);
+    `net_input` 'rgbd' adds the height channel to every image."""
     weights = weights or [1.0] * len(folders)
     images, masks, keys, cols = [], [], [], {k: [] for k in ("image", "u", "v", "theta", "label", "weight", "trial_key")}
     patch_px = None
@@ -73,7 +75,7 @@ def load_samples(folders: list[str | Path], weights: list[float] | None = None, 
                                      f"other data (another camera); patches would not be comparable")
                 patch_px = size
                 index_of[int(k)] = len(images)
-                images.append(scene.rgb)
+                images.append(net_image(scene.rgb, scene.depth, scene.intrinsics, scene.extrinsics, net_input))
                 masks.append(scene.roi_mask)
                 keys.append((str(folder), int(k)))
         cols["image"].append(np.array([index_of[int(k)] for k in t["scene_index"]], dtype=np.int64))
@@ -110,7 +112,7 @@ def balance_weights(samples: GraspSamples, index: np.ndarray) -> np.ndarray:
 
 def make_batch(samples: GraspSamples, index: np.ndarray, out_px: int, rng: np.random.Generator | None = None
                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(patches B x 3 x S x S in [0, 1], angle bins, labels); with `rng`, each patch is rotated by
+    """(patches B x C x S x S in [0, 1], angle bins, labels); with `rng`, each patch is rotated by
     a random angle and its grasp angle relabelled by the same turn."""
     turns = rng.uniform(0, 2 * np.pi, len(index)) if rng is not None else np.zeros(len(index))
     patches = np.stack([

@@ -49,13 +49,14 @@ PRESETS = {
 
 
 class GraspNet(nn.Module):
-    """Patches (B x 3 x S x S, float in [0, 1]) -> 18 logits."""
+    """Patches (B x C x S x S, float in [0, 1]; C = 3 for RGB, 4 for RGB-D) -> 18 logits."""
 
-    def __init__(self, preset: NetPreset | str = "small", outputs: int = ANGLE_BINS):
+    def __init__(self, preset: NetPreset | str = "small", outputs: int = ANGLE_BINS, channels: int = 3):
         super().__init__()
         self.preset = PRESETS[preset] if isinstance(preset, str) else preset
+        self.channels = channels
         p = self.preset
-        layers, channels = [], 3
+        layers, channels = [], self.channels
         for i, (out, k, pool) in enumerate(zip(p.conv, p.kernels, p.pool)):
             layers.append(nn.Conv2d(channels, out, k, stride=p.conv1_stride if i == 0 else 1))
             layers.append(nn.ReLU(inplace=True))
@@ -64,7 +65,7 @@ class GraspNet(nn.Module):
             channels = out
         self.features = nn.Sequential(*layers)
         with torch.no_grad():
-            shape = self.features(torch.zeros(1, 3, p.input_px, p.input_px)).shape
+            shape = self.features(torch.zeros(1, self.channels, p.input_px, p.input_px)).shape
         self.feature_shape = tuple(shape[1:])
         self.fc6 = nn.Linear(shape[1] * shape[2] * shape[3], p.fc6)
         self.fc7 = nn.Linear(p.fc6, p.fc7)

@@ -22,6 +22,7 @@ from selfsup_grasp.core.angles import ANGLE_BINS, BIN_WIDTH, bin_centre
 from selfsup_grasp.core.geometry import backproject
 from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
+from selfsup_grasp.perception.depth import net_image
 from selfsup_grasp.perception.patches import patches
 from selfsup_grasp.policies.base import Decision, Observation, Policy
 from selfsup_grasp.policies.random_policy import random_region_grasp
@@ -79,11 +80,12 @@ class CnnPolicy(Policy):
 
     # --- scoring ----------------------------------------------------------------------------
     @torch.no_grad()
-    def score_patches(self, rgb: np.ndarray, centres: np.ndarray) -> np.ndarray:
-        """Success probabilities (N x 18) of patches at centres (N x 2, (u, v) px)."""
+    def score_patches(self, image: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        """Success probabilities (N x 18) of patches of `image` (the net's input: `net_image`)
+        at centres (N x 2, (u, v) px)."""
         if len(centres) == 0:
             return np.zeros((0, ANGLE_BINS), np.float32)
-        x = patches(rgb, centres, self.patch_px, self.net.preset.input_px)
+        x = patches(image, centres, self.patch_px, self.net.preset.input_px)
         x = torch.from_numpy(x).permute(0, 3, 1, 2).float().div_(255.0)
         start = time.perf_counter()
         scores = torch.sigmoid(self.net(x)).numpy()
@@ -91,13 +93,13 @@ class CnnPolicy(Policy):
         return scores
 
     @torch.no_grad()
-    def dense_map(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def dense_map(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(centres (M x 2 px), scores (M x 18)) for every stride-aligned patch of the image."""
         s = self.net.preset.input_px / self.patch_px
-        h, w = rgb.shape[:2]
+        h, w = image.shape[:2]
         size = (int(math.floor(w * s)), int(math.floor(h * s)))
         # Same bilinear sampling as `extract_patch`: scaled pixel q samples original q / s.
-        scaled = cv2.warpAffine(rgb, np.array([[1 / s, 0, 0], [0, 1 / s, 0]]), size,
+        scaled = cv2.warpAffine(image, np.array([[1 / s, 0, 0], [0, 1 / s, 0]]), size,
                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         x = torch.from_numpy(scaled).permute(2, 0, 1)[None].float().div_(255.0)
         start = time.perf_counter()
@@ -109,11 +111,16 @@ class CnnPolicy(Policy):
         centres = np.c_[(cols.ravel() * stride + half) / s, (rows.ravel() * stride + half) / s]
         return centres, torch.sigmoid(logits).reshape(ANGLE_BINS, -1).T.numpy()
 
-    def candidates(self, region: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def image(self, observation: Observation) -> np.ndarray:
+        """The image the net reads: RGB, or RGB-D for a net trained with the height channel."""
+        net_input = "rgbd" if self.net.channels == 4 else "rgb"
+        return net_image(observation.rgb, observation.depth, observation.intrinsics, observation.extrinsics, net_input)
+
+    def candidates(self, region: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Centres in the region and their 18-angle scores, by patch or dense mode."""
         rng = self.rng
         if self.mode == "dense":
-            centres, scores = self.dense_map(rgb)
+            centres, scores = self.dense_map(image)
             u, v = np.round(centres).astype(int).T
             keep = region[np.clip(v, 0, region.shape[0] - 1), np.clip(u, 0, region.shape[1] - 1)]
             centres, scores = centres[keep], scores[keep]
@@ -126,7 +133,7 @@ class CnnPolicy(Policy):
             return np.zeros((0, 2)), np.zeros((0, ANGLE_BINS), np.float32)
         pick = rng.integers(len(rows), size=self.samples)
         centres = np.c_[cols[pick], rows[pick]].astype(np.float64)
-        return centres, self.score_patches(rgb, centres)
+        return centres, self.score_patches(image, centres)
 
     # --- choosing ---------------------------------------------------------------------------
     def choice_scores(self, observation: Observation, centres: np.ndarray, scores: np.ndarray) -> np.ndarray:
@@ -153,7 +160,8 @@ class CnnPolicy(Policy):
         """The best (patch, angle) in the reachable ROI."""
         self._inference_s = 0.0
         region = observation.reachable(observation.roi_mask)
-        centres, scores = self.candidates(region, observation.rgb)
+        image = self.image(observation)
+        centres, scores = self.candidates(region, image)
         if len(centres) == 0:
             return Decision(None, reason="no foreground region in reach")
         flat = self.choice_scores(observation, centres, scores).ravel()
@@ -166,7 +174,7 @@ class CnnPolicy(Policy):
                 angle = self.rng.uniform(0, 2 * math.pi, self.neighbours)
                 r = radius * np.sqrt(self.rng.uniform(0, 1, self.neighbours))
                 around = centres[i] + np.c_[r * np.cos(angle), r * np.sin(angle)]
-                refined.append(self.score_patches(observation.rgb, around).max(axis=1).mean())
+                refined.append(self.score_patches(image, around).max(axis=1).mean())
             best = int(order[int(np.argmax(refined))])
         else:
             best = int(np.argmax(flat))
@@ -190,7 +198,7 @@ class PriorSamplingPolicy(CnnPolicy):
         if not regions:
             return Decision(random_region_grasp(self.rng, observation))
         index = int(self.rng.integers(len(regions)))
-        centres, scores = self.candidates(observation.reachable(regions[index]), observation.rgb)
+        centres, scores = self.candidates(observation.reachable(regions[index]), self.image(observation))
         if len(centres) == 0:
             return Decision(random_region_grasp(self.rng, observation))
         p = scores.ravel().astype(np.float64)

@@ -11,7 +11,7 @@ import csv
 import hashlib
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,14 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.learners.pinto_gupta.dataset import balance_weights, load_samples, make_batch, split_by_scene
-from selfsup_grasp.learners.pinto_gupta.graspnet import PRESETS, GraspNet, executed_head_loss, load_alexnet_convs
+from selfsup_grasp.learners.pinto_gupta.graspnet import (
+    PRESETS,
+    GraspNet,
+    NetPreset,
+    executed_head_loss,
+    load_alexnet_convs,
+)
+from selfsup_grasp.perception.depth import NetInput
 
 
 @dataclass(frozen=True)
@@ -48,6 +55,8 @@ class TrainConfig:
     threads: int = 2
     max_train: int | None = None
     """Train on this many training samples at most (drawn by the seed): the data-size ablation."""
+    input: NetInput = "rgb"
+    """'rgb' (the paper) or 'rgbd': a fourth channel, the height above the table (mm)."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -58,6 +67,8 @@ class TrainConfig:
             raise ConfigError(f"{len(self.data_weights)} data weights for {len(self.data)} data folders")
         if not 0 < self.val_fraction < 1:
             raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        if self.input not in ("rgb", "rgbd"):
+            raise ConfigError(f"input must be 'rgb' or 'rgbd', got {self.input!r}")
 
 
 def model_version(net: GraspNet) -> str:
@@ -72,7 +83,7 @@ def save_model(net: GraspNet, path: Path, patch_px: float, extra: dict) -> str:
     version = model_version(net)
     tmp = path.with_suffix(".tmp")
     torch.save({"format": "selfsup-grasp-model-1", "preset": asdict(net.preset), "outputs": net.fc8.out_features,
-                "state_dict": net.state_dict(),
+                "input": "rgbd" if net.channels == 4 else "rgb", "state_dict": net.state_dict(),
                 "patch_px": patch_px, "version": version, **extra}, tmp)
     tmp.replace(path)
     return version
@@ -89,9 +100,9 @@ def load_model(path: str | Path) -> tuple[GraspNet, dict]:
         raise ConfigError(f"{path}: not a readable model file ({exc.__class__.__name__})") from None
     if not isinstance(data, dict) or data.get("format") != "selfsup-grasp-model-1":
         raise ConfigError(f"{path}: not a selfsup-grasp model (no 'format' field)")
-    from selfsup_grasp.learners.pinto_gupta.graspnet import NetPreset
     preset = NetPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
-    net = GraspNet(preset, outputs=data.get("outputs", ANGLE_BINS))
+    data.setdefault("input", "rgb")  # models before RGB-D
+    net = GraspNet(preset, outputs=data.get("outputs", ANGLE_BINS), channels=4 if data["input"] == "rgbd" else 3)
     net.load_state_dict(data["state_dict"])
     net.eval()
     return net, data
@@ -130,13 +141,13 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
     torch.manual_seed(config.seed)
     torch.use_deterministic_algorithms(True)
 
-    samples = load_samples(list(config.data), list(config.data_weights) or None)
+    samples = load_samples(list(config.data), list(config.data_weights) or None, net_input=config.input)
     train_idx, val_idx = split_by_scene(samples, config.val_fraction, config.seed)
     if config.max_train and len(train_idx) > config.max_train:
         keep = seeding.MAX_TRAIN.rng(config.seed).choice(len(train_idx), config.max_train, replace=False)
         train_idx = train_idx[np.sort(keep)]
     weights = balance_weights(samples, train_idx)
-    net = GraspNet(config.preset)
+    net = GraspNet(config.preset, channels=4 if config.input == "rgbd" else 3)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     note = initialise(net, config.init_from) if config.init_from else "from scratch"
 
@@ -144,7 +155,7 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
     config_json = json.dumps(asdict(config), indent=2)
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if ckpt["config"] != config_json:
+        if not _same_config(json.loads(ckpt["config"]), json.loads(config_json)):
             raise ConfigError(f"{out} holds a training run with another config; use another --out")
         net.load_state_dict(ckpt["model"])
         optimiser.load_state_dict(ckpt["optimiser"])
@@ -193,6 +204,12 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
         tmp.replace(ckpt_path)  # a killed run resumes from the last whole epoch
         _write_log(out, history)
     return history[-1] if history else {}
+
+
+def _same_config(stored: dict, mine: dict) -> bool:
+    """The stored run's config is this one; a field added since (e.g. `input`) matches its default."""
+    defaults = {f.name: f.default for f in fields(TrainConfig)}
+    return all(stored.get(k, defaults[k]) == v for k, v in mine.items()) and set(stored) <= set(mine)
 
 
 def evaluate_samples(net: GraspNet, samples, index: np.ndarray) -> dict:
