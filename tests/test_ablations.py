@@ -57,11 +57,17 @@ def test_data_size_table_plots_the_curve(files, tmp_path):
 
 
 def test_robot_table(files, tmp_path):
-    _, rows = run_table(spec(files, "robot", robot_trials=2, clutter_runs=1, robot_scenes=["random_test1", "random_train1"],
-                             robot_seed=5000, clutter_scene="clutter_test10", clutter_seed=7000), tmp_path,
-                        progress=False)
-    assert [r[0].split(",")[0] for r in rows] == ["novel objects", "seen objects", "clutter removal"]
-    assert "%" in rows[0][1] and "cleared" in rows[2][1]
+    header, rows = run_table(spec(files, "robot", robot_trials=2, clutter_runs=1, robot_scenes=["random_test1"],
+                                  robot_seed=5000, clutter_scene="clutter_test5", clutter_seed=7000,
+                                  robot_ours="rerank=1&smooth=0.5&avoid_failures=1"), tmp_path, progress=False)
+    assert header[1].startswith("paper's choice") and header[2] == "ours (rerank=1&smooth=0.5&avoid_failures=1)"
+    assert rows[0][0].startswith("random_test1: one grasp per scene") and "/2)" in rows[0][1] and "/2)" in rows[0][4]
+    assert "McNemar" in rows[0][3]
+    assert rows[1][0] == "clutter_test5: tables cleared, 1 runs" and "/1)" in rows[1][1]
+    names = [r[0].split(": ", 1)[1] for r in rows[2:]]
+    assert names == ["objects removed (completion)", "grasp success (successes / attempts)", "mean attempts to clear",
+                     "runs ended by", "objects fallen off / left out of reach"]
+    assert "/5)" in rows[2][1]  # five objects placed
 
 
 def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tmp_path):
@@ -70,5 +76,5 @@ def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tm
     from selfsup_grasp.core.config import ConfigError
     from selfsup_grasp.pipeline.ablations import TABLES, Table
     assert set(TABLES) == set(get_args(Table))
-    with pytest.raises(ConfigError, match="needs 'robot_scenes' in its file"):
+    with pytest.raises(ConfigError, match="needs 'robot_ours' in its file"):
         run_table(spec(files, "robot", robot_trials=2), tmp_path, progress=False)

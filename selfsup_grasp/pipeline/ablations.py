@@ -75,6 +75,10 @@ class AblationSpec:
     clutter_scene: str | None = None
     clutter_seed: int | None = None
     clutter_runs: int = 5
+    robot_paper: str = "rerank=1"
+    """Table robot: the CNN policy's options as the paper chose (re-ranking)."""
+    robot_ours: str | None = None
+    """Table robot: our options beside it (e.g. 'rerank=1&smooth=0.5&avoid_failures=1')."""
     policy_trials: int = 0
     """Table stages: novel-object trials chosen by each stage's net (importance sampling on its
     prior, the same scenes for every stage), giving the policy's success and a second test set of
@@ -329,19 +333,50 @@ def aggregation_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -
 
 @table("robot")
 def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
-    """The stage-0 net's re-ranked grasps in the env, and clutter removal."""
-    from selfsup_grasp.pipeline.robot_tests import clutter_removal, clutter_summary, grasp_success
+    """The stage-0 net in the env: the paper's choice (re-ranked) against ours (its options in
+    the file), paired on the same scenes, random beside; then clutter removal."""
+    from selfsup_grasp.pipeline.robot_tests import clutter_removal, grasp_outcomes
     from selfsup_grasp.policies.registry import make_policy
 
-    policy = make_policy(f"cnn:{cells.cnn('stage0', [cells.stage0()])}?rerank=1")
-    scenes = spec.need("robot_scenes")
-    success = grasp_success([policy], scenes, spec.robot_trials, spec.need("robot_seed"), progress=cells.progress)
-    rows = [(f"{kind} objects, one per scene, re-ranked", r[3], paper[kind]) for kind, r in zip(("novel", "seen"),
-                                                                                                  success)]
-    clutter = clutter_removal(policy, spec.need("clutter_scene"), spec.clutter_runs, spec.need("clutter_seed"),
-                              progress=cells.progress)
-    rows.append((f"clutter removal, {spec.clutter_scene}", clutter_summary(clutter), paper["clutter"]))
-    return TableResult(["robot test", "ours", "paper"], rows)
+    model = cells.cnn("stage0", [cells.stage0()])
+    theirs, ours = make_policy(f"cnn:{model}?{spec.robot_paper}"), make_policy(f"cnn:{model}?{spec.need('robot_ours')}")
+    seed, trials = spec.need("robot_seed"), spec.robot_trials
+    header = ["robot test", f"paper's choice ({spec.robot_paper})", f"ours ({spec.robot_ours})",
+              "ours vs paper's (paired)", "random", "paper"]
+    rows = []
+    random = make_policy("random")
+    for scene in spec.need("robot_scenes"):
+        a, b, r = (grasp_outcomes(scene, trials, seed, p, cells.progress) for p in (theirs, ours, random))
+        rows.append((f"{scene}: one grasp per scene, {trials} scenes", _rate(a), _rate(b),
+                     str(PairedComparison.of(a, b)), _rate(r), paper.get(scene, "-")))
+    clutter = spec.need("clutter_scene")
+    runs = [clutter_removal(p, clutter, spec.clutter_runs, spec.need("clutter_seed"), progress=cells.progress)
+            for p in (theirs, ours)]
+    cleared = [np.array([e.end == "cleared" for e in episodes]) for episodes in runs]
+    rows.append((f"{clutter}: tables cleared, {spec.clutter_runs} runs", *(_rate(c) for c in cleared),
+                 str(PairedComparison.of(*cleared)), "-", paper["clutter"]))
+    figures = [clutter_figures(episodes) for episodes in runs]
+    rows += [(f"{clutter}: {name}", figures[0][name], figures[1][name], "-", "-", "-") for name in figures[0]]
+    return TableResult(header, rows)
+
+
+def clutter_figures(episodes: list) -> dict[str, str]:
+    """Completion, grasp success, attempts to clear, how runs ended, objects lost, over runs."""
+    attempts = [len(e.executed) for e in episodes if e.end == "cleared"]
+    ends = sorted({e.end for e in episodes})
+    return {
+        "objects removed (completion)": str(Rate(sum(e.removed for e in episodes), sum(e.objects for e in episodes))),
+        "grasp success (successes / attempts)": str(Rate(sum(e.successes for e in episodes),
+                                                         sum(len(e.executed) for e in episodes))),
+        "mean attempts to clear": f"{np.mean(attempts):.1f}" if attempts else "-",
+        "runs ended by": ", ".join(f"{end}: {sum(e.end == end for e in episodes)}" for end in ends),
+        "objects fallen off / left out of reach": f"{sum(e.fell_off for e in episodes)} / "
+                                                  f"{sum(e.out_of_reach for e in episodes)}",
+    }
+
+
+def _rate(outcomes: np.ndarray) -> str:
+    return str(Rate(int(np.sum(outcomes)), len(outcomes)))
 
 
 def paper_figures() -> dict[str, dict[str, Any]]:
