@@ -64,23 +64,6 @@ class StoreError(RuntimeError):
 
 
 @dataclass
-class SceneRecord:
-    """One scene as collected: images, camera, objects, and its trials."""
-
-    scene_index: int
-    stage: int
-    objects: list[dict[str, Any]]
-    rgb: np.ndarray
-    depth: np.ndarray
-    roi_mask: np.ndarray
-    regions: int
-    intrinsics: np.ndarray
-    extrinsics: np.ndarray
-    seconds: float
-    trials: list[Trial]
-
-
-@dataclass
 class StoredScene:
     """A scene as read back: images (RGB uint8, depth float32 m, ROI mask bool), camera, objects."""
 
@@ -91,6 +74,16 @@ class StoredScene:
     regions: int
     intrinsics: np.ndarray
     extrinsics: np.ndarray
+
+
+@dataclass
+class SceneRecord(StoredScene):
+    """One scene as collected: what is stored of it, and its trials."""
+
+    scene_index: int
+    stage: int
+    seconds: float
+    trials: list[Trial]
 
 
 def _png(image: np.ndarray) -> bytes:
