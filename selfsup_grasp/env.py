@@ -139,6 +139,11 @@ class TabletopGraspEnv(gym.Env):
             self.world.close()
             self.world = None
 
+    @property
+    def frame(self) -> RGBD | None:
+        """The current head-camera frame (segmentation included: simulator truth, for oracles)."""
+        return self._frame
+
     # --- helpers ----------------------------------------------------------------------------
     def _observation(self) -> dict[str, np.ndarray]:
         return {"rgb": self._frame.rgb, "depth": self._frame.depth}

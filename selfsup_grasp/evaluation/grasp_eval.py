@@ -22,7 +22,8 @@ from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_sample
 from selfsup_grasp.perception.depth import NetInput
 
 
-def testset_samples(folder: str | Path, net_input: NetInput = "rgb") -> tuple[GraspSamples, dict, dict[int, np.ndarray]]:
+def testset_samples(folder: str | Path, net_input: NetInput = "rgb"
+                    ) -> tuple[GraspSamples, dict, dict[int, np.ndarray]]:
     """The test set's samples (images with the channels a net reads), its index and oracle outcomes."""
     folder = Path(folder)
     index, oracle = load_testset(folder)

@@ -32,6 +32,7 @@ from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, load_model, predict, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, OracleBound
 from selfsup_grasp.pipeline.stages import StagesSpec, StageSummary, run_stages
 from selfsup_grasp.pipeline.testset import balanced_draw, build_testset
 
@@ -202,15 +203,45 @@ class Cells:
                     lambda: run_campaign(campaign, folder, progress=self.progress).total)
         return folder
 
-    def grasps(self, model: Path, scene: str, trials: int, seed: int) -> np.ndarray:
-        """Outcomes of one grasp per scene draw by `model`'s best (patch, angle), cached beside it."""
+    def grasps(self, model: Path, scene: str, trials: int, seed: int, options: str = "") -> np.ndarray:
+        """Outcomes of one grasp per scene draw by `model`'s CNN policy (with `options`; none:
+        the best patch and angle), cached beside the model."""
         from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
         from selfsup_grasp.policies.registry import make_policy
 
-        key = {"model": _file_hash(model), "scene": scene, "trials": trials, "seed": seed}
-        folder = model.parent / f"grasps_{Path(scene).stem}_{seed}_{trials}"
-        return np.array(self.cached(folder, key, lambda: grasp_outcomes(
-            scene, trials, seed, make_policy(f"cnn:{model}"), self.progress).astype(int).tolist()), bool)
+        key = {"model": _file_hash(model), "scene": scene, "trials": trials, "seed": seed, "options": options}
+        name = f"grasps_{Path(scene).stem}_{seed}_{trials}" + (f"_{_short_hash(options)}" if options else "")
+        return np.array(self.cached(model.parent / name, key, lambda: grasp_outcomes(
+            scene, trials, seed, make_policy(f"cnn:{model}?{options}"), self.progress).astype(int).tolist()), bool)
+
+    def random_grasps(self, scene: str, trials: int, seed: int) -> np.ndarray:
+        """Outcomes of the random policy's grasps on the same scene draws."""
+        from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
+        from selfsup_grasp.policies.registry import make_policy
+
+        folder = self.out / "cells" / "random_grasps" / f"{Path(scene).stem}_{seed}_{trials}"
+        return np.array(self.cached(folder, {"scene": scene, "trials": trials, "seed": seed}, lambda: grasp_outcomes(
+            scene, trials, seed, make_policy("random"), self.progress).astype(int).tolist()), bool)
+
+    def clutter(self, model: Path, options: str, scene: str, runs: int, seed: int) -> list[Episode]:
+        """Clutter-removal episodes of `model`'s CNN policy with `options`, cached beside the model."""
+        from selfsup_grasp.pipeline.robot_tests import clutter_removal
+        from selfsup_grasp.policies.registry import make_policy
+
+        key = {"model": _file_hash(model), "scene": scene, "runs": runs, "seed": seed, "options": options}
+        folder = model.parent / f"clutter_{Path(scene).stem}_{seed}_{runs}_{_short_hash(options)}"
+        value = self.cached(folder, key, lambda: [asdict(e) for e in clutter_removal(
+            make_policy(f"cnn:{model}?{options}"), scene, runs, seed, progress=self.progress)])
+        return [Episode(**{**e, "attempts": [AttemptRecord(**a) for a in e["attempts"]]}) for e in value]
+
+    def oracle_bound(self, scene: str, episodes: int, seed: int) -> OracleBound:
+        """What the dense oracle sweep lifts on these scene draws (cached)."""
+        from selfsup_grasp.pipeline.robot_tests import oracle_bound
+
+        folder = self.out / "cells" / "oracle_bound" / f"{Path(scene).stem}_{seed}_{episodes}"
+        value = self.cached(folder, {"scene": scene, "episodes": episodes, "seed": seed},
+                            lambda: asdict(oracle_bound(scene, episodes, seed, progress=self.progress)))
+        return OracleBound(**value)
 
     def chosen_testset(self, campaign: Path) -> GraspSamples:
         """A balanced draw of a policy campaign's trials: a test set of the grasps a net chose."""
@@ -334,29 +365,31 @@ def aggregation_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -
 @table("robot")
 def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
     """The stage-0 net in the env: the paper's choice (re-ranked) against ours (its options in
-    the file), paired on the same scenes, random beside; then clutter removal."""
-    from selfsup_grasp.pipeline.robot_tests import clutter_removal, grasp_outcomes
-    from selfsup_grasp.policies.registry import make_policy
-
+    the file), paired on the same scenes, random beside, and what a dense oracle sweep can lift;
+    then clutter removal."""
     model = cells.cnn("stage0", [cells.stage0()])
-    theirs, ours = make_policy(f"cnn:{model}?{spec.robot_paper}"), make_policy(f"cnn:{model}?{spec.need('robot_ours')}")
+    options = (spec.robot_paper, spec.need("robot_ours"))
     seed, trials = spec.need("robot_seed"), spec.robot_trials
-    header = ["robot test", f"paper's choice ({spec.robot_paper})", f"ours ({spec.robot_ours})",
-              "ours vs paper's (paired)", "random", "paper"]
+    header = ["robot test", f"paper's choice ({options[0]})", f"ours ({options[1]})", "ours vs paper's (paired)",
+              "random", "oracle sweep: objects it lifts", "paper"]
     rows = []
-    random = make_policy("random")
     for scene in spec.need("robot_scenes"):
-        a, b, r = (grasp_outcomes(scene, trials, seed, p, cells.progress) for p in (theirs, ours, random))
+        a, b = (cells.grasps(model, scene, trials, seed, o) for o in options)
+        bound = cells.oracle_bound(scene, trials, seed)
         rows.append((f"{scene}: one grasp per scene, {trials} scenes", _rate(a), _rate(b),
-                     str(PairedComparison.of(a, b)), _rate(r), paper.get(scene, "-")))
-    clutter = spec.need("clutter_scene")
-    runs = [clutter_removal(p, clutter, spec.clutter_runs, spec.need("clutter_seed"), progress=cells.progress)
-            for p in (theirs, ours)]
+                     str(PairedComparison.of(a, b)), _rate(cells.random_grasps(scene, trials, seed)),
+                     str(Rate(bound.liftable, bound.objects)), paper.get(scene, "-")))
+    clutter, clutter_seed = spec.need("clutter_scene"), spec.need("clutter_seed")
+    runs = [cells.clutter(model, o, clutter, spec.clutter_runs, clutter_seed) for o in options]
+    bound = cells.oracle_bound(clutter, spec.clutter_runs, clutter_seed)
     cleared = [np.array([e.end == "cleared" for e in episodes]) for episodes in runs]
     rows.append((f"{clutter}: tables cleared, {spec.clutter_runs} runs", *(_rate(c) for c in cleared),
-                 str(PairedComparison.of(*cleared)), "-", paper["clutter"]))
+                 str(PairedComparison.of(*cleared)), "-", "-", paper["clutter"]))
     figures = [clutter_figures(episodes) for episodes in runs]
-    rows += [(f"{clutter}: {name}", figures[0][name], figures[1][name], "-", "-", "-") for name in figures[0]]
+    liftable = f"{Rate(bound.liftable, bound.objects)} at the start"
+    for name in figures[0]:
+        upper = liftable if name.startswith("objects removed") else "-"
+        rows.append((f"{clutter}: {name}", figures[0][name], figures[1][name], "-", "-", upper, "-"))
     return TableResult(header, rows)
 
 
@@ -417,6 +450,10 @@ def campaign_success(folder: Path) -> Rate:
     """Gripper-sensed successes among a campaign's valid trials."""
     with TrialStore.open(folder / DB_NAME, readonly=True) as store:
         return Rate(store.count("valid = 1 AND success = 1"), store.count("valid = 1"))
+
+
+def _short_hash(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def _file_hash(path: Path) -> str:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.core import seeding
+from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.env import TabletopGrasp6DoFEnv, TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
@@ -163,6 +164,69 @@ def grasp_success(policies: list[Policy], scenes: list[str], trials: int, seed: 
         write_table(Path(out), "grasp_success", ["scene", "objects", "policy", "success"], rows,
                     title=f"Grasp success, {trials} trials per scene, seeds {seed}..{seed + trials - 1}")
     return rows
+
+
+@dataclass(frozen=True)
+class OracleBound:
+    """What a dense oracle sweep can lift on a scene set: the upper bound of any planar policy."""
+
+    objects: int
+    liftable: int
+    attempts: int
+    """Grasps the sweep replayed."""
+
+    @property
+    def unliftable(self) -> Rate:
+        return Rate(self.objects - self.liftable, self.objects)
+
+
+def oracle_bound(scene: str, episodes: int, seed: int, points: int = 8, progress: bool = True) -> OracleBound:
+    """For each object of each episode's first scene (seeds as `run_episodes`), replay planar
+    grasps from the saved state at `points` pixels of the object (simulator segmentation) x the
+    18 bin-centre angles, until one lifts it (gripper-sensed, and the truth says it was this
+    object). Objects no such grasp lifts bound every planar policy's completion from above; in
+    clutter it is the bound at the start (an object may become liftable once others are gone)."""
+    from tqdm import tqdm
+
+    env = TabletopGraspEnv(scene)
+    objects = liftable = attempts = 0
+    try:
+        for i in tqdm(range(episodes), desc=f"oracle sweep: {scene}", unit="scene", disable=not progress, leave=False):
+            env.reset(seed=seed + i)
+            state, rng = env.world.save(), seeding.EPISODE_POLICY.rng(seed, i)
+            for obj in list(env.world.objects):
+                lifted, tries = _sweep_object(env, state, obj, points, rng)
+                objects, liftable, attempts = objects + 1, liftable + lifted, attempts + tries
+            env.world.restore(state)
+            env.world.discard(state)
+    finally:
+        env.close()
+    return OracleBound(objects, liftable, attempts)
+
+
+def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.random.Generator) -> tuple[bool, int]:
+    """(lifted, grasps tried) of the sweep over one object."""
+    from selfsup_grasp.core.geometry import backproject
+    from selfsup_grasp.core.grasps import PlanarGrasp
+    from selfsup_grasp.sim.grasp import execute_action
+
+    frame, camera = env.frame, env.scene_spec.camera
+    rows, cols = np.nonzero(frame.segmentation == obj.body)
+    if len(rows) == 0:
+        return False, 0
+    pick = rng.choice(len(rows), min(points, len(rows)), replace=False)
+    pixels = np.c_[cols[pick], rows[pick]]
+    xyz = backproject(frame.depth, camera.intrinsics, camera.world_from_camera, pixels)
+    tries = 0
+    for (u, v), (x, y, _) in zip(pixels, xyz):
+        for b in range(ANGLE_BINS):
+            env.world.restore(state)
+            grasp = PlanarGrasp(float(u), float(v), float(x), float(y), float(bin_centre(b)))
+            outcome = execute_action(env.world, grasp, frame.depth)
+            tries += 1
+            if outcome.success and outcome.object_index == obj.index:
+                return True, tries
+    return False, tries
 
 
 CLUTTER_HEADER = ["run", "objects", "removed", "attempts", "cleared", "ended by", "fell off", "out of reach"]

@@ -57,7 +57,8 @@ def load_samples(folders: list[str | Path], weights: list[float] | None = None, 
     """Valid trials of campaign folders; `weights` scales each folder's samples (aggregation);
     `net_input` 'rgbd' adds the height channel to every image."""
     weights = weights or [1.0] * len(folders)
-    images, masks, keys, cols = [], [], [], {k: [] for k in ("image", "u", "v", "theta", "label", "weight", "trial_key")}
+    images, masks, keys = [], [], []
+    cols: dict[str, list] = {k: [] for k in ("image", "u", "v", "theta", "label", "weight", "trial_key")}
     patch_px = None
     for folder, w in zip(folders, weights):
         folder = Path(folder)
