@@ -285,6 +285,22 @@ def cmd_bench_policy(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_policies(args: argparse.Namespace) -> int:
+    """Decision time of every named policy, side by side, on the same frames and threads."""
+    import torch
+
+    from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.pipeline.bench import bench_policies
+
+    rows = bench_policies(args.policy, args.scene, decisions=args.decisions)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.decisions} decisions on {args.scene} "
+          f"frames; processing includes the MOG regions; ms")
+    print(markdown_table(["policy", "total median", "total p90", "processing median", "processing p90",
+                          "inference median", "inference p90"],
+                         [(r["policy"], *(f"{r[k]:.1f}" for k in list(r)[1:])) for r in rows]))
+    return 0
+
+
 def cmd_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
     from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
@@ -527,6 +543,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=_positive, default=400)
     p.add_argument("--workers", type=_positive, nargs="+", default=[1, 2])
     p.set_defaults(func=cmd_bench_collect)
+    p = bench.add_parser("policies", help="decision time of named policies side by side (processing, inference)")
+    p.add_argument("--policy", action="append", required=True, help=POLICY_HELP + " (repeatable)")
+    p.add_argument("--scene", default="random_test5")
+    p.add_argument("--decisions", type=_positive, default=20)
+    p.set_defaults(func=cmd_bench_policies)
     p = bench.add_parser("policy", help="training patches/s and grasp-decision time, patch and dense mode")
     p.add_argument("--decisions", type=_positive, default=20)
     p.set_defaults(func=cmd_bench_policy)

@@ -30,3 +30,9 @@ def test_bad_scene_is_a_clear_error(tmp_path):
     assert result.returncode == 2 and "no such scene file" in result.stderr
     result = run("labels", "--attempts", "0", check=False)
     assert result.returncode == 2 and "positive integer" in result.stderr
+
+
+def test_bench_policies_prints_each_policy_with_processing_and_inference():
+    out = run("bench", "policies", "--policy", "random", "--policy", "heuristic", "--decisions", "2").stdout
+    lines = [line for line in out.splitlines() if line.startswith("| random |") or line.startswith("| heuristic |")]
+    assert len(lines) == 2 and all(len(line.split("|")) == 9 for line in lines)

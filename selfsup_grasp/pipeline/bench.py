@@ -84,3 +84,42 @@ def bench_policy(decisions: int = 20, seed: int = 0) -> list[dict[str, float | s
         results.append(row)
     world.close()
     return results
+
+
+def bench_policies(specs: list[str], scene: str = "random_test5", frames: int = 5, decisions: int = 10,
+                   seed: int = 0) -> list[dict[str, float | str]]:
+    """Per policy spec: decision time on real frames (MOG regions included), processing and
+    inference apart, median and 90th percentile (ms), same frames and threads for every policy."""
+    from selfsup_grasp.perception.roi import RoiSettings
+    from selfsup_grasp.pipeline.trials import learn_background, observe, settle_scene
+    from selfsup_grasp.policies.base import decide
+    from selfsup_grasp.policies.registry import make_policy
+
+    spec = SceneSpec.load(scene)
+    world = World(spec)
+    background = learn_background(world, RoiSettings(), seeding.BACKGROUND.rng(seed))
+    frames_ = []
+    for k in range(frames):
+        settled = settle_scene(world, seed, k)
+        frames_.append(settled.frame)
+        world.discard(settled.state)
+    world.close()
+    rows = []
+    for text in specs:
+        policy = make_policy(text)
+        policy.reset(seed)
+        total, processing, inference = [], [], []
+        for i in range(decisions):
+            frame = frames_[i % len(frames_)]
+            start = time.perf_counter()
+            _, regions = background.regions(frame.rgb)
+            mog = 1000 * (time.perf_counter() - start)
+            decision = decide(policy, observe(frame, spec.camera, spec.reach_bounds, [r.mask for r in regions]))
+            processing.append(mog + decision.processing_ms)
+            inference.append(decision.inference_ms)
+            total.append(processing[-1] + inference[-1])
+        rows.append({"policy": text, **{f"{name}_{q}": float(np.percentile(values, p))
+                                        for name, values in (("total", total), ("processing", processing),
+                                                             ("inference", inference))
+                                        for q, p in (("median", 50), ("p90", 90))}})
+    return rows
