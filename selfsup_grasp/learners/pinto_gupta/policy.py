@@ -79,7 +79,7 @@ class CnnPolicy(Policy):
         return cls(net, meta["patch_px"], **options)
 
     # --- scoring ----------------------------------------------------------------------------
-    @torch.no_grad()
+    @torch.inference_mode()
     def score_patches(self, image: np.ndarray, centres: np.ndarray) -> np.ndarray:
         """Success probabilities (N x 18) of patches of `image` (the net's input: `net_image`)
         at centres (N x 2, (u, v) px)."""
@@ -92,7 +92,7 @@ class CnnPolicy(Policy):
         self._inference_s += time.perf_counter() - start
         return scores
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def dense_map(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(centres (M x 2 px), scores (M x 18)) for every stride-aligned patch of the image."""
         s = self.net.preset.input_px / self.patch_px
