@@ -246,7 +246,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     scores = predict(net, samples, np.arange(len(samples)))
     report = score_report(scores, samples, oracle)
     out = Path(args.out or Path(args.model).parent / f"eval_{Path(args.test).name}")
-    write_report(report, out, title=f"{args.model} on {args.test}")
+    write_report(report, out, title=f"{args.model} ({meta['input'].upper()} input) on {args.test}")
     from selfsup_grasp.evaluation.pictures import dense_overlay, score_fans
     from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
     score_fans(samples, scores, out / "test_patches.png")
@@ -255,7 +255,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(_jsonable(report)))
     else:
-        print(markdown_table(["figure", "value"], report_rows(report)))
+        print(markdown_table(["figure", "value"], [("input", meta["input"].upper()), *report_rows(report)]))
         print(f"written: {out}/evaluation.md, per_angle_bin.md, confusion.md, calibration.png, test_patches.png, "
               f"dense_map.png")
     return 0
