@@ -1,0 +1,1 @@
+"""Stored data: the SQLite trial store, its typed records, test-set files."""

@@ -1,1 +1,1 @@
-"""Evaluation: rates with intervals, label-noise reports, tables."""
+"""Pure evaluation: rates with intervals, paired tests, model metrics, campaign reports, tables, pictures; runs no simulator."""

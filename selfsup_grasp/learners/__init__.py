@@ -1,0 +1,1 @@
+"""One folder per learner: its net, its data, its training and its policies."""

@@ -1,0 +1,1 @@
+"""Everything that runs the simulator or chains runs: trials, campaigns, test sets, stages, robot tests, benchmarks, tables."""

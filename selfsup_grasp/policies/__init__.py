@@ -1,1 +1,1 @@
-"""Grasp policies: given an observation, choose a planar grasp (x, y, theta)."""
+"""Grasp policies: given an observation, choose a grasp (planar or SE(3)); the interface, random policies, names."""
