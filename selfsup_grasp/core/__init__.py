@@ -1,1 +1,2 @@
-"""The floor below everything: configs, angles, camera geometry, grasp frames, the gripper spec, random streams, shipped files; numpy only."""
+"""The floor below everything, numpy only: configs, angles, camera geometry, grasp frames,
+the gripper spec, random streams, shipped files."""

@@ -1,1 +1,2 @@
-"""Pure evaluation: rates with intervals, paired tests, model metrics, campaign reports, tables, pictures; runs no simulator."""
+"""Pure evaluation: intervals, paired tests, model metrics, campaign reports, tables,
+pictures; runs no simulator."""

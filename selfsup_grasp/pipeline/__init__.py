@@ -1,1 +1,2 @@
-"""Everything that runs the simulator or chains runs: trials, campaigns, test sets, stages, robot tests, benchmarks, tables."""
+"""Everything that runs the simulator or chains runs: trials, campaigns, test sets, stages,
+robot tests, benchmarks, the paper's tables."""
