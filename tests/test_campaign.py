@@ -177,6 +177,25 @@ def test_other_schema_version_and_corrupt_db_are_refused_untouched(tmp_path):
     assert snapshot(corrupt) == before
 
 
+def test_a_version_1_store_is_read_as_it_is_and_migrated_when_resumed(tmp_path):
+    campaign = replace(CampaignSpec.load(config(tmp_path)), trials=10)
+    out = tmp_path / "run"
+    run_campaign(campaign, out, progress=False)
+    db = sqlite3.connect(out / DB_NAME)
+    with db:  # what a store of schema 1 looked like: no decision times
+        db.execute("ALTER TABLE trials DROP COLUMN processing_ms")
+        db.execute("ALTER TABLE trials DROP COLUMN inference_ms")
+        db.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
+    db.close()
+    with TrialStore.open(out / DB_NAME, readonly=True) as store:
+        assert store.meta("schema_version") == "1" and np.all(store.trials()["processing_ms"] == 0)
+    run_campaign(replace(campaign, trials=20), out, progress=False)  # opened for writing: migrated, then resumed
+    with TrialStore.open(out / DB_NAME, readonly=True) as store:
+        t = store.trials()
+        assert store.meta("schema_version") == str(SCHEMA_VERSION) and len(t["trial_id"]) == 20
+        assert np.all(t["processing_ms"][:10] == 0) and np.all(t["processing_ms"][10:] > 0)
+
+
 def test_stats_export_and_report(tmp_path):
     out = tmp_path / "run"
     result = cli("collect", str(config(tmp_path, trials=20)), "--out", str(out), "--quiet")
