@@ -63,7 +63,8 @@ class Episode:
 
     @property
     def removed(self) -> int:
-        return self.objects - self.objects_left
+        """Objects the gripper took off the table (those that fell off do not count)."""
+        return self.objects - self.objects_left - self.fell_off
 
     @property
     def executed(self) -> list[AttemptRecord]:
