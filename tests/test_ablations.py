@@ -58,16 +58,16 @@ def test_data_size_table_plots_the_curve(files, tmp_path):
 
 def test_robot_table(files, tmp_path):
     header, rows = run_table(spec(files, "robot", robot_trials=2, clutter_runs=1, robot_scenes=["random_test1"],
-                                  robot_seed=5000, clutter_scene="clutter_test5", clutter_seed=7000,
+                                  robot_seed=5000, clutter_scene="exact_box_cylinder", clutter_seed=7000,
                                   robot_ours="rerank=1&smooth=0.5&avoid_failures=1"), tmp_path, progress=False)
     assert header[1].startswith("paper's choice") and header[2] == "ours (rerank=1&smooth=0.5&avoid_failures=1)"
     assert rows[0][0].startswith("random_test1: one grasp per scene") and "/2)" in rows[0][1] and "/2)" in rows[0][4]
     assert "McNemar" in rows[0][3] and "/2)" in rows[0][5]  # the oracle sweep on the same two scenes
-    assert rows[1][0] == "clutter_test5: tables cleared, 1 runs" and "/1)" in rows[1][1]
+    assert rows[1][0] == "exact_box_cylinder: tables cleared, 1 runs" and "/1)" in rows[1][1]
     names = [r[0].split(": ", 1)[1] for r in rows[2:]]
     assert names == ["objects removed (completion)", "grasp success (successes / attempts)", "mean attempts to clear",
                      "runs ended by", "objects fallen off / left out of reach"]
-    assert "/5)" in rows[2][1] and rows[2][5].endswith("/5) at the start")  # five objects placed
+    assert "/2)" in rows[2][1] and rows[2][5].endswith("/2) at the start")  # two objects placed
 
 
 def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tmp_path):

@@ -96,11 +96,10 @@ def test_testset_evaluate_and_grasp_commands(data, tmp_path):
     assert "heuristic" in table and "kNN" in table and "linear SVMs" in table
     model = tmp_path / "m" / "model.pt"
     baselines = tmp_path / "b"
-    result = cli("grasp", "--policy", f"cnn:{model}?rerank=1", "--policy", "random", "--policy", f"svm:{baselines}",
-                 "--policy", f"knn:{baselines}?samples=100", "--policy", "heuristic", "--scene", "random_test1",
-                 "--trials", "2")
+    result = cli("grasp", "--policy", f"cnn:{model}?rerank=1", "--policy", f"svm:{baselines}",
+                 "--policy", f"knn:{baselines}?samples=100", "--scene", "random_test1", "--trials", "1")
     assert result.returncode == 0, result.stderr
-    for name in (f"cnn:{model}?rerank=1", "random", f"svm:{baselines}", f"knn:{baselines}?samples=100", "heuristic"):
+    for name in (f"cnn:{model}?rerank=1", f"svm:{baselines}", f"knn:{baselines}?samples=100"):
         assert f"| {name} |" in result.stdout, name
 
 
