@@ -186,8 +186,10 @@ class Cells:
         key = {"model": _file_hash(model), "testset": _file_hash(test / TESTSET_FILE)}
 
         def compute() -> dict:
-            samples, _, oracle = testset_samples(test, model_input(model))
-            return asdict(TestMetrics.of(model_report(model, samples, oracle)))
+            net, meta = load_model(model)
+            samples, _, oracle = testset_samples(test, meta["input"])
+            scores = predict(net, samples, np.arange(len(samples)))
+            return asdict(TestMetrics.of(score_report(scores, samples, oracle)))
 
         value = self.cached(model.parent / "testset_metrics", key, compute)
         return TestMetrics(**{**value, "interval": tuple(value["interval"])})
@@ -439,11 +441,6 @@ def model_report(model: Path, samples: GraspSamples, oracle: dict[int, np.ndarra
     """`score_report` of a model file on test samples."""
     net, _ = load_model(model)
     return score_report(predict(net, samples, np.arange(len(samples))), samples, oracle or {})
-
-
-def model_input(model: Path) -> str:
-    """'rgb' or 'rgbd': what a model file reads."""
-    return load_model(model)[1]["input"]
 
 
 def campaign_success(folder: Path) -> Rate:

@@ -18,7 +18,7 @@ from typing import ClassVar, Literal
 import numpy as np
 
 from selfsup_grasp.core.geometry import backproject
-from selfsup_grasp.core.grasps import GraspAction
+from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp
 
 Bounds = tuple[tuple[float, float], tuple[float, float]]
 """((x0, x1), (y0, y1)): an axis-aligned area of the table (m, world)."""
@@ -48,6 +48,11 @@ class Observation:
         for region in self.regions:
             mask |= region
         return mask
+
+    def planar_grasp(self, u: float, v: float, theta: float, region: int = -1) -> PlanarGrasp:
+        """The top-down grasp at pixel (u, v), its world point from depth, closing at `theta`."""
+        x, y, _ = backproject(self.depth, self.intrinsics, self.extrinsics, np.array([[u, v]]))[0]
+        return PlanarGrasp(float(u), float(v), float(x), float(y), float(theta), region)
 
     def reachable(self, mask: np.ndarray) -> np.ndarray:
         """The mask's pixels whose surface point (from depth) lies within `reach`."""

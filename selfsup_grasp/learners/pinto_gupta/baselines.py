@@ -21,8 +21,6 @@ from sklearn.svm import LinearSVC
 
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre, wrap_angle
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.core.geometry import backproject
-from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
 from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span, patches
@@ -49,21 +47,15 @@ def _hog() -> cv2.HOGDescriptor:
 def hog_features(samples: GraspSamples, index: np.ndarray | None = None) -> np.ndarray:
     """HoG of each sample's grey patch."""
     index = np.arange(len(samples)) if index is None else index
-    hog = _hog()
-    out = np.empty((len(index), hog.getDescriptorSize()), np.float32)
-    for row, i in enumerate(index):
-        patch = extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i], samples.patch_px, HOG_PX)
-        out[row] = hog.compute(cv2.cvtColor(patch, cv2.COLOR_RGB2GRAY)).ravel()
-    return out
+    return hog_of_patches(extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i],
+                                        samples.patch_px, HOG_PX) for i in index)
 
 
-def hog_of_patches(rgb_patches: np.ndarray) -> np.ndarray:
-    """HoG of N x HOG_PX x HOG_PX x 3 RGB patches, as `hog_features` computes it."""
+def hog_of_patches(rgb_patches) -> np.ndarray:
+    """HoG of HOG_PX x HOG_PX RGB patches (an array or any iterable of them), one row each."""
     hog = _hog()
-    out = np.empty((len(rgb_patches), hog.getDescriptorSize()), np.float32)
-    for row, patch in enumerate(rgb_patches):
-        out[row] = hog.compute(cv2.cvtColor(patch, cv2.COLOR_RGB2GRAY)).ravel()
-    return out
+    return np.array([hog.compute(cv2.cvtColor(p, cv2.COLOR_RGB2GRAY)).ravel() for p in rgb_patches],
+                    np.float32).reshape(-1, hog.getDescriptorSize())
 
 
 HOG_MODELS = "hog_models.joblib"
@@ -265,10 +257,7 @@ class HeuristicPolicy(Policy):
         if best is None:
             return Decision(None, reason="no holdable region in reach")
         _, k, axis = best
-        u, v = float(cols[k]), float(rows[k])
-        x, y, _ = backproject(observation.depth, observation.intrinsics, observation.extrinsics,
-                              np.array([[u, v]]))[0]
-        return Decision(PlanarGrasp(u, v, float(x), float(y), float(wrap_angle(axis))), score=1.0)
+        return Decision(observation.planar_grasp(float(cols[k]), float(rows[k]), float(wrap_angle(axis))), score=1.0)
 
 
 class HogPolicy(Policy):
@@ -299,10 +288,8 @@ class HogPolicy(Policy):
         scores = self.scores(features)
         inference_ms = 1000 * (time.perf_counter() - start)
         i, b = divmod(int(np.argmax(scores)), ANGLE_BINS)
-        u, v = centres[i]
-        x, y, _ = backproject(observation.depth, observation.intrinsics, observation.extrinsics, np.array([[u, v]]))[0]
-        return Decision(PlanarGrasp(float(u), float(v), float(x), float(y), float(bin_centre(b))),
-                        float(scores[i, b]), inference_ms=inference_ms, candidates=centres, candidate_scores=scores)
+        return Decision(observation.planar_grasp(*centres[i], float(bin_centre(b))), float(scores[i, b]),
+                        inference_ms=inference_ms, candidates=centres, candidate_scores=scores)
 
 
 class SvmPolicy(HogPolicy):

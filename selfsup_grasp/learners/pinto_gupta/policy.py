@@ -179,7 +179,7 @@ class CnnPolicy(Policy):
         else:
             best = int(np.argmax(flat))
         i, b = divmod(best, ANGLE_BINS)
-        grasp = _grasp_at(observation, centres[i], float(bin_centre(b)))
+        grasp = observation.planar_grasp(*centres[i], float(bin_centre(b)))
         return Decision(grasp, float(scores[i, b]), inference_ms=1000 * self._inference_s, candidates=centres,
                         candidate_scores=scores)
 
@@ -205,11 +205,6 @@ class PriorSamplingPolicy(CnnPolicy):
         k = int(self.rng.choice(len(p), p=p / p.sum()))
         i, b = divmod(k, ANGLE_BINS)
         theta = float((b + self.rng.uniform()) * BIN_WIDTH)
-        return Decision(_grasp_at(observation, centres[i], theta, index), float(scores[i, b]),
+        return Decision(observation.planar_grasp(*centres[i], theta, index), float(scores[i, b]),
                         inference_ms=1000 * self._inference_s)
 
-
-def _grasp_at(observation: Observation, centre: np.ndarray, theta: float, region: int = -1) -> PlanarGrasp:
-    u, v = centre
-    x, y, _ = backproject(observation.depth, observation.intrinsics, observation.extrinsics, np.array([[u, v]]))[0]
-    return PlanarGrasp(float(u), float(v), float(x), float(y), theta, region)
