@@ -141,6 +141,21 @@ def quat_from_matrix(rot: np.ndarray) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in q / np.linalg.norm(q))
 
 
+def matrix_from_quat(quat) -> np.ndarray:
+    """A PyBullet quaternion (x, y, z, w) to a 3x3 rotation matrix."""
+    x, y, z, w = np.asarray(quat, float) / np.linalg.norm(quat)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def pose_matrix(position, quat) -> np.ndarray:
+    """A 4 x 4 transform from a position and a PyBullet quaternion."""
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = matrix_from_quat(quat), position
+    return out
+
+
 def matrix_from_rotvec(rotvec) -> np.ndarray:
     """Rotation vector (axis * angle, rad) to a 3x3 matrix (Rodrigues)."""
     r = np.asarray(rotvec, float)

@@ -9,7 +9,6 @@ killed and resumed. Workers only compute; the driver alone writes the store.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
@@ -24,6 +23,7 @@ from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.store import DB_NAME, SceneRecord, StoreError, TrialStore
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
+from selfsup_grasp.pipeline.workers import map_tasks, single_thread
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
 from selfsup_grasp.sim.scene import SceneSpec, World
@@ -139,6 +139,9 @@ class SceneCollector:
                            intrinsics=cam.intrinsics, extrinsics=cam.world_from_camera, seconds=setup,
                            trials=trials)
 
+    def run(self, task: tuple[int, int]) -> SceneRecord:
+        return self.collect(*task)
+
     def close(self) -> None:
         self.world.close()
 
@@ -159,43 +162,9 @@ def collection_policy(campaign: CampaignSpec) -> tuple[Policy, str]:
 
 
 # --- backends: where scene tasks run -----------------------------------------------------------
-_collector: SceneCollector | None = None
-
-
-def _init_worker(campaign: CampaignSpec) -> None:
-    global _collector
-    _single_thread()
-    _collector = SceneCollector(campaign)
-
-
-def _collect(task: tuple[int, int]) -> SceneRecord:
-    return _collector.collect(*task)
-
-
-def _single_thread() -> None:
-    """One BLAS thread per worker: the workers are the parallelism."""
-    from threadpoolctl import threadpool_limits
-    threadpool_limits(1)
-
-
 def run_local(campaign: CampaignSpec, tasks: list[tuple[int, int]]) -> Iterator[SceneRecord]:
     """Scene tasks in a process pool (or in this process for one worker)."""
-    if not tasks:
-        return
-    if campaign.workers == 1:
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(1):  # as a worker would run; restored when the campaign ends
-            collector = SceneCollector(campaign)
-            try:
-                for task in tasks:
-                    yield collector.collect(*task)
-            finally:
-                collector.close()
-        return
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(campaign.workers, len(tasks)), initializer=_init_worker, initargs=(campaign,)) as pool:
-        yield from pool.imap_unordered(_collect, tasks, chunksize=1)
+    yield from map_tasks(SceneCollector, campaign, tasks, campaign.workers)
 
 
 def run_ray(campaign: CampaignSpec, tasks: list[tuple[int, int]]) -> Iterator[SceneRecord]:
@@ -222,7 +191,7 @@ def run_ray(campaign: CampaignSpec, tasks: list[tuple[int, int]]) -> Iterator[Sc
 
 class _RayCollector:
     def __init__(self, campaign: CampaignSpec):
-        _single_thread()
+        single_thread()
         self.collector = SceneCollector(campaign)
 
     def collect(self, scene_index: int, count: int) -> SceneRecord:

@@ -1,0 +1,184 @@
+"""The S4G label store: one SQLite database (WAL) per label set, one row per scene.
+
+The guarantees are the trial store's: a scene's row is committed in one transaction, so a
+killed run never leaves half a scene and a rerun labels only what is missing; the config that
+made the labels is recorded, and a store is never extended with another config. Arrays travel
+as compressed NumPy archives inside the row.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import sqlite3
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from selfsup_grasp.data.store import StoreError
+
+LABEL_SCHEMA_VERSION = 1
+LABEL_DB_NAME = "labels.sqlite"
+
+SCHEMA = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE scenes (
+    scene_index INTEGER PRIMARY KEY,
+    objects TEXT NOT NULL,      -- JSON: per object its scene index, name, split, scale, pose, grasp counts
+    camera TEXT NOT NULL,       -- JSON: intrinsics 3 x 3, extrinsics 4 x 4
+    arrays BLOB NOT NULL,       -- npz: the view cloud and its labels, the complete cloud, the frames
+    view_points INTEGER NOT NULL,
+    positives INTEGER NOT NULL, -- view points with a feasible grasp
+    frames INTEGER NOT NULL,    -- candidate frames checked
+    feasible INTEGER NOT NULL,  -- of which feasible
+    seconds REAL NOT NULL
+);
+"""
+
+
+@dataclass
+class LabelledScene:
+    """One scene of a label set, as written and read back."""
+
+    scene_index: int
+    objects: list[dict[str, Any]]
+    camera: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+    """view_points, view_owners, classes, scores, rotations (V x 3 x 3), offsets; complete
+    (C x 3), complete_owners; frame_positions, frame_rotations, frame_scores, frame_objects,
+    frame_rejects (a sample of all candidates)."""
+    frames: int
+    feasible: int
+    seconds: float
+
+    @property
+    def positives(self) -> int:
+        return int(np.sum(self.arrays["classes"] > 0))
+
+
+def _pack(arrays: dict[str, np.ndarray]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _unpack(blob: bytes) -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(blob)) as archive:
+        return {k: archive[k] for k in archive.files}
+
+
+class LabelStore:
+    """A label set's SQLite store. `create` a new one, `open` an existing one."""
+
+    def __init__(self, path: Path, connection: sqlite3.Connection):
+        self.path = path
+        self.db = connection
+
+    @classmethod
+    def create(cls, path: str | Path, identity: dict[str, Any]) -> "LabelStore":
+        path = Path(path)
+        if path.exists():
+            raise StoreError(f"{path}: already exists")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".creating")
+        tmp.unlink(missing_ok=True)
+        db = sqlite3.connect(tmp)
+        with db:
+            db.executescript(SCHEMA)
+            db.executemany("INSERT INTO meta VALUES (?, ?)", [
+                ("schema_version", str(LABEL_SCHEMA_VERSION)), ("kind", "s4g labels"),
+                ("identity", json.dumps(identity, sort_keys=True)), ("wall_seconds", "0")])
+        db.close()
+        tmp.replace(path)  # a store exists whole or not at all
+        return cls.open(path)
+
+    @classmethod
+    def open(cls, path: str | Path, readonly: bool = False) -> "LabelStore":
+        path = Path(path)
+        if path.is_dir():
+            path = path / LABEL_DB_NAME
+        if not path.is_file():
+            raise StoreError(f"{path}: no S4G label store here")
+        uri = f"file:{path}?mode={'ro' if readonly else 'rw'}"
+        try:
+            db = sqlite3.connect(uri, uri=True, timeout=30)
+            if not readonly:
+                db.execute("PRAGMA journal_mode=WAL")
+                db.execute("PRAGMA synchronous=NORMAL")
+            rows = dict(db.execute("SELECT key, value FROM meta").fetchall())
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{path}: not a readable label store ({exc})") from None
+        if rows.get("kind") != "s4g labels":
+            db.close()
+            raise StoreError(f"{path}: not an S4G label store (a trial store? use it with the Pinto-Gupta commands)")
+        if rows.get("schema_version") != str(LABEL_SCHEMA_VERSION):
+            db.close()
+            raise StoreError(f"{path}: label schema {rows.get('schema_version')}, this selfsup-grasp reads "
+                             f"{LABEL_SCHEMA_VERSION}; label it anew")
+        return cls(path, db)
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self) -> "LabelStore":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        return json.loads(self.db.execute("SELECT value FROM meta WHERE key = 'identity'").fetchone()[0])
+
+    @property
+    def wall_seconds(self) -> float:
+        return float(self.db.execute("SELECT value FROM meta WHERE key = 'wall_seconds'").fetchone()[0])
+
+    def add_wall_seconds(self, seconds: float) -> None:
+        with self.db:
+            self.db.execute("UPDATE meta SET value = CAST(CAST(value AS REAL) + ? AS TEXT) "
+                            "WHERE key = 'wall_seconds'", (seconds,))
+
+    def add_scene(self, scene: LabelledScene) -> bool:
+        """Insert a scene unless it is stored already (atomic); True if it was added."""
+        with self.db:
+            cursor = self.db.execute(
+                "INSERT OR IGNORE INTO scenes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (scene.scene_index, json.dumps(scene.objects), json.dumps(scene.camera), _pack(scene.arrays),
+                 len(scene.arrays["view_points"]), scene.positives, scene.frames, scene.feasible, scene.seconds))
+        return cursor.rowcount == 1
+
+    def scene_indices(self) -> list[int]:
+        return [r[0] for r in self.db.execute("SELECT scene_index FROM scenes ORDER BY scene_index")]
+
+    def __len__(self) -> int:
+        return self.db.execute("SELECT COUNT(*) FROM scenes").fetchone()[0]
+
+    def scene(self, scene_index: int) -> LabelledScene:
+        row = self.db.execute("SELECT objects, camera, arrays, frames, feasible, seconds FROM scenes "
+                              "WHERE scene_index = ?", (scene_index,)).fetchone()
+        if row is None:
+            raise StoreError(f"{self.path}: no scene {scene_index}")
+        return LabelledScene(scene_index, json.loads(row[0]), json.loads(row[1]), _unpack(row[2]), row[3], row[4],
+                             row[5])
+
+    def summary_rows(self) -> list[tuple]:
+        """(scene_index, objects JSON, view_points, positives, frames, feasible, seconds) per scene."""
+        return self.db.execute("SELECT scene_index, objects, view_points, positives, frames, feasible, seconds "
+                               "FROM scenes ORDER BY scene_index").fetchall()
+
+    def fingerprint(self) -> str:
+        """A hash of every scene's content (timings excluded): equal stores label alike."""
+        import hashlib
+
+        digest = hashlib.sha256()
+        for index, objects, blob in self.db.execute("SELECT scene_index, objects, arrays FROM scenes "
+                                                    "ORDER BY scene_index"):
+            digest.update(str(index).encode())
+            digest.update(objects.encode())
+            for key, value in sorted(_unpack(blob).items()):
+                digest.update(key.encode())
+                digest.update(np.ascontiguousarray(value).tobytes())
+        return digest.hexdigest()

@@ -1,0 +1,165 @@
+"""The gripper as boxes in its own frame, and the one test of a grasp frame against points.
+
+Frame (as `core.grasps`): x = approach, y = closing, z = x cross y, origin at the TCP (midway
+between the pad faces). Every size comes from `GripperSpec`; nothing is retyped here. The
+labeller checks frames against the complete scene, the policy against the observed cloud:
+both call `check_frames`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from selfsup_grasp.core.gripper import GripperSpec
+
+
+@dataclass(frozen=True)
+class Box:
+    name: str
+    low: np.ndarray
+    high: np.ndarray
+
+
+@dataclass(frozen=True)
+class GripperBoxes:
+    """The open gripper: pads, finger plates and palm (solid), and the closing region between
+    the pads. `approach_distance` extends every solid box back along -x: the approach sweep
+    from the pre-grasp pose."""
+
+    solids: tuple[Box, ...]
+    closing: Box
+    approach_distance: float
+
+    @classmethod
+    def of(cls, spec: GripperSpec, approach_distance: float) -> "GripperBoxes":
+        half_open = spec.open_width / 2
+        tip = spec.pad_height  # fingertips, along +x from the TCP
+        palm_face = tip - spec.finger_length
+        zf = spec.finger_width / 2
+        solids = []
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            pad_y = sorted((sign * half_open, sign * (half_open + spec.pad_thickness)))
+            finger_y = sorted((sign * (half_open + spec.pad_thickness),
+                               sign * (half_open + spec.pad_thickness + spec.finger_thickness)))
+            solids.append(Box(f"{side} pad", np.array([-spec.pad_height, pad_y[0], -zf]),
+                              np.array([tip, pad_y[1], zf])))
+            solids.append(Box(f"{side} finger", np.array([palm_face, finger_y[0], -zf]),
+                              np.array([tip, finger_y[1], zf])))
+        px, py, pz = spec.palm_size
+        solids.append(Box("palm", np.array([palm_face - px, -py / 2, -pz / 2]), np.array([palm_face, py / 2, pz / 2])))
+        closing = Box("closing region", np.array([-spec.pad_height, -half_open, -zf]), np.array([tip, half_open, zf]))
+        return cls(tuple(solids), closing, approach_distance)
+
+    def corners(self) -> np.ndarray:
+        """Corners of every solid box, at the grasp pose and at the pre-grasp pose (K x 3):
+        all above a plane means the whole swept gripper is above it (the boxes are convex)."""
+        out = []
+        for box in self.solids:
+            for back in (0.0, self.approach_distance):
+                for x in (box.low[0], box.high[0]):
+                    for y in (box.low[1], box.high[1]):
+                        for z in (box.low[2], box.high[2]):
+                            out.append((x - back, y, z))
+        return np.array(out)
+
+
+@dataclass
+class FrameCheck:
+    """Per frame: does the swept gripper hit a point, how many points lie in the closing
+    region (the minimum over perturbations), and how many distinct owners they have (max)."""
+
+    collides: np.ndarray
+    closing_points: np.ndarray
+    closing_owners: np.ndarray
+    below_table: np.ndarray
+
+
+def perturbations(step: float, count: int = 3) -> np.ndarray:
+    """Offsets (K x 3, gripper frame) of the TCP along y and z: S4G's 3 x 3 grid of +-step."""
+    values = np.linspace(-step, step, count) if count > 1 else np.zeros(1)
+    return np.array([(0.0, dy, dz) for dy in values for dz in values])
+
+
+def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, owners: np.ndarray | None,
+                 boxes: GripperBoxes, offsets: np.ndarray, table_clearance: float | None,
+                 chunk: int = 64) -> FrameCheck:
+    """Test M frames (rotations M x 3 x 3 with columns approach, closing, normal; TCP positions
+    M x 3) against points (P x 3, same frame) under every TCP offset (K x 3, gripper frame).
+
+    A frame collides if a point lies in a solid box swept back along the approach and grown by
+    the offsets' extent (the union of the offset boxes, so: under any offset); its closing
+    count is the fewest points between the pads under any offset; its owners are the distinct
+    `owners` (P,: object of each point, -1 none) between the pads under any offset.
+    `table_clearance` (m) checks the swept gripper's corners stay above z = 0 (None: no table)."""
+    m = len(rotations)
+    collides = np.zeros(m, bool)
+    closing_points = np.zeros(m, np.int64)
+    closing_owners = np.zeros(m, np.int64)
+    below = np.zeros(m, bool)
+    if table_clearance is not None and m:
+        corners = boxes.corners()
+        for off in offsets:
+            z = positions[:, 2:3] + np.einsum("mk,ck->mc", rotations[:, 2, :], corners + off)
+            below |= (z < table_clearance).any(axis=1)
+    if m == 0 or len(points) == 0:
+        return FrameCheck(collides, closing_points, closing_owners, below)
+    grow = np.abs(offsets).max(axis=0)
+    solids = [(np.r_[b.low[0] - boxes.approach_distance, b.low[1:]] - grow, b.high + grow) for b in boxes.solids]
+    closing_any = (boxes.closing.low - grow, boxes.closing.high + grow)
+    pts = points.astype(np.float32)
+    owners = np.full(len(points), -1) if owners is None else np.asarray(owners)
+    present = np.unique(owners)
+    for start in range(0, m, chunk):
+        sl = slice(start, min(m, start + chunk))
+        rot = rotations[sl].astype(np.float32)
+        local = np.einsum("pj,mjk->mpk", pts, rot) - np.einsum("mj,mjk->mk", positions[sl].astype(np.float32),
+                                                               rot)[:, None, :]
+        hit = np.zeros(local.shape[:2], bool)
+        for low, high in solids:
+            hit |= _inside(local, low, high)
+        collides[sl] = hit.any(axis=1)
+        between = _inside(local, *closing_any)
+        counts = np.full(len(rot), np.iinfo(np.int64).max)
+        for off in offsets:
+            counts = np.minimum(counts, (_inside(local, boxes.closing.low + off, boxes.closing.high + off)
+                                         & between).sum(axis=1))
+        closing_points[sl] = counts
+        closing_owners[sl] = sum((between & (owners == k)).any(axis=1) for k in present if k >= 0)
+    return FrameCheck(collides, closing_points, closing_owners, below)
+
+
+def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, boxes: GripperBoxes,
+                    chunk: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """(frame index, point index) of every point inside each frame's closing region."""
+    frames, members = [], []
+    pts = points.astype(np.float32)
+    for start in range(0, len(rotations), chunk):
+        rot = rotations[start:start + chunk].astype(np.float32)
+        local = np.einsum("pj,mjk->mpk", pts, rot) - np.einsum("mj,mjk->mk", positions[start:start + chunk].astype(
+            np.float32), rot)[:, None, :]
+        f, p = np.nonzero(_inside(local, boxes.closing.low, boxes.closing.high))
+        frames.append(f + start)
+        members.append(p)
+    if not frames:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(frames), np.concatenate(members)
+
+
+def _inside(local: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    return ((local[..., 0] > low[0]) & (local[..., 0] < high[0]) & (local[..., 1] > low[1]) & (local[..., 1] < high[1])
+            & (local[..., 2] > low[2]) & (local[..., 2] < high[2]))
+
+
+def flip(rotations: np.ndarray) -> np.ndarray:
+    """The same grasp with the fingers swapped: 180 degrees about the approach axis."""
+    return rotations * np.array([1.0, -1.0, -1.0])
+
+
+def rotation_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle (rad) between rotations a and b (... x 3 x 3), the smaller over b's flip."""
+    def angle(r: np.ndarray) -> np.ndarray:
+        trace = np.einsum("...ji,...ji->...", a, r)
+        return np.arccos(np.clip((trace - 1) / 2, -1.0, 1.0))
+    return np.minimum(angle(b), angle(flip(b)))

@@ -1,0 +1,304 @@
+"""S4G's analytic labeller: grasps from the complete ("amodal") scene geometry, labels on the view.
+
+Per object (cached by the caller per object and scale): surface points a few mm apart with
+normals, from the geometry the simulator collides with; antipodal contact pairs within the
+gripper's opening; frames about each contact line at `approaches` directions; the object's own
+points must not touch the swept gripper. Per scene: the frames moved to the settled poses and
+checked against every other object and the table under small perturbations; score =
+antipodal x occupancy; each complete-scene point keeps the best frame whose closing region
+holds it, and each viewed point takes the frame of its nearest complete-scene point within
+`assign_radius`. `geometry = "visible"` checks frames against the view cloud
+only (the ablation of S4G's central claim).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from selfsup_grasp.core.gripper import GripperSpec
+from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, closing_members, perturbations
+
+SCORE_CLASSES = 4
+"""0: no feasible grasp; 1, 2, 3: score in (0, 1/3], (1/3, 2/3], (2/3, 1] (S4G's three levels)."""
+CLASS_VALUES = np.array([0.0, 1 / 3, 2 / 3, 1.0], np.float32)
+"""The score each class stands for (the policy's expected score)."""
+
+
+@dataclass(frozen=True)
+class LabelSettings:
+    """Constants of the labeller (metres, radians); S4G's released values where it has them."""
+
+    voxel: float = 0.004
+    """Surface point spacing (S4G: 4 mm voxels)."""
+    antipodal_threshold: float = 0.95
+    """Minimum |cos a1 cos a2| of a contact pair (S4G: 0.95)."""
+    width_margin: float = 0.004
+    """A pair must be this much narrower than the open gripper and wider than the closed one."""
+    max_pairs: int = 48
+    """Contact pairs kept per object (drawn evenly by farthest point sampling of their centres)."""
+    approaches: int = 12
+    """Approach directions about each contact line (S4G: 12, 30 degrees apart)."""
+    depths: tuple[float, ...] = (0.0, 0.01)
+    """TCP positions back along the approach from the contact line (m): the contacts may lie
+    anywhere on the 25 mm pads, and backing off 1 cm is what holds a flat object above the
+    table (S4G's shipped model classifies four back-off depths)."""
+    approach_distance: float = 0.25
+    """Length of the approach sweep: the grasp protocol's pre-grasp distance."""
+    min_closing_points: int = 8
+    """Fewer surface points than this between the pads: not a grasp."""
+    perturbation: float = 0.005
+    """TCP offsets along closing and normal (S4G: +-5 mm, 3 x 3)."""
+    table_clearance: float = 0.005
+    """The swept gripper's corners stay this far above the table (S4G: 5 mm)."""
+    assign_radius: float = 0.01
+    """A viewed point takes the frame of its nearest complete-scene point within this (S4G: 1 cm)."""
+    occupancy_log: float = 6.0
+    """Occupancy score min(ln |P_close|, this) / this."""
+    geometry: str = "amodal"
+    """'amodal': check frames against the complete scene; 'visible': against the view cloud only."""
+
+    def __post_init__(self) -> None:
+        if self.geometry not in ("amodal", "visible"):
+            raise ValueError(f"geometry must be 'amodal' or 'visible', got {self.geometry!r}")
+        if self.voxel <= 0 or self.max_pairs <= 0 or self.approaches <= 0:
+            raise ValueError("voxel, max_pairs and approaches must be > 0")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Surface:
+    """Points (P x 3) and outward unit normals (P x 3) of an object's collision geometry."""
+
+    points: np.ndarray
+    normals: np.ndarray
+
+
+def voxel_surface(points: np.ndarray, normals: np.ndarray, voxel: float) -> Surface:
+    """One point per voxel (the first drawn), with its normal."""
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    first.sort()
+    return Surface(points[first].astype(np.float32), normals[first].astype(np.float32))
+
+
+@dataclass
+class ObjectGrasps:
+    """Candidate frames on one object, in its own frame."""
+
+    surface: Surface
+    rotations: np.ndarray
+    """M x 3 x 3, columns approach, closing, normal."""
+    positions: np.ndarray
+    """M x 3 TCP positions."""
+    antipodal: np.ndarray
+    """M: cos a1 cos a2 of the frame's contact pair."""
+    self_free: np.ndarray
+    """M: the object's own points do not touch the swept gripper and enough lie between the pads."""
+
+
+def object_grasps(surface: Surface, spec: GripperSpec, settings: LabelSettings,
+                  rng: np.random.Generator) -> ObjectGrasps:
+    """Antipodal pairs on the surface, frames about each contact line, the self-collision check."""
+    pts, nrm = surface.points.astype(np.float64), surface.normals.astype(np.float64)
+    tree = cKDTree(pts)
+    pairs = tree.query_pairs(spec.open_width - settings.width_margin, output_type="ndarray")
+    if len(pairs):
+        d = pts[pairs[:, 1]] - pts[pairs[:, 0]]
+        width = np.linalg.norm(d, axis=1)
+        d /= np.maximum(width, 1e-9)[:, None]
+        cos_i = -np.einsum("ij,ij->i", nrm[pairs[:, 0]], d)  # outward normal at i points away from j
+        cos_j = np.einsum("ij,ij->i", nrm[pairs[:, 1]], d)
+        score = cos_i * cos_j
+        keep = (width > spec.closed_width + settings.width_margin) & (cos_i > 0) & (cos_j > 0)
+        keep &= score > settings.antipodal_threshold
+        pairs, d, score = pairs[keep], d[keep], score[keep]
+    if len(pairs) > settings.max_pairs:
+        centres = (pts[pairs[:, 0]] + pts[pairs[:, 1]]) / 2
+        pick = farthest_points(centres, settings.max_pairs, int(rng.integers(len(centres))))
+        pairs, d, score = pairs[pick], d[pick], score[pick]
+    if len(pairs) == 0:
+        empty = np.zeros((0, 3))
+        return ObjectGrasps(surface, np.zeros((0, 3, 3)), empty, np.zeros(0), np.zeros(0, bool))
+    centres = (pts[pairs[:, 0]] + pts[pairs[:, 1]]) / 2
+    about = frames_about(d, settings.approaches)
+    n, depths = settings.approaches, np.asarray(settings.depths)
+    rotations = np.repeat(about, len(depths), axis=0)
+    positions = (np.repeat(np.repeat(centres, n, axis=0), len(depths), axis=0)
+                 - rotations[:, :, 0] * np.tile(depths, len(about))[:, None])
+    antipodal = np.repeat(score, n * len(depths))
+    boxes = GripperBoxes.of(spec, settings.approach_distance)
+    check = check_frames(rotations, positions, pts, None, boxes, np.zeros((1, 3)), table_clearance=None)
+    self_free = ~check.collides & (check.closing_points >= settings.min_closing_points)
+    return ObjectGrasps(surface, rotations, positions, antipodal, self_free)
+
+
+def farthest_points(points: np.ndarray, count: int, start: int = 0) -> np.ndarray:
+    """Indices of `count` points spread by farthest point sampling (fpsample's kd-tree variant)."""
+    import fpsample
+
+    if count >= len(points):
+        return np.arange(len(points))
+    return np.sort(fpsample.bucket_fps_kdline_sampling(np.ascontiguousarray(points, np.float32), count, h=5,
+                                                       start_idx=start)).astype(np.int64)
+
+
+def frames_about(closing: np.ndarray, approaches: int) -> np.ndarray:
+    """For each closing direction (N x 3), `approaches` frames whose approach axes turn about it
+    in equal steps, the first as close to straight down as the line allows (N*A x 3 x 3)."""
+    y = closing / np.linalg.norm(closing, axis=1, keepdims=True)
+    down = np.array([0.0, 0.0, -1.0])
+    u = down - (y @ down)[:, None] * y
+    degenerate = np.linalg.norm(u, axis=1) < 1e-6
+    u[degenerate] = np.cross(y[degenerate], [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(y, u)
+    phi = 2 * math.pi * np.arange(approaches) / approaches
+    x = np.cos(phi)[None, :, None] * u[:, None] + np.sin(phi)[None, :, None] * v[:, None]
+    yy = np.broadcast_to(y[:, None], x.shape)
+    z = np.cross(x, yy)
+    return np.stack([x, yy, z], axis=-1).reshape(-1, 3, 3)
+
+
+@dataclass
+class SceneFrames:
+    """Every candidate frame of a scene in the world, with its analytic verdict."""
+
+    rotations: np.ndarray
+    positions: np.ndarray
+    score: np.ndarray
+    """Analytic score in [0, 1]; 0: rejected (see `reject`)."""
+    object_index: np.ndarray
+    """Scene index of the object the frame was generated on."""
+    reject: np.ndarray
+    """Why rejected, as an index into `REJECTS` (0: feasible)."""
+
+
+REJECTS = ("feasible", "self collision or empty", "collision", "table", "two objects", "too few points")
+
+
+@dataclass
+class ViewLabels:
+    """Per viewed point: class, score, the grasp's rotation and its TCP offset from the point."""
+
+    points: np.ndarray
+    classes: np.ndarray
+    scores: np.ndarray
+    rotations: np.ndarray
+    offsets: np.ndarray
+
+
+def score_class(score: np.ndarray) -> np.ndarray:
+    """S4G's quantisation: 0 for no grasp, else 1..3 by thirds."""
+    return np.where(score > 0, np.clip(np.ceil(score * 3), 1, 3), 0).astype(np.int64)
+
+
+def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_points: np.ndarray,
+                 view_owners: np.ndarray, spec: GripperSpec, settings: LabelSettings) -> tuple[SceneFrames, np.ndarray]:
+    """Move each object's frames to its settled pose (4 x 4) and check them in the scene.
+
+    `objects`: (scene index, grasps, world_from_object). Returns the frames and the complete
+    cloud (its points' owners are the scene indices), which `view_labels` assigns from."""
+    cloud, owners, rots, poss, anti, obj, self_free = [], [], [], [], [], [], []
+    for index, grasps, pose in objects:
+        r, t = pose[:3, :3], pose[:3, 3]
+        cloud.append(grasps.surface.points @ r.T + t)
+        owners.append(np.full(len(grasps.surface.points), index))
+        rots.append(np.einsum("ij,mjk->mik", r, grasps.rotations))
+        poss.append(grasps.positions @ r.T + t)
+        anti.append(grasps.antipodal)
+        obj.append(np.full(len(grasps.antipodal), index))
+        self_free.append(grasps.self_free)
+    complete = np.concatenate(cloud) if cloud else np.zeros((0, 3))
+    complete_owners = np.concatenate(owners) if owners else np.zeros(0, int)
+    rotations = np.concatenate(rots) if rots else np.zeros((0, 3, 3))
+    positions = np.concatenate(poss) if poss else np.zeros((0, 3))
+    antipodal = np.concatenate(anti) if anti else np.zeros(0)
+    self_ok = np.concatenate(self_free) if self_free else np.zeros(0, bool)
+    reject = np.where(self_ok, 0, 1)
+    boxes = GripperBoxes.of(spec, settings.approach_distance)
+    offsets = perturbations(settings.perturbation)
+    todo = np.flatnonzero(reject == 0) if settings.geometry == "amodal" else np.arange(len(rotations))
+    if settings.geometry == "amodal":
+        points, point_owners = complete, complete_owners
+    else:
+        points, point_owners = view_points, view_owners
+    check = check_frames(rotations[todo], positions[todo], points, point_owners, boxes, offsets,
+                         settings.table_clearance)
+    verdict = np.zeros(len(todo), int)
+    verdict[check.closing_points < settings.min_closing_points] = 5
+    verdict[check.closing_owners > 1] = 4
+    verdict[check.below_table] = 3
+    verdict[check.collides] = 2
+    reject[todo] = verdict
+    occupancy = np.zeros(len(rotations))
+    log_points = np.log(np.maximum(check.closing_points, 1))
+    occupancy[todo] = np.minimum(log_points, settings.occupancy_log) / settings.occupancy_log
+    score = np.where(reject == 0, antipodal * occupancy, 0.0)
+    frames = SceneFrames(rotations, positions, score, np.concatenate(obj) if obj else np.zeros(0, int), reject)
+    return frames, complete
+
+
+def view_labels(frames: SceneFrames, complete: np.ndarray, view_points: np.ndarray, spec: GripperSpec,
+                settings: LabelSettings) -> ViewLabels:
+    """Each complete-scene point keeps the best feasible frame whose closing region holds it;
+    each viewed point takes the frame of its nearest complete-scene point within
+    `assign_radius`. Points without one are negatives."""
+    n = len(view_points)
+    classes, scores = np.zeros(n, np.int64), np.zeros(n, np.float32)
+    rotations = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
+    offsets = np.zeros((n, 3), np.float32)
+    good = np.flatnonzero(frames.score > 0)
+    if len(good) and len(complete) and n:
+        boxes = GripperBoxes.of(spec, settings.approach_distance)
+        frame, member = closing_members(frames.rotations[good], frames.positions[good], complete, boxes)
+        frame = good[frame]
+        best = np.full(len(complete), -1)
+        by_score = np.argsort(frames.score[frame], kind="stable")  # ascending: the best frame writes last
+        best[member[by_score]] = frame[by_score]
+        distance, nearest = cKDTree(complete).query(view_points, distance_upper_bound=settings.assign_radius)
+        hit = np.isfinite(distance)
+        chosen = np.full(n, -1)
+        chosen[hit] = best[nearest[hit]]
+        has = chosen >= 0
+        f = chosen[has]
+        scores[has] = frames.score[f]
+        classes[has] = score_class(frames.score[f])
+        rotations[has] = frames.rotations[f]
+        offsets[has] = frames.positions[f] - view_points[has]
+    return ViewLabels(view_points.astype(np.float32), classes, scores, rotations, offsets)
+
+
+def sample_surface(parts: list, settings: LabelSettings, rng: np.random.Generator, density: float = 4.0) -> Surface:
+    """Points on the union of convex parts (trimesh meshes), about `settings.voxel` apart, with
+    outward normals; points of one part that lie inside another (the faces where parts meet)
+    are not surface and are dropped."""
+    points, normals = [], []
+    for k, part in enumerate(parts):
+        count = max(16, int(density * part.area / settings.voxel**2))
+        p, face = _sample(part, count, rng)
+        inside = np.zeros(len(p), bool)
+        for j, other in enumerate(parts):
+            if j != k:
+                inside |= _inside_convex(other, p)
+        points.append(p[~inside])
+        normals.append(part.face_normals[face][~inside])
+    return voxel_surface(np.concatenate(points), np.concatenate(normals), settings.voxel)
+
+
+def _sample(mesh, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    points, face = trimesh.sample.sample_surface(mesh, count, seed=rng)
+    return np.asarray(points), np.asarray(face)
+
+
+def _inside_convex(mesh, points: np.ndarray, margin: float = 1e-4) -> np.ndarray:
+    """Strictly inside a convex mesh: behind every face plane by more than `margin`."""
+    normals, origins = mesh.face_normals, mesh.triangles[:, 0]
+    return np.all(np.einsum("pfk,fk->pf", points[:, None, :] - origins[None], normals) < -margin, axis=1)

@@ -1,0 +1,253 @@
+"""S4G label sets: settle a scene, label it analytically from its complete geometry, store it.
+
+A scene's draws come from (seed, scene index) alone (`pipeline.trials.settle_scene`, the
+campaigns' own scene stream), and an object's surface sample from its name and scale alone,
+so a label set is the same for any worker count and however often it was killed and resumed.
+Workers compute; the driver alone writes the store.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from selfsup_grasp.core.config import from_dict, load_toml, to_dict
+from selfsup_grasp.core.geometry import pose_matrix
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.data.label_store import LABEL_DB_NAME, LabelledScene, LabelStore
+from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.s4g.labels import (
+    REJECTS,
+    LabelSettings,
+    ObjectGrasps,
+    object_grasps,
+    sample_surface,
+    scene_frames,
+    view_labels,
+)
+from selfsup_grasp.perception.depth import view_cloud
+from selfsup_grasp.pipeline.campaign import _first_difference
+from selfsup_grasp.pipeline.trials import settle_scene
+from selfsup_grasp.pipeline.workers import map_tasks
+from selfsup_grasp.sim.scene import SceneSpec, World
+from selfsup_grasp.sim.shapes import collision_parts
+
+NEAR_VERTICAL = math.radians(15)
+"""An approach within this of straight down is 'near vertical' (S4G: 63.38% of objects)."""
+
+
+@dataclass(frozen=True)
+class ViewSettings:
+    """Which viewed points a label set (and the S4G policy) keeps: what stands on the table."""
+
+    min_height: float = 0.01
+    max_height: float = 0.3
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    """A label set (`experiments/s4g/*.toml`): scenes, seed, workers and the labeller's constants."""
+
+    name: str = "s4g_labels"
+    scene: str = "random_train5"
+    scenes: int = 1000
+    seed: int = 0
+    workers: int = 2
+    kept_rejects: int = 256
+    """Rejected candidate frames kept per scene (with why), for the analytic-vs-physical table."""
+    labels: LabelSettings = field(default_factory=LabelSettings)
+    view: ViewSettings = field(default_factory=ViewSettings)
+
+    def __post_init__(self) -> None:
+        if self.scenes <= 0 or self.workers <= 0:
+            raise ValueError(f"scenes and workers must be > 0, got scenes={self.scenes} workers={self.workers}")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "LabelConfig":
+        path = resolve("experiments", path)
+        return from_dict(cls, load_toml(path), where=str(path))
+
+    def scene_spec(self) -> SceneSpec:
+        return SceneSpec.load(self.scene)
+
+    def identity(self) -> dict[str, Any]:
+        """What makes the labels: everything but the scene count and the workers."""
+        out = to_dict(self)
+        out.pop("scenes"), out.pop("workers")
+        out["scene"] = to_dict(self.scene_spec())
+        return out
+
+
+def object_seed(name: str, scale: float) -> int:
+    """The surface sample's seed: from the object's name and scale alone (shared by every scene)."""
+    return zlib.crc32(f"{name}@{scale!r}".encode()) & 0x7FFFFFFF
+
+
+class SceneLabeller:
+    """Labels scenes in one process: its own world, and a cache of object grasps by (name, scale)."""
+
+    def __init__(self, config: LabelConfig):
+        self.config = config
+        self.world = World(config.scene_spec())
+        self.cache: dict[tuple[str, float], ObjectGrasps] = {}
+
+    def grasps_of(self, obj) -> ObjectGrasps:
+        key = (obj.spec.label, obj.spec.scale)
+        if key not in self.cache:
+            rng = np.random.default_rng(object_seed(*key))
+            surface = sample_surface(collision_parts(self.world, obj), self.config.labels, rng)
+            self.cache[key] = object_grasps(surface, self.world.gripper.spec, self.config.labels, rng)
+        return self.cache[key]
+
+    def run(self, scene_index: int) -> LabelledScene:
+        c, world = self.config, self.world
+        start = time.perf_counter()
+        scene = settle_scene(world, c.seed, scene_index)
+        world.discard(scene.state)
+        camera = world.spec.camera
+        points, pixels = view_cloud(scene.frame.depth, camera.intrinsics, camera.world_from_camera,
+                                    world.spec.reach_bounds, c.view.min_height, c.view.max_height)
+        index_of_body = {o.body: o.index for o in world.objects}
+        owners = np.array([index_of_body.get(int(b), -1) for b in scene.frame.segmentation.ravel()[pixels]], np.int64)
+        poses = world.object_poses()
+        placed = [(o.index, self.grasps_of(o), pose_matrix(p[:3], p[3:])) for o, p in zip(world.objects, poses)]
+        frames, complete = scene_frames(placed, points, owners, world.gripper.spec, c.labels)
+        labels = view_labels(frames, complete, points, world.gripper.spec, c.labels)
+        complete_owners = np.concatenate([np.full(len(g.surface.points), i) for i, g, _ in placed]) if placed \
+            else np.zeros(0, np.int64)
+        feasible = np.flatnonzero(frames.score > 0)
+        rejected = np.flatnonzero(frames.score <= 0)
+        rng = np.random.default_rng([c.seed, scene_index])
+        keep = np.r_[feasible, np.sort(rng.choice(rejected, min(c.kept_rejects, len(rejected)), replace=False))]
+        keep = keep.astype(np.int64)
+        objects = []
+        for (index, grasps, _), obj, pose in zip(placed, world.objects, poses):
+            mine = feasible[frames.object_index[feasible] == index]
+            down = -frames.rotations[mine, 2, 0]  # approach . (-z)
+            objects.append(dict(index=index, name=obj.spec.label, split=obj.spec.split, scale=obj.spec.scale,
+                                pose=[float(v) for v in pose], surface_points=len(grasps.surface.points),
+                                feasible=int(len(mine)), near_vertical=int(np.sum(down >= math.cos(NEAR_VERTICAL)))))
+        arrays = dict(
+            view_points=labels.points, view_owners=owners.astype(np.int16), classes=labels.classes.astype(np.int8),
+            scores=labels.scores.astype(np.float16), rotations=labels.rotations.astype(np.float32),
+            offsets=labels.offsets.astype(np.float32), complete=complete.astype(np.float32),
+            complete_owners=complete_owners.astype(np.int16),
+            frame_positions=frames.positions[keep].astype(np.float32),
+            frame_rotations=frames.rotations[keep].astype(np.float32),
+            frame_scores=frames.score[keep].astype(np.float32),
+            frame_objects=frames.object_index[keep].astype(np.int16),
+            frame_rejects=frames.reject[keep].astype(np.int8))
+        return LabelledScene(scene_index, objects, dict(intrinsics=camera.intrinsics.tolist(),
+                                                        extrinsics=camera.world_from_camera.tolist()),
+                             arrays, frames=len(frames.score), feasible=len(feasible),
+                             seconds=time.perf_counter() - start)
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def open_label_store(config: LabelConfig, out: Path) -> LabelStore:
+    """The store in `out`: created for a new label set, or checked to be this config's."""
+    db = out / LABEL_DB_NAME
+    identity = config.identity()
+    if db.exists():
+        store = LabelStore.open(db)
+        if store.identity != identity:
+            theirs = store.identity
+            store.close()
+            raise StoreError(f"{out} holds labels {theirs.get('name')!r} made with a different config "
+                             f"({_first_difference(identity, theirs)}); use another --out folder")
+        return store
+    if out.exists() and any(out.iterdir()):
+        raise StoreError(f"{out} exists and holds no label store ({LABEL_DB_NAME}); use an empty or new folder")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(to_dict(config), indent=2))
+    return LabelStore.create(db, identity)
+
+
+@dataclass
+class LabelRun:
+    added: int
+    total: int
+    seconds: float
+    view_points: int
+    """Labelled view points added by this run."""
+
+
+def run_labels(config: LabelConfig, out: str | Path, progress: bool = True) -> LabelRun:
+    """Label (or resume) `config.scenes` scenes into folder `out`, with scenes/s and an ETA."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    store = open_label_store(config, out)
+    try:
+        done = set(store.scene_indices())
+        tasks = [k for k in range(config.scenes) if k not in done]
+        bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
+                   disable=not progress, mininterval=1.0, smoothing=0.1)
+        start, added, points = time.perf_counter(), 0, 0
+        for scene in map_tasks(SceneLabeller, config, tasks, config.workers):
+            if store.add_scene(scene):
+                added += 1
+                points += len(scene.arrays["view_points"])
+            bar.update(1)
+            bar.set_postfix(points_per_s=f"{points / max(time.perf_counter() - start, 1e-9):.0f}", refresh=False)
+        bar.close()
+        seconds = time.perf_counter() - start
+        store.add_wall_seconds(seconds)
+        return LabelRun(added, len(store), seconds, points)
+    finally:
+        store.close()
+
+
+def label_stats(folder: str | Path, out: str | Path | None = None) -> list[tuple[str, str]]:
+    """What a label set holds: points, positives, objects with no feasible grasp, and those
+    graspable only from more than 15 degrees off vertical (S4G: 63.38% graspable near-vertically)."""
+    with LabelStore.open(folder, readonly=True) as store:
+        rows = store.summary_rows()
+        seconds = store.wall_seconds
+    scenes = len(rows)
+    view = sum(r[2] for r in rows)
+    positives = sum(r[3] for r in rows)
+    frames, feasible = sum(r[4] for r in rows), sum(r[5] for r in rows)
+    objects = [o for r in rows for o in json.loads(r[1])]
+    none = sum(o["feasible"] == 0 for o in objects)
+    vertical = sum(o["near_vertical"] > 0 for o in objects)
+    only_tilted = sum(o["feasible"] > 0 and o["near_vertical"] == 0 for o in objects)
+    n = max(1, len(objects))
+    label_seconds = sum(r[6] for r in rows)
+    table = [
+        ("scenes", str(scenes)),
+        ("objects", str(len(objects))),
+        ("view points labelled", f"{view} ({view / max(1, scenes):.0f} per scene)"),
+        ("positive view points", f"{positives} ({100 * positives / max(1, view):.1f}%)"),
+        ("candidate frames / feasible", f"{frames} / {feasible} ({100 * feasible / max(1, frames):.1f}%)"),
+        ("feasible frames per object", f"{feasible / n:.1f}"),
+        ("objects with no feasible grasp", f"{none} ({100 * none / n:.1f}%)"),
+        ("objects graspable near-vertically (<= 15 deg)", f"{vertical} ({100 * vertical / n:.1f}%; S4G: 63.38%)"),
+        ("objects graspable only > 15 deg from vertical", f"{only_tilted} ({100 * only_tilted / n:.1f}%)"),
+        ("labelling CPU time per scene (one worker)", f"{label_seconds / max(1, scenes):.2f} s"),
+        ("wall time (all runs)", f"{seconds:.0f} s ({60 * scenes / max(seconds, 1e-9):.1f} scenes/min, "
+                                 f"{view / max(seconds, 1e-9):.0f} points/s)"),
+    ]
+    if out:
+        write_table(Path(out), "label_stats", ["", "value"], table, title=f"S4G labels in {folder}")
+    return table
+
+
+def reject_counts(folder: str | Path) -> dict[str, int]:
+    """Why candidate frames were rejected, over the kept sample of every scene."""
+    counts = dict.fromkeys(REJECTS, 0)
+    with LabelStore.open(folder, readonly=True) as store:
+        for k in store.scene_indices():
+            for r in store.scene(k).arrays["frame_rejects"]:
+                counts[REJECTS[int(r)]] += 1
+    return counts
