@@ -301,6 +301,97 @@ def cmd_bench_policies(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- S4G ------------------------------------------------------------------------------------------
+def cmd_s4g_labels(args: argparse.Namespace) -> int:
+    """Label (or resume) an S4G label set: analytic grasps from the complete scene, on the view."""
+    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_stats, run_labels
+
+    config = LabelConfig.load(args.config)
+    overrides = {k: v for k, v in (("scenes", args.scenes), ("workers", args.workers), ("seed", args.seed))
+                 if v is not None}
+    config = replace(config, **overrides)
+    run = run_labels(config, args.out, progress=not args.quiet)
+    print(f"{run.added} scenes labelled in {run.seconds:.1f} s ({60 * run.added / max(run.seconds, 1e-9):.1f} "
+          f"scenes/min, {run.view_points / max(run.seconds, 1e-9):.0f} labelled points/s, {config.workers} workers); "
+          f"{run.total} of {config.scenes} stored in {args.out}")
+    for name, value in label_stats(args.out, args.out):
+        print(f"  {name}: {value}")
+    return 0
+
+
+def cmd_s4g_stats(args: argparse.Namespace) -> int:
+    from selfsup_grasp.pipeline.s4g_labels import label_stats, reject_counts
+
+    for name, value in label_stats(args.labels, args.out):
+        print(f"{name}: {value}")
+    counts = reject_counts(args.labels)
+    print("kept candidate frames by verdict: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    return 0
+
+
+def cmd_s4g_picture(args: argparse.Namespace) -> int:
+    """The complete and the view cloud of a labelled scene, feasible grasps drawn by score."""
+    from selfsup_grasp.data.label_store import LabelStore
+    from selfsup_grasp.evaluation.s4g_pictures import label_picture
+
+    with LabelStore.open(args.labels, readonly=True) as store:
+        path = label_picture(store.scene(args.scene), args.out)
+    print(f"written: {path}")
+    return 0
+
+
+def cmd_s4g_train(args: argparse.Namespace) -> int:
+    from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train
+
+    config = S4GTrainConfig(labels=tuple(args.labels), out=args.out, val=args.val, preset=args.preset,
+                            epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, step_epochs=args.step_epochs,
+                            seed=args.seed, augment=not args.no_augment)
+    final = train(config, progress=not args.quiet)
+    print(f"model: {args.out}/model.pt, log: {args.out}/log.csv, curve: {args.out}/curve.png")
+    print(json.dumps(final))
+    return 0
+
+
+def cmd_s4g_evaluate(args: argparse.Namespace) -> int:
+    """Per-point score accuracy and rotation / translation errors on a held-out label set."""
+    import torch
+
+    from selfsup_grasp.evaluation.tables import write_table
+    from selfsup_grasp.learners.s4g.train import evaluate, load_clouds, load_model
+
+    torch.set_num_threads(2)
+    net, meta = load_model(args.model)
+    clouds = load_clouds([args.labels], net.preset.name, args.seed)
+    if meta["label_identity"].get("labels") != clouds.label_identity.get("labels"):
+        raise ConfigError(f"{args.labels}: labels made with another labeller config than {args.model} was trained on")
+    metrics = evaluate(net, clouds)
+    rows = [(k.replace("_", " "), f"{v:.4g}") for k, v in metrics.items()]
+    if args.out:
+        write_table(args.out, "s4g_heldout", ["metric", "value"], rows,
+                    title=f"S4G net {args.model} on {args.labels} ({len(clouds.points)} scenes)")
+    print("\n".join(f"{k}: {v}" for k, v in rows))
+    return 0
+
+
+def cmd_s4g_agreement(args: argparse.Namespace) -> int:
+    """Analytic labels against the gripper's own: execute stored candidate frames in physics."""
+    from selfsup_grasp.pipeline.s4g_agreement import agreement_tables, run_agreement
+
+    rows = run_agreement(args.labels, args.attempts, args.per_scene, args.seed, progress=not args.quiet)
+    md = agreement_tables(rows, args.out, f"Analytic S4G labels vs the gripper's sensing: {len(rows)} grasps "
+                                          f"from {args.labels}")
+    print(md.read_text())
+    return 0
+
+
+def cmd_bench_s4g(args: argparse.Namespace) -> int:
+    from selfsup_grasp.pipeline.bench import bench_s4g
+
+    for line in bench_s4g(args.config, args.scenes, args.workers, args.model, args.decisions):
+        print(line)
+    return 0
+
+
 def cmd_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
     from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
@@ -531,6 +622,53 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out")
     p.set_defaults(func=cmd_grasp)
 
+    s4g = sub.add_parser("s4g", help="the S4G learner: labels, training, evaluation, analytic vs physical")
+    s4g = s4g.add_subparsers(dest="what", required=True)
+    p = s4g.add_parser("labels", help="label or resume an S4G label set (scenes/s, ETA), then its stats")
+    p.add_argument("config", help="label-set TOML (experiments/s4g/...)")
+    p.add_argument("--out", required=True, help="label-set folder; an existing one is resumed")
+    p.add_argument("--scenes", type=_positive)
+    p.add_argument("--workers", type=_positive)
+    p.add_argument("--seed", type=_non_negative)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_s4g_labels)
+    p = s4g.add_parser("stats", help="what a label set holds: points, positives, graspable objects")
+    p.add_argument("labels")
+    p.add_argument("--out", help="also write label_stats.md/.csv here")
+    p.set_defaults(func=cmd_s4g_stats)
+    p = s4g.add_parser("picture", help="a labelled scene: complete and view cloud, grasps coloured by score")
+    p.add_argument("labels")
+    p.add_argument("--scene", type=_non_negative, default=0)
+    p.add_argument("--out", required=True, help="PNG file")
+    p.set_defaults(func=cmd_s4g_picture)
+    p = s4g.add_parser("train", help="train S4G's PointNet++ on label sets (resumes)")
+    p.add_argument("--labels", nargs="+", required=True)
+    p.add_argument("--val", help="held-out label set measured every epoch")
+    p.add_argument("--out", required=True)
+    p.add_argument("--preset", choices=["small", "paper"], default="small")
+    p.add_argument("--epochs", type=_positive, default=30)
+    p.add_argument("--batch-size", type=_positive, default=8)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--step-epochs", type=_positive, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_s4g_train)
+    p = s4g.add_parser("evaluate", help="an S4G model on a held-out label set")
+    p.add_argument("model")
+    p.add_argument("--labels", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out")
+    p.set_defaults(func=cmd_s4g_evaluate)
+    p = s4g.add_parser("agreement", help="execute analytic positives and negatives: analytic vs physical labels")
+    p.add_argument("labels")
+    p.add_argument("--attempts", type=_positive, default=1000)
+    p.add_argument("--per-scene", type=_positive, default=8)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_s4g_agreement)
+
     bench = sub.add_parser("bench", help="benchmarks that print figures").add_subparsers(dest="what", required=True)
     p = bench.add_parser("sim", help="grasp attempts/s with and without scene reuse; render time")
     scene_arg(p)
@@ -551,6 +689,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = bench.add_parser("policy", help="training patches/s and grasp-decision time, patch and dense mode")
     p.add_argument("--decisions", type=_positive, default=20)
     p.set_defaults(func=cmd_bench_policy)
+    p = bench.add_parser("s4g", help="S4G label generation (scenes/min, points/s) and decision time, split")
+    p.add_argument("--config", default="s4g/labels_small", help="label-set TOML (default %(default)s)")
+    p.add_argument("--scenes", type=_positive, default=20)
+    p.add_argument("--workers", type=_positive, default=2)
+    p.add_argument("--model", help="an S4G model.pt: also time its decisions")
+    p.add_argument("--decisions", type=_positive, default=20)
+    p.set_defaults(func=cmd_bench_s4g)
     return parser
 
 

@@ -84,8 +84,18 @@ EPISODE_POLICY = _new("episode_policy", 5, "episode")
 TRAIN_SUBSAMPLE = _new("train_subsample", 6)
 """`baselines --max-train`: which training points the baselines keep."""
 
+S4G_POINTS = _new("s4g_points", 7, "scene")
+"""Which view points of a labelled scene the S4G net sees (its input sample)."""
+S4G_EPOCH = _new("s4g_epoch", 8, "epoch")
+"""An S4G training epoch's shuffle and rotations about the vertical."""
+S4G_REJECTS = _new("s4g_rejects", 9, "scene")
+"""Which rejected candidate frames a label set keeps for the analytic-vs-physical table."""
+S4G_OBJECT = _new("s4g_object", 10, "object")
+"""An object's surface sample and contact pairs (seed 0, index: a hash of its name and scale)."""
+
 STREAMS: tuple[Stream, ...] = (SCENE, GRASPS, BACKGROUND, SPLIT, EPOCH, TESTSET_DRAW, CHOSEN_TESTSET, PRETRAIN,
-                               MAX_TRAIN, EPISODE_POLICY, TRAIN_SUBSAMPLE)
+                               MAX_TRAIN, EPISODE_POLICY, TRAIN_SUBSAMPLE, S4G_POINTS, S4G_EPOCH, S4G_REJECTS,
+                               S4G_OBJECT)
 
 LEGACY_OVERLAPS: frozenset[frozenset[str]] = frozenset({
     frozenset({"scene", "split"}),       # [seed, 7, 0] == [seed, 7]: scene 7 of a campaign with the run's seed

@@ -44,15 +44,18 @@ def view_cloud(depth: np.ndarray, intrinsics: np.ndarray, world_from_camera: np.
                max_height: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
     """The single-view point cloud of what stands on the table: world points (N x 3, float32)
     within `reach` and between `min_height` and `max_height` above the table (the table plane,
-    which the robot knows, is cut at 3 sigma of the ~3.5 mm depth noise), and their flat pixel
-    indices. Non-finite depth is a clear error, not a silent hole."""
+    which the robot knows, is cut at 3 sigma of the ~3.5 mm depth noise, judged on a 5 x 5
+    median of the depth so that lone noisy pixels are not taken for objects), and their flat
+    pixel indices. Non-finite depth is a clear error, not a silent hole."""
     if depth.size == 0:
         raise ValueError("view cloud: the depth image is empty")
     if not np.all(np.isfinite(depth)):
         bad = int(np.sum(~np.isfinite(depth)))
         raise ValueError(f"view cloud: the depth image holds {bad} non-finite values (NaN or inf)")
     points = backproject(depth, intrinsics, world_from_camera)
+    height = height_map(cv2.medianBlur(np.ascontiguousarray(depth, np.float32), 5), intrinsics,
+                        world_from_camera).ravel()
     (x0, x1), (y0, y1) = reach
     keep = np.flatnonzero((points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0) & (points[:, 1] <= y1)
-                          & (points[:, 2] > min_height) & (points[:, 2] < max_height))
+                          & (height > min_height) & (height < max_height))
     return points[keep].astype(np.float32), keep

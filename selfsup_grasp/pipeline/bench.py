@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -123,3 +124,58 @@ def bench_policies(specs: list[str], scene: str = "random_test5", frames: int = 
                                                              ("inference", inference))
                                         for q, p in (("median", 50), ("p90", 90))}})
     return rows
+
+
+def bench_s4g(config: str, scenes: int, workers: int, model: str | None, decisions: int) -> list[str]:
+    """S4G's costs on this machine: label generation (scenes/min, labelled points/s, with
+    `workers` processes, and what 1000 scenes would take), sampling and grouping at both
+    presets, and with a model the decision time in its parts (S4G: 5,804 ms + 12.6 ms)."""
+    import tempfile
+    from dataclasses import replace
+
+    import torch
+
+    from selfsup_grasp.learners.s4g.net import PRESETS, cloud_indices
+    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_stats, run_labels
+
+    lines = []
+    label_config = replace(LabelConfig.load(config), scenes=scenes, workers=workers)
+    with tempfile.TemporaryDirectory() as tmp:
+        run = run_labels(label_config, Path(tmp) / "labels", progress=False)
+        stats = dict(label_stats(Path(tmp) / "labels"))
+    per_min = 60 * run.added / run.seconds
+    lines.append(f"labels ({label_config.scene}, {workers} workers, {scenes} scenes): {per_min:.1f} scenes/min, "
+                 f"{run.view_points / run.seconds:.0f} labelled points/s; 1000 scenes in {1000 / per_min:.1f} min; "
+                 f"{stats['labelling CPU time per scene (one worker)']} CPU per scene")
+    rng = np.random.default_rng(0)
+    for name, preset in PRESETS.items():
+        cloud = rng.uniform([-0.2, -0.2, 0.01], [0.2, 0.2, 0.1], (preset.points, 3)).astype(np.float32)
+        start = time.perf_counter()
+        cloud_indices(cloud, preset)
+        lines.append(f"sampling + grouping ({name}: {preset.points} points, centroids {preset.centroids}, "
+                     f"{preset.neighbours} neighbours): {1000 * (time.perf_counter() - start):.0f} ms")
+    if model:
+        from selfsup_grasp.learners.s4g.policy import S4GPolicy
+        from selfsup_grasp.pipeline.trials import observe, settle_scene
+        from selfsup_grasp.policies.base import decide
+
+        torch.set_num_threads(2)
+        policy = S4GPolicy.from_model(model)
+        spec = SceneSpec.load("random_test5")
+        world = World(spec)
+        parts: dict[str, list[float]] = {}
+        totals = []
+        for i in range(decisions):
+            settled = settle_scene(world, 0, i % 5)
+            world.discard(settled.state)
+            decision = decide(policy, observe(settled.frame, spec.camera, spec.reach_bounds))
+            totals.append((decision.processing_ms, decision.inference_ms))
+            for k, v in policy.timings.items():
+                parts.setdefault(k, []).append(v)
+        world.close()
+        processing, inference = np.median([t[0] for t in totals]), np.median([t[1] for t in totals])
+        lines.append(f"decision ({policy.net.preset.name} preset, {torch.get_num_threads()} threads, {decisions} "
+                     f"decisions on random_test5): processing {processing:.1f} ms + inference {inference:.1f} ms = "
+                     f"{processing + inference:.1f} ms (medians; S4G: 5,804 + 12.6 ms on its GPU machine)")
+        lines += [f"  {k}: {np.median(v):.1f} ms" for k, v in parts.items()]
+    return lines

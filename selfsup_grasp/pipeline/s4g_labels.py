@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import from_dict, load_toml, to_dict
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.resources import resolve
@@ -86,8 +87,9 @@ class LabelConfig:
         return out
 
 
-def object_seed(name: str, scale: float) -> int:
-    """The surface sample's seed: from the object's name and scale alone (shared by every scene)."""
+def object_key(name: str, scale: float) -> int:
+    """An object's index in the `S4G_OBJECT` stream: from its name and scale alone, so every
+    scene and worker samples an object alike."""
     return zlib.crc32(f"{name}@{scale!r}".encode()) & 0x7FFFFFFF
 
 
@@ -102,7 +104,7 @@ class SceneLabeller:
     def grasps_of(self, obj) -> ObjectGrasps:
         key = (obj.spec.label, obj.spec.scale)
         if key not in self.cache:
-            rng = np.random.default_rng(object_seed(*key))
+            rng = seeding.S4G_OBJECT.rng(0, object_key(*key))
             surface = sample_surface(collision_parts(self.world, obj), self.config.labels, rng)
             self.cache[key] = object_grasps(surface, self.world.gripper.spec, self.config.labels, rng)
         return self.cache[key]
@@ -125,7 +127,7 @@ class SceneLabeller:
             else np.zeros(0, np.int64)
         feasible = np.flatnonzero(frames.score > 0)
         rejected = np.flatnonzero(frames.score <= 0)
-        rng = np.random.default_rng([c.seed, scene_index])
+        rng = seeding.S4G_REJECTS.rng(c.seed, scene_index)
         keep = np.r_[feasible, np.sort(rng.choice(rejected, min(c.kept_rejects, len(rejected)), replace=False))]
         keep = keep.astype(np.int64)
         objects = []

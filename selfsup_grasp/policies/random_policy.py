@@ -1,4 +1,4 @@
-"""Random policies: the paper's stage-0 trials, and the random baselines of the robot tests."""
+"""Random policies: the paper's stage-0 trials, and the random baselines (planar and SE(3)) of the robot tests."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from selfsup_grasp.core.geometry import backproject, project
-from selfsup_grasp.core.grasps import PlanarGrasp
+from selfsup_grasp.core.grasps import PlanarGrasp, PoseGrasp
+from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.policies.base import Decision, Observation, Policy
 
 
@@ -59,3 +60,44 @@ class RandomPlanarPolicy(Policy):
     def act(self, observation: Observation) -> Decision:
         grasp = random_region_grasp(self.rng, observation, self.blind)
         return Decision(grasp, reason="" if grasp else "no foreground region in reach")
+
+
+class RandomPosePolicy(Policy):
+    """The SE(3) random baseline: a point on a foreground region (as the planar random policy
+    draws it), an approach within `max_tilt` degrees of straight down, a random yaw; the TCP
+    `depth` metres past the surface along the approach, its pads kept off the table."""
+
+    kind = "pose"
+    name = "random-pose"
+
+    def __init__(self, max_tilt: float = 15.0, depth: float = 0.02):
+        super().__init__()
+        if not 0 <= max_tilt <= 90 or depth < 0:
+            raise ValueError(f"need 0 <= max_tilt <= 90 and depth >= 0, got max_tilt={max_tilt} depth={depth}")
+        self.max_tilt, self.depth = math.radians(max_tilt), depth
+
+    def act(self, observation: Observation) -> Decision:
+        grasp = random_region_grasp(self.rng, observation, blind=False)
+        if grasp is None:
+            return Decision(None, reason="no foreground region in reach")
+        surface = backproject(observation.depth, observation.intrinsics, observation.extrinsics,
+                              np.array([[grasp.u, grasp.v]]))[0]
+        tilt = math.acos(1 - self.rng.uniform(0, 1) * (1 - math.cos(self.max_tilt)))  # uniform on the cap
+        heading, yaw = self.rng.uniform(-math.pi, math.pi), self.rng.uniform(-math.pi, math.pi)
+        approach = np.array([math.sin(tilt) * math.cos(heading), math.sin(tilt) * math.sin(heading), -math.cos(tilt)])
+        rotation = rotation_about(approach, yaw)
+        position = surface + approach * self.depth
+        position[2] = max(position[2], BAXTER.pad_height + 0.005)
+        return Decision(PoseGrasp(position, rotation))
+
+
+def rotation_about(approach: np.ndarray, yaw: float) -> np.ndarray:
+    """A gripper rotation (columns approach, closing, normal) with the given approach axis and
+    the closing axis turned by `yaw` about it."""
+    x = approach / np.linalg.norm(approach)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(x[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(x, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(x, u)
+    y = math.cos(yaw) * u + math.sin(yaw) * v
+    return np.column_stack([x, y, np.cross(x, y)])

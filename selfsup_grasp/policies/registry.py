@@ -10,6 +10,8 @@ A policy spec reads `NAME[:TARGET][?OPTION=VALUE&...]`:
     heuristic                                the PCA-of-the-MOG-mask heuristic as a policy
     svm:runs/baselines                       HoG + linear SVMs (fitted by `selfsup-grasp baselines`)
     knn:runs/baselines?samples=200           HoG + kNN
+    random-pose                              SE(3) random grasps, approach near vertical
+    s4g:runs/s4g/model.pt?max_tilt=15        S4G's PointNet++ and Algorithm 1 (options: top, nms, beta, ...)
 
 TARGET is what the policy loads (a model file or a folder); OPTIONS are its keyword
 arguments (integers, floats, and 0/1/true/false for switches). Entry points are
@@ -49,6 +51,11 @@ POLICIES: dict[str, PolicyEntry] = {
                        "HoG + 18 linear SVMs scoring 800 patches x 18 angles (a `baselines --out` folder)"),
     "knn": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:KnnPolicy", "folder",
                        "HoG + kNN within the angle class, scoring 800 patches x 18 angles"),
+    "random-pose": PolicyEntry("selfsup_grasp.policies.random_policy:RandomPosePolicy", "none",
+                               "SE(3) random: a point on a foreground region, approach within 15 deg of vertical, "
+                               "random yaw"),
+    "s4g": PolicyEntry("selfsup_grasp.learners.s4g.policy:S4GPolicy.from_model", "model file",
+                       "S4G: PointNet++ grasps on the view cloud, Algorithm 1 (sort, collision check, NMS, sample)"),
     "heuristic": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:HeuristicPolicy", "none",
                              "grasp across the smallest width (PCA) of a holdable foreground region"),
 }
@@ -86,7 +93,7 @@ def make_policy(spec: str) -> Policy:
     owner = getattr(factory, "__self__", None)
     if isinstance(owner, type) and any(p.kind is p.VAR_KEYWORD for p in parameters.values()):
         parameters = inspect.signature(owner.__init__).parameters  # a from_model(path, **options)
-    known = [p for p, v in parameters.items() if p not in ("self", "path", "net", "patch_px")
+    known = [p for p, v in parameters.items() if p not in ("self", "path", "net", "patch_px", "spec")
              and v.kind not in (v.VAR_KEYWORD, v.VAR_POSITIONAL)]
     unknown = sorted(set(options) - set(known))
     if unknown:

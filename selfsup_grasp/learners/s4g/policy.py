@@ -1,0 +1,120 @@
+"""S4G as a Policy: the view cloud in, one SE(3) grasp out, by the paper's Algorithm 1.
+
+Per point the net predicts a grasp and a score class; the grasps are sorted by expected
+score, and one is kept only if the swept gripper is collision-free against the observed
+cloud (and above the table) and farther than epsilon in translation or rotation (the smaller
+over the gripper's flip) from every grasp kept before, until `top` are kept; one of them is
+drawn with probability proportional to exp(beta * score) (S4G's code: beta = 5).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from selfsup_grasp.core.grasps import PoseGrasp
+from selfsup_grasp.core.gripper import BAXTER, GripperSpec
+from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, rotation_distance
+from selfsup_grasp.learners.s4g.labels import LabelSettings
+from selfsup_grasp.learners.s4g.net import S4GNet, batch_indices, cloud_indices, expected_score
+from selfsup_grasp.perception.depth import view_cloud
+from selfsup_grasp.policies.base import Decision, Observation, Policy
+
+MIN_POINTS = 32
+"""Fewer viewed points above the table than this: nothing to grasp."""
+
+
+class S4GPolicy(Policy):
+    """Options: `top` (N kept), `min_score` (expected score to consider), `epsilon_mm` and
+    `epsilon_deg` (the NMS distance), `beta` (sampling sharpness; 0: uniform over the kept),
+    `nms` (0: keep the top collision-free grasps, however close), `max_tilt` (degrees from
+    straight down an approach may be; 180: full SE(3)), `collision` (0: skip the check)."""
+
+    kind = "pose"
+    name = "s4g"
+    timings: dict[str, float]
+    """The last decision's parts (ms): view cloud, sampling and grouping, inference, choice."""
+
+    def __init__(self, net: S4GNet, top: int = 10, min_score: float = 0.2, epsilon_mm: float = 20.0,
+                 epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
+                 collision: bool = True, spec: GripperSpec = BAXTER):
+        super().__init__()
+        if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
+            raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
+                             f"epsilon_mm={epsilon_mm} epsilon_deg={epsilon_deg} max_tilt={max_tilt}")
+        self.net, self.top, self.min_score, self.beta = net, int(top), float(min_score), float(beta)
+        self.epsilon_t, self.epsilon_r = epsilon_mm / 1000, math.radians(epsilon_deg)
+        self.nms, self.collision, self.max_tilt = bool(nms), bool(collision), math.radians(max_tilt)
+        settings = LabelSettings()
+        self.boxes = GripperBoxes.of(spec, settings.approach_distance)
+        self.table_clearance = settings.table_clearance
+
+    @classmethod
+    def from_model(cls, path: str | Path, preset: str | None = None, **options) -> "S4GPolicy":
+        from selfsup_grasp.learners.s4g.train import load_model
+
+        net, _ = load_model(path, preset)
+        return cls(net, **options)
+
+    def act(self, observation: Observation) -> Decision:
+        clock = [time.perf_counter()]
+
+        def lap(name: str) -> None:
+            clock.append(time.perf_counter())
+            self.timings[name] = 1000 * (clock[-1] - clock[-2])
+
+        self.timings: dict[str, float] = {}
+        cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
+        if len(cloud) < MIN_POINTS:
+            return Decision(None, reason=f"{len(cloud)} points above the table in reach")
+        preset = self.net.preset
+        pick = self.rng.choice(len(cloud), preset.points, replace=len(cloud) < preset.points)
+        points = cloud[pick]
+        lap("view cloud")
+        idx = batch_indices([cloud_indices(points, preset)])
+        lap("sampling and grouping")
+        with torch.no_grad():
+            out = self.net(torch.from_numpy(points[None]), idx)
+        lap("inference")
+        inference_ms = self.timings["inference"]
+        scores = expected_score(out["logits"])[0].numpy()
+        rotations = out["rotations"][0].numpy().astype(np.float64)
+        positions = points + out["offsets"][0].numpy()
+        kept = self.choose(scores, rotations, positions, cloud)
+        lap("choice (collision, NMS, sampling)")
+        if not kept:
+            return Decision(None, reason="no collision-free grasp predicted", inference_ms=inference_ms,
+                            candidates=positions, candidate_scores=scores)
+        weights = np.exp(self.beta * (scores[kept] - scores[kept].max()))
+        k = kept[int(self.rng.choice(len(kept), p=weights / weights.sum()))]
+        return Decision(PoseGrasp(positions[k], rotations[k]), score=float(scores[k]), inference_ms=inference_ms,
+                        candidates=positions[kept], candidate_scores=scores[kept])
+
+    def choose(self, scores: np.ndarray, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray,
+               chunk: int = 32) -> list[int]:
+        """Algorithm 1: indices of up to `top` grasps, best first, collision-free and apart."""
+        down = -rotations[:, 2, 0]  # approach . (-z)
+        order = np.flatnonzero((scores >= self.min_score) & (down >= math.cos(self.max_tilt)))
+        order = order[np.argsort(-scores[order], kind="stable")]
+        kept: list[int] = []
+        for start in range(0, len(order), chunk):
+            batch = order[start:start + chunk]
+            if self.collision:
+                check = check_frames(rotations[batch], positions[batch], cloud, None, self.boxes, np.zeros((1, 3)),
+                                     self.table_clearance)
+                batch = batch[~check.collides & ~check.below_table]
+            for k in batch:
+                if self.nms and kept:
+                    near = (np.linalg.norm(positions[kept] - positions[k], axis=1) < self.epsilon_t) & (
+                        rotation_distance(rotations[kept], np.broadcast_to(rotations[k], (len(kept), 3, 3)))
+                        < self.epsilon_r)
+                    if near.any():
+                        continue
+                kept.append(int(k))
+                if len(kept) == self.top:
+                    return kept
+        return kept

@@ -1,0 +1,293 @@
+"""Training S4G's net, top to bottom: label sets in, a fixed point sample and its indices per
+scene, rotations about the vertical, S4G's loss, held-out metrics, checkpoints and curves.
+
+S4G's release has no training loop; this is ours: Adam (lr 1e-3), the learning rate halved
+every `step_epochs` (S4G: 20 of its epochs), batch 2 at the paper preset. Deterministic on
+CPU given the seed and the thread count; a killed run resumes from its last whole epoch.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.data.label_store import LabelStore
+from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
+from selfsup_grasp.learners.s4g.net import PRESETS, CloudIndices, S4GNet, batch_indices, cloud_indices, s4g_loss
+
+
+@dataclass(frozen=True)
+class S4GTrainConfig:
+    labels: tuple[str, ...]
+    """Label-set folders to train on (one labeller config)."""
+    out: str
+    val: str | None = None
+    """A held-out label set (novel objects) measured after every epoch."""
+    preset: str = "small"
+    epochs: int = 30
+    batch_size: int = 8
+    lr: float = 1e-3
+    step_epochs: int = 10
+    seed: int = 0
+    threads: int = 2
+    augment: bool = True
+    """Rotate each cloud and its labels by a random angle about the vertical."""
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ConfigError(f"preset {self.preset!r} is not one of {', '.join(PRESETS)}")
+        if not self.labels:
+            raise ConfigError("train needs at least one label set (--labels)")
+        if self.epochs <= 0 or self.batch_size <= 0 or self.lr <= 0 or self.step_epochs <= 0:
+            raise ConfigError("epochs, batch_size, lr and step_epochs must be > 0")
+
+
+@dataclass
+class CloudSamples:
+    """Every scene's input: N points, their labels and their precomputed indices."""
+
+    points: np.ndarray
+    """S x N x 3."""
+    classes: np.ndarray
+    scores: np.ndarray
+    rotations: np.ndarray
+    offsets: np.ndarray
+    indices: list[CloudIndices]
+    label_identity: dict
+    index_seconds: float
+    """CPU time spent on sampling and grouping indices."""
+
+
+def load_clouds(folders: list[str] | tuple[str, ...], preset: str, seed: int, limit: int | None = None) -> CloudSamples:
+    """The scenes of label sets, each sampled to the preset's point count (with replacement
+    where a view holds fewer), with their sampling and grouping indices."""
+    p = PRESETS[preset]
+    pts, cls, sco, rot, off, idx = [], [], [], [], [], []
+    identity, seconds = None, 0.0
+    for folder in folders:
+        with LabelStore.open(folder, readonly=True) as store:
+            mine = store.identity
+            if identity is not None and _labeller(mine) != _labeller(identity):
+                raise ConfigError(f"{folder}: labels made with another labeller config than {folders[0]} "
+                                  f"({mine['name']!r} vs {identity['name']!r}); train on one kind of label")
+            identity = identity or mine
+            for k in store.scene_indices()[:limit]:
+                a = store.scene(k).arrays
+                n = len(a["view_points"])
+                if n == 0:
+                    continue
+                rng = seeding.S4G_POINTS.rng(seed, k)
+                pick = rng.choice(n, p.points, replace=n < p.points)
+                start = time.perf_counter()
+                idx.append(cloud_indices(a["view_points"][pick], p))
+                seconds += time.perf_counter() - start
+                pts.append(a["view_points"][pick])
+                cls.append(a["classes"][pick].astype(np.int64))
+                sco.append(a["scores"][pick].astype(np.float32))
+                rot.append(a["rotations"][pick])
+                off.append(a["offsets"][pick])
+    if not pts:
+        raise ConfigError(f"no labelled scenes in {', '.join(folders)}")
+    return CloudSamples(np.stack(pts), np.stack(cls), np.stack(sco), np.stack(rot), np.stack(off), idx, identity,
+                        seconds)
+
+
+def _labeller(identity: dict) -> dict:
+    return identity.get("labels", {})
+
+
+def rotate_about_z(angle: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.zeros((len(angle), 3, 3), np.float32)
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1], out[:, 2, 2] = c, -s, s, c, 1
+    return out
+
+
+def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator | None):
+    """Tensors of a batch; with `rng`, each cloud turned about the vertical (labels with it)."""
+    xyz, rotations, offsets = samples.points[pick], samples.rotations[pick], samples.offsets[pick]
+    if rng is not None:
+        turn = rotate_about_z(rng.uniform(-math.pi, math.pi, len(pick)))
+        xyz = np.einsum("bij,bnj->bni", turn, xyz)
+        offsets = np.einsum("bij,bnj->bni", turn, offsets)
+        rotations = np.einsum("bij,bnjk->bnik", turn, rotations)
+    t = torch.from_numpy
+    return (t(np.ascontiguousarray(xyz, np.float32)), batch_indices([samples.indices[i] for i in pick]),
+            t(samples.classes[pick]), t(samples.scores[pick]), t(np.ascontiguousarray(rotations, np.float32)),
+            t(np.ascontiguousarray(offsets, np.float32)))
+
+
+@torch.no_grad()
+def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[str, float]:
+    """Per-point score-class accuracy, feasible-vs-not accuracy, and on labelled positives the
+    rotation error (degrees, flip-symmetric) and translation error (mm)."""
+    net.eval()
+    right = total = binary = 0
+    rot_err, trans_err = [], []
+    for b in range(0, len(samples.points), batch_size):
+        pick = np.arange(b, min(len(samples.points), b + batch_size))
+        xyz, idx, classes, _, rotations, offsets = make_batch(samples, pick, None)
+        out = net(xyz, idx)
+        predicted = out["logits"].argmax(-1)
+        right += int((predicted == classes).sum())
+        binary += int(((predicted > 0) == (classes > 0)).sum())
+        total += classes.numel()
+        positive = (classes > 0).numpy()
+        if positive.any():
+            truth_r, truth_t = rotations.numpy()[positive], offsets.numpy()[positive]
+            rot_err.append(np.degrees(rotation_distance(out["rotations"].numpy()[positive], truth_r)))
+            trans_err.append(1000 * np.linalg.norm(out["offsets"].numpy()[positive] - truth_t, axis=-1))
+    rot = np.concatenate(rot_err) if rot_err else np.zeros(0)
+    trans = np.concatenate(trans_err) if trans_err else np.zeros(0)
+    return {"class_accuracy": right / max(1, total), "feasible_accuracy": binary / max(1, total),
+            "positive_share": float(np.mean(samples.classes > 0)),
+            "rotation_error_deg": float(np.median(rot)) if len(rot) else float("nan"),
+            "translation_error_mm": float(np.median(trans)) if len(trans) else float("nan")}
+
+
+def save_model(net: S4GNet, path: Path, extra: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save({"kind": "s4g", "preset": net.preset.as_dict(), "state": net.state_dict(), **extra}, tmp)
+    tmp.replace(path)
+
+
+def load_model(path: str | Path, preset: str | None = None) -> tuple[S4GNet, dict]:
+    """An S4G model file; `preset` (if given) must be the one it was trained at."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such S4G model file")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # a truncated or foreign file
+        raise ConfigError(f"{path}: not a readable model file ({type(exc).__name__}: {exc})") from None
+    if not isinstance(blob, dict) or blob.get("kind") != "s4g":
+        raise ConfigError(f"{path}: not an S4G model (a Pinto-Gupta model? use it as cnn:{path})")
+    stored = blob["preset"]["name"]
+    if preset is not None and preset != stored:
+        raise ConfigError(f"{path}: an S4G model of preset {stored!r}, asked for preset {preset!r}")
+    if stored not in PRESETS or PRESETS[stored].as_dict() != _tuples(blob["preset"]):
+        raise ConfigError(f"{path}: preset {stored!r} of this model differs from this selfsup-grasp's {stored!r} "
+                          f"preset; retrain it")
+    net = S4GNet(stored)
+    net.load_state_dict(blob["state"])
+    net.eval()
+    return net, blob
+
+
+def _tuples(value):
+    if isinstance(value, dict):
+        return {k: _tuples(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return tuple(_tuples(v) for v in value)
+    return value
+
+
+def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None = None) -> dict:
+    """Train (or resume) a run; returns the last epoch's metrics. `stop_after` ends this call
+    after that epoch (as if killed there): calling again resumes."""
+    from tqdm import tqdm
+
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    torch.use_deterministic_algorithms(True)
+    data = load_clouds(config.labels, config.preset, config.seed)
+    val = load_clouds([config.val], config.preset, config.seed) if config.val else None
+    net = S4GNet(config.preset)
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
+    schedule = torch.optim.lr_scheduler.StepLR(optimiser, config.step_epochs, 0.5)
+    ckpt_path, history, start_epoch = out / "checkpoint.pt", [], 0
+    config_json = json.dumps(asdict(config), indent=2)
+    if ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        if json.loads(ckpt["config"]) != json.loads(config_json):
+            raise ConfigError(f"{out} holds an S4G training run with another config; use another --out")
+        if ckpt["label_identity"] != data.label_identity:
+            raise ConfigError(f"{out}: its run was trained on labels of another config; use another --out")
+        net.load_state_dict(ckpt["model"])
+        optimiser.load_state_dict(ckpt["optimiser"])
+        schedule.load_state_dict(ckpt["schedule"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        start_epoch, history = ckpt["epoch"], ckpt["history"]
+    else:
+        (out / "config.json").write_text(config_json)
+    scenes = len(data.points)
+    print(f"s4g train: {scenes} scenes x {PRESETS[config.preset].points} points, positives "
+          f"{np.mean(data.classes > 0):.2f}, preset {config.preset}, indices {1000 * data.index_seconds / scenes:.1f} "
+          f"ms per cloud" + (f", resumed at epoch {start_epoch}" if start_epoch else ""))
+    for epoch in range(start_epoch, min(config.epochs, stop_after or config.epochs)):
+        net.train()
+        rng = seeding.S4G_EPOCH.rng(config.seed, epoch)
+        order = rng.permutation(scenes)
+        start, totals, batches = time.perf_counter(), {"loss": 0.0, "score": 0.0, "rotation": 0.0,
+                                                       "translation": 0.0}, 0
+        for b in tqdm(range(0, scenes, config.batch_size), desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
+                      disable=not progress, mininterval=1.0, leave=False):
+            xyz, idx, classes, scores, rotations, offsets = make_batch(data, order[b:b + config.batch_size],
+                                                                       rng if config.augment else None)
+            loss, parts = s4g_loss(net(xyz, idx), classes, scores, rotations, offsets)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            totals["loss"] += float(loss)
+            for k, v in parts.items():
+                totals[k] += v
+            batches += 1
+        schedule.step()
+        seconds = time.perf_counter() - start
+        row = {"epoch": epoch + 1, **{f"train_{k}": v / batches for k, v in totals.items()},
+               "scenes_per_s": scenes / seconds, "seconds": seconds}
+        if val is not None:
+            row.update({f"val_{k}": v for k, v in evaluate(net, val).items()})
+        history.append(row)
+        print(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items() if k != "epoch"))
+        save_model(net, out / "model.pt", {"epoch": epoch + 1, "trained_on": list(config.labels),
+                                           "label_identity": data.label_identity, "metrics": row})
+        tmp = ckpt_path.with_suffix(".tmp")
+        torch.save({"model": net.state_dict(), "optimiser": optimiser.state_dict(), "schedule": schedule.state_dict(),
+                    "epoch": epoch + 1, "history": history, "config": config_json,
+                    "label_identity": data.label_identity, "torch_rng": torch.get_rng_state()}, tmp)
+        tmp.replace(ckpt_path)
+        _write_log(out, history)
+    return history[-1] if history else {}
+
+
+def _write_log(out: Path, history: list[dict]) -> None:
+    with (out / "log.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(history[-1]))
+        writer.writeheader()
+        writer.writerows(history)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    epochs = [r["epoch"] for r in history]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
+    for key, style in (("train_loss", "o-"), ("train_score", "s--")):
+        axes[0].plot(epochs, [r[key] for r in history], style, label=key.replace("_", " "))
+    axes[0].set_xlabel("epoch")
+    axes[0].set_title("training loss (S4G weights)")
+    axes[0].legend(fontsize=8)
+    if "val_class_accuracy" in history[-1]:
+        axes[1].plot(epochs, [r["val_class_accuracy"] for r in history], "o-", label="score class")
+        axes[1].plot(epochs, [r["val_feasible_accuracy"] for r in history], "s-", label="feasible or not")
+        axes[1].set_title("held-out per-point accuracy")
+        axes[1].legend(fontsize=8)
+        axes[2].plot(epochs, [r["val_rotation_error_deg"] for r in history], "o-", label="rotation (deg)")
+        axes[2].plot(epochs, [r["val_translation_error_mm"] for r in history], "s-", label="translation (mm)")
+        axes[2].set_title("held-out median errors on positives")
+        axes[2].legend(fontsize=8)
+    for ax in axes:
+        ax.set_xlabel("epoch")
+    fig.tight_layout()
+    fig.savefig(out / "curve.png", dpi=100)
+    plt.close(fig)
