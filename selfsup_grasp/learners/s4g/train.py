@@ -239,7 +239,7 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            totals["loss"] += float(loss)
+            totals["loss"] += loss.item()
             for k, v in parts.items():
                 totals[k] += v
             batches += 1

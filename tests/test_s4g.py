@@ -1,0 +1,243 @@
+"""The S4G learner: labels from the geometry PyBullet collides with, a crash-safe label store,
+the net and its loss, Algorithm 1, and clear errors for bad input."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import pybullet as pb
+import pytest
+import torch
+
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.geometry import pose_matrix
+from selfsup_grasp.core.gripper import BAXTER
+from selfsup_grasp.data.label_store import LabelStore
+from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, flip, rotation_distance
+from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps, sample_surface
+from selfsup_grasp.learners.s4g.net import PRESETS, S4GNet, gram_schmidt, s4g_loss
+from selfsup_grasp.learners.s4g.policy import S4GPolicy
+from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_clouds, load_model, save_model, train
+from selfsup_grasp.perception.depth import view_cloud
+from selfsup_grasp.pipeline.s4g_agreement import run_agreement
+from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
+from selfsup_grasp.policies.base import Observation
+from selfsup_grasp.sim.grasp import PROTOCOL
+from selfsup_grasp.sim.objects import ObjectSpec, random_urdf_path
+from selfsup_grasp.sim.scene import SceneSpec, World
+from selfsup_grasp.sim.shapes import collision_parts
+
+LABELS_TOML = """
+name = "{name}"
+scene = "random_train1"
+scenes = {scenes}
+seed = 3
+workers = 1
+
+[labels]
+geometry = "{geometry}"
+max_pairs = 24
+"""
+
+
+def label_config(tmp_path, name="tiny", scenes=4, geometry="amodal"):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(LABELS_TOML.format(name=name, scenes=scenes, geometry=geometry))
+    return path
+
+
+@pytest.fixture(scope="module")
+def labels(tmp_path_factory):
+    """A 4-scene label set of single training objects, made by 2 workers."""
+    root = tmp_path_factory.mktemp("s4g")
+    config = replace(LabelConfig.load(label_config(root)), workers=2)
+    run_labels(config, root / "labels", progress=False)
+    return root
+
+
+def test_collision_meshes_are_what_pybullet_collides_with():
+    world = World(SceneSpec.load("random_train1"))
+    rng = np.random.default_rng(0)
+    errors = []
+    for object_id in (1, 42, 310):
+        obj = world.add_object(ObjectSpec(shape="urdf", urdf=str(random_urdf_path(object_id)), scale=0.65,
+                                          position=(0.05, -0.02, 0.2), roll=0.4, pitch=-0.3, yaw=1.1))
+        surface = sample_surface(collision_parts(world, obj), LabelSettings(), rng)
+        pos, quat = pb.getBasePositionAndOrientation(obj.body, physicsClientId=world.client)
+        pose = pose_matrix(pos, quat)
+        points, normals = surface.points @ pose[:3, :3].T + pose[:3, 3], surface.normals @ pose[:3, :3].T
+        hits = pb.rayTestBatch((points + 0.02 * normals).tolist(), (points - 0.02 * normals).tolist(),
+                               physicsClientId=world.client)
+        errors += [np.linalg.norm(np.array(h[3]) - p) for h, p in zip(hits, points) if h[0] == obj.body]
+        world.remove_object(obj)
+    world.close()
+    # PyBullet's rays stop at the hull plus its ~1 mm collision margin; concave corners where
+    # a ray starts inside another part of the same object make the tail.
+    assert len(errors) > 500
+    assert np.median(errors) < 0.0015
+
+
+def test_gripper_boxes_come_from_the_spec():
+    boxes = GripperBoxes.of(BAXTER, PROTOCOL.pregrasp_distance)
+    assert LabelSettings().approach_distance == PROTOCOL.pregrasp_distance
+    assert boxes.closing.high[1] == pytest.approx(BAXTER.open_width / 2)
+    eye, zero, no_offset = np.eye(3)[None], np.zeros((1, 3)), np.zeros((1, 3))
+
+    def check(point):
+        return check_frames(eye, zero, np.array([point]), None, boxes, no_offset, table_clearance=None)
+
+    assert not check([0, 0, 0]).collides[0] and check([0, 0, 0]).closing_points[0] == 1
+    assert check([0, BAXTER.open_width / 2 + 0.001, 0]).collides[0]  # in the left pad
+    assert check([-0.2, 0, 0]).collides[0]  # behind the palm: hit on the way in
+    assert not check([0.05, 0, 0]).collides[0]  # beyond the fingertips
+    top_down = np.array([[[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]]])  # columns: approach -z
+    low = check_frames(top_down, np.array([[0.0, 0.0, 0.01]]), np.zeros((0, 3)), None, boxes, no_offset, 0.005)
+    high = check_frames(top_down, np.array([[0.0, 0.0, 0.03]]), np.zeros((0, 3)), None, boxes, no_offset, 0.005)
+    assert low.below_table[0] and not high.below_table[0]
+
+
+def test_a_box_is_grasped_across_its_graspable_width():
+    world = World(SceneSpec.load("random_train1"))
+    obj = world.add_object(ObjectSpec(shape="box", size=(0.05, 0.12, 0.03), position=(0.0, 0.0, 0.2)))
+    settings = LabelSettings()
+    surface = sample_surface(collision_parts(world, obj), settings, np.random.default_rng(0))
+    world.close()
+    grasps = object_grasps(surface, BAXTER, settings, np.random.default_rng(0))
+    assert grasps.self_free.sum() > 10
+    closing = grasps.rotations[grasps.self_free][:, :, 1]
+    # 50 mm is the only extent inside the opening (the 30 mm side is thinner than the closed gripper).
+    assert np.all(np.abs(closing[:, 0]) > 0.95)
+    assert np.allclose(np.einsum("mij,mik->mjk", grasps.rotations, grasps.rotations), np.eye(3), atol=1e-6)
+
+
+def test_labels_are_identical_after_kill_9_and_for_any_worker_count(labels, tmp_path):
+    cfg = label_config(labels)  # the fixture's file: same config, one worker here
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "s4g", "labels", str(cfg), "--out", str(out),
+                             "--quiet"], start_new_session=True, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline, count = time.time() + 300, 0
+    while time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+        try:
+            with LabelStore.open(out, readonly=True) as store:
+                count = len(store)
+        except StoreError:
+            continue
+        if count >= 1:
+            break
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 0 < count < 4, "the run was not caught part-way"
+    result = subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", "s4g", "labels", str(cfg), "--out", str(out),
+                             "--quiet"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "labelled points/s" in result.stdout and "objects with no feasible grasp" in result.stdout
+    with LabelStore.open(out, readonly=True) as resumed, LabelStore.open(labels / "labels", readonly=True) as two:
+        assert resumed.scene_indices() == [0, 1, 2, 3]
+        assert resumed.fingerprint() == two.fingerprint()
+        scenes = [two.scene(k) for k in range(4)]
+    assert sum(s.positives for s in scenes) > 0 and sum(s.feasible for s in scenes) > 0
+    scene = scenes[0]
+    assert set(scene.arrays) >= {"view_points", "classes", "rotations", "offsets", "complete", "frame_scores"}
+    other = LabelConfig.load(label_config(tmp_path, geometry="visible"))
+    with pytest.raises(StoreError, match=r"different config \(labels\.geometry"):
+        run_labels(replace(other, name="tiny"), out, progress=False)
+
+
+def test_bad_clouds_are_clear_errors():
+    depth = np.full((24, 32), 0.7, np.float32)
+    K, pose = np.array([[30.0, 0, 16], [0, 30.0, 12], [0, 0, 1]]), np.eye(4)
+    depth[3, 4] = np.nan
+    with pytest.raises(ValueError, match="1 non-finite"):
+        view_cloud(depth, K, pose, ((-1, 1), (-1, 1)))
+    with pytest.raises(ValueError, match="empty"):
+        view_cloud(np.zeros((0, 0), np.float32), K, pose, ((-1, 1), (-1, 1)))
+    policy = S4GPolicy(S4GNet("small"))
+    looking_down = np.array([[1.0, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 0.7], [0, 0, 0, 1]])
+    table = Observation(np.zeros((24, 32, 3), np.uint8), np.full((24, 32), 0.7, np.float32), K, looking_down,
+                        ((-1, 1), (-1, 1)))  # an empty table seen from 0.7 m
+    decision = policy.act(table)
+    assert decision.action is None and "points above the table" in decision.reason
+
+
+def test_wrong_model_files_are_clear_errors(tmp_path):
+    net = S4GNet("small")
+    save_model(net, tmp_path / "model.pt", {})
+    assert load_model(tmp_path / "model.pt")[0].preset.name == "small"
+    with pytest.raises(ConfigError, match="preset 'small', asked for preset 'paper'"):
+        load_model(tmp_path / "model.pt", preset="paper")
+    torch.save({"state": {}}, tmp_path / "other.pt")
+    with pytest.raises(ConfigError, match="not an S4G model"):
+        load_model(tmp_path / "other.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a model")
+    with pytest.raises(ConfigError, match="not a readable model file"):
+        load_model(tmp_path / "junk.pt")
+
+
+def test_rotation_head_and_loss():
+    rotations = gram_schmidt(torch.randn(50, 6))
+    assert torch.allclose(rotations.transpose(-1, -2) @ rotations, torch.eye(3).expand(50, 3, 3), atol=1e-5)
+    assert torch.allclose(torch.linalg.det(rotations), torch.ones(50), atol=1e-5)
+    n = 8
+    out = {"logits": torch.zeros(1, n, 4), "rotations": rotations[:n][None], "offsets": torch.zeros(1, n, 3)}
+    flipped = torch.from_numpy(flip(rotations[:n].numpy()))[None]
+    classes = torch.full((1, n), 3)
+    _, parts = s4g_loss(out, classes, torch.ones(1, n), flipped, torch.zeros(1, n, 3))
+    assert parts["rotation"] == pytest.approx(0.0, abs=1e-8)  # the gripper's flip costs nothing
+    _, parts = s4g_loss(out, classes, torch.ones(1, n), flipped, torch.full((1, n, 3), 0.01))
+    assert parts["translation"] == pytest.approx(3.0, rel=1e-5)  # 1 cm on each axis, in cm^2
+    assert rotation_distance(rotations[:n].numpy(), flipped[0].numpy()).max() < 1e-3
+
+
+def test_algorithm_1_keeps_grasps_apart_unless_told_not_to():
+    policy = S4GPolicy(S4GNet("small"), top=5, collision=False, min_score=0.0)
+    base = np.eye(3)
+    rotations = np.stack([base, flip(base), base, base])
+    positions = np.array([[0, 0, 0.05], [0.001, 0, 0.05], [0.1, 0, 0.05], [0.1, 0.005, 0.05]])
+    scores = np.array([0.9, 0.8, 0.7, 0.6])
+    assert policy.choose(scores, rotations, positions, np.zeros((0, 3))) == [0, 2]
+    policy.nms = False
+    assert policy.choose(scores, rotations, positions, np.zeros((0, 3))) == [0, 1, 2, 3]
+    policy.max_tilt = math.radians(15)  # identity's approach is +x: horizontal, refused
+    assert policy.choose(scores, rotations, positions, np.zeros((0, 3))) == []
+
+
+def test_training_resumes_to_the_same_weights_and_refuses_other_labels(labels, tmp_path):
+    def config(out):
+        return S4GTrainConfig(labels=(str(labels / "labels"),), val=str(labels / "labels"), out=str(tmp_path / out),
+                              epochs=2, batch_size=2, threads=1)
+
+    train(config("straight"), progress=False)
+    train(config("killed"), progress=False, stop_after=1)
+    last = train(config("killed"), progress=False)
+    assert {"val_class_accuracy", "val_rotation_error_deg", "val_translation_error_mm"} <= set(last)
+    a, b = load_model(tmp_path / "straight" / "model.pt")[0], load_model(tmp_path / "killed" / "model.pt")[0]
+    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
+    assert (tmp_path / "killed" / "curve.png").stat().st_size > 0
+    visible = LabelConfig.load(label_config(tmp_path, name="visible", scenes=1, geometry="visible"))
+    run_labels(visible, tmp_path / "visible", progress=False)
+    with pytest.raises(ConfigError, match="another labeller config"):
+        load_clouds([str(labels / "labels"), str(tmp_path / "visible")], "small", 0)
+
+
+def test_analytic_labels_meet_physics(labels):
+    rows = run_agreement(labels / "labels", attempts=6, per_scene=2, progress=False)
+    assert len(rows) == 6
+    assert {r.analytic_score > 0 for r in rows} == {True, False}
+    assert all(r.reason for r in rows)
+
+
+def test_presets_are_the_papers_and_ours():
+    paper = PRESETS["paper"]
+    assert (paper.points, paper.centroids, paper.radii, paper.neighbours) == (25600, (5120, 1024, 256),
+                                                                              (0.02, 0.08, 0.32), 64)
