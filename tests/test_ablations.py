@@ -78,3 +78,29 @@ def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tm
     assert set(TABLES) == set(get_args(Table))
     with pytest.raises(ConfigError, match="needs 'robot_ours' in its file"):
         run_table(spec(files, "robot", robot_trials=2), tmp_path, progress=False)
+
+
+S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\nworkers = 1\n' \
+             '[labels]\ngeometry = "{geometry}"\nmax_pairs = 24\n'
+
+
+def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path):
+    from selfsup_grasp.pipeline.ablations import S4GSettings
+
+    for name, scene, seed, geometry in (("tr", "random_train1", 1, "amodal"), ("vis", "random_train1", 1, "visible"),
+                                        ("val", "random_test1", 2, "amodal")):
+        (tmp_path / f"{name}.toml").write_text(S4G_LABELS.format(name=name, scene=scene, seed=seed, geometry=geometry))
+    s4g = S4GSettings(labels=str(tmp_path / "tr.toml"), scenes=3, val=str(tmp_path / "val.toml"), val_scenes=2,
+                      robot_seed=5000, robot_scenes=["random_test1"], robot_trials=2, epochs=1,
+                      visible_labels=str(tmp_path / "vis.toml"), ablation_scenes=2, ablation_scene="random_test1",
+                      ablation_trials=2)
+    header, rows = run_table(spec(files, "s4g_robot", s4g=s4g), tmp_path / "out", progress=False)
+    assert header[1:4] == ["S4G", "random SE(3)", "CNN stage 0"]
+    assert all("/2)" in cell for cell in rows[0][1:4]) and "McNemar" in rows[0][4] and "McNemar" in rows[0][5]
+    assert "rotation" in rows[1][1] and "translation" in rows[1][1]
+    main = tmp_path / "out" / "cells" / "s4g_amodal_3" / "model.pt"
+    stamp = main.stat().st_mtime
+    _, rows = run_table(spec(files, "s4g_ablations", s4g=s4g), tmp_path / "out", progress=False)
+    assert main.stat().st_mtime == stamp  # the main net is reused, not retrained
+    assert len(rows) == 5 and all("/2)" in r[1] for r in rows) and "McNemar" in rows[1][2]
+    assert (tmp_path / "out" / "cells" / "s4g_visible_2" / "model.pt").exists()

@@ -15,7 +15,7 @@ import hashlib
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -36,8 +36,42 @@ from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, OracleBou
 from selfsup_grasp.pipeline.stages import StagesSpec, StageSummary, run_stages
 from selfsup_grasp.pipeline.testset import balanced_draw, build_testset
 
-Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot"]
+Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot", "s4g_robot", "s4g_ablations"]
 CELL_FILE = "cell.json"
+
+
+@dataclass(frozen=True)
+class S4GSettings:
+    """The S4G tables' part of a table file (`[s4g]`): label sets, the net, the robot tests."""
+
+    labels: str
+    """Label-set TOML on training objects (amodal)."""
+    scenes: int
+    """Scenes labelled for the main net."""
+    val: str
+    """Held-out label-set TOML on novel objects (measured every epoch)."""
+    val_scenes: int
+    robot_seed: int
+    robot_scenes: list[str] = field(default_factory=lambda: ["random_test1", "random_test5"])
+    robot_trials: int = 200
+    epochs: int = 20
+    preset: str = "small"
+    batch_size: int = 8
+    options: str = ""
+    """The S4G policy's options in the robot tests (e.g. 'top=10&beta=5')."""
+    random: str = "random-pose"
+    """The SE(3) random baseline's policy spec."""
+    visible_labels: str | None = None
+    """Table s4g_ablations: the visible-cloud labeller's TOML (same scenes and seed as `labels`)."""
+    ablation_scenes: int = 300
+    """Table s4g_ablations: scenes both label kinds train their nets on."""
+    ablation_scene: str = "random_test5"
+    ablation_trials: int = 200
+
+    def need_visible(self) -> str:
+        if self.visible_labels is None:
+            raise ConfigError("table 's4g_ablations' needs 'visible_labels' in its [s4g] table")
+        return self.visible_labels
 
 
 @dataclass(frozen=True)
@@ -89,6 +123,8 @@ class AblationSpec:
     patch and angle), on the same seeds for every stage. 0: skip."""
     stage_grasps_scene: str | None = None
     stage_grasps_seed: int | None = None
+    s4g: S4GSettings | None = None
+    """Tables s4g_robot and s4g_ablations."""
 
     @classmethod
     def load(cls, path: str | Path) -> "AblationSpec":
@@ -250,6 +286,44 @@ class Cells:
         samples = load_samples([campaign])
         return samples.subset(balanced_draw(samples.label > 0.5, seeding.CHOSEN_TESTSET.rng(self.spec.seed)))
 
+    def s4g_labels(self, config: str, scenes: int) -> Path:
+        """A label set (cell `s4g_labels/<name>`), labelled or resumed to `scenes` scenes."""
+        from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
+
+        labels = replace(LabelConfig.load(config), scenes=scenes)
+        folder = self.out / "cells" / "s4g_labels" / labels.name
+        self.cached(folder, {"labels": labels.identity(), "scenes": scenes},
+                    lambda: run_labels(labels, folder, progress=self.progress).total)
+        return folder
+
+    def s4g_net(self, name: str, labels: list[Path], val: Path, scenes: int) -> Path:
+        """An S4G net trained on the first `scenes` scenes of label sets (cell `s4g_<name>`),
+        resumed or reused."""
+        from selfsup_grasp.learners.s4g.train import S4GTrainConfig
+        from selfsup_grasp.learners.s4g.train import train as train_s4g
+
+        s4g = self.spec.need("s4g")
+        folder = self.out / "cells" / f"s4g_{name}"
+        config = S4GTrainConfig(labels=tuple(map(str, labels)), val=str(val), out=str(folder), preset=s4g.preset,
+                                epochs=s4g.epochs, batch_size=s4g.batch_size, seed=self.spec.seed, scenes=scenes)
+        key = {"config": to_dict(config), "labels": [json.loads((f / CELL_FILE).read_text())["key"]["labels"]
+                                                     for f in labels]}
+        self.cached(folder, key, lambda: train_s4g(config, progress=self.progress))
+        return folder / "model.pt"
+
+    def policy_grasps(self, policy: str, model: Path | None, scene: str, trials: int, seed: int) -> np.ndarray:
+        """Outcomes of one grasp per scene draw by any policy spec (`{model}` in it stands for
+        `model`), cached under `cells/policy_grasps/`."""
+        from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
+        from selfsup_grasp.policies.registry import make_policy
+
+        spec = policy.format(model=model)
+        key = {"policy": policy, "model": _file_hash(model) if model else None, "scene": scene, "trials": trials,
+               "seed": seed}
+        folder = self.out / "cells" / "policy_grasps" / f"{Path(scene).stem}_{seed}_{trials}_{_short_hash(repr(key))}"
+        return np.array(self.cached(folder, key, lambda: grasp_outcomes(
+            scene, trials, seed, make_policy(spec), self.progress).astype(int).tolist()), bool)
+
     def staged(self, aggregate: bool = True) -> list[StageSummary]:
         """The staged run (it resumes itself; each of its models is a cell of its own when evaluated)."""
         spec = StagesSpec.load(self.spec.need("stages"))
@@ -393,6 +467,81 @@ def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
         upper = liftable if name.startswith("objects removed") else "-"
         rows.append((f"{clutter}: {name}", figures[0][name], figures[1][name], "-", "-", upper, "-"))
     return TableResult(header, rows)
+
+
+def _s4g_main(spec: AblationSpec, cells: Cells) -> tuple[S4GSettings, Path, Path]:
+    s4g = spec.need("s4g")
+    val = cells.s4g_labels(s4g.val, s4g.val_scenes)
+    labels = cells.s4g_labels(s4g.labels, s4g.scenes)
+    return s4g, cells.s4g_net(f"amodal_{s4g.scenes}", [labels], val, s4g.scenes), val
+
+
+def _s4g_spec(options: str) -> str:
+    return "s4g:{model}" + (f"?{options}" if options else "")
+
+
+@table("s4g_robot")
+def s4g_robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """S4G against the random SE(3) policy and the stage-0 CNN, one grasp per novel-object scene,
+    the same scene draws for all (paired); the S4G net's held-out label metrics below."""
+    s4g, model, val = _s4g_main(spec, cells)
+    cnn = cells.cnn("stage0", [cells.stage0()])
+    header = ["robot test", "S4G", "random SE(3)", "CNN stage 0", "S4G vs random SE(3) (paired)",
+              "S4G vs CNN stage 0 (paired)", "paper"]
+    rows = []
+    for scene in s4g.robot_scenes:
+        a = cells.policy_grasps(_s4g_spec(s4g.options), model, scene, s4g.robot_trials, s4g.robot_seed)
+        r = cells.policy_grasps(s4g.random, None, scene, s4g.robot_trials, s4g.robot_seed)
+        c = cells.policy_grasps("cnn:{model}?" + spec.robot_paper, cnn, scene, s4g.robot_trials, s4g.robot_seed)
+        rows.append((f"{scene}: one grasp per scene, {s4g.robot_trials} scenes", _rate(a), _rate(r), _rate(c),
+                     str(PairedComparison.of(r, a)), str(PairedComparison.of(c, a)), paper.get(scene, "-")))
+    metrics = cells.cached(model.parent / "heldout", {"model": _file_hash(model), "val": str(val)},
+                           lambda: _s4g_heldout(model, val, spec.seed))
+    rows.append((f"S4G net on held-out novel-object labels ({s4g.val_scenes} scenes)",
+                 f"score class {100 * metrics['class_accuracy']:.1f}%, feasible-or-not "
+                 f"{100 * metrics['feasible_accuracy']:.1f}% (positives {100 * metrics['positive_share']:.1f}%), "
+                 f"rotation {metrics['rotation_error_deg']:.1f} deg, translation "
+                 f"{metrics['translation_error_mm']:.1f} mm (medians on positives)", "-", "-", "-", "-",
+                 paper.get("heldout", "-")))
+    return TableResult(header, rows)
+
+
+def _s4g_heldout(model: Path, val: Path, seed: int) -> dict[str, float]:
+    from selfsup_grasp.learners.s4g.train import evaluate, load_clouds
+    from selfsup_grasp.learners.s4g.train import load_model as load_s4g
+
+    net, _ = load_s4g(model)
+    return evaluate(net, load_clouds([str(val)], net.preset.name, seed))
+
+
+@table("s4g_ablations")
+def s4g_ablations_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """S4G's choices, one at a time: amodal against visible-cloud labels (two nets on the same
+    scenes), NMS, and near-vertical approaches only; one grasp per novel-object scene, paired."""
+    s4g, model, val = _s4g_main(spec, cells)
+    scene, trials, seed = s4g.ablation_scene, s4g.ablation_trials, s4g.robot_seed
+    n = s4g.ablation_scenes
+    amodal = cells.s4g_net(f"amodal_{n}", [cells.s4g_labels(s4g.labels, max(n, s4g.scenes))], val, n)
+    visible = cells.s4g_net(f"visible_{n}", [cells.s4g_labels(s4g.need_visible(), n)], val, n)
+    policy = _s4g_spec(s4g.options)
+    with_amodal = cells.policy_grasps(policy, amodal, scene, trials, seed)
+    with_visible = cells.policy_grasps(policy, visible, scene, trials, seed)
+    full = cells.policy_grasps(policy, model, scene, trials, seed)
+    options = [o for o in (s4g.options,) if o]
+    no_nms = cells.policy_grasps(_s4g_spec("&".join([*options, "nms=0"])), model, scene, trials, seed)
+    vertical = cells.policy_grasps(_s4g_spec("&".join([*options, "max_tilt=15"])), model, scene, trials, seed)
+    rows = [
+        (f"amodal labels (complete scene), {n} scenes", _rate(with_amodal), "-", paper.get("amodal", "-")),
+        (f"labels from the visible cloud only, {n} scenes", _rate(with_visible),
+         str(PairedComparison.of(with_amodal, with_visible)), paper.get("visible", "-")),
+        (f"S4G, {s4g.scenes} scenes: NMS, full SE(3)", _rate(full), "-", "-"),
+        (f"S4G, {s4g.scenes} scenes: without NMS (top collision-free grasps)", _rate(no_nms),
+         str(PairedComparison.of(full, no_nms)), "-"),
+        (f"S4G, {s4g.scenes} scenes: near-vertical approaches only (<= 15 deg)", _rate(vertical),
+         str(PairedComparison.of(full, vertical)), paper.get("vertical", "-")),
+    ]
+    return TableResult([f"variant ({scene}, one grasp per scene, {trials} scenes)", "success",
+                        "vs its reference: amodal / NMS, full SE(3) (paired)", "paper"], rows)
 
 
 def clutter_figures(episodes: list) -> dict[str, str]:

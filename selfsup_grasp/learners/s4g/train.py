@@ -41,6 +41,8 @@ class S4GTrainConfig:
     threads: int = 2
     augment: bool = True
     """Rotate each cloud and its labels by a random angle about the vertical."""
+    scenes: int | None = None
+    """Train on the first this many scenes of each label set (None: all)."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -201,7 +203,7 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     torch.use_deterministic_algorithms(True)
-    data = load_clouds(config.labels, config.preset, config.seed)
+    data = load_clouds(config.labels, config.preset, config.seed, config.scenes)
     val = load_clouds([config.val], config.preset, config.seed) if config.val else None
     net = S4GNet(config.preset)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
