@@ -158,7 +158,7 @@ class TabletopGraspEnv(gym.Env):
         if outcome is not None:
             info.update(
                 success=outcome.success, lifted_truth=outcome.lifted_truth, object_id=outcome.object_index,
-                object_name=outcome.object_name, valid=outcome.valid, reason=outcome.reason,
+                object_name=outcome.object_name, valid=outcome.valid, reason=outcome.reason, kind=outcome.kind,
                 gap=outcome.reading.gap, pad_forces=outcome.reading.pad_forces,
                 descent_blocked=outcome.descent_blocked,
                 grasp_position=outcome.pose.position, grasp_rotation=outcome.pose.rotation,

@@ -234,7 +234,7 @@ def test_analytic_labels_meet_physics(labels):
     rows = run_agreement(labels / "labels", attempts=6, per_scene=2, progress=False)
     assert len(rows) == 6
     assert {r.analytic_score > 0 for r in rows} == {True, False}
-    assert all(r.reason for r in rows)
+    assert all(r.kind for r in rows)
 
 
 def test_presets_are_the_papers_and_ours():

@@ -45,6 +45,8 @@ class AttemptRecord:
     processing_ms: float
     inference_ms: float
     executed: bool = True
+    kind: str = ""
+    """What happened (`sim.grasp.FAILURE_KINDS`, 'lifted', 'two objects grasped'); '' if not executed."""
 
 
 @dataclass
@@ -109,7 +111,7 @@ class RobotTest:
             obs, reward, terminated, _, info = env.step(action)
             success = reward > 0
             episode.attempts.append(AttemptRecord(success, decision.score, info["reason"], decision.processing_ms,
-                                                  decision.inference_ms))
+                                                  decision.inference_ms, kind=info["kind"]))
             episode.objects_left = info["objects_left"]
             episode.fell_off, episode.out_of_reach = info["objects_fallen"], info["objects_out_of_reach"]
             policy.feedback(decision, success)

@@ -38,7 +38,8 @@ class Executed:
     reject: str
     success: bool
     lifted_truth: bool
-    reason: str
+    kind: str
+    """What physics did (`sim.grasp.FAILURE_KINDS`, 'lifted', 'two objects grasped')."""
     approach_tilt_deg: float
 
 
@@ -82,7 +83,7 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
                     score = float(a["frame_scores"][f])
                     rows.append(Executed(k, score, int(score_class(np.array([score]))[0]),
                                          REJECTS[int(a["frame_rejects"][f])], outcome.success, outcome.lifted_truth,
-                                         outcome.reason or ("lifted" if outcome.success else ""),
+                                         outcome.kind,
                                          float(np.degrees(np.arccos(np.clip(-action.rotation[2, 0], -1, 1))))))
                     bar.update()
                 world.discard(settled.state)
@@ -123,8 +124,8 @@ def agreement_tables(rows: list[Executed], out: str | Path, title: str) -> Path:
     md, _ = write_table(out, "agreement", ["analytic verdict", "grasps", "lifted (gripper-sensed)"], table, title=title)
     kinds = []
     for label, group in (("analytic positive", pos), ("analytic negative", neg)):
-        for reason, n in Counter(r.reason for r in group).most_common():
-            kinds.append((label, reason, n, f"{100 * n / max(1, len(group)):.1f}%"))
+        for kind, n in Counter(r.kind for r in group).most_common():
+            kinds.append((label, kind, n, f"{100 * n / max(1, len(group)):.1f}%"))
     write_table(out, "agreement_outcomes", ["analytic verdict", "physical outcome", "grasps", "share"], kinds,
                 title="What physics did, by the analytic verdict")
     with (out / "agreement_attempts.csv").open("w", newline="") as f:

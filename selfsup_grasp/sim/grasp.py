@@ -105,6 +105,28 @@ class GraspOutcome:
     """The gripper hit something before reaching the grasp pose and stopped there."""
     steps: int = 0
     held_bodies: set[int] = field(default_factory=set)
+    kind: str = ""
+    """What happened, from the gripper's readings and the simulator's truth (`FAILURE_KINDS`,
+    or 'lifted' / 'two objects grasped'): for failure taxonomies, never a label."""
+
+
+FAILURE_KINDS = ("nothing between the pads", "too thin (closed to the limit)", "too wide (blocked on it)",
+                 "slipped during lift", "knocked or pushed away on descent", "collided with another object",
+                 "hit the table on descent", "pregrasp in collision", "no force on the pads", "invalid physics")
+MOVED = 0.01
+"""An object that moved this far (m) during the descent was pushed."""
+
+
+@dataclass
+class _Trace:
+    """Truth and readings gathered along one attempt, for its `kind`."""
+
+    target: int = -1
+    """Body id of the object nearest the grasp point at the start."""
+    blocked_by: set[int] = field(default_factory=set)
+    moved: float = 0.0
+    closed_holding: bool = False
+    closed_touching: set[int] = field(default_factory=set)
 
 
 def surface_height(depth: np.ndarray, camera: CameraSpec, x: float, y: float,
@@ -191,8 +213,9 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     start_base = grasp_base - pose.approach * protocol.pregrasp_distance
     gripper.teleport(start_base, quat)
     gripper.open()
+    trace = _Trace(target=_nearest_object(world, pose.position))
     if _in_collision(world):
-        return _outcome(world, pose, protocol, before, steps, reason="pregrasp in collision")
+        return _outcome(world, pose, protocol, before, steps, reason="pregrasp in collision", trace=trace)
 
     dt = world.spec.physics.timestep
     slow = protocol.contact_zone if pose.slow_zone is None else pose.slow_zone
@@ -202,6 +225,10 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     steps += n
     n, blocked = drive(_segment(slow_start, grasp_base, protocol.contact_speed * dt), quat, guarded=True)
     steps += n
+    if blocked:
+        trace.blocked_by = {c[2] for c in pb.getContactPoints(bodyA=gripper.body, physicsClientId=world.client)}
+    if len(before):
+        trace.moved = float(np.linalg.norm(world.object_poses()[:, :3] - before[:, :3], axis=1).max())
 
     gripper.start_closing()
     gaps = []
@@ -214,13 +241,48 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     gripper.hold()
     world.step(protocol.squeeze_steps)
     steps += protocol.squeeze_steps
+    trace.closed_holding = gripper.read().holding(spec)
+    trace.closed_touching = gripper.touching()
 
     here, _ = gripper.base_pose()
     n, _ = drive(_segment(here, here + np.array([0, 0, protocol.lift_height]), protocol.lift_speed * dt), quat,
                  guarded=False)
     world.step(protocol.hold_steps)
     steps += n + protocol.hold_steps
-    return _outcome(world, pose, protocol, before, steps, blocked=blocked)
+    return _outcome(world, pose, protocol, before, steps, blocked=blocked, trace=trace)
+
+
+def _nearest_object(world: World, point: np.ndarray) -> int:
+    poses = world.object_poses()
+    if not len(poses):
+        return -1
+    return world.objects[int(np.argmin(np.linalg.norm(poses[:, :3] - point, axis=1)))].body
+
+
+def _kind(outcome: "GraspOutcome", trace: _Trace, world: World) -> str:
+    """The failure taxonomy: the first that holds, in the order the attempt ran."""
+    spec = world.gripper.spec
+    if not outcome.valid:
+        return "invalid physics"
+    if outcome.success:
+        return "two objects grasped" if len(outcome.held_bodies - {world.table}) >= 2 else "lifted"
+    if outcome.reason == "pregrasp in collision":
+        return "pregrasp in collision"
+    if outcome.descent_blocked:
+        if trace.target in trace.blocked_by:
+            return "too wide (blocked on it)"
+        if trace.blocked_by - {world.table, world.floor}:
+            return "collided with another object"
+        return "hit the table on descent"
+    if trace.closed_holding:
+        return "slipped during lift"
+    if outcome.reading.gap <= spec.closed_width + spec.sense_gap_margin:
+        if trace.closed_touching - {world.table}:
+            return "too thin (closed to the limit)"
+        if trace.moved > MOVED:
+            return "knocked or pushed away on descent"
+        return "nothing between the pads"
+    return "no force on the pads"
 
 
 def _segment(a: np.ndarray, b: np.ndarray, step: float) -> list[np.ndarray]:
@@ -235,7 +297,7 @@ def _in_collision(world: World) -> bool:
 
 
 def _outcome(world: World, pose: GraspPose, protocol: GraspProtocol, before: np.ndarray, steps: int,
-             reason: str = "", blocked: bool = False) -> GraspOutcome:
+             reason: str = "", blocked: bool = False, trace: _Trace | None = None) -> GraspOutcome:
     gripper = world.gripper
     reading = gripper.read()
     after = world.object_poses()
@@ -253,13 +315,15 @@ def _outcome(world: World, pose: GraspPose, protocol: GraspProtocol, before: np.
             reason = "fingers closed on nothing"
         else:
             reason = "no force on the pads"
-    return GraspOutcome(
+    outcome = GraspOutcome(
         success=success, valid=valid, lifted_truth=index >= 0,
         object_index=world.objects[index].index if index >= 0 else -1,
         object_name=world.objects[index].spec.label if index >= 0 else "",
         reading=reading, pose=pose, reason=reason if not success else "", descent_blocked=blocked,
         steps=steps, held_bodies=held,
     )
+    outcome.kind = _kind(outcome, trace or _Trace(), world)
+    return outcome
 
 
 def physics_failure(world: World, protocol: GraspProtocol, reading: GripperReading) -> str:
