@@ -377,9 +377,9 @@ def cmd_s4g_agreement(args: argparse.Namespace) -> int:
     """Analytic labels against the gripper's own: execute stored candidate frames in physics."""
     from selfsup_grasp.pipeline.s4g_agreement import agreement_tables, run_agreement
 
-    rows = run_agreement(args.labels, args.attempts, args.per_scene, args.seed, progress=not args.quiet)
-    md = agreement_tables(rows, args.out, f"Analytic S4G labels vs the gripper's sensing: {len(rows)} grasps "
-                                          f"from {args.labels}")
+    agreement = run_agreement(args.labels, args.attempts, args.per_scene, args.seed, progress=not args.quiet)
+    md = agreement_tables(agreement, args.out, f"Analytic S4G labels vs the gripper's sensing: {len(agreement.rows)} "
+                                               f"grasps from {args.labels}")
     print(md.read_text())
     return 0
 

@@ -231,8 +231,9 @@ def test_training_resumes_to_the_same_weights_and_refuses_other_labels(labels, t
 
 
 def test_analytic_labels_meet_physics(labels):
-    rows = run_agreement(labels / "labels", attempts=6, per_scene=2, progress=False)
-    assert len(rows) == 6
+    agreement = run_agreement(labels / "labels", attempts=6, per_scene=2, progress=False)
+    rows = agreement.rows
+    assert len(rows) == 6 and agreement.scenes >= 3
     assert {r.analytic_score > 0 for r in rows} == {True, False}
     assert all(r.kind for r in rows)
 

@@ -40,7 +40,8 @@ def label_picture(scene: LabelledScene, path: str | Path, max_grasps: int = 40) 
     feasible = np.flatnonzero(a["frame_scores"] > 0)
     best = feasible[np.argsort(-a["frame_scores"][feasible])][:max_grasps]
     cmap = plt.get_cmap("viridis")
-    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex="col", sharey="col",
+                             gridspec_kw={"width_ratios": [1, 1.2]})
     for col, (axis_a, axis_b, name) in enumerate(((0, 1, "top (x, y)"), (0, 2, "side (x, z)"))):
         ax = axes[0, col]
         ax.scatter(a["complete"][:, axis_a], a["complete"][:, axis_b], s=1, c="0.6")

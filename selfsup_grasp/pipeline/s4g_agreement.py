@@ -26,8 +26,12 @@ from selfsup_grasp.pipeline.s4g_labels import LabelConfig
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
 
-POSE_TOLERANCE = 1e-4
-"""A rebuilt scene's object positions must match the stored ones to this (m)."""
+POSE_TOLERANCE = 0.002
+"""A rebuilt scene is used only if its objects rest within this (m) of the stored poses.
+PyBullet settles are not bit-identical across a process's history: measured here, scene 115
+of the training label set settled after each one of scenes 0..114 in the same process (even
+in a new client) moved by up to 0.6 mm in 31 of the 115 cases; chaotic scenes may move more,
+and those are skipped (`skipped` counts them)."""
 
 
 @dataclass(frozen=True)
@@ -43,8 +47,16 @@ class Executed:
     approach_tilt_deg: float
 
 
+@dataclass
+class Agreement:
+    rows: list[Executed]
+    scenes: int
+    skipped: list[tuple[int, float]]
+    """(scene index, largest position difference in m) of scenes that did not rebuild."""
+
+
 def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: int = 0,
-                  progress: bool = True) -> list[Executed]:
+                  progress: bool = True) -> Agreement:
     """Execute about `attempts` stored candidate frames, half analytic positives and half
     negatives (`per_scene` per scene, drawn by `seed`), scene by scene in index order."""
     from tqdm import tqdm
@@ -58,6 +70,8 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
                              f"name any more; the scenes cannot be rebuilt")
         world = World(spec)
         rows: list[Executed] = []
+        skipped: list[tuple[int, float]] = []
+        used = 0
         bar = tqdm(total=attempts, unit="grasp", desc="analytic vs physical", disable=not progress, mininterval=1.0)
         try:
             for k in store.scene_indices():
@@ -67,9 +81,16 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
                 settled = settle_scene(world, config.seed, k)
                 poses = world.object_poses()
                 stored = np.array([o["pose"] for o in scene.objects]).reshape(-1, 7)
-                if poses.shape != stored.shape or np.abs(poses[:, :3] - stored[:, :3]).max(initial=0) > POSE_TOLERANCE:
-                    raise StoreError(f"{folder}: scene {k} does not rebuild to its stored poses (another simulator "
-                                     f"build or scene file?)")
+                if poses.shape != stored.shape:
+                    skipped.append((k, float("inf")))
+                    world.discard(settled.state)
+                    continue
+                moved = float(np.abs(poses[:, :3] - stored[:, :3]).max(initial=0))
+                if moved > POSE_TOLERANCE:
+                    skipped.append((k, moved))
+                    world.discard(settled.state)
+                    continue
+                used += 1
                 a = scene.arrays
                 rng = seeding.S4G_REJECTS.rng(seed, k)
                 positive, negative = np.flatnonzero(a["frame_scores"] > 0), np.flatnonzero(a["frame_scores"] <= 0)
@@ -90,7 +111,10 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
         finally:
             bar.close()
             world.close()
-    return rows
+    if len(skipped) > max(3, used // 4):
+        raise StoreError(f"{folder}: {len(skipped)} of {len(skipped) + used} scenes do not rebuild to their stored "
+                         f"poses (another simulator build or scene file?)")
+    return Agreement(rows, used, skipped)
 
 
 def _same_scene(name: str, identity: dict) -> bool:
@@ -99,9 +123,10 @@ def _same_scene(name: str, identity: dict) -> bool:
     return to_dict(SceneSpec.load(name)) == identity["scene"]
 
 
-def agreement_tables(rows: list[Executed], out: str | Path, title: str) -> Path:
+def agreement_tables(agreement: Agreement, out: str | Path, title: str) -> Path:
     """The agreement table (analytic verdict x physical lift), by score class, by reject
     reason and by physical failure kind; plus every attempt as CSV."""
+    rows = agreement.rows
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     pos = [r for r in rows if r.analytic_score > 0]
@@ -121,6 +146,9 @@ def agreement_tables(rows: list[Executed], out: str | Path, title: str) -> Path:
             table.append((f"  negative: {reason}", len(mine), str(Rate(sum(r.success for r in mine), len(mine)))))
     agree = sum((r.analytic_score > 0) == r.success for r in rows)
     table.append(("agreement (analytic verdict = gripper's label)", len(rows), str(Rate(agree, len(rows)))))
+    worst = max((m for _, m in agreement.skipped), default=0.0)
+    table.append((f"scenes rebuilt and used / skipped (rest > {1000 * POSE_TOLERANCE:.0f} mm from the stored poses; "
+                  f"worst {1000 * worst:.1f} mm)", agreement.scenes, str(len(agreement.skipped))))
     md, _ = write_table(out, "agreement", ["analytic verdict", "grasps", "lifted (gripper-sensed)"], table, title=title)
     kinds = []
     for label, group in (("analytic positive", pos), ("analytic negative", neg)):
