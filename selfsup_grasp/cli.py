@@ -392,6 +392,17 @@ def cmd_bench_s4g(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Every policy of a comparison file on the same scenes; the report (HTML, Markdown, CSV)."""
+    from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison
+
+    spec = CompareSpec.load(args.config)
+    run_comparison(spec, args.out, progress=not args.quiet)
+    print(Path(args.out, "comparison.md").read_text())
+    print(f"report: {args.out}/report.html (+ comparison.md/.csv, taxonomy.md/.csv, bars.png, pictures/)")
+    return 0
+
+
 def cmd_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
     from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
@@ -621,6 +632,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--out")
     p.set_defaults(func=cmd_grasp)
+
+    p = sub.add_parser("compare", help="every policy of a comparison file on the same clutter; one HTML report")
+    p.add_argument("config", help="comparison TOML (experiments/compare/...)")
+    p.add_argument("--out", required=True, help="comparison folder; an existing one is resumed")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_compare)
 
     s4g = sub.add_parser("s4g", help="the S4G learner: labels, training, evaluation, analytic vs physical")
     s4g = s4g.add_subparsers(dest="what", required=True)

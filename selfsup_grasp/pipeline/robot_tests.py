@@ -9,7 +9,7 @@ of how a policy decides (VGN's clutter experiment takes its planner the same way
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -92,8 +92,10 @@ class RobotTest:
         return Observation(obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], self.spec.reach_bounds,
                            tuple(r.mask for r in regions))
 
-    def episode(self, policy: Policy, seed: int, index: int, rule: EpisodeRule) -> Episode:
-        """Reset to scene `seed + index`, seed the policy for the episode, grasp until the rule ends it."""
+    def episode(self, policy: Policy, seed: int, index: int, rule: EpisodeRule,
+                on_attempt: Callable[[np.ndarray, dict], None] | None = None) -> Episode:
+        """Reset to scene `seed + index`, seed the policy for the episode, grasp until the rule
+        ends it. `on_attempt(rgb_before, info_after)` sees every executed attempt (pictures)."""
         env = self.env
         obs, info = env.reset(seed=seed + index)
         policy.reset(seeding.EPISODE_POLICY.entropy(seed, index))
@@ -108,7 +110,10 @@ class RobotTest:
                 episode.end = "nothing to grasp"
                 break
             action = np.clip(decision.action.as_array(), env.action_space.low, env.action_space.high)
+            before = obs["rgb"]
             obs, reward, terminated, _, info = env.step(action)
+            if on_attempt is not None:
+                on_attempt(before, info)
             success = reward > 0
             episode.attempts.append(AttemptRecord(success, decision.score, info["reason"], decision.processing_ms,
                                                   decision.inference_ms, kind=info["kind"]))

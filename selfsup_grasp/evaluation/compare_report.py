@@ -1,0 +1,201 @@
+"""The comparison report: one table (Markdown, CSV, HTML), bar charts with intervals, the
+failure taxonomy per method and pictures of attempts, in one self-contained page.
+
+Pure: it reads per-episode numbers, never the simulator. Success rate = successful grasps /
+attempts; completion rate = objects removed / objects placed (95% Wilson intervals). The
+paired test is against the best method of the table (highest completion in clutter, highest
+success on single objects) on the same scene seeds: Wilcoxon signed-rank on per-table
+completion in clutter, the exact McNemar test on single-object success.
+"""
+
+from __future__ import annotations
+
+import html
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from selfsup_grasp.evaluation.stats import PairedComparison, Rate
+from selfsup_grasp.evaluation.tables import write_table
+
+
+@dataclass
+class MethodResult:
+    """One method on one table: per-episode numbers, decision times, outcomes, pictures."""
+
+    method: str
+    table: str
+    kind: str
+    """'clutter' or 'single'."""
+    placed: list[int]
+    removed: list[int]
+    successes: list[int]
+    attempts: list[int]
+    processing_ms: list[float]
+    inference_ms: list[float]
+    kinds: Counter
+    pictures: list[str] = field(default_factory=list)
+    """Paths (relative to the report) of pictures of attempts, outcome in the name's colour."""
+    picture_kinds: list[str] = field(default_factory=list)
+
+    @property
+    def success(self) -> Rate:
+        return Rate(sum(self.successes), sum(self.attempts))
+
+    @property
+    def completion(self) -> Rate:
+        return Rate(sum(self.removed), sum(self.placed))
+
+    @property
+    def per_episode(self) -> np.ndarray:
+        """What the paired test pairs: completion per table, or success per scene."""
+        if self.kind == "single":
+            return np.array([s > 0 for s in self.successes], bool)
+        return np.array([r / p if p else 0.0 for r, p in zip(self.removed, self.placed)])
+
+
+def paired_against(best: MethodResult, other: MethodResult) -> str:
+    if other is best:
+        return "best"
+    a, b = best.per_episode, other.per_episode
+    if len(a) != len(b):
+        return "not paired (different episode counts)"
+    if best.kind == "single":
+        return str(PairedComparison.of(a, b))
+    from scipy.stats import wilcoxon
+
+    d = b - a
+    if not np.any(d):
+        return "equal on every table"
+    p = wilcoxon(b, a, zero_method="zsplit").pvalue
+    return f"{100 * np.mean(d):+.1f} points completion, Wilcoxon p = {p:.3g}"
+
+
+def _ms(values: list[float]) -> tuple[str, str]:
+    if not values:
+        return "-", "-"
+    return f"{np.median(values):.1f}", f"{np.percentile(values, 90):.1f}"
+
+
+HEADER = ["table", "method", "success", "completion", "paired vs best", "processing ms (median / p90)",
+          "inference ms (median / p90)", "training data", "data CPU time", "training time"]
+
+
+def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]]) -> list[tuple]:
+    rows = []
+    for table in dict.fromkeys(r.table for r in results):
+        mine = [r for r in results if r.table == table]
+        best = max(mine, key=lambda r: (r.success if r.kind == "single" else r.completion).value)
+        for r in mine:
+            cost = costs.get(r.method, {})
+            rows.append((table, r.method, str(r.success), str(r.completion) if r.kind == "clutter" else "-",
+                         paired_against(best, r), " / ".join(_ms(r.processing_ms)), " / ".join(_ms(r.inference_ms)),
+                         cost.get("data", "-"), cost.get("data_time", "-"), cost.get("train_time", "-")))
+    return rows
+
+
+def taxonomy_rows(results: list[MethodResult]) -> tuple[list[str], list[tuple]]:
+    kinds = sorted({k for r in results for k in r.kinds}, key=lambda k: (k != "lifted", k))
+    rows = []
+    for r in results:
+        total = sum(r.kinds.values())
+        rows.append((r.table, r.method, total, *(f"{r.kinds.get(k, 0)} ({100 * r.kinds.get(k, 0) / max(1, total):.0f}%)"
+                                                 for k in kinds)))
+    return ["table", "method", "attempts", *kinds], rows
+
+
+def bar_chart(results: list[MethodResult], path: Path) -> Path:
+    """Success and completion per method and table, with 95% intervals."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tables = list(dict.fromkeys(r.table for r in results))
+    fig, axes = plt.subplots(1, len(tables), figsize=(max(6, 3.2 * len(tables) + 2), 4), squeeze=False)
+    for ax, table in zip(axes[0], tables):
+        mine = [r for r in results if r.table == table]
+        x = np.arange(len(mine))
+        for offset, (label, rate) in enumerate((("success", lambda r: r.success),
+                                                ("completion", lambda r: r.completion))):
+            if label == "completion" and mine[0].kind == "single":
+                continue
+            values = [rate(r) for r in mine]
+            centre = np.array([v.value for v in values])
+            low = centre - np.array([v.interval[0] for v in values])
+            high = np.array([v.interval[1] for v in values]) - centre
+            ax.bar(x + 0.4 * offset - 0.2, 100 * centre, 0.38, yerr=100 * np.vstack([low, high]), capsize=3,
+                   label=label)
+        ax.set_xticks(x, [r.method for r in mine], rotation=35, ha="right", fontsize=8)
+        ax.set_ylim(0, 100)
+        ax.set_title(table, fontsize=9)
+        ax.set_ylabel("%")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _html_table(header: list[str], rows: list[tuple], cls: str) -> str:
+    head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows)
+    return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+
+
+PAGE = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<style>
+body {{ font-family: sans-serif; margin: 2em; max-width: 1400px; }}
+table {{ border-collapse: collapse; margin: 1em 0; font-size: 13px; }}
+th, td {{ border: 1px solid #bbb; padding: 3px 7px; text-align: left; }}
+th {{ background: #eee; }}
+figure {{ display: inline-block; margin: 4px; font-size: 11px; text-align: center; }}
+figure img {{ width: 240px; border: 1px solid #999; }}
+</style></head>
+<body data-images="pending">
+<h1>{title}</h1>
+<p>{rule}. Success = successful grasps / attempts; completion = objects removed / objects placed; 95% Wilson
+intervals; paired tests against the best method of each table on the same scene seeds. Markdown and CSV beside
+this page: <a href="comparison.md">comparison.md</a>, <a href="comparison.csv">comparison.csv</a>,
+<a href="taxonomy.md">taxonomy.md</a>.</p>
+{table}
+<h2>Success and completion</h2>
+<img id="bars" src="bars.png" alt="success and completion per method with 95% intervals">
+<h2>What happened, attempt by attempt (failure taxonomy)</h2>
+{taxonomy}
+<h2>Sample attempts (scene before the grasp, the chosen grasp drawn: green lifted, red failed)</h2>
+{pictures}
+<script>
+// For people and for the test: how many of the page's images loaded.
+window.addEventListener("load", function () {{
+  var images = Array.from(document.images);
+  var loaded = images.filter(function (i) {{ return i.complete && i.naturalWidth > 0; }}).length;
+  document.body.setAttribute("data-images", loaded + "/" + images.length);
+}});
+</script>
+</body></html>
+"""
+
+
+def write_report(title: str, results: list[MethodResult], out: Path, costs: dict[str, dict[str, str]],
+                 rule: str) -> Path:
+    """comparison.md/.csv, taxonomy.md/.csv, bars.png and report.html under `out`."""
+    rows = comparison_rows(results, costs)
+    write_table(out, "comparison", HEADER, rows, title=title)
+    tax_header, tax_rows = taxonomy_rows(results)
+    write_table(out, "taxonomy", tax_header, tax_rows, title=f"{title}: what happened per attempt")
+    bar_chart(results, out / "bars.png")
+    pictures = []
+    for r in results:
+        figures = "".join(f'<figure><img src="{html.escape(p)}" alt="{html.escape(r.method)}"><figcaption>'
+                          f"{html.escape(k)}</figcaption></figure>" for p, k in zip(r.pictures, r.picture_kinds))
+        if figures:
+            pictures.append(f"<h3>{html.escape(r.method)} on {html.escape(r.table)}</h3>{figures}")
+    page = PAGE.format(title=html.escape(title), rule=html.escape(rule), table=_html_table(HEADER, rows, "main"),
+                       taxonomy=_html_table(tax_header, tax_rows, "taxonomy"), pictures="\n".join(pictures))
+    path = out / "report.html"
+    path.write_text(page)
+    return path

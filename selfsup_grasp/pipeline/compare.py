@@ -1,0 +1,237 @@
+"""Side by side: every policy on the same clutter and single-object scenes, one report.
+
+A comparison is a TOML file (`experiments/compare/`): the policies by their seam names (with
+`{name}` standing for a path given under `[paths]`), the tables (scene, runs, first seed, kind)
+and the stopping rule. Each episode is a cell of its own (`cells/<policy>/<scene>_<seed>/<k>.json`,
+holding the key of its inputs), so a killed comparison resumes episode by episode and a
+changed policy reruns only its own cells. The report (`report.html`, Markdown and CSV beside
+it) is made from the stored episodes alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
+from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeRule, RobotTest
+
+
+@dataclass(frozen=True)
+class ComparePolicy:
+    name: str
+    """Its name in the report."""
+    spec: str
+    """A policy spec; `{key}` is replaced by `[paths]` key."""
+    data: str | None = None
+    """The training data (a campaign folder or an S4G label set; `{key}` allowed): its size and
+    the wall time it took go into the report."""
+    model: str | None = None
+    """The trained model (`{key}` allowed): the training time beside it (log.csv) goes into the report."""
+
+
+@dataclass(frozen=True)
+class CompareTable:
+    scene: str
+    runs: int
+    seed: int
+    kind: Literal["clutter", "single"] = "clutter"
+    """clutter: remove objects until the rule ends the run; single: one grasp per scene."""
+
+
+@dataclass(frozen=True)
+class CompareSpec:
+    name: str
+    policies: list[ComparePolicy]
+    tables: list[CompareTable]
+    paths: dict[str, str] = field(default_factory=dict)
+    attempts_per_object: float = 2.0
+    """Clutter: the attempt cap is this times the objects placed."""
+    max_consecutive_failures: int = 3
+    """Clutter: K, the run ends after K failed grasps in a row (S4G's slides give no rule)."""
+    thumbnails: int = 6
+    """Pictures of the first attempts per policy and table."""
+
+    def __post_init__(self) -> None:
+        names = [p.name for p in self.policies]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"comparison {self.name!r}: policy names repeat: {names}")
+        if not self.policies or not self.tables:
+            raise ConfigError(f"comparison {self.name!r} needs at least one policy and one table")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "CompareSpec":
+        path = resolve("experiments", path)
+        return from_dict(cls, load_toml(path), where=str(path))
+
+    def fill(self, text: str | None) -> str | None:
+        if text is None:
+            return None
+        try:
+            return text.format(**self.paths)
+        except KeyError as exc:
+            raise ConfigError(f"comparison {self.name!r}: {text!r} names {exc.args[0]!r}, which [paths] "
+                              f"lacks") from None
+
+
+THUMBNAIL_PX = 120
+"""Side of the square cut around each pictured grasp (px of the head camera), shown at 2x."""
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_").lower()
+
+
+def _hash_file(path: str | None) -> str | None:
+    if path is None or not Path(path).is_file():
+        return None
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def _model_files(spec: str) -> list[str]:
+    """Files a policy spec loads (its target), whose content is part of a cell's key."""
+    target = spec.partition("?")[0].partition(":")[2]
+    return [target] if target else []
+
+
+@dataclass
+class Run:
+    """The stored episodes of one (policy, table)."""
+
+    policy: ComparePolicy
+    table: CompareTable
+    episodes: list[Episode]
+    thumbnails: list[str]
+    thumbnail_kinds: list[str]
+
+    def result(self) -> MethodResult:
+        """The report's view of it: per-episode numbers only."""
+        e = self.episodes
+        times = [a for ep in e for a in ep.attempts]
+        return MethodResult(self.policy.name, f"{self.table.scene} ({self.table.kind}, {self.table.runs} runs)",
+                            self.table.kind, [x.objects for x in e], [x.removed for x in e],
+                            [x.successes for x in e], [len(x.executed) for x in e],
+                            [a.processing_ms for a in times], [a.inference_ms for a in times], taxonomy(e),
+                            self.thumbnails, self.thumbnail_kinds)
+
+
+def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: CompareTable,
+                  progress: bool = True) -> Run:
+    """Every episode of a (policy, table), from its cell or run now (and stored)."""
+    from tqdm import tqdm
+
+    from selfsup_grasp.policies.registry import make_policy
+    from selfsup_grasp.core.geometry import project
+    from selfsup_grasp.viz import GREEN, RED, crop, draw_grasp, save_rgb
+
+    policy_spec = spec.fill(policy.spec)
+    folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
+    key = {"policy": policy_spec, "files": [_hash_file(f) for f in _model_files(policy_spec)], "scene": table.scene,
+           "kind": table.kind, "per_object": spec.attempts_per_object, "k": spec.max_consecutive_failures}
+    episodes, test, made = [], None, None
+    pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
+    thumbs: list[str] = []
+    try:
+        for i in tqdm(range(table.runs), desc=f"{policy.name} on {table.scene}", unit="episode", leave=False,
+                      disable=not progress, mininterval=1.0):
+            cell = folder / f"{i}.json"
+            if cell.is_file() and json.loads(cell.read_text()).get("key") == key:
+                episodes.append(_episode(json.loads(cell.read_text())["episode"]))
+                continue
+            if test is None:
+                made = make_policy(policy_spec)
+                test = RobotTest(table.scene, made.kind, seed=table.seed)
+            pictures_left = max(0, spec.thumbnails - sum(len(e.executed) for e in episodes)) if i < 3 else 0
+            shots: list[tuple[np.ndarray, dict]] = []
+
+            def keep(rgb: np.ndarray, info: dict) -> None:
+                if len(shots) < pictures_left:
+                    shots.append((rgb.copy(), info))
+
+            n = test.env.scene_spec.objects.count[1] if not test.env.scene_spec.exact_objects else len(
+                test.env.scene_spec.exact_objects)
+            rule = EpisodeRule(1) if table.kind == "single" else EpisodeRule(
+                max(1, int(round(spec.attempts_per_object * n))), spec.max_consecutive_failures)
+            episode = test.episode(made, table.seed, i, rule, on_attempt=keep)
+            for j, (rgb, info) in enumerate(shots):
+                image = draw_grasp(rgb, info["intrinsics"], info["extrinsics"], info["grasp_position"],
+                                   info["grasp_rotation"], GREEN if info["success"] else RED)
+                u, v = project(info["grasp_position"][None], info["intrinsics"], info["extrinsics"])[0]
+                save_rgb(pictures / f"{i}_{j}.png", crop(image, u, v, THUMBNAIL_PX), scale=2)
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp = cell.with_suffix(".tmp")
+            tmp.write_text(json.dumps({"key": key, "episode": asdict(episode),
+                                       "pictures": [f"{i}_{j}.png" for j in range(len(shots))],
+                                       "kinds": [info["kind"] for _, info in shots],
+                                       "made": time.strftime("%Y-%m-%d %H:%M:%S")}))
+            tmp.replace(cell)  # an episode is stored whole or not at all
+            episodes.append(episode)
+    finally:
+        if test is not None:
+            test.close()
+    kinds: list[str] = []
+    for i in range(table.runs):
+        stored = json.loads((folder / f"{i}.json").read_text())
+        thumbs += [str((pictures / p).relative_to(out)) for p in stored.get("pictures", [])]
+        kinds += stored.get("kinds", [])
+    return Run(policy, table, episodes, thumbs[:spec.thumbnails], kinds[:spec.thumbnails])
+
+
+def _episode(value: dict[str, Any]) -> Episode:
+    return Episode(**{**value, "attempts": [AttemptRecord(**a) for a in value["attempts"]]})
+
+
+def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True) -> list[Run]:
+    """Every (table, policy), resumed episode by episode; then the report."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [episode_cells(spec, out, policy, table, progress) for table in spec.tables for policy in spec.policies]
+    costs = {p.name: training_cost(spec, p) for p in spec.policies}
+    write_report(spec.name, [r.result() for r in runs], out, costs=costs,
+                 rule=f"clutter: a run ends when the table is clear, after {spec.attempts_per_object:g} attempts per "
+                      f"object placed, after {spec.max_consecutive_failures} failures in a row, or when the policy "
+                      f"sees nothing to grasp; single: one grasp per scene")
+    return runs
+
+
+def training_cost(spec: CompareSpec, policy: ComparePolicy) -> dict[str, str]:
+    """What a policy's training data and training cost (from the stores and logs it names)."""
+    data, model = spec.fill(policy.data), spec.fill(policy.model)
+    out = {"data": "none", "data_time": "-", "train_time": "-"}
+    if data:
+        out["data"], out["data_time"] = _data_size(Path(data))
+    if model and (Path(model).parent / "log.csv").is_file():
+        import csv
+
+        with open(Path(model).parent / "log.csv") as f:
+            seconds = sum(float(r.get("seconds", 0) or 0) for r in csv.DictReader(f))
+        out["train_time"] = f"{seconds / 60:.1f} min"
+    return out
+
+
+def _data_size(folder: Path) -> tuple[str, str]:
+    from selfsup_grasp.data.label_store import LABEL_DB_NAME, LabelStore
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
+
+    if (folder / LABEL_DB_NAME).is_file():
+        with LabelStore.open(folder, readonly=True) as store:
+            return f"{len(store)} labelled scenes", f"{store.wall_seconds / 60:.1f} min (2 workers)"
+    if (folder / DB_NAME).is_file():
+        with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+            return f"{store.count()} trials", f"{float(store.meta('wall_seconds')) / 60:.1f} min"
+    raise ConfigError(f"{folder}: neither a campaign nor an S4G label set")
+
+
+def taxonomy(episodes: list[Episode]) -> Counter:
+    """Executed attempts by what happened (`sim.grasp.FAILURE_KINDS`, 'lifted', ...)."""
+    return Counter(a.kind or "unknown" for e in episodes for a in e.executed)
