@@ -130,8 +130,8 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
     """Every episode of a (policy, table), from its cell or run now (and stored)."""
     from tqdm import tqdm
 
-    from selfsup_grasp.policies.registry import make_policy
     from selfsup_grasp.core.geometry import project
+    from selfsup_grasp.policies.registry import make_policy
     from selfsup_grasp.viz import GREEN, RED, crop, draw_grasp, save_rgb
 
     policy_spec = spec.fill(policy.spec)
