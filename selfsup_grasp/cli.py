@@ -403,6 +403,30 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_gpd_labels(args: argparse.Namespace) -> int:
+    """Physical labels for candidate classifiers: sampled candidates executed in training scenes."""
+    from selfsup_grasp.pipeline.candidate_labels import CandidateLabelConfig, run_candidate_labels
+
+    config = CandidateLabelConfig.load(args.config)
+    overrides = {k: v for k, v in (("scenes", args.scenes), ("workers", args.workers)) if v is not None}
+    config = replace(config, **overrides)
+    n = run_candidate_labels(config, args.out, progress=not args.quiet)
+    print(f"{n} labelled candidates in {args.out}")
+    return 0
+
+
+def cmd_gpd_train(args: argparse.Namespace) -> int:
+    from selfsup_grasp.learners.gpd.train import train_classifier
+    from selfsup_grasp.pipeline.candidate_labels import load_candidate_labels
+
+    labels = load_candidate_labels(args.labels)
+    best = train_classifier(labels, args.kind, args.out, epochs=args.epochs, seed=args.seed)
+    print(f"{args.kind}: {len(labels['labels'])} candidates ({100 * labels['labels'].mean():.1f}% lifted); best "
+          f"epoch {best['epoch']}: val balanced accuracy {best['val_balanced_accuracy']:.3f}; "
+          f"model {args.out}/model.pt")
+    return 0
+
+
 def cmd_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
     from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
@@ -638,6 +662,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="comparison folder; an existing one is resumed")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_compare)
+
+    gpd = sub.add_parser("gpd", help="GPD- and PointNetGPD-style baselines: candidate labels, classifiers")
+    gpd = gpd.add_subparsers(dest="what", required=True)
+    p = gpd.add_parser("labels", help="execute sampled candidates in training scenes: physical labels (resumes)")
+    p.add_argument("config", help="candidate-label TOML (experiments/gpd/...)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--scenes", type=_positive)
+    p.add_argument("--workers", type=_positive)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_gpd_labels)
+    p = gpd.add_parser("train", help="train a candidate classifier: gpd3, gpd12 (images) or pointnet (points)")
+    p.add_argument("--labels", required=True)
+    p.add_argument("--kind", choices=["gpd3", "gpd12", "pointnet"], required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--epochs", type=_positive, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_gpd_train)
 
     s4g = sub.add_parser("s4g", help="the S4G learner: labels, training, evaluation, analytic vs physical")
     s4g = s4g.add_subparsers(dest="what", required=True)

@@ -92,10 +92,14 @@ S4G_REJECTS = _new("s4g_rejects", 9, "scene")
 """Which rejected candidate frames a label set keeps for the analytic-vs-physical table."""
 S4G_OBJECT = _new("s4g_object", 10, "object")
 """An object's surface sample and contact pairs (seed 0, index: a hash of its name and scale)."""
+CANDIDATES = _new("candidates", 11, "scene")
+"""The GPD-style candidates a training scene samples, and which of them it executes."""
+CANDIDATE_TRAIN = _new("candidate_train", 12, "epoch")
+"""The candidate classifiers' epoch shuffles."""
 
 STREAMS: tuple[Stream, ...] = (SCENE, GRASPS, BACKGROUND, SPLIT, EPOCH, TESTSET_DRAW, CHOSEN_TESTSET, PRETRAIN,
                                MAX_TRAIN, EPISODE_POLICY, TRAIN_SUBSAMPLE, S4G_POINTS, S4G_EPOCH, S4G_REJECTS,
-                               S4G_OBJECT)
+                               S4G_OBJECT, CANDIDATES, CANDIDATE_TRAIN)
 
 LEGACY_OVERLAPS: frozenset[frozenset[str]] = frozenset({
     frozenset({"scene", "split"}),       # [seed, 7, 0] == [seed, 7]: scene 7 of a campaign with the run's seed

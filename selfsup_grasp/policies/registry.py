@@ -12,6 +12,7 @@ A policy spec reads `NAME[:TARGET][?OPTION=VALUE&...]`:
     knn:runs/baselines?samples=200           HoG + kNN
     random-pose                              SE(3) random grasps, approach near vertical
     s4g:runs/s4g/model.pt?max_tilt=15        S4G's PointNet++ and Algorithm 1 (options: top, nms, beta, ...)
+    gpd:runs/gpd12/model.pt                  a GPD- or PointNetGPD-style classifier over sampled candidates
 
 TARGET is what the policy loads (a model file or a folder); OPTIONS are its keyword
 arguments (integers, floats, and 0/1/true/false for switches). Entry points are
@@ -56,6 +57,9 @@ POLICIES: dict[str, PolicyEntry] = {
                                "random yaw"),
     "s4g": PolicyEntry("selfsup_grasp.learners.s4g.policy:S4GPolicy.from_model", "model file",
                        "S4G: PointNet++ grasps on the view cloud, Algorithm 1 (sort, collision check, NMS, sample)"),
+    "gpd": PolicyEntry("selfsup_grasp.learners.gpd.policy:CandidatePolicy.from_model", "model file",
+                       "GPD / PointNetGPD style: candidates on the view cloud, the classifier's best (3 or 12 "
+                       "channel images, or points)"),
     "heuristic": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:HeuristicPolicy", "none",
                              "grasp across the smallest width (PCA) of a holdable foreground region"),
 }

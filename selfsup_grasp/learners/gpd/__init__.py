@@ -1,0 +1,1 @@
+"""GPD- and PointNetGPD-style baselines: candidates sampled on the observed cloud, classified."""

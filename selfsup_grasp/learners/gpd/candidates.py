@@ -1,0 +1,133 @@
+"""One candidate sampler for the GPD- and PointNetGPD-style baselines, and what they see of a
+candidate.
+
+GPD's recipe on the observed cloud: sample points, a local frame from the ~1 cm neighbourhood
+(normal = least principal axis, turned towards the camera), orientations about the normal x
+finger placements along the closing axis, and keep the candidates whose swept gripper is
+collision-free against the cloud (and above the table) with enough points between the pads
+(`learners.s4g.gripper_model`, the same test as the S4G labeller and policy).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from selfsup_grasp.core.gripper import BAXTER, GripperSpec
+from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames
+
+
+@dataclass(frozen=True)
+class SamplerSettings:
+    points: int = 30
+    """Cloud points sampled per decision (GPD: ~30)."""
+    radius: float = 0.01
+    """Neighbourhood of the local frame (GPD: 1 cm)."""
+    orientations: int = 8
+    """Turns of the closing axis about the normal, over 180 degrees (GPD: 8)."""
+    placements: int = 5
+    """Finger placements along the closing axis (GPD: 10)."""
+    placement_step: float = 0.006
+    depth: float = 0.005
+    """TCP this far past the sampled surface point along the approach."""
+    min_points: int = 10
+    """Fewer observed points between the pads: not a candidate."""
+    approach_distance: float = 0.25
+    table_clearance: float = 0.005
+
+
+def cloud_normals(cloud: np.ndarray, radius: float, camera: np.ndarray) -> np.ndarray:
+    """Unit normals (least principal axis of each point's neighbourhood), turned towards the camera."""
+    tree = cKDTree(cloud)
+    k = min(16, len(cloud))
+    _, index = tree.query(cloud, k=k, distance_upper_bound=radius)
+    index = np.where(index >= len(cloud), np.arange(len(cloud))[:, None], index)
+    neighbours = cloud[index] - cloud[index].mean(axis=1, keepdims=True)
+    _, vectors = np.linalg.eigh(np.einsum("nki,nkj->nij", neighbours, neighbours))
+    normals = vectors[:, :, 0]
+    flip = np.einsum("ni,ni->n", normals, camera - cloud) < 0
+    normals[flip] *= -1
+    return normals
+
+
+def sample_candidates(cloud: np.ndarray, normals: np.ndarray, rng: np.random.Generator,
+                      settings: SamplerSettings = SamplerSettings(),
+                      spec: GripperSpec = BAXTER) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate grasps (rotations M x 3 x 3, columns approach, closing, normal; TCP positions
+    M x 3) that pass the collision and occupancy checks against the observed cloud."""
+    if len(cloud) == 0:
+        return np.zeros((0, 3, 3)), np.zeros((0, 3))
+    picks = rng.choice(len(cloud), min(settings.points, len(cloud)), replace=False)
+    tree = cKDTree(cloud)
+    rotations, positions = [], []
+    for i in picks:
+        near = cloud[tree.query_ball_point(cloud[i], settings.radius)]
+        approach = -normals[i]
+        centred = near - near.mean(axis=0)
+        _, vectors = np.linalg.eigh(centred.T @ centred)
+        major = vectors[:, 2] - (vectors[:, 2] @ approach) * approach
+        if np.linalg.norm(major) < 1e-6:
+            major = np.cross(approach, [1.0, 0.0, 0.0])
+        major /= np.linalg.norm(major)
+        minor = np.cross(approach, major)
+        for k in range(settings.orientations):
+            phi = math.pi * k / settings.orientations
+            closing = math.cos(phi) * major + math.sin(phi) * minor
+            rotation = np.column_stack([approach, closing, np.cross(approach, closing)])
+            for j in range(settings.placements):
+                shift = (j - (settings.placements - 1) / 2) * settings.placement_step
+                rotations.append(rotation)
+                positions.append(cloud[i] + approach * settings.depth + closing * shift)
+    rotations, positions = np.array(rotations), np.array(positions)
+    boxes = GripperBoxes.of(spec, settings.approach_distance)
+    check = check_frames(rotations, positions, cloud, None, boxes, np.zeros((1, 3)), settings.table_clearance)
+    keep = ~check.collides & ~check.below_table & (check.closing_points >= settings.min_points)
+    return rotations[keep], positions[keep]
+
+
+REGION_LOW = np.array([-0.03, -BAXTER.open_width / 2, -0.01])
+REGION_HIGH = np.array([BAXTER.pad_height, BAXTER.open_width / 2, 0.01])
+"""The volume a candidate's classifier sees (gripper frame, m): between the fingers, from a
+little behind the pads to the fingertips (GPD: 0.10 x 0.06 x 0.02 m)."""
+IMAGE_PX = 20
+POINTS = 256
+
+
+def local_points(rotation: np.ndarray, position: np.ndarray, cloud: np.ndarray,
+                 normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cloud points (and normals) inside a candidate's region, in its frame."""
+    local = (cloud - position) @ rotation
+    inside = np.all((local > REGION_LOW) & (local < REGION_HIGH), axis=1)
+    return local[inside], normals[inside] @ rotation
+
+
+def candidate_images(points: np.ndarray, normals: np.ndarray, channels: int) -> np.ndarray:
+    """GPD's projections of the region onto its three planes: occupancy (3 channels), or per
+    plane occupancy and the mean |normal| components (12 channels). channels x 20 x 20."""
+    out = np.zeros((channels, IMAGE_PX, IMAGE_PX), np.float32)
+    if len(points) == 0:
+        return out
+    cells = np.clip(((points - REGION_LOW) / (REGION_HIGH - REGION_LOW) * IMAGE_PX).astype(int), 0, IMAGE_PX - 1)
+    per_plane = 1 if channels == 3 else 4
+    for p, (a, b) in enumerate(((1, 0), (1, 2), (0, 2))):
+        base = p * per_plane
+        np.add.at(out[base], (cells[:, a], cells[:, b]), 1.0)
+        count = np.maximum(out[base], 1.0)
+        if per_plane == 4:
+            for c in range(3):
+                np.add.at(out[base + 1 + c], (cells[:, a], cells[:, b]), np.abs(normals[:, c]))
+                out[base + 1 + c] /= count
+        out[base] /= out[base].max()
+    return out
+
+
+def candidate_points(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """PointNetGPD's input: 256 region points (drawn with replacement where fewer), in units of
+    the region's half extents. 256 x 3."""
+    if len(points) == 0:
+        return np.zeros((POINTS, 3), np.float32)
+    pick = rng.choice(len(points), POINTS, replace=len(points) < POINTS)
+    return ((points[pick] - (REGION_LOW + REGION_HIGH) / 2) / ((REGION_HIGH - REGION_LOW) / 2)).astype(np.float32)

@@ -1,0 +1,73 @@
+"""The candidate classifiers: a LeNet on GPD's projection images (3 or 12 channels) and a
+PointNet on the points between the pads (PointNetGPD), with their model files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import torch
+from torch import nn
+
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.learners.gpd.candidates import IMAGE_PX
+
+Kind = Literal["gpd3", "gpd12", "pointnet"]
+KINDS: tuple[str, ...] = ("gpd3", "gpd12", "pointnet")
+OCCUPANCY_CHANNELS = (0, 4, 8)
+"""The 3-channel images are the occupancy planes of the 12-channel ones."""
+
+
+class LeNet(nn.Module):
+    """GPD's classifier: two conv-pool stages and two fully connected layers."""
+
+    def __init__(self, channels: int):
+        super().__init__()
+        self.features = nn.Sequential(nn.Conv2d(channels, 20, 5), nn.ReLU(), nn.MaxPool2d(2),
+                                      nn.Conv2d(20, 50, 5), nn.ReLU(), nn.MaxPool2d(2))
+        side = ((IMAGE_PX - 4) // 2 - 4) // 2
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(50 * side * side, 500), nn.ReLU(), nn.Linear(500, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(x)).squeeze(-1)
+
+
+class PointNet(nn.Module):
+    """PointNetGPD's classifier: a shared point MLP, max pooling, a small head."""
+
+    def __init__(self):
+        super().__init__()
+        self.points = nn.Sequential(nn.Linear(3, 64), nn.ReLU(), nn.Linear(64, 128), nn.ReLU(), nn.Linear(128, 256))
+        self.head = nn.Sequential(nn.Linear(256, 128), nn.ReLU(), nn.Linear(128, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.points(x).max(dim=1).values).squeeze(-1)
+
+
+def make_net(kind: str) -> nn.Module:
+    if kind not in KINDS:
+        raise ConfigError(f"classifier kind {kind!r} is not one of {', '.join(KINDS)}")
+    return PointNet() if kind == "pointnet" else LeNet(3 if kind == "gpd3" else 12)
+
+
+def save_classifier(net: nn.Module, kind: str, path: Path, extra: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save({"kind": f"candidates:{kind}", "state": net.state_dict(), **extra}, tmp)
+    tmp.replace(path)
+
+
+def load_classifier(path: str | Path) -> tuple[nn.Module, str]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such classifier model file")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:
+        raise ConfigError(f"{path}: not a readable model file ({type(exc).__name__})") from None
+    kind = str(blob.get("kind", "")) if isinstance(blob, dict) else ""
+    if not kind.startswith("candidates:"):
+        raise ConfigError(f"{path}: not a GPD/PointNetGPD-style classifier")
+    net = make_net(kind.split(":", 1)[1])
+    net.load_state_dict(blob["state"])
+    net.eval()
+    return net, kind.split(":", 1)[1]

@@ -1,0 +1,66 @@
+"""GPD- and PointNetGPD-style policies: candidates on the view cloud, the classifier's best."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from selfsup_grasp.core.grasps import PoseGrasp
+from selfsup_grasp.learners.gpd.candidates import (
+    SamplerSettings,
+    candidate_images,
+    candidate_points,
+    cloud_normals,
+    local_points,
+    sample_candidates,
+)
+from selfsup_grasp.learners.gpd.model import OCCUPANCY_CHANNELS, load_classifier
+from selfsup_grasp.perception.depth import view_cloud
+from selfsup_grasp.policies.base import Decision, Observation, Policy
+
+
+def candidate_inputs(kind: str, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray,
+                     normals: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """What the classifier of `kind` reads for each candidate (N x C x 20 x 20, or N x 256 x 3)."""
+    regions = [local_points(r, p, cloud, normals) for r, p in zip(rotations, positions)]
+    if kind == "pointnet":
+        return np.stack([candidate_points(points, rng) for points, _ in regions])
+    images = np.stack([candidate_images(points, n, 12) for points, n in regions])
+    return images[:, list(OCCUPANCY_CHANNELS)] if kind == "gpd3" else images
+
+
+class CandidatePolicy(Policy):
+    """Sample candidates on the view cloud, score each with the classifier, take the best."""
+
+    kind = "pose"
+    name = "gpd"
+
+    def __init__(self, net: torch.nn.Module, classifier: str, points: int = 30):
+        super().__init__()
+        self.net, self.classifier = net, classifier
+        self.settings = SamplerSettings(points=points)
+
+    @classmethod
+    def from_model(cls, path: str | Path, **options) -> "CandidatePolicy":
+        net, kind = load_classifier(path)
+        return cls(net, kind, **options)
+
+    def act(self, observation: Observation) -> Decision:
+        cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
+        if len(cloud) < 32:
+            return Decision(None, reason=f"{len(cloud)} points above the table in reach")
+        normals = cloud_normals(cloud, self.settings.radius, observation.extrinsics[:3, 3])
+        rotations, positions = sample_candidates(cloud, normals, self.rng, self.settings)
+        if len(rotations) == 0:
+            return Decision(None, reason="no collision-free candidate")
+        inputs = candidate_inputs(self.classifier, rotations, positions, cloud, normals, self.rng)
+        start = time.perf_counter()
+        with torch.no_grad():
+            scores = torch.sigmoid(self.net(torch.from_numpy(inputs))).numpy()
+        inference_ms = 1000 * (time.perf_counter() - start)
+        best = int(np.argmax(scores))
+        return Decision(PoseGrasp(positions[best], rotations[best]), score=float(scores[best]),
+                        inference_ms=inference_ms, candidates=positions, candidate_scores=scores)

@@ -1,0 +1,128 @@
+"""Physical labels for the GPD- and PointNetGPD-style classifiers: candidates sampled on the
+view cloud of training scenes, each executed from the settled scene's snapshot and labelled by
+the gripper's own sensing (the project's label standard; the analytic labeller of S4G would
+need the complete scene's normals at each candidate, which GPD's candidates do not carry).
+
+One file per scene (`scene_<k>.npz`, written whole): a killed run resumes scene by scene, and
+a scene's candidates and labels depend on (seed, scene index) alone.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.core.grasps import PoseGrasp
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.learners.gpd.candidates import (
+    SamplerSettings,
+    candidate_images,
+    candidate_points,
+    cloud_normals,
+    local_points,
+    sample_candidates,
+)
+from selfsup_grasp.perception.depth import view_cloud
+from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
+from selfsup_grasp.pipeline.workers import map_tasks
+from selfsup_grasp.sim.scene import SceneSpec, World
+
+IDENTITY_FILE = "labels.json"
+
+
+@dataclass(frozen=True)
+class CandidateLabelConfig:
+    """`experiments/gpd/*.toml`: the training scenes and how many candidates each executes."""
+
+    name: str = "gpd_labels"
+    scene: str = "random_train5"
+    scenes: int = 400
+    per_scene: int = 10
+    seed: int = 0
+    workers: int = 2
+
+    @classmethod
+    def load(cls, path: str | Path) -> "CandidateLabelConfig":
+        path = resolve("experiments", path)
+        return from_dict(cls, load_toml(path), where=str(path))
+
+
+class CandidateLabeller:
+    def __init__(self, config: CandidateLabelConfig):
+        self.config = config
+        self.world = World(SceneSpec.load(config.scene))
+
+    def run(self, scene_index: int) -> tuple[int, dict[str, np.ndarray]]:
+        c, world = self.config, self.world
+        settled = settle_scene(world, c.seed, scene_index)
+        cam = world.spec.camera
+        cloud, _ = view_cloud(settled.frame.depth, cam.intrinsics, cam.world_from_camera, world.spec.reach_bounds)
+        rng = seeding.CANDIDATES.rng(c.seed, scene_index)
+        out = {"images": [], "points": [], "labels": [], "kinds": []}
+        if len(cloud) >= 32:
+            normals = cloud_normals(cloud, SamplerSettings().radius, cam.world_from_camera[:3, 3])
+            rotations, positions = sample_candidates(cloud, normals, rng)
+            for k in rng.choice(len(rotations), min(c.per_scene, len(rotations)), replace=False):
+                outcome = attempt_from_state(world, settled, PoseGrasp(positions[k], rotations[k]))
+                points, n = local_points(rotations[k], positions[k], cloud, normals)
+                out["images"].append(candidate_images(points, n, 12).astype(np.float16))
+                out["points"].append(candidate_points(points, rng).astype(np.float16))
+                out["labels"].append(outcome.success)
+                out["kinds"].append(outcome.kind)
+        world.discard(settled.state)
+        return scene_index, {
+            "images": np.array(out["images"], np.float16).reshape(-1, 12, 20, 20),
+            "points": np.array(out["points"], np.float16).reshape(-1, 256, 3),
+            "labels": np.array(out["labels"], bool), "kinds": np.array(out["kinds"], dtype="U40")}
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress: bool = True) -> int:
+    """Label (or resume) `config.scenes` scenes into folder `out`; returns the candidates stored."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    identity = to_dict(config)
+    identity.pop("scenes"), identity.pop("workers")
+    marker = out / IDENTITY_FILE
+    if marker.is_file():
+        if json.loads(marker.read_text()) != identity:
+            raise ConfigError(f"{out} holds candidate labels of another config; use another --out folder")
+    elif out.exists() and any(out.iterdir()):
+        raise ConfigError(f"{out} exists and holds no candidate labels ({IDENTITY_FILE}); use a new folder")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        marker.write_text(json.dumps(identity, indent=2))
+    tasks = [k for k in range(config.scenes) if not (out / f"scene_{k}.npz").is_file()]
+    start = time.perf_counter()
+    bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
+               disable=not progress, mininterval=1.0)
+    for index, arrays in map_tasks(CandidateLabeller, config, tasks, config.workers):
+        tmp = out / f"scene_{index}.tmp.npz"
+        np.savez_compressed(tmp, **arrays)
+        tmp.replace(out / f"scene_{index}.npz")  # a scene is stored whole or not at all
+        bar.update(1)
+    bar.close()
+    seconds = time.perf_counter() - start
+    wall = out / "wall_seconds.txt"
+    wall.write_text(str(float(wall.read_text()) + seconds if wall.is_file() else seconds))
+    return sum(len(np.load(p)["labels"]) for p in out.glob("scene_*.npz"))
+
+
+def load_candidate_labels(folder: str | Path) -> dict[str, np.ndarray]:
+    """Every stored candidate: images (N x 12 x 20 x 20), points (N x 256 x 3), labels, kinds, scene."""
+    files = sorted(Path(folder).glob("scene_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
+    if not files:
+        raise ConfigError(f"{folder}: no candidate labels here")
+    parts = [dict(np.load(p)) for p in files]
+    scenes = np.concatenate([np.full(len(p["labels"]), int(f.stem.split("_")[1])) for p, f in zip(parts, files)])
+    return {k: np.concatenate([p[k] for p in parts]) for k in ("images", "points", "labels", "kinds")} | {
+        "scene": scenes}

@@ -1,0 +1,77 @@
+"""GPD- and PointNetGPD-style baselines: the shared candidate sampler, their inputs, physical
+candidate labels that resume, the classifiers and their policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.learners.gpd.candidates import (
+    candidate_images,
+    candidate_points,
+    cloud_normals,
+    local_points,
+    sample_candidates,
+)
+from selfsup_grasp.learners.gpd.model import KINDS, load_classifier, make_net
+from selfsup_grasp.learners.gpd.policy import CandidatePolicy
+from selfsup_grasp.learners.gpd.train import train_classifier
+from selfsup_grasp.pipeline.candidate_labels import CandidateLabelConfig, load_candidate_labels, run_candidate_labels
+from selfsup_grasp.pipeline.trials import observe, settle_scene
+from selfsup_grasp.sim.scene import SceneSpec, World
+
+
+def box_cloud() -> np.ndarray:
+    """The top and sides of a 5 x 12 x 4 cm box on the table, as a camera above would see it."""
+    xs, ys = np.meshgrid(np.linspace(-0.025, 0.025, 26), np.linspace(-0.06, 0.06, 61))  # 2 mm apart
+    top = np.c_[xs.ravel(), ys.ravel(), np.full(xs.size, 0.04)]
+    zs, ys2 = np.meshgrid(np.linspace(0.012, 0.04, 15), np.linspace(-0.06, 0.06, 61))
+    sides = [np.c_[np.full(zs.size, x), ys2.ravel(), zs.ravel()] for x in (-0.025, 0.025)]
+    return np.concatenate([top, *sides]).astype(np.float32)
+
+
+def test_candidates_on_a_box_close_across_its_width():
+    cloud = box_cloud()
+    normals = cloud_normals(cloud, 0.01, np.array([0.0, 0.0, 0.7]))
+    assert np.median(normals[:26 * 61, 2]) > 0.99  # the top's normals point up, to the camera
+    rotations, positions = sample_candidates(cloud, normals, np.random.default_rng(0))
+    assert len(rotations) > 5
+    middle = np.abs(positions[:, 1]) < 0.03  # away from the ends, only across the 5 cm width fits
+    assert middle.sum() > 3 and np.all(np.abs(rotations[middle, 1, 1]) < 0.5)
+    points, n = local_points(rotations[0], positions[0], cloud, normals)
+    assert len(points) >= 10
+    assert candidate_images(points, n, 3).shape == (3, 20, 20) and candidate_images(points, n, 12).shape == (12, 20, 20)
+    assert candidate_points(points, np.random.default_rng(0)).shape == (256, 3)
+
+
+def test_labels_resume_train_and_grasp(tmp_path):
+    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=2, per_scene=3, seed=0, workers=1)
+    run_candidate_labels(config, tmp_path / "labels", progress=False)
+    (tmp_path / "labels" / "scene_1.npz").unlink()  # as if killed before the second scene was written
+    run_candidate_labels(config, tmp_path / "labels", progress=False)
+    labels = load_candidate_labels(tmp_path / "labels")
+    assert set(labels["scene"]) == {0, 1} and len(labels["labels"]) == len(labels["kinds"]) > 0
+    with pytest.raises(ConfigError, match="another config"):
+        run_candidate_labels(CandidateLabelConfig(name="other", scenes=2), tmp_path / "labels", progress=False)
+    for kind in KINDS:
+        train_classifier(labels, kind, tmp_path / kind, epochs=1, threads=1)
+        net, loaded = load_classifier(tmp_path / kind / "model.pt")
+        assert loaded == kind
+    world = World(SceneSpec.load("random_test5"))
+    scene = settle_scene(world, 0, 0)
+    world.close()
+    spec = SceneSpec.load("random_test5")
+    policy = CandidatePolicy.from_model(tmp_path / "gpd12" / "model.pt")
+    decision = policy.act(observe(scene.frame, spec.camera, spec.reach_bounds))
+    assert decision.action is not None and decision.inference_ms > 0
+    assert np.allclose(decision.action.rotation.T @ decision.action.rotation, np.eye(3), atol=1e-6)
+
+
+def test_a_foreign_model_file_is_refused(tmp_path):
+    torch.save({"kind": "s4g"}, tmp_path / "m.pt")
+    with pytest.raises(ConfigError, match="not a GPD/PointNetGPD-style classifier"):
+        load_classifier(tmp_path / "m.pt")
+    with pytest.raises(ConfigError, match="not one of"):
+        make_net("gpd7")
