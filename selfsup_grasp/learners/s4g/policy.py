@@ -32,7 +32,8 @@ class S4GPolicy(Policy):
     """Options: `top` (N kept), `min_score` (expected score to consider), `epsilon_mm` and
     `epsilon_deg` (the NMS distance), `beta` (sampling sharpness; 0: uniform over the kept),
     `nms` (0: keep the top collision-free grasps, however close), `max_tilt` (degrees from
-    straight down an approach may be; 180: full SE(3)), `collision` (0: skip the check)."""
+    straight down an approach may be; 180: full SE(3)), `collision` (0: skip the check),
+    `min_closing` (observed points the pads must hold; 0, as S4G: none)."""
 
     kind = "pose"
     name = "s4g"
@@ -41,7 +42,7 @@ class S4GPolicy(Policy):
 
     def __init__(self, net: S4GNet, top: int = 10, min_score: float = 0.2, epsilon_mm: float = 20.0,
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
-                 collision: bool = True, spec: GripperSpec = BAXTER):
+                 collision: bool = True, min_closing: int = 0, spec: GripperSpec = BAXTER):
         super().__init__()
         if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
             raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
@@ -49,6 +50,7 @@ class S4GPolicy(Policy):
         self.net, self.top, self.min_score, self.beta = net, int(top), float(min_score), float(beta)
         self.epsilon_t, self.epsilon_r = epsilon_mm / 1000, math.radians(epsilon_deg)
         self.nms, self.collision, self.max_tilt = bool(nms), bool(collision), math.radians(max_tilt)
+        self.min_closing = int(min_closing)
         settings = LabelSettings()
         self.boxes = GripperBoxes.of(spec, settings.approach_distance)
         self.table_clearance = settings.table_clearance
@@ -106,7 +108,7 @@ class S4GPolicy(Policy):
             if self.collision:
                 check = check_frames(rotations[batch], positions[batch], cloud, None, self.boxes, np.zeros((1, 3)),
                                      self.table_clearance)
-                batch = batch[~check.collides & ~check.below_table]
+                batch = batch[~check.collides & ~check.below_table & (check.closing_points >= self.min_closing)]
             for k in batch:
                 if self.nms and kept:
                     near = (np.linalg.norm(positions[kept] - positions[k], axis=1) < self.epsilon_t) & (
