@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.data.store import StoreError, create_database, open_database
 
 LABEL_SCHEMA_VERSION = 1
 LABEL_DB_NAME = "labels.sqlite"
@@ -79,19 +79,8 @@ class LabelStore:
     @classmethod
     def create(cls, path: str | Path, identity: dict[str, Any]) -> "LabelStore":
         path = Path(path)
-        if path.exists():
-            raise StoreError(f"{path}: already exists")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".creating")
-        tmp.unlink(missing_ok=True)
-        db = sqlite3.connect(tmp)
-        with db:
-            db.executescript(SCHEMA)
-            db.executemany("INSERT INTO meta VALUES (?, ?)", [
-                ("schema_version", str(LABEL_SCHEMA_VERSION)), ("kind", "s4g labels"),
-                ("identity", json.dumps(identity, sort_keys=True)), ("wall_seconds", "0")])
-        db.close()
-        tmp.replace(path)  # a store exists whole or not at all
+        create_database(path, SCHEMA, [("schema_version", str(LABEL_SCHEMA_VERSION)), ("kind", "s4g labels"),
+                                       ("identity", json.dumps(identity, sort_keys=True)), ("wall_seconds", "0")])
         return cls.open(path)
 
     @classmethod
@@ -99,17 +88,7 @@ class LabelStore:
         path = Path(path)
         if path.is_dir():
             path = path / LABEL_DB_NAME
-        if not path.is_file():
-            raise StoreError(f"{path}: no S4G label store here")
-        uri = f"file:{path}?mode={'ro' if readonly else 'rw'}"
-        try:
-            db = sqlite3.connect(uri, uri=True, timeout=30)
-            if not readonly:
-                db.execute("PRAGMA journal_mode=WAL")
-                db.execute("PRAGMA synchronous=NORMAL")
-            rows = dict(db.execute("SELECT key, value FROM meta").fetchall())
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{path}: not a readable label store ({exc})") from None
+        db, rows = open_database(path, readonly, "S4G label store")
         if rows.get("kind") != "s4g labels":
             db.close()
             raise StoreError(f"{path}: not an S4G label store (a trial store? use it with the Pinto-Gupta commands)")

@@ -97,6 +97,38 @@ def _unpng(blob: bytes) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_UNCHANGED)
 
 
+def create_database(path: Path, schema: str, meta: list[tuple[str, str]]) -> None:
+    """A new SQLite store with its tables and meta rows, made under a temporary name and
+    renamed: a store exists whole or not at all."""
+    if path.exists():
+        raise StoreError(f"{path}: already exists")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".creating")
+    tmp.unlink(missing_ok=True)
+    db = sqlite3.connect(tmp)
+    with db:
+        db.executescript(schema)
+        db.executemany("INSERT INTO meta VALUES (?, ?)", meta)
+    db.close()
+    tmp.replace(path)
+
+
+def open_database(path: Path, readonly: bool, what: str) -> tuple[sqlite3.Connection, dict[str, str]]:
+    """An existing SQLite store (WAL when writing) and its meta rows; a clear error naming the
+    file when it is not one."""
+    if not path.is_file():
+        raise StoreError(f"{path}: no {what} here")
+    uri = f"file:{path}?mode={'ro' if readonly else 'rw'}"
+    try:
+        db = sqlite3.connect(uri, uri=True, timeout=30)
+        if not readonly:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=NORMAL")
+        return db, dict(db.execute("SELECT key, value FROM meta").fetchall())
+    except sqlite3.DatabaseError as exc:
+        raise StoreError(f"{path}: not a readable {what} ({exc})") from None
+
+
 class TrialStore:
     """A campaign's SQLite store. Use `create` for a new one, `open` for an existing one."""
 
@@ -109,37 +141,15 @@ class TrialStore:
     def create(cls, path: str | Path, identity: dict[str, Any]) -> "TrialStore":
         """A new, empty store recording the campaign `identity` (what makes its trials)."""
         path = Path(path)
-        if path.exists():
-            raise StoreError(f"{path}: already exists")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".creating")
-        tmp.unlink(missing_ok=True)
-        db = sqlite3.connect(tmp)
-        with db:
-            db.executescript(SCHEMA)
-            db.executemany("INSERT INTO meta VALUES (?, ?)", [
-                ("schema_version", str(SCHEMA_VERSION)), ("identity", json.dumps(identity, sort_keys=True)),
-                ("wall_seconds", "0"),
-            ])
-        db.close()
-        tmp.replace(path)  # a store exists whole or not at all
+        create_database(path, SCHEMA, [("schema_version", str(SCHEMA_VERSION)),
+                                       ("identity", json.dumps(identity, sort_keys=True)), ("wall_seconds", "0")])
         return cls.open(path)
 
     @classmethod
     def open(cls, path: str | Path, readonly: bool = False) -> "TrialStore":
         """Open an existing store, checking that it is one and of our schema version."""
         path = Path(path)
-        if not path.is_file():
-            raise StoreError(f"{path}: no trial store here")
-        uri = f"file:{path}?mode={'ro' if readonly else 'rw'}"
-        try:
-            db = sqlite3.connect(uri, uri=True, timeout=30)
-            if not readonly:
-                db.execute("PRAGMA journal_mode=WAL")
-                db.execute("PRAGMA synchronous=NORMAL")
-            rows = dict(db.execute("SELECT key, value FROM meta").fetchall())
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{path}: not a readable trial store ({exc})") from None
+        db, rows = open_database(path, readonly, "trial store")
         version = rows.get("schema_version")
         if version not in {str(v) for v in range(1, SCHEMA_VERSION + 1)}:
             db.close()
