@@ -61,12 +61,13 @@ def test_the_report_says_what_the_stored_attempts_say(comparison):
         assert cells
         episodes = [json.loads(c.read_text())["episode"] for c in cells]
         attempts = [a for e in episodes for a in e["attempts"] if a["executed"]]
-        assert row["success"] == str(Rate(sum(a["success"] for a in attempts), len(attempts)))
         if kind == "clutter":
+            assert row["success"] == str(Rate(sum(a["success"] for a in attempts), len(attempts)))
             removed = sum(e["objects"] - e["objects_left"] - e["fell_off"] for e in episodes)
             assert row["completion"] == str(Rate(removed, sum(e["objects"] for e in episodes)))
-        else:
+        else:  # one grasp per scene: successes / scenes
             assert len(episodes) == 2 and all(len(e["attempts"]) == 1 for e in episodes)
+            assert row["success"] == str(Rate(sum(a["success"] for a in attempts), len(episodes)))
     assert sum(r["paired vs best"] == "best" for r in rows) == 2
     taxonomy = list(csv.DictReader(open(out / "taxonomy.csv")))
     assert all(int(t["attempts"]) == sum(int(v.split(" ")[0]) for k, v in t.items()

@@ -2,7 +2,8 @@
 failure taxonomy per method and pictures of attempts, in one self-contained page.
 
 Pure: it reads per-episode numbers, never the simulator. Success rate = successful grasps /
-attempts; completion rate = objects removed / objects placed (95% Wilson intervals). The
+attempts (single objects: successes / scenes); completion rate = objects removed / objects
+placed (95% Wilson intervals). The
 paired test is against the best method of the table (highest completion in clutter, highest
 success on single objects) on the same scene seeds: Wilcoxon signed-rank on per-table
 completion in clutter, the exact McNemar test on single-object success.
@@ -42,6 +43,10 @@ class MethodResult:
 
     @property
     def success(self) -> Rate:
+        """Successful grasps / attempts; on single objects successes / scenes (a policy that
+        sees nothing to grasp fails that scene)."""
+        if self.kind == "single":
+            return Rate(sum(s > 0 for s in self.successes), len(self.successes))
         return Rate(sum(self.successes), sum(self.attempts))
 
     @property
@@ -157,7 +162,7 @@ figure img {{ width: 240px; border: 1px solid #999; }}
 </style></head>
 <body data-images="pending">
 <h1>{title}</h1>
-<p>{rule}. Success = successful grasps / attempts; completion = objects removed / objects placed; 95% Wilson
+<p>{rule}. Success = successful grasps / attempts (single objects: successes / scenes); completion = objects removed / objects placed; 95% Wilson
 intervals; paired tests against the best method of each table on the same scene seeds. Markdown and CSV beside
 this page: <a href="comparison.md">comparison.md</a>, <a href="comparison.csv">comparison.csv</a>,
 <a href="taxonomy.md">taxonomy.md</a>.</p>

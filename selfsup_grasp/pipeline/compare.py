@@ -229,7 +229,13 @@ def _data_size(folder: Path) -> tuple[str, str]:
     if (folder / DB_NAME).is_file():
         with TrialStore.open(folder / DB_NAME, readonly=True) as store:
             return f"{store.count()} trials", f"{float(store.meta('wall_seconds')) / 60:.1f} min"
-    raise ConfigError(f"{folder}: neither a campaign nor an S4G label set")
+    from selfsup_grasp.pipeline.candidate_labels import IDENTITY_FILE, load_candidate_labels
+
+    if (folder / IDENTITY_FILE).is_file():
+        wall = folder / "wall_seconds.txt"
+        minutes = f"{float(wall.read_text()) / 60:.1f} min" if wall.is_file() else "-"
+        return f"{len(load_candidate_labels(folder)['labels'])} executed candidates", minutes
+    raise ConfigError(f"{folder}: neither a campaign, an S4G label set nor candidate labels")
 
 
 def taxonomy(episodes: list[Episode]) -> Counter:
