@@ -78,5 +78,16 @@ def test_every_experiment_file_loads(path):
         assert CampaignSpec.load(spec.stage0).trials >= 20000 and spec.variant in path.stem
     elif path.stem.startswith("stages_"):
         assert len(StagesSpec.load(path).trials) >= 2
+    elif path.parent.name == "compare":
+        from selfsup_grasp.pipeline.compare import CompareSpec
+        spec = CompareSpec.load(path)
+        assert len(spec.policies) >= 9 and {t.kind for t in spec.tables} == {"clutter", "single"}
+        assert all(spec.fill(p.spec) for p in spec.policies)  # every {path} is given
+    elif path.parent.name == "s4g":
+        from selfsup_grasp.pipeline.s4g_labels import LabelConfig
+        assert LabelConfig.load(path).scene_spec().name
+    elif path.parent.name == "gpd":
+        from selfsup_grasp.pipeline.candidate_labels import CandidateLabelConfig
+        assert SceneSpec.load(CandidateLabelConfig.load(path).scene).name
     else:
         assert CampaignSpec.load(path).scene_spec().name
