@@ -162,7 +162,8 @@ figure img {{ width: 240px; border: 1px solid #999; }}
 </style></head>
 <body data-images="pending">
 <h1>{title}</h1>
-<p>{rule}. Success = successful grasps / attempts (single objects: successes / scenes); completion = objects removed / objects placed; 95% Wilson
+<p>{rule}. Success = successful grasps / attempts (single objects: successes / scenes); completion = objects
+removed / objects placed; 95% Wilson
 intervals; paired tests against the best method of each table on the same scene seeds. Markdown and CSV beside
 this page: <a href="comparison.md">comparison.md</a>, <a href="comparison.csv">comparison.csv</a>,
 <a href="taxonomy.md">taxonomy.md</a>.</p>

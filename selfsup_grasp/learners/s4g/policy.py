@@ -97,26 +97,36 @@ class S4GPolicy(Policy):
                         candidates=positions[kept], candidate_scores=scores[kept])
 
     def choose(self, scores: np.ndarray, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray,
-               chunk: int = 32) -> list[int]:
-        """Algorithm 1: indices of up to `top` grasps, best first, collision-free and apart."""
+               chunk: int = 8) -> list[int]:
+        """Algorithm 1: indices of up to `top` grasps, best first, collision-free and apart. The
+        cheap distance test runs first, so only grasps NMS would keep pay for a collision check."""
         down = -rotations[:, 2, 0]  # approach . (-z)
         order = np.flatnonzero((scores >= self.min_score) & (down >= math.cos(self.max_tilt)))
-        order = order[np.argsort(-scores[order], kind="stable")]
+        order = list(order[np.argsort(-scores[order], kind="stable")])
         kept: list[int] = []
-        for start in range(0, len(order), chunk):
-            batch = order[start:start + chunk]
-            if self.collision:
+        while order and len(kept) < self.top:
+            batch = []
+            while order and len(batch) < chunk:  # the next few that no kept grasp is near
+                k = order.pop(0)
+                if not (self.nms and kept and self._near(kept, k, rotations, positions)):
+                    batch.append(k)
+            batch = np.array(batch, int)
+            if self.collision and len(batch):
                 check = check_frames(rotations[batch], positions[batch], cloud, None, self.boxes, np.zeros((1, 3)),
                                      self.table_clearance)
                 batch = batch[~check.collides & ~check.below_table & (check.closing_points >= self.min_closing)]
             for k in batch:
-                if self.nms and kept:
-                    near = (np.linalg.norm(positions[kept] - positions[k], axis=1) < self.epsilon_t) & (
-                        rotation_distance(rotations[kept], np.broadcast_to(rotations[k], (len(kept), 3, 3)))
-                        < self.epsilon_r)
-                    if near.any():
-                        continue
+                if self.nms and kept and self._near(kept, int(k), rotations, positions):
+                    continue  # near one kept from the same batch
                 kept.append(int(k))
                 if len(kept) == self.top:
-                    return kept
+                    break
         return kept
+
+    def _near(self, kept: list[int], k: int, rotations: np.ndarray, positions: np.ndarray) -> bool:
+        close = np.linalg.norm(positions[kept] - positions[k], axis=1) < self.epsilon_t
+        if not close.any():
+            return False
+        idx = np.array(kept)[close]
+        return bool(np.any(rotation_distance(rotations[idx], np.broadcast_to(rotations[k], (len(idx), 3, 3)))
+                           < self.epsilon_r))
