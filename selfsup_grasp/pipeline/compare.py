@@ -38,6 +38,8 @@ class ComparePolicy:
     the wall time it took go into the report."""
     model: str | None = None
     """The trained model (`{key}` allowed): the training time beside it (log.csv) goes into the report."""
+    data_note: str | None = None
+    """Said instead of `data`'s size where one folder cannot say it (e.g. stage 0 and three stages)."""
 
 
 @dataclass(frozen=True)
@@ -210,6 +212,8 @@ def training_cost(spec: CompareSpec, policy: ComparePolicy) -> dict[str, str]:
     out = {"data": "none", "data_time": "-", "train_time": "-"}
     if data:
         out["data"], out["data_time"] = _data_size(Path(data))
+    if policy.data_note:
+        out["data"] = policy.data_note
     if model and (Path(model).parent / "log.csv").is_file():
         import csv
 
