@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.core import seeding
+from selfsup_grasp.core.config import from_dict
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.data.store import StoreError
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g.labels import REJECTS, score_class
-from selfsup_grasp.pipeline.s4g_labels import LabelConfig
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
 
@@ -63,11 +63,8 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
 
     with LabelStore.open(folder, readonly=True) as store:
         identity = store.identity
-        config = LabelConfig(name=identity["name"], scene=identity["scene"]["name"], seed=identity["seed"])
-        spec = SceneSpec.load(config.scene) if _same_scene(config.scene, identity) else None
-        if spec is None:
-            raise StoreError(f"{folder}: its scene {identity['scene']['name']!r} is not the shipped scene of that "
-                             f"name any more; the scenes cannot be rebuilt")
+        spec = from_dict(SceneSpec, identity["scene"], where=f"{folder}: its scene")  # as it was labelled
+        label_seed = identity["seed"]
         world = World(spec)
         rows: list[Executed] = []
         skipped: list[tuple[int, float]] = []
@@ -78,7 +75,7 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
                 if len(rows) >= attempts:
                     break
                 scene = store.scene(k)
-                settled = settle_scene(world, config.seed, k)
+                settled = settle_scene(world, label_seed, k)
                 poses = world.object_poses()
                 stored = np.array([o["pose"] for o in scene.objects]).reshape(-1, 7)
                 if poses.shape != stored.shape:
@@ -115,12 +112,6 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
         raise StoreError(f"{folder}: {len(skipped)} of {len(skipped) + used} scenes do not rebuild to their stored "
                          f"poses (another simulator build or scene file?)")
     return Agreement(rows, used, skipped)
-
-
-def _same_scene(name: str, identity: dict) -> bool:
-    from selfsup_grasp.core.config import to_dict
-
-    return to_dict(SceneSpec.load(name)) == identity["scene"]
 
 
 def agreement_tables(agreement: Agreement, out: str | Path, title: str) -> Path:
