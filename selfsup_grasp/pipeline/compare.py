@@ -140,52 +140,58 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
     folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
     key = {"policy": policy_spec, "files": [_hash_file(f) for f in _model_files(policy_spec)], "scene": table.scene,
            "kind": table.kind, "per_object": spec.attempts_per_object, "k": spec.max_consecutive_failures}
-    episodes, test, made = [], None, None
     pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
+    episodes: list[Episode] = []
     thumbs: list[str] = []
+    kinds: list[str] = []
+    test: RobotTest | None = None
+
+    def run_episode(i: int) -> dict[str, Any]:
+        """Run episode i (pictures of its first attempts while too few are kept) and store its cell."""
+        nonlocal test, made
+        if test is None:
+            made = make_policy(policy_spec)
+            test = RobotTest(table.scene, made.kind, seed=table.seed)
+        pictures_left = max(0, spec.thumbnails - len(thumbs)) if i < 3 else 0
+        shots: list[tuple[np.ndarray, dict]] = []
+
+        def keep(rgb: np.ndarray, info: dict) -> None:
+            if len(shots) < pictures_left:
+                shots.append((rgb.copy(), info))
+
+        scene = test.env.scene_spec
+        n = len(scene.exact_objects) if scene.exact_objects else scene.objects.count[1]
+        rule = EpisodeRule(1) if table.kind == "single" else EpisodeRule(
+            max(1, int(round(spec.attempts_per_object * n))), spec.max_consecutive_failures)
+        episode = test.episode(made, table.seed, i, rule, on_attempt=keep)
+        for j, (rgb, info) in enumerate(shots):
+            image = draw_grasp(rgb, info["intrinsics"], info["extrinsics"], info["grasp_position"],
+                               info["grasp_rotation"], GREEN if info["success"] else RED)
+            u, v = project(info["grasp_position"][None], info["intrinsics"], info["extrinsics"])[0]
+            save_rgb(pictures / f"{i}_{j}.png", crop(image, u, v, THUMBNAIL_PX), scale=2)
+        record = {"key": key, "episode": asdict(episode), "pictures": [f"{i}_{j}.png" for j in range(len(shots))],
+                  "kinds": [info["kind"] for _, info in shots], "made": time.strftime("%Y-%m-%d %H:%M:%S")}
+        folder.mkdir(parents=True, exist_ok=True)
+        cell = folder / f"{i}.json"
+        tmp = cell.with_suffix(".tmp")
+        tmp.write_text(json.dumps(record))
+        tmp.replace(cell)  # an episode is stored whole or not at all
+        return record
+
+    made = None
     try:
         for i in tqdm(range(table.runs), desc=f"{policy.name} on {table.scene}", unit="episode", leave=False,
                       disable=not progress, mininterval=1.0):
             cell = folder / f"{i}.json"
-            if cell.is_file() and json.loads(cell.read_text()).get("key") == key:
-                episodes.append(_episode(json.loads(cell.read_text())["episode"]))
-                continue
-            if test is None:
-                made = make_policy(policy_spec)
-                test = RobotTest(table.scene, made.kind, seed=table.seed)
-            pictures_left = max(0, spec.thumbnails - sum(len(e.executed) for e in episodes)) if i < 3 else 0
-            shots: list[tuple[np.ndarray, dict]] = []
-
-            def keep(rgb: np.ndarray, info: dict) -> None:
-                if len(shots) < pictures_left:
-                    shots.append((rgb.copy(), info))
-
-            n = test.env.scene_spec.objects.count[1] if not test.env.scene_spec.exact_objects else len(
-                test.env.scene_spec.exact_objects)
-            rule = EpisodeRule(1) if table.kind == "single" else EpisodeRule(
-                max(1, int(round(spec.attempts_per_object * n))), spec.max_consecutive_failures)
-            episode = test.episode(made, table.seed, i, rule, on_attempt=keep)
-            for j, (rgb, info) in enumerate(shots):
-                image = draw_grasp(rgb, info["intrinsics"], info["extrinsics"], info["grasp_position"],
-                                   info["grasp_rotation"], GREEN if info["success"] else RED)
-                u, v = project(info["grasp_position"][None], info["intrinsics"], info["extrinsics"])[0]
-                save_rgb(pictures / f"{i}_{j}.png", crop(image, u, v, THUMBNAIL_PX), scale=2)
-            folder.mkdir(parents=True, exist_ok=True)
-            tmp = cell.with_suffix(".tmp")
-            tmp.write_text(json.dumps({"key": key, "episode": asdict(episode),
-                                       "pictures": [f"{i}_{j}.png" for j in range(len(shots))],
-                                       "kinds": [info["kind"] for _, info in shots],
-                                       "made": time.strftime("%Y-%m-%d %H:%M:%S")}))
-            tmp.replace(cell)  # an episode is stored whole or not at all
-            episodes.append(episode)
+            record = json.loads(cell.read_text()) if cell.is_file() else {}
+            if record.get("key") != key:
+                record = run_episode(i)
+            episodes.append(_episode(record["episode"]))
+            thumbs += [str((pictures / p).relative_to(out)) for p in record.get("pictures", [])]
+            kinds += record.get("kinds", [])
     finally:
         if test is not None:
             test.close()
-    kinds: list[str] = []
-    for i in range(table.runs):
-        stored = json.loads((folder / f"{i}.json").read_text())
-        thumbs += [str((pictures / p).relative_to(out)) for p in stored.get("pictures", [])]
-        kinds += stored.get("kinds", [])
     return Run(policy, table, episodes, thumbs[:spec.thumbnails], kinds[:spec.thumbnails])
 
 
