@@ -361,14 +361,14 @@ def cmd_s4g_evaluate(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(2)
     net, meta = load_model(args.model)
-    clouds = load_clouds([args.labels], net.preset.name, args.seed)
+    clouds = load_clouds([args.labels], net.preset.name)
     if meta["label_identity"].get("labels") != clouds.label_identity.get("labels"):
         raise ConfigError(f"{args.labels}: labels made with another labeller config than {args.model} was trained on")
     metrics = evaluate(net, clouds)
     rows = [(k.replace("_", " "), f"{v:.4g}") for k, v in metrics.items()]
     if args.out:
         write_table(args.out, "s4g_heldout", ["metric", "value"], rows,
-                    title=f"S4G net {args.model} on {args.labels} ({len(clouds.points)} scenes)")
+                    title=f"S4G net {args.model} on {args.labels} ({len(clouds)} scenes)")
     print("\n".join(f"{k}: {v}" for k, v in rows))
     return 0
 

@@ -23,7 +23,7 @@ from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.data.store import StoreError
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, flip, rotation_distance
 from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps, sample_surface
-from selfsup_grasp.learners.s4g.net import PRESETS, S4GNet, gram_schmidt, s4g_loss
+from selfsup_grasp.learners.s4g.net import LOSS_WEIGHTS, PRESETS, S4GNet, gram_schmidt, s4g_loss
 from selfsup_grasp.learners.s4g.policy import S4GPolicy
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_clouds, load_model, save_model, train
 from selfsup_grasp.perception.depth import view_cloud
@@ -195,7 +195,8 @@ def test_rotation_head_and_loss():
     _, parts = s4g_loss(out, classes, torch.ones(1, n), flipped, torch.zeros(1, n, 3))
     assert parts["rotation"] == pytest.approx(0.0, abs=1e-8)  # the gripper's flip costs nothing
     _, parts = s4g_loss(out, classes, torch.ones(1, n), flipped, torch.full((1, n, 3), 0.01))
-    assert parts["translation"] == pytest.approx(3.0, rel=1e-5)  # 1 cm on each axis, in cm^2
+    # 1 cm on each axis, in cm^2, times its weight
+    assert parts["translation"] == pytest.approx(3.0 * LOSS_WEIGHTS["translation"], rel=1e-5)
     assert rotation_distance(rotations[:n].numpy(), flipped[0].numpy()).max() < 1e-3
 
 
@@ -227,7 +228,7 @@ def test_training_resumes_to_the_same_weights_and_refuses_other_labels(labels, t
     visible = LabelConfig.load(label_config(tmp_path, name="visible", scenes=1, geometry="visible"))
     run_labels(visible, tmp_path / "visible", progress=False)
     with pytest.raises(ConfigError, match="another labeller config"):
-        load_clouds([str(labels / "labels"), str(tmp_path / "visible")], "small", 0)
+        load_clouds([str(labels / "labels"), str(tmp_path / "visible")], "small")
 
 
 def test_analytic_labels_meet_physics(labels):

@@ -511,7 +511,7 @@ def _s4g_heldout(model: Path, val: Path, seed: int) -> dict[str, float]:
     from selfsup_grasp.learners.s4g.train import load_model as load_s4g
 
     net, _ = load_s4g(model)
-    return evaluate(net, load_clouds([str(val)], net.preset.name, seed))
+    return evaluate(net, load_clouds([str(val)], net.preset.name))
 
 
 @table("s4g_ablations")

@@ -12,7 +12,7 @@ import json
 import math
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +29,8 @@ from selfsup_grasp.learners.s4g.labels import (
     REJECTS,
     LabelSettings,
     ObjectGrasps,
+    SceneFrames,
+    ViewLabels,
     object_grasps,
     sample_surface,
     scene_frames,
@@ -99,19 +101,25 @@ class SceneLabeller:
     def __init__(self, config: LabelConfig):
         self.config = config
         self.world = World(config.scene_spec())
-        self.cache: dict[tuple[str, float], ObjectGrasps] = {}
+        self.cache: dict[tuple[str, float, int], ObjectGrasps] = {}
 
-    def grasps_of(self, obj) -> ObjectGrasps:
-        key = (obj.spec.label, obj.spec.scale)
+    def grasps_of(self, obj, settings: LabelSettings | None = None) -> ObjectGrasps:
+        """The object's candidate frames (cached): its surface from its name and scale alone,
+        its contact pairs from the same stream, or from `settings.sampler_seed`'s."""
+        settings = settings or self.config.labels
+        key = (obj.spec.label, obj.spec.scale, settings.sampler_seed)
         if key not in self.cache:
-            rng = seeding.S4G_OBJECT.rng(0, object_key(*key))
-            surface = sample_surface(collision_parts(self.world, obj), self.config.labels, rng)
-            self.cache[key] = object_grasps(surface, self.world.gripper.spec, self.config.labels, rng)
+            rng = seeding.S4G_OBJECT.rng(0, object_key(*key[:2]))
+            surface = sample_surface(collision_parts(self.world, obj), settings, rng)
+            if settings.sampler_seed:
+                rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, object_key(*key[:2]))
+            self.cache[key] = object_grasps(surface, self.world.gripper.spec, settings, rng)
         return self.cache[key]
 
-    def run(self, scene_index: int) -> LabelledScene:
+    def settle(self, scene_index: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """Settle scene `scene_index`: its view cloud, the object owning each viewed point, and
+        the objects' poses (4 x 4)."""
         c, world = self.config, self.world
-        start = time.perf_counter()
         scene = settle_scene(world, c.seed, scene_index)
         world.discard(scene.state)
         camera = world.spec.camera
@@ -119,10 +127,23 @@ class SceneLabeller:
                                     world.spec.reach_bounds, c.view.min_height, c.view.max_height)
         index_of_body = {o.body: o.index for o in world.objects}
         owners = np.array([index_of_body.get(int(b), -1) for b in scene.frame.segmentation.ravel()[pixels]], np.int64)
+        return points, owners, [pose_matrix(p[:3], p[3:]) for p in world.object_poses()]
+
+    def label(self, points: np.ndarray, owners: np.ndarray, poses: list[np.ndarray],
+              settings: LabelSettings | None = None) -> tuple[list, SceneFrames, np.ndarray, ViewLabels]:
+        """The settled scene's frames, complete cloud and view labels under `settings`."""
+        settings = settings or self.config.labels
+        placed = [(o.index, self.grasps_of(o, settings), pose) for o, pose in zip(self.world.objects, poses)]
+        frames, complete = scene_frames(placed, points, owners, self.world.gripper.spec, settings)
+        return placed, frames, complete, view_labels(frames, complete, points, self.world.gripper.spec, settings)
+
+    def run(self, scene_index: int) -> LabelledScene:
+        c, world = self.config, self.world
+        start = time.perf_counter()
+        points, owners, matrices = self.settle(scene_index)
+        camera = world.spec.camera
         poses = world.object_poses()
-        placed = [(o.index, self.grasps_of(o), pose_matrix(p[:3], p[3:])) for o, p in zip(world.objects, poses)]
-        frames, complete = scene_frames(placed, points, owners, world.gripper.spec, c.labels)
-        labels = view_labels(frames, complete, points, world.gripper.spec, c.labels)
+        placed, frames, complete, labels = self.label(points, owners, matrices)
         complete_owners = np.concatenate([np.full(len(g.surface.points), i) for i, g, _ in placed]) if placed \
             else np.zeros(0, np.int64)
         feasible = np.flatnonzero(frames.score > 0)
@@ -154,6 +175,40 @@ class SceneLabeller:
 
     def close(self) -> None:
         self.world.close()
+
+
+class ReseedLabeller(SceneLabeller):
+    """Labels each settled scene twice, the second time with another contact-pair sampler
+    seed, and compares the view labels: how much of a label is the sampler's, not the scene's."""
+
+    def run(self, scene_index: int) -> dict[str, np.ndarray]:
+        from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
+
+        points, owners, poses = self.settle(scene_index)
+        first = self.label(points, owners, poses)[3]
+        other = replace(self.config.labels, sampler_seed=self.config.labels.sampler_seed + 1)
+        second = self.label(points, owners, poses, other)[3]
+        both = (first.classes > 0) & (second.classes > 0)
+        return dict(flipped=(first.classes > 0) != (second.classes > 0),
+                    rotation_deg=np.degrees(rotation_distance(first.rotations[both].astype(np.float64),
+                                                              second.rotations[both].astype(np.float64))),
+                    centre_mm=1000 * np.linalg.norm(first.offsets[both] - second.offsets[both], axis=1))
+
+
+def label_consistency(config: LabelConfig, scenes: int, progress: bool = True) -> dict[str, float]:
+    """Over `scenes` scenes of the config: the share of view points whose feasibility flips when
+    the pair sampler is reseeded, and on points positive both times the median change of the
+    kept frame (rotation, flip-symmetric; grasp centre)."""
+    from tqdm import tqdm
+
+    rows = list(tqdm(map_tasks(ReseedLabeller, config, list(range(scenes)), config.workers), total=scenes,
+                     desc="label consistency", unit="scene", disable=not progress, mininterval=1.0))
+    cat = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+    return {"scenes": scenes, "view points": len(cat["flipped"]), "feasibility flipped": float(cat["flipped"].mean()),
+            "median rotation change (deg)": float(np.median(cat["rotation_deg"])),
+            "median centre change (mm)": float(np.median(cat["centre_mm"])),
+            "kept frame turned > 30 deg": float(np.mean(cat["rotation_deg"] > 30)),
+            "kept centre moved > 10 mm": float(np.mean(cat["centre_mm"] > 10))}
 
 
 def open_label_store(config: LabelConfig, out: Path) -> LabelStore:

@@ -131,9 +131,10 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
 
 
 def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, boxes: GripperBoxes,
-                    chunk: int = 64) -> tuple[np.ndarray, np.ndarray]:
-    """(frame index, point index) of every point inside each frame's closing region."""
-    frames, members = [], []
+                    chunk: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(frame index, point index, the point in the frame's coordinates) of every point inside
+    each frame's closing region."""
+    frames, members, where = [], [], []
     pts = points.astype(np.float32)
     for start in range(0, len(rotations), chunk):
         rot = rotations[start:start + chunk].astype(np.float32)
@@ -142,9 +143,10 @@ def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.nda
         f, p = np.nonzero(_inside(local, boxes.closing.low, boxes.closing.high))
         frames.append(f + start)
         members.append(p)
+        where.append(local[f, p])
     if not frames:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.concatenate(frames), np.concatenate(members)
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float32)
+    return np.concatenate(frames), np.concatenate(members), np.concatenate(where)
 
 
 def _inside(local: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:

@@ -38,8 +38,10 @@ class LabelSettings:
     """Minimum |cos a1 cos a2| of a contact pair (S4G: 0.95)."""
     width_margin: float = 0.004
     """A pair must be this much narrower than the open gripper and wider than the closed one."""
-    max_pairs: int = 48
-    """Contact pairs kept per object (drawn evenly by farthest point sampling of their centres)."""
+    max_pairs: int = 96
+    """Contact pairs kept per object (drawn evenly by farthest point sampling of their centres);
+    twice the 48 of the first label sets, which left the kept frame to the sampler's luck
+    (`s4g consistency`)."""
     approaches: int = 12
     """Approach directions about each contact line (S4G: 12, 30 degrees apart)."""
     depths: tuple[float, ...] = (0.0, 0.01)
@@ -60,10 +62,28 @@ class LabelSettings:
     """Occupancy score min(ln |P_close|, this) / this."""
     geometry: str = "amodal"
     """'amodal': check frames against the complete scene; 'visible': against the view cloud only."""
+    target: str = "vertical"
+    """Which feasible frame a point keeps among those whose closing region holds it. 'vertical':
+    a function of the geometry, not of which pairs were sampled - the most vertical approach
+    (in `tilt_bin` steps), then the narrowest grasp (`width_bin`), then the closing line nearest
+    the point (`line_bin`), then the score. 'best': the highest score (S4G's rule; near ties
+    make it a coin toss between valid grasps, which an L2 loss averages into no grasp)."""
+    tilt_bin: float = 15.0
+    """Degrees from vertical that count as one step of the 'vertical' rule."""
+    width_bin: float = 0.005
+    line_bin: float = 0.003
+    sampler_seed: int = 0
+    """Seed of the contact-pair sampler (0: the surface sampler's stream goes on, as before);
+    another value relabels the same surfaces with other pairs (the label-consistency check)."""
 
     def __post_init__(self) -> None:
         if self.geometry not in ("amodal", "visible"):
             raise ValueError(f"geometry must be 'amodal' or 'visible', got {self.geometry!r}")
+        if self.target not in ("vertical", "best"):
+            raise ValueError(f"target must be 'vertical' or 'best', got {self.target!r}")
+        if self.tilt_bin <= 0 or self.width_bin <= 0 or self.line_bin <= 0:
+            raise ValueError(f"tilt_bin, width_bin and line_bin must be > 0, got {self.tilt_bin}, {self.width_bin}, "
+                             f"{self.line_bin}")
         if self.voxel <= 0 or self.max_pairs <= 0 or self.approaches <= 0:
             raise ValueError("voxel, max_pairs and approaches must be > 0")
 
@@ -98,6 +118,8 @@ class ObjectGrasps:
     """M x 3 TCP positions."""
     antipodal: np.ndarray
     """M: cos a1 cos a2 of the frame's contact pair."""
+    width: np.ndarray
+    """M: the contact pair's width (m)."""
     self_free: np.ndarray
     """M: the object's own points do not touch the swept gripper and enough lie between the pads."""
 
@@ -117,14 +139,14 @@ def object_grasps(surface: Surface, spec: GripperSpec, settings: LabelSettings,
         score = cos_i * cos_j
         keep = (width > spec.closed_width + settings.width_margin) & (cos_i > 0) & (cos_j > 0)
         keep &= score > settings.antipodal_threshold
-        pairs, d, score = pairs[keep], d[keep], score[keep]
+        pairs, d, score, width = pairs[keep], d[keep], score[keep], width[keep]
     if len(pairs) > settings.max_pairs:
         centres = (pts[pairs[:, 0]] + pts[pairs[:, 1]]) / 2
         pick = farthest_points(centres, settings.max_pairs, int(rng.integers(len(centres))))
-        pairs, d, score = pairs[pick], d[pick], score[pick]
+        pairs, d, score, width = pairs[pick], d[pick], score[pick], width[pick]
     if len(pairs) == 0:
         empty = np.zeros((0, 3))
-        return ObjectGrasps(surface, np.zeros((0, 3, 3)), empty, np.zeros(0), np.zeros(0, bool))
+        return ObjectGrasps(surface, np.zeros((0, 3, 3)), empty, np.zeros(0), np.zeros(0), np.zeros(0, bool))
     centres = (pts[pairs[:, 0]] + pts[pairs[:, 1]]) / 2
     about = frames_about(d, settings.approaches)
     n, depths = settings.approaches, np.asarray(settings.depths)
@@ -135,7 +157,7 @@ def object_grasps(surface: Surface, spec: GripperSpec, settings: LabelSettings,
     boxes = GripperBoxes.of(spec, settings.approach_distance)
     check = check_frames(rotations, positions, pts, None, boxes, np.zeros((1, 3)), table_clearance=None)
     self_free = ~check.collides & (check.closing_points >= settings.min_closing_points)
-    return ObjectGrasps(surface, rotations, positions, antipodal, self_free)
+    return ObjectGrasps(surface, rotations, positions, antipodal, np.repeat(width, n * len(depths)), self_free)
 
 
 def farthest_points(points: np.ndarray, count: int, start: int = 0) -> np.ndarray:
@@ -177,6 +199,8 @@ class SceneFrames:
     """Scene index of the object the frame was generated on."""
     reject: np.ndarray
     """Why rejected, as an index into `REJECTS` (0: feasible)."""
+    width: np.ndarray
+    """The contact pair's width (m)."""
 
 
 REJECTS = ("feasible", "self collision or empty", "collision", "table", "two objects", "too few points")
@@ -204,7 +228,7 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
 
     `objects`: (scene index, grasps, world_from_object). Returns the frames and the complete
     cloud (its points' owners are the scene indices), which `view_labels` assigns from."""
-    cloud, owners, rots, poss, anti, obj, self_free = [], [], [], [], [], [], []
+    cloud, owners, rots, poss, anti, obj, self_free, widths = [], [], [], [], [], [], [], []
     for index, grasps, pose in objects:
         r, t = pose[:3, :3], pose[:3, 3]
         cloud.append(grasps.surface.points @ r.T + t)
@@ -212,6 +236,7 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
         rots.append(np.einsum("ij,mjk->mik", r, grasps.rotations))
         poss.append(grasps.positions @ r.T + t)
         anti.append(grasps.antipodal)
+        widths.append(grasps.width)
         obj.append(np.full(len(grasps.antipodal), index))
         self_free.append(grasps.self_free)
     complete = np.concatenate(cloud) if cloud else np.zeros((0, 3))
@@ -221,27 +246,35 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
     antipodal = np.concatenate(anti) if anti else np.zeros(0)
     self_ok = np.concatenate(self_free) if self_free else np.zeros(0, bool)
     reject = np.where(self_ok, 0, 1)
-    boxes = GripperBoxes.of(spec, settings.approach_distance)
-    offsets = perturbations(settings.perturbation)
     todo = np.flatnonzero(reject == 0) if settings.geometry == "amodal" else np.arange(len(rotations))
     if settings.geometry == "amodal":
         points, point_owners = complete, complete_owners
     else:
         points, point_owners = view_points, view_owners
-    check = check_frames(rotations[todo], positions[todo], points, point_owners, boxes, offsets,
+    reject[todo], occupancy_todo = judge_frames(rotations[todo], positions[todo], points, point_owners, spec, settings)
+    occupancy = np.zeros(len(rotations))
+    occupancy[todo] = occupancy_todo
+    score = np.where(reject == 0, antipodal * occupancy, 0.0)
+    frames = SceneFrames(rotations, positions, score, np.concatenate(obj) if obj else np.zeros(0, int), reject,
+                         np.concatenate(widths) if widths else np.zeros(0))
+    return frames, complete
+
+
+def judge_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, owners: np.ndarray | None,
+                 spec: GripperSpec, settings: LabelSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The labeller's verdict on frames (any frames: its own candidates, a policy's grasps)
+    against a cloud with point owners: the reject code per frame (an index into `REJECTS`, 0:
+    feasible) under S4G's perturbations, and the occupancy score min(ln |P_close|, L) / L."""
+    boxes = GripperBoxes.of(spec, settings.approach_distance)
+    check = check_frames(rotations, positions, points, owners, boxes, perturbations(settings.perturbation),
                          settings.table_clearance)
-    verdict = np.zeros(len(todo), int)
+    verdict = np.zeros(len(rotations), int)
     verdict[check.closing_points < settings.min_closing_points] = 5
     verdict[check.closing_owners > 1] = 4
     verdict[check.below_table] = 3
     verdict[check.collides] = 2
-    reject[todo] = verdict
-    occupancy = np.zeros(len(rotations))
     log_points = np.log(np.maximum(check.closing_points, 1))
-    occupancy[todo] = np.minimum(log_points, settings.occupancy_log) / settings.occupancy_log
-    score = np.where(reject == 0, antipodal * occupancy, 0.0)
-    frames = SceneFrames(rotations, positions, score, np.concatenate(obj) if obj else np.zeros(0, int), reject)
-    return frames, complete
+    return verdict, np.minimum(log_points, settings.occupancy_log) / settings.occupancy_log
 
 
 def view_labels(frames: SceneFrames, complete: np.ndarray, view_points: np.ndarray, spec: GripperSpec,
@@ -256,11 +289,19 @@ def view_labels(frames: SceneFrames, complete: np.ndarray, view_points: np.ndarr
     good = np.flatnonzero(frames.score > 0)
     if len(good) and len(complete) and n:
         boxes = GripperBoxes.of(spec, settings.approach_distance)
-        frame, member = closing_members(frames.rotations[good], frames.positions[good], complete, boxes)
+        frame, member, local = closing_members(frames.rotations[good], frames.positions[good], complete, boxes)
         frame = good[frame]
         best = np.full(len(complete), -1)
-        by_score = np.argsort(frames.score[frame], kind="stable")  # ascending: the best frame writes last
-        best[member[by_score]] = frame[by_score]
+        if settings.target == "best":
+            by_score = np.argsort(frames.score[frame], kind="stable")  # ascending: the best frame writes last
+            best[member[by_score]] = frame[by_score]
+        else:
+            tilt = np.degrees(np.arccos(np.clip(-frames.rotations[frame, 2, 0], -1.0, 1.0)))
+            keys = (-frames.score[frame], np.floor(np.hypot(local[:, 0], local[:, 2]) / settings.line_bin),
+                    np.floor(frames.width[frame] / settings.width_bin), np.floor(tilt / settings.tilt_bin))
+            order = np.lexsort(keys)  # the last key is the first rule
+            point, first = np.unique(member[order], return_index=True)
+            best[point] = frame[order][first]
         distance, nearest = cKDTree(complete).query(view_points, distance_upper_bound=settings.assign_radius)
         hit = np.isfinite(distance)
         chosen = np.full(n, -1)

@@ -21,7 +21,9 @@ from selfsup_grasp.learners.s4g.labels import SCORE_CLASSES, farthest_points
 
 @dataclass(frozen=True)
 class PointNetPreset:
-    """Sizes of the net and its input (points, centroids per level, radii in m, neighbours)."""
+    """Sizes of the net and its input (points, centroids per level, radii in m, neighbours), and
+    the voxel the view cloud is averaged on first, so that a level's reach is its radius
+    whatever the scene's point density."""
 
     name: str
     points: int
@@ -31,6 +33,7 @@ class PointNetPreset:
     sa_widths: tuple[tuple[int, ...], ...]
     fp_widths: tuple[tuple[int, ...], ...]
     head_width: int
+    voxel: float
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -40,11 +43,48 @@ PRESETS = {
     # S4G's released configuration: 25,600 points, 5120 / 1024 / 256 centroids, 64 neighbours.
     "paper": PointNetPreset("paper", 25600, (5120, 1024, 256), (0.02, 0.08, 0.32), 64,
                             ((64, 64, 128), (128, 128, 256), (256, 256, 512)), ((256, 256), (256, 128), (128, 128)),
-                            128),
-    # This 2-core CPU: a 320 x 240 view holds ~2,000 points of five objects.
+                            128, 0.002),
+    # This 2-core CPU: at 4 mm a 320 x 240 view holds ~1,100 voxels of five objects, ~2,200 of ten.
     "small": PointNetPreset("small", 2048, (512, 128, 32), (0.02, 0.06, 0.2), 32,
-                            ((32, 32, 64), (64, 64, 128), (128, 128, 256)), ((128, 128), (128, 64), (64, 64)), 64),
+                            ((32, 32, 64), (64, 64, 128), (128, 128, 256)), ((128, 128), (128, 64), (64, 64)), 64,
+                            0.004),
 }
+
+
+@dataclass
+class VoxelCloud:
+    """A view cloud averaged on a voxel grid: one point per occupied voxel (its mean, steadier
+    than any one depth pixel), and for each the viewed point nearest that mean (which carries
+    the voxel's label)."""
+
+    points: np.ndarray
+    source: np.ndarray
+
+
+def voxel_cloud(points: np.ndarray, voxel: float) -> VoxelCloud:
+    """Duplicates and density gone: the mean of the points in each `voxel`-sized cell."""
+    points = np.asarray(points, np.float64)
+    if len(points) == 0:
+        return VoxelCloud(np.zeros((0, 3), np.float32), np.zeros(0, np.int64))
+    _, cell, counts = np.unique(np.floor(points / voxel).astype(np.int64), axis=0, return_inverse=True,
+                                return_counts=True)
+    cell = cell.ravel()
+    means = np.zeros((len(counts), 3))
+    np.add.at(means, cell, points)
+    means /= counts[:, None]
+    distance = np.linalg.norm(points - means[cell], axis=1)
+    order = np.lexsort((distance, cell))
+    first = np.r_[0, np.flatnonzero(np.diff(cell[order])) + 1]
+    return VoxelCloud(means.astype(np.float32), order[first].astype(np.int64))
+
+
+def input_rows(count: int, preset: PointNetPreset, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    """Which of `count` voxel points fill the net's `preset.points` rows, and how many of the
+    rows are distinct: a random subset where there are more, every point and then repeats
+    (which change no feature, see `cloud_indices`) where there are fewer."""
+    if count >= preset.points:
+        return np.sort(rng.choice(count, preset.points, replace=False)), preset.points
+    return np.resize(np.arange(count), preset.points), count
 
 
 @dataclass
@@ -58,28 +98,39 @@ class CloudIndices:
     up_weight: list[np.ndarray]
 
 
-def cloud_indices(points: np.ndarray, preset: PointNetPreset) -> CloudIndices:
-    """Farthest point sampling and radius-bounded k-nearest grouping for every level."""
+def cloud_indices(points: np.ndarray, preset: PointNetPreset, distinct: int | None = None) -> CloudIndices:
+    """Farthest point sampling, ball grouping (up to `neighbours` points within the radius) and
+    interpolation weights for every level, over the first `distinct` rows only: rows after them
+    repeat earlier ones, so a group never holds a copy and its reach is the radius, however many
+    times the cloud was repeated to fill the net's rows."""
     level = np.asarray(points, np.float32)
+    distinct = len(level) if distinct is None else int(distinct)
+    if not 0 < distinct <= len(level):
+        raise ValueError(f"cloud_indices: {distinct} distinct rows of a {len(level)}-point cloud")
     centroids, neighbours, up_index, up_weight = [], [], [], []
     for count, radius in zip(preset.centroids, preset.radii):
         count = min(count, len(level))
-        chosen = farthest_points(level, count)
-        tree = cKDTree(level)
+        unique = level[:distinct]
+        chosen = farthest_points(unique, min(count, distinct))
+        distinct_centres = len(chosen)
+        chosen = np.resize(chosen, count)
         centres = level[chosen]
-        k = min(preset.neighbours, len(level))
-        distance, index = tree.query(centres, k=k, distance_upper_bound=radius)
-        index = np.asarray(index).reshape(len(centres), k)
-        missing = ~np.isfinite(np.asarray(distance).reshape(len(centres), k))
+        k = min(preset.neighbours, distinct)
+        distance, index = cKDTree(unique).query(centres, k=k, distance_upper_bound=radius)
+        index = np.asarray(index).reshape(count, k)
+        missing = ~np.isfinite(np.asarray(distance).reshape(count, k))
         index[missing] = np.broadcast_to(index[:, :1], index.shape)[missing]  # pad with the nearest (itself)
-        distance, nearest = cKDTree(centres).query(level, k=min(3, len(centres)))
-        distance, nearest = np.asarray(distance).reshape(len(level), -1), np.asarray(nearest).reshape(len(level), -1)
+        index = np.pad(index, ((0, 0), (0, preset.neighbours - k)), mode="edge")
+        up = min(3, distinct_centres)
+        distance, nearest = cKDTree(centres[:distinct_centres]).query(level, k=up)
+        distance, nearest = np.asarray(distance).reshape(len(level), up), np.asarray(nearest).reshape(len(level), up)
         weight = 1.0 / np.maximum(distance, 1e-8)
+        weight = np.pad(weight / weight.sum(axis=1, keepdims=True), ((0, 0), (0, 3 - up)))
         centroids.append(chosen.astype(np.int64))
         neighbours.append(index.astype(np.int64))
-        up_index.append(nearest.astype(np.int64))
-        up_weight.append((weight / weight.sum(axis=1, keepdims=True)).astype(np.float32))
-        level = centres
+        up_index.append(np.pad(nearest, ((0, 0), (0, 3 - up)), mode="edge").astype(np.int64))
+        up_weight.append(weight.astype(np.float32))
+        level, distinct = centres, distinct_centres
     return CloudIndices(centroids, neighbours, up_index, up_weight)
 
 
@@ -157,38 +208,49 @@ def gram_schmidt(six: torch.Tensor) -> torch.Tensor:
     return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
 
 
-CLASS_WEIGHTS = (0.5, 1.0, 1.0, 1.0)
-"""Score cross-entropy weights (S4G: class 0 at 0.5)."""
-LOSS_WEIGHTS = {"score": 1.0, "rotation": 5.0, "translation": 20.0}
-"""S4G's loss weights."""
+LOSS_WEIGHTS = {"feasible": 1.0, "class": 0.5, "rotation": 1.0, "translation": 0.5}
+"""Weights of the loss terms. S4G's (1 x score, 5 x rotation, 20 x translation in its units)
+left 80% of the loss to translation and under 2% to the score, whose head then hardly trained;
+these give each term a share of the same order (`s4g train` prints the shares per epoch)."""
+
+
+def feasible_logit(logits: torch.Tensor) -> torch.Tensor:
+    """log P(feasible) / P(not): any score class against class 0."""
+    return torch.logsumexp(logits[..., 1:], dim=-1) - logits[..., 0]
 
 
 def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.Tensor, rotations: torch.Tensor,
-             offsets: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
-    """1 x score cross-entropy on every point + on points with a feasible grasp 5 x rotation
-    (squared Frobenius, the smaller over the gripper's two symmetric flips, weighted by the
-    label score, as S4G's code) + 20 x translation (squared error, in cm)."""
-    weight = torch.tensor(CLASS_WEIGHTS, dtype=out["logits"].dtype)
-    score_loss = nn.functional.cross_entropy(out["logits"].reshape(-1, SCORE_CLASSES), classes.reshape(-1),
-                                             weight=weight)
+             offsets: torch.Tensor, real: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    """Over the real (not repeated) points: balanced binary cross-entropy of feasibility (the
+    positives and the negatives weigh half each), the score class's cross-entropy on positives,
+    and on positives the rotation (squared Frobenius, the smaller over the gripper's two
+    symmetric flips, weighted by the label score, as S4G) and the translation (squared error, cm)."""
+    real = torch.ones_like(classes, dtype=torch.bool) if real is None else real
+    logits, classes = out["logits"][real], classes[real]
+    target = (classes > 0).to(logits.dtype)
+    share = target.mean().clamp(1e-3, 1 - 1e-3)
+    weight = torch.where(target > 0, 0.5 / share, 0.5 / (1 - share))
+    bce = nn.functional.binary_cross_entropy_with_logits(feasible_logit(logits), target, reduction="none")
+    parts = {"feasible": (bce * weight).mean()}
     positive = classes > 0
     if positive.any():
-        pred, truth = out["rotations"][positive], rotations[positive]
+        parts["class"] = nn.functional.cross_entropy(logits[positive][:, 1:], classes[positive] - 1)
+        pred, truth = out["rotations"][real][positive], rotations[real][positive]
         flipped = truth * torch.tensor([1.0, -1.0, -1.0])
         error = torch.minimum(((pred - truth) ** 2).sum((-1, -2)), ((pred - flipped) ** 2).sum((-1, -2)))
-        w = scores[positive]
-        rotation_loss = (error * w).sum() / w.sum().clamp_min(1e-6)
-        translation_loss = (((out["offsets"][positive] - offsets[positive]) / OFFSET_UNIT) ** 2).sum(-1).mean()
+        w = scores[real][positive]
+        parts["rotation"] = (error * w).sum() / w.sum().clamp_min(1e-6)
+        parts["translation"] = (((out["offsets"][real][positive] - offsets[real][positive]) / OFFSET_UNIT) ** 2
+                                ).sum(-1).mean()
     else:
-        rotation_loss = translation_loss = out["logits"].sum() * 0
-    total = (LOSS_WEIGHTS["score"] * score_loss + LOSS_WEIGHTS["rotation"] * rotation_loss
-             + LOSS_WEIGHTS["translation"] * translation_loss)
-    return total, {"score": score_loss.item(), "rotation": rotation_loss.item(),
-                   "translation": translation_loss.item()}
+        parts.update({k: logits.sum() * 0 for k in ("class", "rotation", "translation")})
+    total = sum(LOSS_WEIGHTS[k] * v for k, v in parts.items())
+    return total, {k: LOSS_WEIGHTS[k] * v.item() for k, v in parts.items()}
 
 
 def expected_score(logits: torch.Tensor) -> torch.Tensor:
-    """The score a point's class distribution expects (class values 0, 1/3, 2/3, 1)."""
+    """The score a point's class distribution expects (class values 0, 1/3, 2/3, 1): P(feasible)
+    times the expected score class given feasible."""
     from selfsup_grasp.learners.s4g.labels import CLASS_VALUES
 
     return torch.softmax(logits, dim=-1) @ torch.from_numpy(CLASS_VALUES)

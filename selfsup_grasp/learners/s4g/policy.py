@@ -1,10 +1,13 @@
 """S4G as a Policy: the view cloud in, one SE(3) grasp out, by the paper's Algorithm 1.
 
-Per point the net predicts a grasp and a score class; the grasps are sorted by expected
-score, and one is kept only if the swept gripper is collision-free against the observed
-cloud (and above the table) and farther than epsilon in translation or rotation (the smaller
-over the gripper's flip) from every grasp kept before, until `top` are kept; one of them is
-drawn with probability proportional to exp(beta * score) (S4G's code: beta = 5).
+The view cloud is averaged on the net's voxel grid (as in training); per voxel point the net
+predicts a grasp and a score class; the best `max_candidates` grasps by expected score are
+taken in order, and one is kept only if the swept gripper is collision-free against the
+observed cloud (and above the table), holds observed points between its pads, and is farther
+than epsilon in translation or rotation (the smaller over the gripper's flip) from every grasp
+kept before, until `top` are kept; one of them is drawn with probability proportional to
+exp(beta * score) (S4G's code: beta = 5). The cap bounds the decision's time by design, however
+unsure the net is.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, rotation_distance
 from selfsup_grasp.learners.s4g.labels import LabelSettings
-from selfsup_grasp.learners.s4g.net import S4GNet, batch_indices, cloud_indices, expected_score
+from selfsup_grasp.learners.s4g.net import S4GNet, batch_indices, cloud_indices, expected_score, input_rows, voxel_cloud
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.policies.base import Decision, Observation, Policy
 
@@ -33,7 +36,8 @@ class S4GPolicy(Policy):
     `epsilon_deg` (the NMS distance), `beta` (sampling sharpness; 0: uniform over the kept),
     `nms` (0: keep the top collision-free grasps, however close), `max_tilt` (degrees from
     straight down an approach may be; 180: full SE(3)), `collision` (0: skip the check),
-    `min_closing` (observed points the pads must hold; 0, as S4G: none)."""
+    `min_closing` (observed points the pads must hold; 0, as S4G: none, which passes grasps
+    that close on air beside or above an object), `max_candidates` (grasps considered at most)."""
 
     kind = "pose"
     name = "s4g"
@@ -42,11 +46,16 @@ class S4GPolicy(Policy):
 
     def __init__(self, net: S4GNet, top: int = 10, min_score: float = 0.2, epsilon_mm: float = 20.0,
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
-                 collision: bool = True, min_closing: int = 0, spec: GripperSpec = BAXTER):
+                 collision: bool = True, min_closing: int = 10, max_candidates: int = 64,
+                 spec: GripperSpec = BAXTER):
         super().__init__()
         if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
             raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
                              f"epsilon_mm={epsilon_mm} epsilon_deg={epsilon_deg} max_tilt={max_tilt}")
+        if min_closing < 0 or max_candidates < top:
+            raise ValueError(f"need min_closing >= 0 and max_candidates >= top, got min_closing={min_closing} "
+                             f"max_candidates={max_candidates} top={top}")
+        self.max_candidates = int(max_candidates)
         self.net, self.top, self.min_score, self.beta = net, int(top), float(min_score), float(beta)
         self.epsilon_t, self.epsilon_r = epsilon_mm / 1000, math.radians(epsilon_deg)
         self.nms, self.collision, self.max_tilt = bool(nms), bool(collision), math.radians(max_tilt)
@@ -73,21 +82,9 @@ class S4GPolicy(Policy):
         cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
         if len(cloud) < MIN_POINTS:
             return Decision(None, reason=f"{len(cloud)} points above the table in reach")
-        preset = self.net.preset
-        pick = self.rng.choice(len(cloud), preset.points, replace=len(cloud) < preset.points)
-        points = cloud[pick]
         lap("view cloud")
-        idx = batch_indices([cloud_indices(points, preset)])
-        lap("sampling and grouping")
-        with torch.no_grad():
-            out = self.net(torch.from_numpy(points[None]), idx)
-        lap("inference")
+        scores, rotations, positions, kept = self.grasps(cloud, lap)
         inference_ms = self.timings["inference"]
-        scores = expected_score(out["logits"])[0].numpy()
-        rotations = out["rotations"][0].numpy().astype(np.float64)
-        positions = points + out["offsets"][0].numpy()
-        kept = self.choose(scores, rotations, positions, cloud)
-        lap("choice (collision, NMS, sampling)")
         if not kept:
             return Decision(None, reason="no collision-free grasp predicted", inference_ms=inference_ms,
                             candidates=positions, candidate_scores=scores)
@@ -96,13 +93,32 @@ class S4GPolicy(Policy):
         return Decision(PoseGrasp(positions[k], rotations[k]), score=float(scores[k]), inference_ms=inference_ms,
                         candidates=positions[kept], candidate_scores=scores[kept])
 
+    def grasps(self, cloud: np.ndarray, lap=lambda name: None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+        """The net's grasp at every voxel point of the view cloud (expected scores, rotations,
+        TCP positions) and the indices Algorithm 1 keeps, best first."""
+        preset = self.net.preset
+        points = voxel_cloud(cloud, preset.voxel).points
+        rows, distinct = input_rows(len(points), preset, self.rng)
+        points = points[rows]
+        idx = batch_indices([cloud_indices(points, preset, distinct)])
+        lap("voxels, sampling and grouping")
+        with torch.no_grad():
+            out = self.net(torch.from_numpy(points[None]), idx)
+        lap("inference")
+        scores = expected_score(out["logits"])[0, :distinct].numpy()
+        rotations = out["rotations"][0, :distinct].numpy().astype(np.float64)
+        positions = points[:distinct] + out["offsets"][0, :distinct].numpy()
+        kept = self.choose(scores, rotations, positions, cloud)
+        lap("choice (collision, NMS, sampling)")
+        return scores, rotations, positions, kept
+
     def choose(self, scores: np.ndarray, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray,
                chunk: int = 8) -> list[int]:
         """Algorithm 1: indices of up to `top` grasps, best first, collision-free and apart. The
         cheap distance test runs first, so only grasps NMS would keep pay for a collision check."""
         down = -rotations[:, 2, 0]  # approach . (-z)
         order = np.flatnonzero((scores >= self.min_score) & (down >= math.cos(self.max_tilt)))
-        order = list(order[np.argsort(-scores[order], kind="stable")])
+        order = list(order[np.argsort(-scores[order], kind="stable")][:self.max_candidates])
         kept: list[int] = []
         while order and len(kept) < self.top:
             batch = []

@@ -12,7 +12,7 @@ import csv
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,17 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
-from selfsup_grasp.learners.s4g.net import PRESETS, CloudIndices, S4GNet, batch_indices, cloud_indices, s4g_loss
+from selfsup_grasp.learners.s4g.net import (
+    PRESETS,
+    CloudIndices,
+    S4GNet,
+    batch_indices,
+    cloud_indices,
+    feasible_logit,
+    input_rows,
+    s4g_loss,
+    voxel_cloud,
+)
 
 
 @dataclass(frozen=True)
@@ -54,27 +64,68 @@ class S4GTrainConfig:
 
 
 @dataclass
-class CloudSamples:
-    """Every scene's input: N points, their labels and their precomputed indices."""
+class SceneLabels:
+    """One labelled scene on the net's voxel grid: points (V x 3) and their labels."""
 
     points: np.ndarray
-    """S x N x 3."""
     classes: np.ndarray
     scores: np.ndarray
     rotations: np.ndarray
     offsets: np.ndarray
-    indices: list[CloudIndices]
+
+
+@dataclass
+class CloudSamples:
+    """Every scene's voxel cloud and labels, and the rows the net sees this epoch: a scene with
+    more voxels than the net's points gets a new subset each epoch (`draw`), the others keep
+    all their points (and their indices, computed once)."""
+
+    scenes: list[SceneLabels]
+    preset: str
     label_identity: dict
-    index_seconds: float
-    """CPU time spent on sampling and grouping indices."""
+    rows: list[np.ndarray] = field(default_factory=list)
+    distinct: list[int] = field(default_factory=list)
+    indices: list[CloudIndices] = field(default_factory=list)
+    index_seconds: float = 0.0
+    """CPU time spent on sampling and grouping indices (all draws)."""
+
+    def __len__(self) -> int:
+        return len(self.scenes)
+
+    def draw(self, rng: np.random.Generator | None) -> None:
+        """This epoch's rows of every scene (`rng` None: the first draw, kept for evaluation)."""
+        p = PRESETS[self.preset]
+        start = time.perf_counter()
+        for k, scene in enumerate(self.scenes):
+            if k < len(self.rows) and (rng is None or len(scene.points) <= p.points):
+                continue
+            rows, distinct = input_rows(len(scene.points), p, rng or seeding.S4G_POINTS.rng(0, k))
+            idx = cloud_indices(scene.points[rows], p, distinct)
+            if k < len(self.rows):
+                self.rows[k], self.distinct[k], self.indices[k] = rows, distinct, idx
+            else:
+                self.rows.append(rows), self.distinct.append(distinct), self.indices.append(idx)
+        self.index_seconds += time.perf_counter() - start
+
+    @property
+    def positive_share(self) -> float:
+        return float(np.mean(np.concatenate([s.classes > 0 for s in self.scenes])))
 
 
-def load_clouds(folders: list[str] | tuple[str, ...], preset: str, seed: int, limit: int | None = None) -> CloudSamples:
-    """The scenes of label sets, each sampled to the preset's point count (with replacement
-    where a view holds fewer), with their sampling and grouping indices."""
+def scene_labels(arrays: dict[str, np.ndarray], voxel: float) -> SceneLabels:
+    """A stored scene's view labels moved onto the voxel grid: each voxel takes the label of its
+    viewed point nearest the voxel's mean, the grasp centre kept where the label put it."""
+    cloud = voxel_cloud(arrays["view_points"], voxel)
+    src = cloud.source
+    centres = arrays["view_points"][src] + arrays["offsets"][src]
+    return SceneLabels(cloud.points, arrays["classes"][src].astype(np.int64), arrays["scores"][src].astype(np.float32),
+                       arrays["rotations"][src].astype(np.float32), (centres - cloud.points).astype(np.float32))
+
+
+def load_clouds(folders: list[str] | tuple[str, ...], preset: str, limit: int | None = None) -> CloudSamples:
+    """The scenes of label sets on the preset's voxel grid, with their first draw of rows."""
     p = PRESETS[preset]
-    pts, cls, sco, rot, off, idx = [], [], [], [], [], []
-    identity, seconds = None, 0.0
+    scenes, identity = [], None
     for folder in folders:
         with LabelStore.open(folder, readonly=True) as store:
             mine = store.identity
@@ -84,23 +135,13 @@ def load_clouds(folders: list[str] | tuple[str, ...], preset: str, seed: int, li
             identity = identity or mine
             for k in store.scene_indices()[:limit]:
                 a = store.scene(k).arrays
-                n = len(a["view_points"])
-                if n == 0:
-                    continue
-                rng = seeding.S4G_POINTS.rng(seed, k)
-                pick = rng.choice(n, p.points, replace=n < p.points)
-                start = time.perf_counter()
-                idx.append(cloud_indices(a["view_points"][pick], p))
-                seconds += time.perf_counter() - start
-                pts.append(a["view_points"][pick])
-                cls.append(a["classes"][pick].astype(np.int64))
-                sco.append(a["scores"][pick].astype(np.float32))
-                rot.append(a["rotations"][pick])
-                off.append(a["offsets"][pick])
-    if not pts:
+                if len(a["view_points"]):
+                    scenes.append(scene_labels(a, p.voxel))
+    if not scenes:
         raise ConfigError(f"no labelled scenes in {', '.join(folders)}")
-    return CloudSamples(np.stack(pts), np.stack(cls), np.stack(sco), np.stack(rot), np.stack(off), idx, identity,
-                        seconds)
+    samples = CloudSamples(scenes, preset, identity)
+    samples.draw(None)
+    return samples
 
 
 def _labeller(identity: dict) -> dict:
@@ -115,8 +156,17 @@ def rotate_about_z(angle: np.ndarray) -> np.ndarray:
 
 
 def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator | None):
-    """Tensors of a batch; with `rng`, each cloud turned about the vertical (labels with it)."""
-    xyz, rotations, offsets = samples.points[pick], samples.rotations[pick], samples.offsets[pick]
+    """Tensors of a batch (points, indices, labels, and which rows are real, not repeats);
+    with `rng`, each cloud turned about the vertical (labels with it)."""
+    n = PRESETS[samples.preset].points
+    rows = [samples.rows[i] for i in pick]
+    scenes = [samples.scenes[i] for i in pick]
+    xyz = np.stack([s.points[r] for s, r in zip(scenes, rows)])
+    rotations = np.stack([s.rotations[r] for s, r in zip(scenes, rows)])
+    offsets = np.stack([s.offsets[r] for s, r in zip(scenes, rows)])
+    classes = np.stack([s.classes[r] for s, r in zip(scenes, rows)])
+    scores = np.stack([s.scores[r] for s, r in zip(scenes, rows)])
+    real = np.arange(n)[None, :] < np.array([samples.distinct[i] for i in pick])[:, None]
     if rng is not None:
         turn = rotate_about_z(rng.uniform(-math.pi, math.pi, len(pick)))
         xyz = np.einsum("bij,bnj->bni", turn, xyz)
@@ -124,34 +174,43 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
         rotations = np.einsum("bij,bnjk->bnik", turn, rotations)
     t = torch.from_numpy
     return (t(np.ascontiguousarray(xyz, np.float32)), batch_indices([samples.indices[i] for i in pick]),
-            t(samples.classes[pick]), t(samples.scores[pick]), t(np.ascontiguousarray(rotations, np.float32)),
-            t(np.ascontiguousarray(offsets, np.float32)))
+            t(classes), t(scores), t(np.ascontiguousarray(rotations, np.float32)),
+            t(np.ascontiguousarray(offsets, np.float32)), t(real))
 
 
 @torch.no_grad()
 def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[str, float]:
-    """Per-point score-class accuracy, feasible-vs-not accuracy, and on labelled positives the
-    rotation error (degrees, flip-symmetric) and translation error (mm)."""
+    """On every real point: score-class accuracy, feasible-vs-not accuracy, and the ranking of
+    P(feasible) (ROC AUC, average precision) beside the base rate; on labelled positives the
+    median rotation error (degrees, flip-symmetric) and grasp-centre error (mm)."""
+    from sklearn.metrics import average_precision_score, roc_auc_score
+
     net.eval()
-    right = total = binary = 0
+    truth, predicted, feasible = [], [], []
     rot_err, trans_err = [], []
-    for b in range(0, len(samples.points), batch_size):
-        pick = np.arange(b, min(len(samples.points), b + batch_size))
-        xyz, idx, classes, _, rotations, offsets = make_batch(samples, pick, None)
+    for b in range(0, len(samples), batch_size):
+        pick = np.arange(b, min(len(samples), b + batch_size))
+        xyz, idx, classes, _, rotations, offsets, real = make_batch(samples, pick, None)
         out = net(xyz, idx)
-        predicted = out["logits"].argmax(-1)
-        right += int((predicted == classes).sum())
-        binary += int(((predicted > 0) == (classes > 0)).sum())
-        total += classes.numel()
-        positive = (classes > 0).numpy()
+        real = real.numpy()
+        classes = classes.numpy()[real]
+        truth.append(classes)
+        predicted.append(out["logits"].argmax(-1).numpy()[real])
+        feasible.append(torch.sigmoid(feasible_logit(out["logits"])).numpy()[real])
+        positive = classes > 0
         if positive.any():
-            truth_r, truth_t = rotations.numpy()[positive], offsets.numpy()[positive]
-            rot_err.append(np.degrees(rotation_distance(out["rotations"].numpy()[positive], truth_r)))
-            trans_err.append(1000 * np.linalg.norm(out["offsets"].numpy()[positive] - truth_t, axis=-1))
+            truth_r, truth_t = rotations.numpy()[real][positive], offsets.numpy()[real][positive]
+            rot_err.append(np.degrees(rotation_distance(out["rotations"].numpy()[real][positive], truth_r)))
+            trans_err.append(1000 * np.linalg.norm(out["offsets"].numpy()[real][positive] - truth_t, axis=-1))
+    truth, predicted, feasible = np.concatenate(truth), np.concatenate(predicted), np.concatenate(feasible)
     rot = np.concatenate(rot_err) if rot_err else np.zeros(0)
     trans = np.concatenate(trans_err) if trans_err else np.zeros(0)
-    return {"class_accuracy": right / max(1, total), "feasible_accuracy": binary / max(1, total),
-            "positive_share": float(np.mean(samples.classes > 0)),
+    both = 0 < (truth > 0).sum() < len(truth)
+    return {"class_accuracy": float(np.mean(predicted == truth)),
+            "feasible_accuracy": float(np.mean((feasible > 0.5) == (truth > 0))),
+            "positive_share": float(np.mean(truth > 0)),
+            "feasible_auc": float(roc_auc_score(truth > 0, feasible)) if both else float("nan"),
+            "feasible_ap": float(average_precision_score(truth > 0, feasible)) if both else float("nan"),
             "rotation_error_deg": float(np.median(rot)) if len(rot) else float("nan"),
             "translation_error_mm": float(np.median(trans)) if len(trans) else float("nan")}
 
@@ -203,8 +262,8 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     torch.use_deterministic_algorithms(True)
-    data = load_clouds(config.labels, config.preset, config.seed, config.scenes)
-    val = load_clouds([config.val], config.preset, config.seed) if config.val else None
+    data = load_clouds(config.labels, config.preset, config.scenes)
+    val = load_clouds([config.val], config.preset) if config.val else None
     net = S4GNet(config.preset)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, config.step_epochs, 0.5)
@@ -223,36 +282,42 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
         start_epoch, history = ckpt["epoch"], ckpt["history"]
     else:
         (out / "config.json").write_text(config_json)
-    scenes = len(data.points)
-    print(f"s4g train: {scenes} scenes x {PRESETS[config.preset].points} points, positives "
-          f"{np.mean(data.classes > 0):.2f}, preset {config.preset}, indices {1000 * data.index_seconds / scenes:.1f} "
-          f"ms per cloud" + (f", resumed at epoch {start_epoch}" if start_epoch else ""))
+    scenes = len(data)
+    larger = sum(len(s.points) > PRESETS[config.preset].points for s in data.scenes)
+    say = print if progress else (lambda *_: None)
+    say(f"s4g train: {scenes} scenes on a {1000 * PRESETS[config.preset].voxel:.0f} mm grid into "
+        f"{PRESETS[config.preset].points} points ({larger} with more, redrawn each epoch), positives "
+        f"{data.positive_share:.2f}, preset {config.preset}, indices {1000 * data.index_seconds / scenes:.1f} ms per "
+        f"cloud" + (f", resumed at epoch {start_epoch}" if start_epoch else ""))
     for epoch in range(start_epoch, min(config.epochs, stop_after or config.epochs)):
         net.train()
         rng = seeding.S4G_EPOCH.rng(config.seed, epoch)
+        start = time.perf_counter()
+        if epoch:
+            data.draw(rng)
         order = rng.permutation(scenes)
-        start, totals, batches = time.perf_counter(), {"loss": 0.0, "score": 0.0, "rotation": 0.0,
-                                                       "translation": 0.0}, 0
+        totals, batches = {"loss": 0.0}, 0
         for b in tqdm(range(0, scenes, config.batch_size), desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
                       disable=not progress, mininterval=1.0, leave=False):
-            xyz, idx, classes, scores, rotations, offsets = make_batch(data, order[b:b + config.batch_size],
-                                                                       rng if config.augment else None)
-            loss, parts = s4g_loss(net(xyz, idx), classes, scores, rotations, offsets)
+            xyz, idx, classes, scores, rotations, offsets, real = make_batch(data, order[b:b + config.batch_size],
+                                                                             rng if config.augment else None)
+            loss, parts = s4g_loss(net(xyz, idx), classes, scores, rotations, offsets, real)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             totals["loss"] += loss.item()
             for k, v in parts.items():
-                totals[k] += v
+                totals[k] = totals.get(k, 0.0) + v
             batches += 1
         schedule.step()
         seconds = time.perf_counter() - start
         row = {"epoch": epoch + 1, **{f"train_{k}": v / batches for k, v in totals.items()},
+               **{f"share_{k}": v / max(totals["loss"], 1e-12) for k, v in totals.items() if k != "loss"},
                "scenes_per_s": scenes / seconds, "seconds": seconds}
         if val is not None:
             row.update({f"val_{k}": v for k, v in evaluate(net, val).items()})
         history.append(row)
-        print(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items() if k != "epoch"))
+        say(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items() if k != "epoch"))
         save_model(net, out / "model.pt", {"epoch": epoch + 1, "trained_on": list(config.labels),
                                            "label_identity": data.label_identity, "metrics": row})
         tmp = ckpt_path.with_suffix(".tmp")
@@ -274,15 +339,18 @@ def _write_log(out: Path, history: list[dict]) -> None:
     import matplotlib.pyplot as plt
     epochs = [r["epoch"] for r in history]
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-    for key, style in (("train_loss", "o-"), ("train_score", "s--")):
+    for key, style in (("train_loss", "o-"), ("train_feasible", "s--"), ("train_class", "^--"),
+                       ("train_rotation", "v--"), ("train_translation", "d--")):
         axes[0].plot(epochs, [r[key] for r in history], style, label=key.replace("_", " "))
     axes[0].set_xlabel("epoch")
-    axes[0].set_title("training loss (S4G weights)")
+    axes[0].set_title("training loss (weighted terms)")
     axes[0].legend(fontsize=8)
     if "val_class_accuracy" in history[-1]:
-        axes[1].plot(epochs, [r["val_class_accuracy"] for r in history], "o-", label="score class")
-        axes[1].plot(epochs, [r["val_feasible_accuracy"] for r in history], "s-", label="feasible or not")
-        axes[1].set_title("held-out per-point accuracy")
+        axes[1].plot(epochs, [r["val_feasible_auc"] for r in history], "o-", label="P(feasible) ROC AUC")
+        axes[1].plot(epochs, [r["val_feasible_ap"] for r in history], "s-", label="average precision")
+        axes[1].plot(epochs, [r["val_feasible_accuracy"] for r in history], "^-", label="feasible-or-not accuracy")
+        axes[1].plot(epochs, [r["val_positive_share"] for r in history], "k:", label="base rate (positives)")
+        axes[1].set_title("held-out feasibility")
         axes[1].legend(fontsize=8)
         axes[2].plot(epochs, [r["val_rotation_error_deg"] for r in history], "o-", label="rotation (deg)")
         axes[2].plot(epochs, [r["val_translation_error_mm"] for r in history], "s-", label="translation (mm)")
