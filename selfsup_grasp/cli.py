@@ -373,6 +373,47 @@ def cmd_s4g_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_s4g_offline(args: argparse.Namespace) -> int:
+    """Judge S4G policies' top grasps on held-out label sets with the labeller: no physics."""
+    import torch
+
+    from selfsup_grasp.evaluation.s4g_offline import top_grasp_feasibility
+    from selfsup_grasp.evaluation.tables import write_table
+    from selfsup_grasp.policies.registry import make_policy
+
+    torch.set_num_threads(2)
+    rows = []
+    for spec in args.policy:
+        policy = make_policy(spec)
+        for folder in args.labels:
+            r = top_grasp_feasibility(policy, folder, args.top, args.scenes)
+            rows.append((spec, folder, str(r.scenes), str(r.top), str(r.first), str(r.empty),
+                         ", ".join(f"{k} {v}" for k, v in r.rejects.items() if v)))
+    header = ["policy", "label set", "scenes", f"top-{args.top} feasible", "first feasible", "no grasp",
+              "infeasible because"]
+    if args.out:
+        write_table(args.out, "s4g_offline", header, rows,
+                    title=f"Analytic feasibility of S4G policies' top-{args.top} grasps on held-out scenes")
+    print("| " + " | ".join(header) + " |\n|" + "---|" * len(header))
+    print("\n".join("| " + " | ".join(r) + " |" for r in rows))
+    return 0
+
+
+def cmd_s4g_consistency(args: argparse.Namespace) -> int:
+    """How much of a label is the pair sampler's: relabel scenes with another sampler seed."""
+    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_consistency
+
+    config = LabelConfig.load(args.config)
+    if args.target or args.max_pairs:
+        labels = replace(config.labels, **{k: v for k, v in (("target", args.target), ("max_pairs", args.max_pairs))
+                                          if v})
+        config = replace(config, labels=labels)
+    config = replace(config, seed=args.seed, workers=args.workers)
+    for name, value in label_consistency(config, args.scenes, progress=not args.quiet).items():
+        print(f"{name}: {value:.4g}" if isinstance(value, float) else f"{name}: {value}")
+    return 0
+
+
 def cmd_s4g_agreement(args: argparse.Namespace) -> int:
     """Analytic labels against the gripper's own: execute stored candidate frames in physics."""
     from selfsup_grasp.pipeline.s4g_agreement import agreement_tables, run_agreement
@@ -718,6 +759,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out")
     p.set_defaults(func=cmd_s4g_evaluate)
+    p = s4g.add_parser("offline", help="S4G policies' top grasps judged by the labeller on held-out label sets")
+    p.add_argument("--policy", action="append", required=True, help=POLICY_HELP + " (repeatable)")
+    p.add_argument("--labels", nargs="+", required=True, help="held-out label-set folders")
+    p.add_argument("--top", type=_positive, default=10)
+    p.add_argument("--scenes", type=_positive, help="the first this many scenes of each set")
+    p.add_argument("--out")
+    p.set_defaults(func=cmd_s4g_offline)
+    p = s4g.add_parser("consistency", help="labels under a reseeded pair sampler: flipped points, moved frames")
+    p.add_argument("config", help="label-set TOML (its scene and labeller)")
+    p.add_argument("--scenes", type=_positive, default=20)
+    p.add_argument("--seed", type=_non_negative, default=777, help="scene seed (default %(default)s: not a label set's)")
+    p.add_argument("--target", choices=["vertical", "best"], help="override the label rule")
+    p.add_argument("--max-pairs", type=_positive, help="override the pairs kept per object")
+    p.add_argument("--workers", type=_positive, default=2)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_s4g_consistency)
     p = s4g.add_parser("agreement", help="execute analytic positives and negatives: analytic vs physical labels")
     p.add_argument("labels")
     p.add_argument("--attempts", type=_positive, default=1000)

@@ -86,11 +86,24 @@ class RobotTest:
         self.spec = self.env.scene_spec
         self.background: BackgroundModel = learn_background(self.env.world, roi or RoiSettings(),
                                                             seeding.BACKGROUND.rng(seed))
+        self.truth = None
 
-    def observation(self, obs: dict, info: dict) -> Observation:
+    def observation(self, obs: dict, info: dict, privileged: str | None = None) -> Observation:
         _, regions = self.background.regions(obs["rgb"])
         return Observation(obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], self.spec.reach_bounds,
-                           tuple(r.mask for r in regions))
+                           tuple(r.mask for r in regions), self.privileged(privileged))
+
+    def privileged(self, what: str | None):
+        """The simulator truth an oracle asks for (None for every real method)."""
+        if what is None:
+            return None
+        if what != "s4g-frames":
+            raise ValueError(f"robot tests cannot provide privileged {what!r}")
+        if self.truth is None:
+            from selfsup_grasp.pipeline.s4g_labels import LabelConfig, SceneLabeller
+
+            self.truth = SceneLabeller(LabelConfig(scene=self.spec.name), self.env.world)
+        return self.truth.complete_frames()
 
     def episode(self, policy: Policy, seed: int, index: int, rule: EpisodeRule,
                 on_attempt: Callable[[np.ndarray, dict], None] | None = None) -> Episode:
@@ -103,7 +116,7 @@ class RobotTest:
                           out_of_reach=info["objects_out_of_reach"])
         failures = 0
         while True:
-            decision = decide(policy, self.observation(obs, info))
+            decision = decide(policy, self.observation(obs, info, policy.privileged))
             if decision.action is None:
                 episode.attempts.append(AttemptRecord(False, None, decision.reason, decision.processing_ms,
                                                       decision.inference_ms, executed=False))

@@ -98,9 +98,10 @@ def object_key(name: str, scale: float) -> int:
 class SceneLabeller:
     """Labels scenes in one process: its own world, and a cache of object grasps by (name, scale)."""
 
-    def __init__(self, config: LabelConfig):
+    def __init__(self, config: LabelConfig, world: World | None = None):
         self.config = config
-        self.world = World(config.scene_spec())
+        self.owns_world = world is None
+        self.world = World(config.scene_spec()) if world is None else world
         self.cache: dict[tuple[str, float, int], ObjectGrasps] = {}
 
     def grasps_of(self, obj, settings: LabelSettings | None = None) -> ObjectGrasps:
@@ -173,8 +174,17 @@ class SceneLabeller:
                              arrays, frames=len(frames.score), feasible=len(feasible),
                              seconds=time.perf_counter() - start)
 
+    def complete_frames(self) -> SceneFrames:
+        """The labeller's frames on the world as it stands now (the complete scene): what the
+        `s4g-oracle` ceiling chooses from."""
+        poses = [pose_matrix(p[:3], p[3:]) for p in self.world.object_poses()]
+        placed = [(o.index, self.grasps_of(o), pose) for o, pose in zip(self.world.objects, poses)]
+        empty = np.zeros((0, 3))
+        return scene_frames(placed, empty, np.zeros(0, np.int64), self.world.gripper.spec, self.config.labels)[0]
+
     def close(self) -> None:
-        self.world.close()
+        if self.owns_world:
+            self.world.close()
 
 
 class ReseedLabeller(SceneLabeller):

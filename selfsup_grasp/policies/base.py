@@ -13,7 +13,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -40,6 +40,10 @@ class Observation:
     """Where grasps may be aimed (world x, y ranges, m)."""
     regions: tuple[np.ndarray, ...] = ()
     """MOG foreground regions (H x W bool masks), largest first."""
+    privileged: Any = None
+    """Simulator truth, for the ceilings only (oracles that bound what a method's labels allow):
+    a runner fills it for a policy whose `privileged` names what it needs; every learned and
+    baseline policy sees None."""
 
     @property
     def roi_mask(self) -> np.ndarray:
@@ -91,6 +95,9 @@ class Policy(ABC):
     kind: ClassVar[Literal["planar", "pose"]] = "planar"
     """The actions it returns: `PlanarGrasp` or `PoseGrasp`."""
     name: str = "policy"
+    privileged: ClassVar[str | None] = None
+    """What simulator truth an oracle needs in `Observation.privileged` ('s4g-frames': the
+    analytic labeller's frames on the complete scene); None for every real method."""
 
     def __init__(self) -> None:
         self.rng = np.random.default_rng(0)  # reproducible even before the first reset

@@ -12,6 +12,8 @@ A policy spec reads `NAME[:TARGET][?OPTION=VALUE&...]`:
     knn:runs/baselines?samples=200           HoG + kNN
     random-pose                              SE(3) random grasps, approach near vertical
     s4g:runs/s4g/model.pt?max_tilt=15        S4G's PointNet++ and Algorithm 1 (options: top, nms, beta, ...)
+    s4g-oracle                               the analytic labeller's best frame on the complete scene (a ceiling)
+    analytic-view                            S4G's labeller on the observed cloud alone (no net)
     gpd:runs/gpd12/model.pt                  a GPD- or PointNetGPD-style classifier over sampled candidates
 
 TARGET is what the policy loads (a model file or a folder); OPTIONS are its keyword
@@ -57,6 +59,10 @@ POLICIES: dict[str, PolicyEntry] = {
                                "random yaw"),
     "s4g": PolicyEntry("selfsup_grasp.learners.s4g.policy:S4GPolicy.from_model", "model file",
                        "S4G: PointNet++ grasps on the view cloud, Algorithm 1 (sort, collision check, NMS, sample)"),
+    "s4g-oracle": PolicyEntry("selfsup_grasp.learners.s4g.policy:OraclePolicy", "none",
+                              "privileged ceiling: the analytic labeller's best frame on the complete scene"),
+    "analytic-view": PolicyEntry("selfsup_grasp.learners.s4g.policy:AnalyticViewPolicy", "none",
+                                 "S4G's labeller on the observed cloud only (normals from the view): no net"),
     "gpd": PolicyEntry("selfsup_grasp.learners.gpd.policy:CandidatePolicy.from_model", "model file",
                        "GPD / PointNetGPD style: candidates on the view cloud, the classifier's best (3 or 12 "
                        "channel images, or points)"),

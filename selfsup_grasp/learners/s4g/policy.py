@@ -146,3 +146,88 @@ class S4GPolicy(Policy):
         idx = np.array(kept)[close]
         return bool(np.any(rotation_distance(rotations[idx], np.broadcast_to(rotations[k], (len(idx), 3, 3)))
                            < self.epsilon_r))
+
+
+class OraclePolicy(Policy):
+    """`s4g-oracle`: the analytic labeller's best frame on the complete scene (privileged: the
+    runner hands it the labeller's frames). The ceiling of what S4G's labels allow: a net that
+    matched its labels exactly would do this well, and no better."""
+
+    kind = "pose"
+    name = "s4g-oracle"
+    privileged = "s4g-frames"
+
+    def __init__(self, max_tilt: float = 180.0):
+        super().__init__()
+        if not 0 <= max_tilt <= 180:
+            raise ValueError(f"need 0 <= max_tilt <= 180, got max_tilt={max_tilt}")
+        self.max_tilt = math.radians(max_tilt)
+
+    def act(self, observation: Observation) -> Decision:
+        frames = observation.privileged
+        if frames is None:
+            raise ValueError("s4g-oracle needs the labeller's frames of the complete scene (a robot-test runner)")
+        (x0, x1), (y0, y1) = observation.reach
+        p = frames.positions
+        ok = ((frames.score > 0) & (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+              & (-frames.rotations[:, 2, 0] >= math.cos(self.max_tilt)))
+        if not ok.any():
+            return Decision(None, reason="the labeller finds no feasible grasp in reach")
+        k = int(np.flatnonzero(ok)[np.argmax(frames.score[ok])])
+        return Decision(PoseGrasp(p[k], frames.rotations[k]), score=float(frames.score[k]))
+
+
+class AnalyticViewPolicy(Policy):
+    """`analytic-view`: S4G's labeller run on the observed cloud alone at test time - normals
+    from the view, antipodal pairs, the gripper checked against what the camera sees - and its
+    best frame. A non-learned 6-DoF method: what the net adds over its own labeller without the
+    complete geometry."""
+
+    kind = "pose"
+    name = "analytic-view"
+
+    def __init__(self, normal_radius_mm: float = 10.0, spec: GripperSpec = BAXTER):
+        super().__init__()
+        if normal_radius_mm <= 0:
+            raise ValueError(f"need normal_radius_mm > 0, got {normal_radius_mm}")
+        self.settings, self.spec, self.normal_radius = LabelSettings(), spec, normal_radius_mm / 1000
+
+    def act(self, observation: Observation) -> Decision:
+        from selfsup_grasp.learners.s4g.labels import judge_frames, object_grasps
+
+        cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
+        if len(cloud) < MIN_POINTS:
+            return Decision(None, reason=f"{len(cloud)} points above the table in reach")
+        surface = view_surface(cloud, observation.extrinsics[:3, 3], self.settings.voxel, self.normal_radius)
+        grasps = object_grasps(surface, self.spec, self.settings, self.rng)
+        todo = np.flatnonzero(grasps.self_free)
+        if len(todo) == 0:
+            return Decision(None, reason="no antipodal pair in the view")
+        verdict, occupancy = judge_frames(grasps.rotations[todo], grasps.positions[todo], surface.points, None,
+                                          self.spec, self.settings)
+        score = np.where(verdict == 0, grasps.antipodal[todo] * occupancy, 0.0)
+        if not (score > 0).any():
+            return Decision(None, reason="no antipodal frame in the view passes the gripper check")
+        k = int(np.argmax(score))
+        return Decision(PoseGrasp(grasps.positions[todo[k]], grasps.rotations[todo[k]]), score=float(score[k]))
+
+
+def view_surface(cloud: np.ndarray, camera: np.ndarray, voxel: float, radius: float):
+    """The view cloud as a labeller's surface: voxel means, normals from the principal axes of
+    each point's neighbourhood, turned towards the camera (the only side it sees)."""
+    from scipy.spatial import cKDTree
+
+    from selfsup_grasp.learners.s4g.labels import Surface
+
+    points = voxel_cloud(cloud, voxel).points.astype(np.float64)
+    tree = cKDTree(points)
+    normals = np.zeros_like(points)
+    for i, near in enumerate(tree.query_ball_point(points, radius)):
+        if len(near) >= 3:
+            local = points[near] - points[near].mean(axis=0)
+            normals[i] = np.linalg.svd(local, full_matrices=False)[2][-1]
+        else:
+            normals[i] = (0.0, 0.0, 1.0)
+    towards = np.einsum("ij,ij->i", normals, camera - points) < 0
+    normals[towards] *= -1
+    return Surface(points.astype(np.float32), normals.astype(np.float32))

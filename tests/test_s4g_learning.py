@@ -1,0 +1,178 @@
+"""What makes S4G learn: a label target set by the geometry (not by the pair sampler), grouping
+that does not depend on point density, the ceilings of its labels as policies, the offline
+metric that judges a policy's grasps with the labeller, and clear errors for the new options."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.geometry import pose_matrix
+from selfsup_grasp.core.gripper import BAXTER
+from selfsup_grasp.data.label_store import LabelStore
+from selfsup_grasp.evaluation.s4g_offline import settings_of, top_grasp_feasibility
+from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
+from selfsup_grasp.learners.s4g.labels import (
+    LabelSettings,
+    judge_frames,
+    object_grasps,
+    sample_surface,
+    scene_frames,
+    view_labels,
+)
+from selfsup_grasp.learners.s4g.net import PRESETS, S4GNet, batch_indices, cloud_indices, input_rows, voxel_cloud
+from selfsup_grasp.learners.s4g.policy import AnalyticViewPolicy, OraclePolicy, S4GPolicy
+from selfsup_grasp.pipeline.robot_tests import RobotTest
+from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
+from selfsup_grasp.policies.base import Policy
+from selfsup_grasp.policies.registry import make_policy
+from selfsup_grasp.sim.objects import ObjectSpec
+from selfsup_grasp.sim.scene import SceneSpec, World
+from selfsup_grasp.sim.shapes import collision_parts
+
+BOX = (0.05, 0.09, 0.04)
+
+
+@pytest.fixture(scope="module")
+def box_surface():
+    world = World(SceneSpec.load("random_train1"))
+    obj = world.add_object(ObjectSpec(shape="box", size=BOX, position=(0.0, 0.0, 0.2)))
+    surface = sample_surface(collision_parts(world, obj), LabelSettings(), np.random.default_rng(0))
+    world.close()
+    return surface
+
+
+def labels_with_pair_seed(surface, settings: LabelSettings, seed: int):
+    """The box lying on the table, labelled with contact pairs drawn from `seed`."""
+    grasps = object_grasps(surface, BAXTER, settings, np.random.default_rng(seed))
+    pose = pose_matrix((0.0, 0.0, BOX[2] / 2), (0.0, 0.0, 0.0, 1.0))
+    top = surface.points[surface.points[:, 2] > BOX[2] / 2 - 0.002] + pose[:3, 3]  # what a camera above sees
+    frames, complete = scene_frames([(0, grasps, pose)], top, np.zeros(len(top), int), BAXTER, settings)
+    return view_labels(frames, complete, top, BAXTER, settings)
+
+
+def disagreement(a, b) -> tuple[float, float, float]:
+    """Share of points whose feasibility differs; median rotation (deg) and centre (mm) change."""
+    both = (a.classes > 0) & (b.classes > 0)
+    turn = np.degrees(rotation_distance(a.rotations[both].astype(float), b.rotations[both].astype(float)))
+    moved = 1000 * np.linalg.norm(a.offsets[both] - b.offsets[both], axis=1)
+    return float(np.mean((a.classes > 0) != (b.classes > 0))), float(np.median(turn)), float(np.median(moved))
+
+
+def test_the_label_target_is_the_geometrys_not_the_samplers(box_surface):
+    labels = [labels_with_pair_seed(box_surface, LabelSettings(), seed) for seed in (1, 2, 3)]
+    assert np.mean(labels[0].classes > 0) > 0.5  # the top of a 5 cm wide box is graspable
+    for other in labels[1:]:
+        flipped, turn, moved = disagreement(labels[0], other)
+        # what is left: pairs up to 13 degrees off the faces' normals pass the antipodal test
+        assert flipped < 0.05 and turn < 12.0 and moved < 6.0, (flipped, turn, moved)
+    best = [labels_with_pair_seed(box_surface, LabelSettings(target="best"), seed) for seed in (1, 2)]
+    assert disagreement(*best)[1] > 20.0  # S4G's rule: a coin toss between the box's two grasps
+    # the kept grasp closes across the 5 cm side (the narrowest), from straight above
+    kept = labels[0].rotations[labels[0].classes > 0]
+    assert np.median(np.abs(kept[:, 0, 1])) > 0.95 and np.median(-kept[:, 2, 0]) > 0.95
+
+
+def test_grouping_reaches_its_radius_whatever_the_density():
+    rng = np.random.default_rng(0)
+    cloud = np.concatenate([rng.normal(c, 0.015, (150, 3)) for c in ([0, 0, 0.03], [0.1, 0.05, 0.02])])
+    cloud = voxel_cloud(cloud.astype(np.float32), PRESETS["small"].voxel).points
+    assert np.array_equal(voxel_cloud(np.tile(cloud, (4, 1)), PRESETS["small"].voxel).points, cloud)
+    preset, n = PRESETS["small"], len(cloud)
+    torch.manual_seed(0)
+    net = S4GNet("small").eval()
+
+    def features(points, distinct):
+        idx = batch_indices([cloud_indices(points, preset, distinct)])
+        with torch.no_grad():
+            return net(torch.from_numpy(points[None]), idx)["logits"][0, :n]
+
+    rows, distinct = input_rows(n, preset, rng)
+    assert distinct == n and np.array_equal(rows[:n], np.arange(n))
+    tiled = cloud[rows]
+    shuffled = cloud[np.r_[np.arange(n), rng.choice(n, preset.points - n)]]  # other repeats, same cloud
+    assert torch.allclose(features(tiled, n), features(shuffled, n), atol=1e-5)
+    # counting the repeats as points (the old grouping) changes what a point's group holds
+    assert not torch.allclose(features(tiled, n), features(shuffled, None), atol=1e-3)
+
+
+def test_the_ceilings_on_a_tiny_scene():
+    test = RobotTest("random_test1", "pose")
+    try:
+        obs, info = test.env.reset(seed=0, options={"objects": [{"shape": "box", "size": list(BOX),
+                                                                  "position": [0.0, 0.0], "mass": 0.2}]})
+        oracle = OraclePolicy()
+        with pytest.raises(ValueError, match="complete scene"):
+            oracle.act(test.observation(obs, info))
+        observation = test.observation(obs, info, oracle.privileged)
+        decision = oracle.act(observation)
+        assert decision.action is not None and decision.score > 0.5
+        _, reward, *_ = test.env.step(decision.action.as_array())
+        assert reward > 0  # the labeller's best frame lifts the box
+        obs, info = test.env.reset(seed=0, options={"objects": [{"shape": "box", "size": list(BOX),
+                                                                  "position": [0.0, 0.0], "mass": 0.2}]})
+        seen = AnalyticViewPolicy().act(test.observation(obs, info))
+        # the box's long sides show at the edge of the view: enough for one antipodal pair
+        assert seen.action is not None and abs(seen.action.rotation[1, 1]) < 0.2  # closing across the 5 cm
+        _, reward, *_ = test.env.step(seen.action.as_array())
+        assert reward > 0
+    finally:
+        test.close()
+
+
+class StoredFrames(Policy):
+    """A stand-in S4G policy whose grasps are a label store's own candidate frames."""
+
+    kind = "pose"
+
+    def __init__(self, store: LabelStore, feasible: bool):
+        super().__init__()
+        self.store, self.feasible, self.scene = store, feasible, 0
+
+    def reset(self, seed):
+        self.scene = int(seed)
+
+    def grasps(self, cloud):
+        a = self.store.scene(self.scene).arrays
+        pick = np.flatnonzero((a["frame_scores"] > 0) == self.feasible)[:10]
+        return a["frame_scores"], a["frame_rotations"].astype(float), a["frame_positions"].astype(float), list(pick)
+
+    def act(self, observation):
+        raise NotImplementedError
+
+
+def test_the_offline_metric_judges_as_the_labeller(tmp_path):
+    config = LabelConfig(name="offline", scene="random_train1", scenes=3, seed=5, workers=1,
+                         labels=LabelSettings(max_pairs=24))
+    run_labels(config, tmp_path / "labels", progress=False)
+    with LabelStore.open(tmp_path / "labels", readonly=True) as store:
+        assert settings_of(store.identity) == config.labels
+        good = top_grasp_feasibility(StoredFrames(store, True), str(tmp_path / "labels"))
+        bad = top_grasp_feasibility(StoredFrames(store, False), str(tmp_path / "labels"))
+        a = store.scene(0).arrays
+        verdict, _ = judge_frames(a["frame_rotations"].astype(float), a["frame_positions"].astype(float),
+                                  a["complete"], a["complete_owners"], BAXTER, config.labels)
+        assert np.array_equal(verdict == 0, a["frame_scores"] > 0)
+    assert good.top.n > 0 and good.top.k == good.top.n
+    assert bad.top.n > 0 and bad.top.k == 0 and sum(bad.rejects.values()) == bad.top.n
+    with pytest.raises(ValueError, match="needs an S4G policy"):
+        top_grasp_feasibility(OraclePolicy(), str(tmp_path / "labels"))
+
+
+def test_bad_options_are_clear_errors():
+    with pytest.raises(ValueError, match="min_closing >= 0"):
+        S4GPolicy(S4GNet("small"), min_closing=-1)
+    with pytest.raises(ValueError, match="max_candidates >= top"):
+        S4GPolicy(S4GNet("small"), top=10, max_candidates=5)
+    with pytest.raises(ValueError, match="target must be 'vertical' or 'best'"):
+        LabelSettings(target="nearest")
+    with pytest.raises(ValueError, match="tilt_bin"):
+        LabelSettings(tilt_bin=0)
+    with pytest.raises(ConfigError, match="max_tilt"):
+        make_policy("s4g-oracle?max_tilt=200")
+    with pytest.raises(ConfigError, match="takes no target"):
+        make_policy("analytic-view:runs/x")
+    with pytest.raises(ConfigError, match="normal_radius_mm"):
+        make_policy("analytic-view?normal_radius_mm=0")
