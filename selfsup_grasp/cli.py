@@ -186,7 +186,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     _check_stores(config.data)
     if config.init_from and not Path(config.init_from).is_file():
         raise ConfigError(f"--init-from {config.init_from}: no such file")
-    final = train(config, progress=not args.quiet)
+    final = train(config, progress=not args.quiet, keep_epochs=tuple(args.keep_epochs))
     print(f"model: {args.out}/model.pt (best validation epoch), log: {args.out}/log.csv, curve: {args.out}/curve.png")
     print(json.dumps(final))
     return 0
@@ -346,7 +346,7 @@ def cmd_s4g_train(args: argparse.Namespace) -> int:
     config = S4GTrainConfig(labels=tuple(args.labels), out=args.out, val=args.val, preset=args.preset,
                             epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, step_epochs=args.step_epochs,
                             seed=args.seed, augment=not args.no_augment)
-    final = train(config, progress=not args.quiet)
+    final = train(config, progress=not args.quiet, keep_epochs=tuple(args.keep_epochs))
     print(f"model: {args.out}/model.pt, log: {args.out}/log.csv, curve: {args.out}/curve.png")
     print(json.dumps(final))
     return 0
@@ -751,6 +751,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step-epochs", type=_positive, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--keep-epochs", type=_positive, nargs="*", default=[], help="also keep these epochs' models")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_s4g_train)
     p = s4g.add_parser("evaluate", help="an S4G model on a held-out label set")
@@ -806,7 +807,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench_policy)
     p = bench.add_parser("s4g", help="S4G label generation (scenes/min, points/s) and decision time, split")
     p.add_argument("--config", default="s4g/labels_small", help="label-set TOML (default %(default)s)")
-    p.add_argument("--scenes", type=_positive, default=20)
+    p.add_argument("--scenes", type=_non_negative, default=20, help="label-set scenes to time (0: none)")
     p.add_argument("--workers", type=_positive, default=2)
     p.add_argument("--model", help="an S4G model.pt: also time its decisions")
     p.add_argument("--decisions", type=_positive, default=20)

@@ -139,19 +139,20 @@ def bench_s4g(config: str, scenes: int, workers: int, model: str | None, decisio
     from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_stats, run_labels
 
     lines = []
-    label_config = replace(LabelConfig.load(config), scenes=scenes, workers=workers)
-    with tempfile.TemporaryDirectory() as tmp:
-        run = run_labels(label_config, Path(tmp) / "labels", progress=False)
-        stats = dict(label_stats(Path(tmp) / "labels"))
-    per_min = 60 * run.added / run.seconds
-    lines.append(f"labels ({label_config.scene}, {workers} workers, {scenes} scenes): {per_min:.1f} scenes/min, "
-                 f"{run.view_points / run.seconds:.0f} labelled points/s; 1000 scenes in {1000 / per_min:.1f} min; "
-                 f"{stats['labelling CPU time per scene (one worker)']} CPU per scene")
+    if scenes:  # 0: decisions only
+        label_config = replace(LabelConfig.load(config), scenes=scenes, workers=workers)
+        with tempfile.TemporaryDirectory() as tmp:
+            run = run_labels(label_config, Path(tmp) / "labels", progress=False)
+            stats = dict(label_stats(Path(tmp) / "labels"))
+        per_min = 60 * run.added / run.seconds
+        lines.append(f"labels ({label_config.scene}, {workers} workers, {scenes} scenes): {per_min:.1f} scenes/min, "
+                     f"{run.view_points / run.seconds:.0f} labelled points/s; 1000 scenes in {1000 / per_min:.1f} "
+                     f"min; {stats['labelling CPU time per scene (one worker)']} CPU per scene")
     rng = np.random.default_rng(0)
     for name, preset in PRESETS.items():
         cloud = rng.uniform([-0.2, -0.2, 0.01], [0.2, 0.2, 0.1], (preset.points, 3)).astype(np.float32)
         start = time.perf_counter()
-        cloud_indices(cloud, preset)
+        cloud_indices(cloud, preset)  # a cloud with as many distinct points as the net's rows: the slowest
         lines.append(f"sampling + grouping ({name}: {preset.points} points, centroids {preset.centroids}, "
                      f"{preset.neighbours} neighbours): {1000 * (time.perf_counter() - start):.0f} ms")
     if model:

@@ -252,9 +252,11 @@ def _tuples(value):
     return value
 
 
-def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None = None) -> dict:
+def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None = None,
+          keep_epochs: tuple[int, ...] = ()) -> dict:
     """Train (or resume) a run; returns the last epoch's metrics. `stop_after` ends this call
-    after that epoch (as if killed there): calling again resumes."""
+    after that epoch (as if killed there): calling again resumes. The models of `keep_epochs`
+    are kept beside the last (`model_e{N}.pt`), to compare a net at several points of its curve."""
     from tqdm import tqdm
 
     out = Path(config.out)
@@ -318,8 +320,11 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
             row.update({f"val_{k}": v for k, v in evaluate(net, val).items()})
         history.append(row)
         say(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items() if k != "epoch"))
-        save_model(net, out / "model.pt", {"epoch": epoch + 1, "trained_on": list(config.labels),
-                                           "label_identity": data.label_identity, "metrics": row})
+        meta = {"epoch": epoch + 1, "trained_on": list(config.labels), "label_identity": data.label_identity,
+                "metrics": row}
+        save_model(net, out / "model.pt", meta)
+        if epoch + 1 in keep_epochs:
+            save_model(net, out / f"model_e{epoch + 1}.pt", meta)
         tmp = ckpt_path.with_suffix(".tmp")
         torch.save({"model": net.state_dict(), "optimiser": optimiser.state_dict(), "schedule": schedule.state_dict(),
                     "epoch": epoch + 1, "history": history, "config": config_json,
