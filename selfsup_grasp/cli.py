@@ -264,12 +264,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_grasp(args: argparse.Namespace) -> int:
     """One grasp per scene draw for each --policy, on the same seeds (paired)."""
     from selfsup_grasp.evaluation.tables import markdown_table
-    from selfsup_grasp.pipeline.robot_tests import grasp_success
+    from selfsup_grasp.pipeline.robot_tests import GRASP_SUCCESS_HEADER, grasp_success
     from selfsup_grasp.policies.registry import make_policy
 
     policies = [make_policy(spec) for spec in args.policy]
     rows = grasp_success(policies, args.scene, args.trials, args.seed, out=args.out, progress=not args.quiet)
-    print(markdown_table(["scene", "objects", "policy", "success"], rows))
+    print(markdown_table(GRASP_SUCCESS_HEADER, rows))
     return 0
 
 

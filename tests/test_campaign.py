@@ -227,9 +227,17 @@ def test_ray_backend_gives_the_same_trials(tmp_path, reference):
     assert_same(stored(tmp_path / "ray"), reference)
 
 
-DEMO_40_FINGERPRINT = "d2877bf1e938b95ebf5edf6de52354dc437a451201a7be488fd46ac216e0a314"
+DEMO_40_FINGERPRINTS = {
+    "d2877bf1e938b95ebf5edf6de52354dc437a451201a7be488fd46ac216e0a314",
+    # The same code (d7e60dd) and package versions on an AMD EPYC with AVX2 and no AVX-512
+    # (2026-12-16). The cause is not pinned down (floating-point kernels that libraries pick by
+    # CPU at run time are the likely one: a settle follows the last bit). A change of ours that
+    # moves a trial still gives a third value.
+    "df5ab83fa6b4ac11c6a95b1c73e37436048822231c6834e9718539982f39df76",
+}
 """The first 40 trials of the demo campaign (seed 0), as collected before the Policy-seam redesign
-(df0527a) and after it: ids, grasps, labels, truth and gripper readings."""
+(df0527a) and after it: ids, grasps, labels, truth and gripper readings, on each kind of machine
+seen so far."""
 
 
 def test_the_demo_campaign_collects_the_trials_it_always_did(tmp_path):
@@ -237,4 +245,4 @@ def test_the_demo_campaign_collects_the_trials_it_always_did(tmp_path):
     run_campaign(campaign, tmp_path / "demo", progress=False)
     with TrialStore.open(tmp_path / "demo" / DB_NAME, readonly=True) as store:
         assert store.count() == 40
-        assert store.fingerprint() == DEMO_40_FINGERPRINT
+        assert store.fingerprint() in DEMO_40_FINGERPRINTS

@@ -169,20 +169,28 @@ def grasp_outcomes(scene: str, trials: int, seed: int, policy: Policy, progress:
     return np.array([e.successes > 0 for e in run_episodes(scene, policy, trials, seed, None, progress)], bool)
 
 
+GRASP_SUCCESS_HEADER = ["scene", "objects", "policy", "success", "vs the first policy (paired)"]
+
+
 def grasp_success(policies: list[Policy], scenes: list[str], trials: int, seed: int, out: str | None = None,
                   progress: bool = True) -> list[tuple]:
-    """One grasp per scene draw for each policy on each scene; success rates (paired seeds)."""
+    """One grasp per scene draw for each policy on each scene; success rates, and each policy
+    against the first on the same scenes (paired difference, exact McNemar)."""
+    from selfsup_grasp.evaluation.stats import PairedComparison
     from selfsup_grasp.sim.scene import SceneSpec
 
     rows = []
     for scene in scenes:
         spec = SceneSpec.load(scene)
+        first = None
         for policy in policies:
             wins = grasp_outcomes(scene, trials, seed, policy, progress)
+            paired = "-" if first is None else str(PairedComparison.of(first, wins))
+            first = wins if first is None else first
             rows.append((spec.name, f"{spec.objects.count[0]}-{spec.objects.count[1]} {spec.objects.split}",
-                         policy.name, str(Rate(int(wins.sum()), trials))))
+                         policy.name, str(Rate(int(wins.sum()), trials)), paired))
     if out:
-        write_table(Path(out), "grasp_success", ["scene", "objects", "policy", "success"], rows,
+        write_table(Path(out), "grasp_success", GRASP_SUCCESS_HEADER, rows,
                     title=f"Grasp success, {trials} trials per scene, seeds {seed}..{seed + trials - 1}")
     return rows
 
