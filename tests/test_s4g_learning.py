@@ -176,3 +176,9 @@ def test_bad_options_are_clear_errors():
         make_policy("analytic-view:runs/x")
     with pytest.raises(ConfigError, match="normal_radius_mm"):
         make_policy("analytic-view?normal_radius_mm=0")
+    points = np.random.default_rng(0).uniform(-0.05, 0.05, (64, 3)).astype(np.float32)
+    idx = batch_indices([cloud_indices(points, PRESETS["small-normals"])])
+    with pytest.raises(ValueError, match="needs the points' normals"):
+        S4GNet("small-normals")(torch.from_numpy(points[None]), idx)
+    with pytest.raises(ValueError, match="distinct rows"):
+        cloud_indices(points, PRESETS["small"], distinct=65)

@@ -9,7 +9,7 @@ of the cloud about the vertical (the augmentation) leaves them valid.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
@@ -34,6 +34,8 @@ class PointNetPreset:
     fp_widths: tuple[tuple[int, ...], ...]
     head_width: int
     voxel: float
+    normals: bool = False
+    """Also give the net each point's surface normal (from its neighbours in the view)."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -49,6 +51,22 @@ PRESETS = {
                             ((32, 32, 64), (64, 64, 128), (128, 128, 256)), ((128, 128), (128, 64), (64, 64)), 64,
                             0.004),
 }
+# The same net, told the view's surface normals: the orientation of an edge without learning it
+# from coordinates alone.
+PRESETS["small-normals"] = replace(PRESETS["small"], name="small-normals", normals=True)
+
+
+def view_normals(points: np.ndarray, neighbours: int = 16) -> np.ndarray:
+    """Unit normals of a view cloud (N x 3): the least principal axis of each point's nearest
+    neighbours, turned up towards the overhead camera."""
+    points = np.asarray(points, np.float64)
+    if len(points) < 3:
+        return np.tile(np.array([0.0, 0.0, 1.0], np.float32), (len(points), 1))
+    _, near = cKDTree(points).query(points, k=min(neighbours, len(points)))
+    local = points[near] - points[near].mean(axis=1, keepdims=True)
+    normals = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
+    normals[normals[:, 2] < 0] *= -1
+    return normals.astype(np.float32)
 
 
 @dataclass
@@ -162,8 +180,9 @@ class S4GNet(nn.Module):
         super().__init__()
         self.preset = PRESETS[preset] if isinstance(preset, str) else preset
         p = self.preset
-        channels, self.sa = 3, nn.ModuleList()
-        skip = [3]
+        inputs = 6 if p.normals else 3
+        channels, self.sa = inputs, nn.ModuleList()
+        skip = [inputs]
         for widths in p.sa_widths:
             self.sa.append(_mlp(widths, channels + 3))
             channels = widths[-1]
@@ -176,10 +195,13 @@ class S4GNet(nn.Module):
         self.rotation = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, 6))
         self.offset = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, 3))
 
-    def forward(self, xyz: torch.Tensor, idx: dict[str, list[torch.Tensor]]) -> dict[str, torch.Tensor]:
+    def forward(self, xyz: torch.Tensor, idx: dict[str, list[torch.Tensor]],
+                normals: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """xyz B x N x 3 (m, table frame). Returns score logits B x N x 4, rotations B x N x 3 x 3,
         offsets B x N x 3 (m, TCP minus point)."""
-        positions, features = [xyz], [xyz]
+        if self.preset.normals and normals is None:
+            raise ValueError(f"preset {self.preset.name!r} needs the points' normals")
+        positions, features = [xyz], [torch.cat([xyz, normals], dim=-1) if self.preset.normals else xyz]
         for level, (mlp, radius) in enumerate(zip(self.sa, self.preset.radii)):
             here, feats = positions[-1], features[-1]
             centres = _gather(here, idx["centroids"][level])

@@ -23,7 +23,15 @@ from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, rotation_distance
 from selfsup_grasp.learners.s4g.labels import LabelSettings
-from selfsup_grasp.learners.s4g.net import S4GNet, batch_indices, cloud_indices, expected_score, input_rows, voxel_cloud
+from selfsup_grasp.learners.s4g.net import (
+    S4GNet,
+    batch_indices,
+    cloud_indices,
+    expected_score,
+    input_rows,
+    view_normals,
+    voxel_cloud,
+)
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.policies.base import Decision, Observation, Policy
 
@@ -98,12 +106,14 @@ class S4GPolicy(Policy):
         TCP positions) and the indices Algorithm 1 keeps, best first."""
         preset = self.net.preset
         points = voxel_cloud(cloud, preset.voxel).points
+        normals = torch.from_numpy(view_normals(points)[None]) if preset.normals else None
         rows, distinct = input_rows(len(points), preset, self.rng)
         points = points[rows]
+        normals = None if normals is None else normals[:, rows]
         idx = batch_indices([cloud_indices(points, preset, distinct)])
         lap("voxels, sampling and grouping")
         with torch.no_grad():
-            out = self.net(torch.from_numpy(points[None]), idx)
+            out = self.net(torch.from_numpy(points[None]), idx, normals)
         lap("inference")
         scores = expected_score(out["logits"])[0, :distinct].numpy()
         rotations = out["rotations"][0, :distinct].numpy().astype(np.float64)

@@ -31,6 +31,7 @@ from selfsup_grasp.learners.s4g.net import (
     feasible_logit,
     input_rows,
     s4g_loss,
+    view_normals,
     voxel_cloud,
 )
 
@@ -43,10 +44,12 @@ class S4GTrainConfig:
     val: str | None = None
     """A held-out label set (novel objects) measured after every epoch."""
     preset: str = "small"
-    epochs: int = 30
-    batch_size: int = 8
+    epochs: int = 80
+    """An epoch of 400 scenes is 200 steps at batch 2, ~18 s on 2 cores: the curve still falls at 40."""
+    batch_size: int = 2
+    """S4G's batch: at a fixed budget of CPU time, four times the steps of batch 8, which learnt slower."""
     lr: float = 1e-3
-    step_epochs: int = 10
+    step_epochs: int = 25
     seed: int = 0
     threads: int = 2
     augment: bool = True
@@ -72,6 +75,8 @@ class SceneLabels:
     scores: np.ndarray
     rotations: np.ndarray
     offsets: np.ndarray
+    normals: np.ndarray
+    """The view's surface normals at the points (`view_normals`)."""
 
 
 @dataclass
@@ -119,7 +124,8 @@ def scene_labels(arrays: dict[str, np.ndarray], voxel: float) -> SceneLabels:
     src = cloud.source
     centres = arrays["view_points"][src] + arrays["offsets"][src]
     return SceneLabels(cloud.points, arrays["classes"][src].astype(np.int64), arrays["scores"][src].astype(np.float32),
-                       arrays["rotations"][src].astype(np.float32), (centres - cloud.points).astype(np.float32))
+                       arrays["rotations"][src].astype(np.float32), (centres - cloud.points).astype(np.float32),
+                       view_normals(cloud.points))
 
 
 def load_clouds(folders: list[str] | tuple[str, ...], preset: str, limit: int | None = None) -> CloudSamples:
@@ -156,8 +162,8 @@ def rotate_about_z(angle: np.ndarray) -> np.ndarray:
 
 
 def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator | None):
-    """Tensors of a batch (points, indices, labels, and which rows are real, not repeats);
-    with `rng`, each cloud turned about the vertical (labels with it)."""
+    """Tensors of a batch (points, indices, labels, which rows are real, not repeats, and the
+    normals); with `rng`, each cloud turned about the vertical (labels and normals with it)."""
     n = PRESETS[samples.preset].points
     rows = [samples.rows[i] for i in pick]
     scenes = [samples.scenes[i] for i in pick]
@@ -166,16 +172,18 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
     offsets = np.stack([s.offsets[r] for s, r in zip(scenes, rows)])
     classes = np.stack([s.classes[r] for s, r in zip(scenes, rows)])
     scores = np.stack([s.scores[r] for s, r in zip(scenes, rows)])
+    normals = np.stack([s.normals[r] for s, r in zip(scenes, rows)])
     real = np.arange(n)[None, :] < np.array([samples.distinct[i] for i in pick])[:, None]
     if rng is not None:
         turn = rotate_about_z(rng.uniform(-math.pi, math.pi, len(pick)))
         xyz = np.einsum("bij,bnj->bni", turn, xyz)
         offsets = np.einsum("bij,bnj->bni", turn, offsets)
         rotations = np.einsum("bij,bnjk->bnik", turn, rotations)
+        normals = np.einsum("bij,bnj->bni", turn, normals)
     t = torch.from_numpy
     return (t(np.ascontiguousarray(xyz, np.float32)), batch_indices([samples.indices[i] for i in pick]),
             t(classes), t(scores), t(np.ascontiguousarray(rotations, np.float32)),
-            t(np.ascontiguousarray(offsets, np.float32)), t(real))
+            t(np.ascontiguousarray(offsets, np.float32)), t(real), t(np.ascontiguousarray(normals, np.float32)))
 
 
 @torch.no_grad()
@@ -190,8 +198,8 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
     rot_err, trans_err = [], []
     for b in range(0, len(samples), batch_size):
         pick = np.arange(b, min(len(samples), b + batch_size))
-        xyz, idx, classes, _, rotations, offsets, real = make_batch(samples, pick, None)
-        out = net(xyz, idx)
+        xyz, idx, classes, _, rotations, offsets, real, normals = make_batch(samples, pick, None)
+        out = net(xyz, idx, normals)
         real = real.numpy()
         classes = classes.numpy()[real]
         truth.append(classes)
@@ -233,6 +241,8 @@ def load_model(path: str | Path, preset: str | None = None) -> tuple[S4GNet, dic
     if not isinstance(blob, dict) or blob.get("kind") != "s4g":
         raise ConfigError(f"{path}: not an S4G model (a Pinto-Gupta model? use it as cnn:{path})")
     stored = blob["preset"]["name"]
+    if stored in PRESETS:  # fields added since the model was saved take their defaults
+        blob["preset"] = {**PRESETS[stored].as_dict(), "normals": False, **blob["preset"]}
     if preset is not None and preset != stored:
         raise ConfigError(f"{path}: an S4G model of preset {stored!r}, asked for preset {preset!r}")
     if stored not in PRESETS or PRESETS[stored].as_dict() != _tuples(blob["preset"]):
@@ -301,9 +311,9 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
         totals, batches = {"loss": 0.0}, 0
         for b in tqdm(range(0, scenes, config.batch_size), desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
                       disable=not progress, mininterval=1.0, leave=False):
-            xyz, idx, classes, scores, rotations, offsets, real = make_batch(data, order[b:b + config.batch_size],
-                                                                             rng if config.augment else None)
-            loss, parts = s4g_loss(net(xyz, idx), classes, scores, rotations, offsets, real)
+            xyz, idx, classes, scores, rotations, offsets, real, normals = make_batch(
+                data, order[b:b + config.batch_size], rng if config.augment else None)
+            loss, parts = s4g_loss(net(xyz, idx, normals), classes, scores, rotations, offsets, real)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
