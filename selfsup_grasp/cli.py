@@ -186,7 +186,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     _check_stores(config.data)
     if config.init_from and not Path(config.init_from).is_file():
         raise ConfigError(f"--init-from {config.init_from}: no such file")
-    final = train(config, progress=not args.quiet, keep_epochs=tuple(args.keep_epochs))
+    final = train(config, progress=not args.quiet)
     print(f"model: {args.out}/model.pt (best validation epoch), log: {args.out}/log.csv, curve: {args.out}/curve.png")
     print(json.dumps(final))
     return 0

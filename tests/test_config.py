@@ -81,7 +81,8 @@ def test_every_experiment_file_loads(path):
     elif path.parent.name == "compare":
         from selfsup_grasp.pipeline.compare import CompareSpec
         spec = CompareSpec.load(path)
-        assert len(spec.policies) >= 9 and {t.kind for t in spec.tables} == {"clutter", "single"}
+        full = path.stem in ("quick", "small", "paper")  # s4g_small: the S4G rows and their ceilings only
+        assert len(spec.policies) >= (9 if full else 4) and {t.kind for t in spec.tables} == {"clutter", "single"}
         assert all(spec.fill(p.spec) for p in spec.policies)  # every {path} is given
     elif path.parent.name == "s4g":
         from selfsup_grasp.pipeline.s4g_labels import LabelConfig
