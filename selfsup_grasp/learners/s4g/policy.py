@@ -107,7 +107,11 @@ class S4GPolicy(Policy):
         preset = self.net.preset
         points = voxel_cloud(cloud, preset.voxel).points
         normals = torch.from_numpy(view_normals(points)[None]) if preset.normals else None
+        # A view with fewer voxels than the net's rows goes in as it is: the repeats that fill a
+        # training batch change no feature (`cloud_indices`), so leaving them out changes no
+        # output and halves the inference on a five-object view.
         rows, distinct = input_rows(len(points), preset, self.rng)
+        rows = rows[:distinct]
         points = points[rows]
         normals = None if normals is None else normals[:, rows]
         idx = batch_indices([cloud_indices(points, preset, distinct)])
