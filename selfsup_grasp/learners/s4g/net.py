@@ -56,16 +56,25 @@ PRESETS = {
 PRESETS["small-normals"] = replace(PRESETS["small"], name="small-normals", normals=True)
 
 
-def view_normals(points: np.ndarray, neighbours: int = 16) -> np.ndarray:
-    """Unit normals of a view cloud (N x 3): the least principal axis of each point's nearest
-    neighbours, turned up towards the overhead camera."""
+def view_normals(points: np.ndarray, radius: float = 0.01, viewpoint: np.ndarray | None = None,
+                 most: int = 64) -> np.ndarray:
+    """Unit normals of a view cloud (N x 3): the least principal axis of the points within
+    `radius` of each (up to `most`), turned towards `viewpoint` (the camera's position), or up
+    without one; (0, 0, 1) where fewer than 3 points are that near."""
     points = np.asarray(points, np.float64)
+    normals = np.tile([0.0, 0.0, 1.0], (len(points), 1))
     if len(points) < 3:
-        return np.tile(np.array([0.0, 0.0, 1.0], np.float32), (len(points), 1))
-    _, near = cKDTree(points).query(points, k=min(neighbours, len(points)))
-    local = points[near] - points[near].mean(axis=1, keepdims=True)
-    normals = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
-    normals[normals[:, 2] < 0] *= -1
+        return normals.astype(np.float32)
+    distance, near = cKDTree(points).query(points, k=min(most, len(points)), distance_upper_bound=radius)
+    inside = np.isfinite(distance)
+    near = np.where(inside, near, 0)
+    count = inside.sum(axis=1, keepdims=True)
+    mean = np.einsum("nk,nkj->nj", inside, points[near]) / count
+    local = (points[near] - mean[:, None]) * inside[..., None]
+    fitted = count[:, 0] >= 3
+    normals[fitted] = np.linalg.eigh(np.einsum("nki,nkj->nij", local[fitted], local[fitted]))[1][:, :, 0]
+    towards = np.array([0.0, 0.0, 1.0]) if viewpoint is None else np.asarray(viewpoint) - points
+    normals[np.einsum("nj,nj->n", normals, np.broadcast_to(towards, normals.shape)) < 0] *= -1
     return normals.astype(np.float32)
 
 

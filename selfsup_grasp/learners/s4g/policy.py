@@ -22,7 +22,7 @@ import torch
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, rotation_distance
-from selfsup_grasp.learners.s4g.labels import LabelSettings
+from selfsup_grasp.learners.s4g.labels import LabelSettings, Surface, judge_frames, object_grasps
 from selfsup_grasp.learners.s4g.net import (
     S4GNet,
     batch_indices,
@@ -207,12 +207,11 @@ class AnalyticViewPolicy(Policy):
         self.settings, self.spec, self.normal_radius = LabelSettings(), spec, normal_radius_mm / 1000
 
     def act(self, observation: Observation) -> Decision:
-        from selfsup_grasp.learners.s4g.labels import judge_frames, object_grasps
-
         cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
         if len(cloud) < MIN_POINTS:
             return Decision(None, reason=f"{len(cloud)} points above the table in reach")
-        surface = view_surface(cloud, observation.extrinsics[:3, 3], self.settings.voxel, self.normal_radius)
+        points = voxel_cloud(cloud, self.settings.voxel).points
+        surface = Surface(points, view_normals(points, self.normal_radius, observation.extrinsics[:3, 3]))
         grasps = object_grasps(surface, self.spec, self.settings, self.rng)
         todo = np.flatnonzero(grasps.self_free)
         if len(todo) == 0:
@@ -225,23 +224,3 @@ class AnalyticViewPolicy(Policy):
         k = int(np.argmax(score))
         return Decision(PoseGrasp(grasps.positions[todo[k]], grasps.rotations[todo[k]]), score=float(score[k]))
 
-
-def view_surface(cloud: np.ndarray, camera: np.ndarray, voxel: float, radius: float):
-    """The view cloud as a labeller's surface: voxel means, normals from the principal axes of
-    each point's neighbourhood, turned towards the camera (the only side it sees)."""
-    from scipy.spatial import cKDTree
-
-    from selfsup_grasp.learners.s4g.labels import Surface
-
-    points = voxel_cloud(cloud, voxel).points.astype(np.float64)
-    tree = cKDTree(points)
-    normals = np.zeros_like(points)
-    for i, near in enumerate(tree.query_ball_point(points, radius)):
-        if len(near) >= 3:
-            local = points[near] - points[near].mean(axis=0)
-            normals[i] = np.linalg.svd(local, full_matrices=False)[2][-1]
-        else:
-            normals[i] = (0.0, 0.0, 1.0)
-    towards = np.einsum("ij,ij->i", normals, camera - points) < 0
-    normals[towards] *= -1
-    return Surface(points.astype(np.float32), normals.astype(np.float32))

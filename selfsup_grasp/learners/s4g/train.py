@@ -98,18 +98,20 @@ class CloudSamples:
         return len(self.scenes)
 
     def draw(self, rng: np.random.Generator | None) -> None:
-        """This epoch's rows of every scene (`rng` None: the first draw, kept for evaluation)."""
+        """This epoch's rows of every scene: with `rng` None the first draw (kept for
+        evaluation), with an epoch's `rng` a new subset of every scene larger than the net."""
         p = PRESETS[self.preset]
         start = time.perf_counter()
+        first = not self.rows
         for k, scene in enumerate(self.scenes):
-            if k < len(self.rows) and (rng is None or len(scene.points) <= p.points):
+            if not first and len(scene.points) <= p.points:
                 continue
             rows, distinct = input_rows(len(scene.points), p, rng or seeding.S4G_POINTS.rng(0, k))
-            idx = cloud_indices(scene.points[rows], p, distinct)
-            if k < len(self.rows):
-                self.rows[k], self.distinct[k], self.indices[k] = rows, distinct, idx
+            drawn = (rows, distinct, cloud_indices(scene.points[rows], p, distinct))
+            if first:
+                self.rows.append(drawn[0]), self.distinct.append(drawn[1]), self.indices.append(drawn[2])
             else:
-                self.rows.append(rows), self.distinct.append(distinct), self.indices.append(idx)
+                self.rows[k], self.distinct[k], self.indices[k] = drawn
         self.index_seconds += time.perf_counter() - start
 
     @property
@@ -167,12 +169,9 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
     n = PRESETS[samples.preset].points
     rows = [samples.rows[i] for i in pick]
     scenes = [samples.scenes[i] for i in pick]
-    xyz = np.stack([s.points[r] for s, r in zip(scenes, rows)])
-    rotations = np.stack([s.rotations[r] for s, r in zip(scenes, rows)])
-    offsets = np.stack([s.offsets[r] for s, r in zip(scenes, rows)])
-    classes = np.stack([s.classes[r] for s, r in zip(scenes, rows)])
-    scores = np.stack([s.scores[r] for s, r in zip(scenes, rows)])
-    normals = np.stack([s.normals[r] for s, r in zip(scenes, rows)])
+    xyz, rotations, offsets, classes, scores, normals = (
+        np.stack([getattr(s, name)[r] for s, r in zip(scenes, rows)])
+        for name in ("points", "rotations", "offsets", "classes", "scores", "normals"))
     real = np.arange(n)[None, :] < np.array([samples.distinct[i] for i in pick])[:, None]
     if rng is not None:
         turn = rotate_about_z(rng.uniform(-math.pi, math.pi, len(pick)))
