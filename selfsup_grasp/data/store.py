@@ -23,6 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.data.records import TRIAL_COLUMNS, Trial, trial_column_sql, trial_defaults
 
 SCHEMA_VERSION = 2
@@ -103,14 +104,12 @@ def create_database(path: Path, schema: str, meta: list[tuple[str, str]]) -> Non
     if path.exists():
         raise StoreError(f"{path}: already exists")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".creating")
-    tmp.unlink(missing_ok=True)
-    db = sqlite3.connect(tmp)
-    with db:
-        db.executescript(schema)
-        db.executemany("INSERT INTO meta VALUES (?, ?)", meta)
-    db.close()
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        db = sqlite3.connect(tmp)
+        with db:
+            db.executescript(schema)
+            db.executemany("INSERT INTO meta VALUES (?, ?)", meta)
+        db.close()
 
 
 def open_database(path: Path, readonly: bool, what: str) -> tuple[sqlite3.Connection, dict[str, str]]:
@@ -252,20 +251,17 @@ class TrialStore:
         """Every trial column (no images) as CSV, for inspection."""
         path = Path(path)
         rows = self.db.execute(f"SELECT {self._select_list()} FROM trials WHERE {where} ORDER BY trial_id")
-        tmp = path.with_name(path.name + ".tmp")
-        with tmp.open("w", newline="") as f:
+        with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
             writer = csv.writer(f)
             writer.writerow(TRIAL_COLUMNS)
             writer.writerows(rows)
-        tmp.replace(path)
         return path
 
     def export_npz(self, path: str | Path, where: str = "1") -> Path:
         """Trial columns as a compressed NumPy archive."""
         path = Path(path)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, **self.trials(where))
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            np.savez_compressed(tmp, **self.trials(where))
         return path
 
 

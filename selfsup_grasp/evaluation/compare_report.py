@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
 from selfsup_grasp.evaluation.tables import write_table
 
@@ -113,34 +114,26 @@ def taxonomy_rows(results: list[MethodResult]) -> tuple[list[str], list[tuple]]:
 
 def bar_chart(results: list[MethodResult], path: Path) -> Path:
     """Success and completion per method and table, with 95% intervals."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     tables = list(dict.fromkeys(r.table for r in results))
-    fig, axes = plt.subplots(1, len(tables), figsize=(max(6, 3.2 * len(tables) + 2), 4), squeeze=False)
-    for ax, table in zip(axes[0], tables):
-        mine = [r for r in results if r.table == table]
-        x = np.arange(len(mine))
-        for offset, (label, rate) in enumerate((("success", lambda r: r.success),
-                                                ("completion", lambda r: r.completion))):
-            if label == "completion" and mine[0].kind == "single":
-                continue
-            values = [rate(r) for r in mine]
-            centre = np.array([v.value for v in values])
-            low = centre - np.array([v.interval[0] for v in values])
-            high = np.array([v.interval[1] for v in values]) - centre
-            ax.bar(x + 0.4 * offset - 0.2, 100 * centre, 0.38, yerr=100 * np.vstack([low, high]), capsize=3,
-                   label=label)
-        ax.set_xticks(x, [r.method for r in mine], rotation=35, ha="right", fontsize=8)
-        ax.set_ylim(0, 100)
-        ax.set_title(table, fontsize=9)
-        ax.set_ylabel("%")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    with figure(path, 1, len(tables), figsize=(max(6, 3.2 * len(tables) + 2), 4), squeeze=False) as (fig, axes):
+        for ax, table in zip(axes[0], tables):
+            mine = [r for r in results if r.table == table]
+            x = np.arange(len(mine))
+            for offset, (label, rate) in enumerate((("success", lambda r: r.success),
+                                                    ("completion", lambda r: r.completion))):
+                if label == "completion" and mine[0].kind == "single":
+                    continue
+                values = [rate(r) for r in mine]
+                centre = np.array([v.value for v in values])
+                low = centre - np.array([v.interval[0] for v in values])
+                high = np.array([v.interval[1] for v in values]) - centre
+                ax.bar(x + 0.4 * offset - 0.2, 100 * centre, 0.38, yerr=100 * np.vstack([low, high]), capsize=3,
+                       label=label)
+            ax.set_xticks(x, [r.method for r in mine], rotation=35, ha="right", fontsize=8)
+            ax.set_ylim(0, 100)
+            ax.set_title(table, fontsize=9)
+            ax.set_ylabel("%")
+            ax.legend(fontsize=7)
     return path
 
 

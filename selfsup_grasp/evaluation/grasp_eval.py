@@ -15,6 +15,7 @@ import numpy as np
 from sklearn.metrics import roc_auc_score
 
 from selfsup_grasp.core.angles import ANGLE_BINS
+from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.data.testsets import load_testset
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
@@ -127,18 +128,12 @@ def write_report(report: ScoreReport, out: str | Path, title: str) -> Path:
     c = report.confusion
     write_table(out, "confusion", ["", "predicted success", "predicted failure"],
                 [("actual success", c["tp"], c["fn"]), ("actual failure", c["fp"], c["tn"])])
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(4, 4))
-    ax.plot([0, 1], [0, 1], "--", color="grey")
-    mean_p, observed, counts = zip(*report.calibration)
-    ax.scatter(mean_p, observed, s=[10 + c / 2 for c in counts])
-    ax.plot(mean_p, observed, "-")
-    ax.set_xlabel("predicted success probability (executed angle)")
-    ax.set_ylabel("observed success rate")
-    ax.set_title("calibration")
-    fig.tight_layout()
-    fig.savefig(out / "calibration.png", dpi=100)
-    plt.close(fig)
+    with figure(out / "calibration.png", figsize=(4, 4)) as (fig, ax):
+        ax.plot([0, 1], [0, 1], "--", color="grey")
+        mean_p, observed, counts = zip(*report.calibration)
+        ax.scatter(mean_p, observed, s=[10 + c / 2 for c in counts])
+        ax.plot(mean_p, observed, "-")
+        ax.set_xlabel("predicted success probability (executed angle)")
+        ax.set_ylabel("observed success rate")
+        ax.set_title("calibration")
     return md

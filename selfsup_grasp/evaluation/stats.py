@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import binomtest
 
 
 @dataclass(frozen=True)
@@ -28,14 +29,12 @@ class Rate:
         return f"{100 * self.value:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] ({self.k}/{self.n})"
 
 
-def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion k/n (nan, nan for n = 0)."""
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k/n (nan, nan for n = 0)."""
     if n == 0:
         return float("nan"), float("nan")
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 @dataclass(frozen=True)
@@ -73,11 +72,8 @@ class PairedComparison:
     @property
     def p_value(self) -> float:
         """Exact two-sided McNemar test: is the split of the disagreements off 50/50?"""
-        m, k = self.b_only + self.a_only, min(self.b_only, self.a_only)
-        if m == 0:
-            return 1.0
-        tail = sum(math.comb(m, i) for i in range(k + 1)) / 2 ** m  # exact big-int division
-        return min(1.0, 2 * tail)
+        m = self.b_only + self.a_only
+        return float(binomtest(self.b_only, m, 0.5).pvalue) if m else 1.0
 
     def __str__(self) -> str:
         lo, hi = self.interval

@@ -23,6 +23,8 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.core.files import write_json_atomic
+from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.data.testsets import TESTSET_FILE
@@ -182,9 +184,7 @@ class Cells:
                 return done["value"]
         value = compute()
         folder.mkdir(parents=True, exist_ok=True)
-        tmp = marker.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"key": key, "value": value, "made": time.strftime("%Y-%m-%d %H:%M:%S")}))
-        tmp.replace(marker)
+        write_json_atomic(marker, {"key": key, "value": value, "made": time.strftime("%Y-%m-%d %H:%M:%S")})
         return value
 
     def stage0(self) -> Path:
@@ -613,19 +613,13 @@ def _store_key(folder: Path) -> dict[str, Any]:
 
 
 def _plot_data_size(points: list[tuple[int, TestMetrics]], path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     sizes = [n for n, _ in points]
     values = np.array([100 * m.accuracy for _, m in points])
     bounds = np.array([[100 * m.interval[0], 100 * m.interval[1]] for _, m in points])
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.errorbar(sizes, values, yerr=[values - bounds[:, 0], bounds[:, 1] - values], fmt="o-", capsize=3)
-    ax.set_xscale("log")
-    ax.set_xlabel("training points")
-    ax.set_ylabel("test accuracy (%)")
-    ax.set_title("accuracy against training data")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    with figure(path, figsize=(5, 3.5)) as (fig, ax):
+        ax.errorbar(sizes, values, yerr=[values - bounds[:, 0], bounds[:, 1] - values], fmt="o-", capsize=3)
+        ax.set_xscale("log")
+        ax.set_xlabel("training points")
+        ax.set_ylabel("test accuracy (%)")
+        ax.set_title("accuracy against training data")
 

@@ -8,7 +8,6 @@ killed and resumed. Workers only compute; the driver alone writes the store.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
@@ -18,6 +17,7 @@ from typing import Any, Literal
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.core.files import write_json_atomic
 from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.store import DB_NAME, SceneRecord, StoreError, TrialStore
@@ -216,9 +216,7 @@ def open_campaign_store(campaign: CampaignSpec, out: Path) -> TrialStore:
         raise StoreError(f"{out} exists and holds no campaign store ({DB_NAME}); use an empty or new folder")
     out.mkdir(parents=True, exist_ok=True)
     config = out / "config.json"
-    tmp = config.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(dict(to_dict(campaign), resolved_scene=identity["scene"]), indent=2))
-    tmp.replace(config)
+    write_json_atomic(config, dict(to_dict(campaign), resolved_scene=identity["scene"]), indent=2)
     return TrialStore.create(db_path, identity)
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.learners.gpd.candidates import (
@@ -106,9 +107,8 @@ def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress
     bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                disable=not progress, mininterval=1.0)
     for index, arrays in map_tasks(CandidateLabeller, config, tasks, config.workers):
-        tmp = out / f"scene_{index}.tmp.npz"
-        np.savez_compressed(tmp, **arrays)
-        tmp.replace(out / f"scene_{index}.npz")  # a scene is stored whole or not at all
+        with atomic_path(out / f"scene_{index}.npz") as tmp:  # a scene is stored whole or not at all
+            np.savez_compressed(tmp, **arrays)
         bar.update(1)
     bar.close()
     seconds = time.perf_counter() - start

@@ -22,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.core.files import write_json_atomic
 from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeRule, RobotTest
@@ -173,9 +174,7 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
                   "kinds": [info["kind"] for _, info in shots], "made": time.strftime("%Y-%m-%d %H:%M:%S")}
         folder.mkdir(parents=True, exist_ok=True)
         cell = folder / f"{i}.json"
-        tmp = cell.with_suffix(".tmp")
-        tmp.write_text(json.dumps(record))
-        tmp.replace(cell)  # an episode is stored whole or not at all
+        write_json_atomic(cell, record)  # an episode is stored whole or not at all
         return record
 
     made = None

@@ -19,6 +19,7 @@ import numpy as np
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.files import atomic_path, write_json_atomic
 from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.data.testsets import ORACLE_FILE, TESTSET_FILE
@@ -48,14 +49,11 @@ def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_poi
         index = {"campaign": "campaign", "seed": seed, "size": int(len(chosen)), "positives": len(chosen) // 2,
                  "negatives": len(chosen) // 2, "trial_ids": chosen.tolist(), "oracle_trial_ids": oracle.tolist(),
                  "campaign_config": campaign.identity()}
-        tmp = index_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(index, indent=1))
-        tmp.replace(index_path)
+        write_json_atomic(index_path, index, indent=1)
     if not (out / ORACLE_FILE).exists() and index["oracle_trial_ids"]:
         outcomes = oracle_outcomes(campaign, out / "campaign", index["oracle_trial_ids"])
-        tmp = out / (ORACLE_FILE + ".tmp.npz")
-        np.savez(tmp, trial_id=np.array(index["oracle_trial_ids"]), success=outcomes)
-        tmp.replace(out / ORACLE_FILE)
+        with atomic_path(out / ORACLE_FILE) as tmp:
+            np.savez(tmp, trial_id=np.array(index["oracle_trial_ids"]), success=outcomes)
     return index
 
 

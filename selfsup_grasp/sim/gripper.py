@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
+from selfsup_grasp.core.files import write_text_atomic
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 
 # Link indices in the generated URDF, in joint order.
@@ -87,9 +88,7 @@ def write_gripper_urdf(spec: GripperSpec, folder: Path | None = None) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"gripper_{digest}.urdf"
     if not path.exists() or path.read_text() != text:
-        tmp = path.with_suffix(f".{np.random.default_rng().integers(1 << 30)}.tmp")
-        tmp.write_text(text)
-        tmp.replace(path)  # atomic: parallel workers never read a half-written file
+        write_text_atomic(path, text)  # parallel workers never read a half-written file
     return path
 
 

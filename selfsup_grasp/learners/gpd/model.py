@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.learners.gpd.candidates import IMAGE_PX
 
 Kind = Literal["gpd3", "gpd12", "pointnet"]
@@ -51,9 +52,8 @@ def make_net(kind: str) -> nn.Module:
 
 
 def save_classifier(net: nn.Module, kind: str, path: Path, extra: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save({"kind": f"candidates:{kind}", "state": net.state_dict(), **extra}, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save({"kind": f"candidates:{kind}", "state": net.state_dict(), **extra}, tmp)
 
 
 def load_classifier(path: str | Path) -> tuple[nn.Module, str]:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from sklearn.metrics import balanced_accuracy_score
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.learners.gpd.model import OCCUPANCY_CHANNELS, make_net, save_classifier
@@ -57,9 +58,8 @@ def train_classifier(labels: dict[str, np.ndarray], kind: str, out: str | Path, 
         with torch.no_grad():
             predicted = torch.sigmoid(net(torch.from_numpy(x[val_idx]))).numpy() > 0.5
         truth = y[val_idx] > 0.5
-        recalls = [np.mean(predicted[truth == c] == c) for c in (True, False) if np.any(truth == c)]
         row = {"epoch": epoch + 1, "train_loss": total / len(order), "val_accuracy": float(np.mean(predicted == truth)),
-               "val_balanced_accuracy": float(np.mean(recalls)), "seconds": time.perf_counter() - start}
+               "val_balanced_accuracy": float(balanced_accuracy_score(truth, predicted)), "seconds": time.perf_counter() - start}
         history.append(row)
         if row["val_balanced_accuracy"] > best:
             best = row["val_balanced_accuracy"]

@@ -16,11 +16,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from sklearn.metrics import balanced_accuracy_score
 from sklearn.neighbors import KNeighborsClassifier
 from sklearn.svm import LinearSVC
 
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre, wrap_angle
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
 from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span, patches
@@ -79,9 +81,8 @@ class HogModels:
 
         path = Path(folder) / HOG_MODELS
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        joblib.dump(self, tmp)
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            joblib.dump(self, tmp)
         return path
 
     @classmethod
@@ -136,10 +137,6 @@ def svm_predict(models, x, bins) -> np.ndarray:
     return out
 
 
-def _balanced_accuracy(pred: np.ndarray, labels: np.ndarray) -> float:
-    return float(np.mean([(pred[labels == c] == c).mean() for c in (True, False) if (labels == c).any()]))
-
-
 def hog_baselines(train: GraspSamples, test: GraspSamples, seed: int = 0,
                   ks: tuple[int, ...] = (1, 3, 5, 9, 15, 25), cs: tuple[float, ...] = (0.001, 0.01, 0.1, 1.0)
                   ) -> tuple[list[BaselineResult], HogModels]:
@@ -153,7 +150,7 @@ def hog_baselines(train: GraspSamples, test: GraspSamples, seed: int = 0,
     results = []
 
     def val_score(predict) -> float:
-        return _balanced_accuracy(predict(fit_idx, val_idx), y_all[val_idx])
+        return float(balanced_accuracy_score(y_all[val_idx], predict(fit_idx, val_idx)))
 
     best_k = max(ks, key=lambda k: val_score(lambda f, v: knn_predict(x_all[f], y_all[f], bins_all[f], x_all[v],
                                                                          bins_all[v], k)))

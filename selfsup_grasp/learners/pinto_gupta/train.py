@@ -7,19 +7,20 @@ samples' weights. Deterministic on CPU given the seed (and the thread count).
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import json
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 import torch
+from sklearn.metrics import balanced_accuracy_score
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.files import atomic_path
+from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.learners.pinto_gupta.dataset import balance_weights, load_samples, make_batch, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.graspnet import (
     PRESETS,
@@ -28,6 +29,7 @@ from selfsup_grasp.learners.pinto_gupta.graspnet import (
     executed_head_loss,
     load_alexnet_convs,
 )
+from selfsup_grasp.learners.training import TrainingRun
 from selfsup_grasp.perception.depth import NetInput
 
 
@@ -81,11 +83,10 @@ def model_version(net: GraspNet) -> str:
 
 def save_model(net: GraspNet, path: Path, patch_px: float, extra: dict) -> str:
     version = model_version(net)
-    tmp = path.with_suffix(".tmp")
-    torch.save({"format": "selfsup-grasp-model-1", "preset": asdict(net.preset), "outputs": net.fc8.out_features,
-                "input": "rgbd" if net.channels == 4 else "rgb", "state_dict": net.state_dict(),
-                "patch_px": patch_px, "version": version, **extra}, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save({"format": "selfsup-grasp-model-1", "preset": asdict(net.preset), "outputs": net.fc8.out_features,
+                    "input": "rgbd" if net.channels == 4 else "rgb", "state_dict": net.state_dict(),
+                    "patch_px": patch_px, "version": version, **extra}, tmp)
     return version
 
 
@@ -133,14 +134,9 @@ def predict(net: GraspNet, samples, index: np.ndarray, batch_size: int = 512) ->
 def train(config: TrainConfig, progress: bool = True, stop_after: int | None = None) -> dict:
     """Train (or resume) a run; returns the last epoch's metrics. `stop_after` ends this call
     after that epoch (as if killed there): calling again resumes."""
-    from tqdm import tqdm
-
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
-    torch.use_deterministic_algorithms(True)
-
+    run = TrainingRun(config.out, config, seed=config.seed, threads=config.threads, progress=progress,
+                      same_config=_same_config)
+    out = run.out
     samples = load_samples(list(config.data), list(config.data_weights) or None, net_input=config.input)
     train_idx, val_idx = split_by_scene(samples, config.val_fraction, config.seed)
     if config.max_train and len(train_idx) > config.max_train:
@@ -150,31 +146,19 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
     net = GraspNet(config.preset, channels=4 if config.input == "rgbd" else 3)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     note = initialise(net, config.init_from) if config.init_from else "from scratch"
+    history = run.resume(model=net, optimiser=optimiser)
+    best = run.stored.get("best", -1.0)
+    if run.start_epoch:
+        note = f"resumed at epoch {run.start_epoch}"
+    run.say(f"train: {len(train_idx)} samples, val: {len(val_idx)} ({len(np.unique(samples.image))} scenes), "
+            f"positives {samples.label[train_idx].mean():.2f}, preset {config.preset}, {note}")
 
-    ckpt_path, history, start_epoch, best = out / "checkpoint.pt", [], 0, -1.0
-    config_json = json.dumps(asdict(config), indent=2)
-    if ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if not _same_config(json.loads(ckpt["config"]), json.loads(config_json)):
-            raise ConfigError(f"{out} holds a training run with another config; use another --out")
-        net.load_state_dict(ckpt["model"])
-        optimiser.load_state_dict(ckpt["optimiser"])
-        torch.set_rng_state(ckpt["torch_rng"])
-        start_epoch, history, best = ckpt["epoch"], ckpt["history"], ckpt["best"]
-        note = f"resumed at epoch {start_epoch}"
-    else:
-        (out / "config.json").write_text(config_json)
-    print(f"train: {len(train_idx)} samples, val: {len(val_idx)} ({len(np.unique(samples.image))} scenes), "
-          f"positives {samples.label[train_idx].mean():.2f}, preset {config.preset}, {note}")
-
-    for epoch in range(start_epoch, min(config.epochs, stop_after or config.epochs)):
+    for epoch in run.epochs(config.epochs, stop_after):
         net.train()
         rng = seeding.EPOCH.rng(config.seed, epoch)
         order = rng.permutation(len(train_idx))
         start, total, seen = time.perf_counter(), 0.0, 0
-        batches = range(0, len(order), config.batch_size)
-        for b in tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", disable=not progress,
-                      mininterval=1.0, leave=False):
+        for b in run.batches(range(0, len(order), config.batch_size), epoch, config.epochs):
             pick = order[b:b + config.batch_size]
             x, bins, labels = make_batch(samples, train_idx[pick], net.preset.input_px,
                                          rng if config.augment else None)
@@ -189,20 +173,15 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
         row = {"epoch": epoch + 1, "train_loss": total / seen, "val_accuracy": metrics["accuracy"],
                "val_balanced_accuracy": metrics["balanced_accuracy"], "patches_per_s": seen / seconds,
                "seconds": seconds}
-        history.append(row)
-        print(f"epoch {epoch + 1}: loss {row['train_loss']:.4f}, val acc {row['val_accuracy']:.3f} "
-              f"(balanced {row['val_balanced_accuracy']:.3f}), {row['patches_per_s']:.0f} patches/s")
+        run.say(f"epoch {epoch + 1}: loss {row['train_loss']:.4f}, val acc {row['val_accuracy']:.3f} "
+                f"(balanced {row['val_balanced_accuracy']:.3f}), {row['patches_per_s']:.0f} patches/s")
         if metrics["balanced_accuracy"] > best:
             best = metrics["balanced_accuracy"]
             save_model(net, out / "model.pt", samples.patch_px,
                        {"trained_on": list(config.data), "data_weights": list(config.data_weights),
                         "epoch": epoch + 1, "val": metrics, "init": note})
-        tmp = ckpt_path.with_suffix(".tmp")
-        torch.save({"model": net.state_dict(), "optimiser": optimiser.state_dict(), "epoch": epoch + 1,
-                    "history": history, "best": best, "config": config_json,
-                    "torch_rng": torch.get_rng_state()}, tmp)
-        tmp.replace(ckpt_path)  # a killed run resumes from the last whole epoch
-        _write_log(out, history)
+        run.end_epoch(epoch, row, {"best": best}, model=net, optimiser=optimiser)
+        _plot_curve(out, history)
     return history[-1] if history else {}
 
 
@@ -219,28 +198,17 @@ def evaluate_samples(net: GraspNet, samples, index: np.ndarray) -> dict:
     scores = predict(net, samples, index)
     chosen = scores[np.arange(len(index)), samples.angle_bin[index]]
     labels = samples.label[index] > 0.5
-    correct = (chosen > 0.5) == labels
-    recalls = [correct[labels == c].mean() for c in (True, False) if (labels == c).any()]
-    return {"accuracy": float(correct.mean()), "balanced_accuracy": float(np.mean(recalls)), "n": int(len(index))}
+    return {"accuracy": float(np.mean((chosen > 0.5) == labels)),
+            "balanced_accuracy": float(balanced_accuracy_score(labels, chosen > 0.5)), "n": int(len(index))}
 
 
-def _write_log(out: Path, history: list[dict]) -> None:
-    with (out / "log.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(history[0]))
-        writer.writeheader()
-        writer.writerows(history)
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _plot_curve(out: Path, history: list[dict]) -> None:
     epochs = [r["epoch"] for r in history]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(epochs, [r["train_loss"] for r in history], "o-", label="train loss")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("weighted BCE")
-    ax2 = ax.twinx()
-    ax2.plot(epochs, [r["val_balanced_accuracy"] for r in history], "s-", color="C1", label="val balanced acc")
-    ax2.set_ylabel("validation balanced accuracy")
-    fig.legend(loc="upper center", ncol=2, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "curve.png", dpi=100)
-    plt.close(fig)
+    with figure(out / "curve.png", figsize=(6, 3.5)) as (fig, ax):
+        ax.plot(epochs, [r["train_loss"] for r in history], "o-", label="train loss")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("weighted BCE")
+        ax2 = ax.twinx()
+        ax2.plot(epochs, [r["val_balanced_accuracy"] for r in history], "s-", color="C1", label="val balanced acc")
+        ax2.set_ylabel("validation balanced accuracy")
+        fig.legend(loc="upper center", ncol=2, fontsize=8)

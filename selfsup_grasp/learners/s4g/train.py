@@ -8,11 +8,9 @@ CPU given the seed and the thread count; a killed run resumes from its last whol
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +18,8 @@ import torch
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.files import atomic_path
+from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
 from selfsup_grasp.learners.s4g.net import (
@@ -34,6 +34,7 @@ from selfsup_grasp.learners.s4g.net import (
     view_normals,
     voxel_cloud,
 )
+from selfsup_grasp.learners.training import TrainingRun
 
 
 @dataclass(frozen=True)
@@ -223,9 +224,8 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
 
 
 def save_model(net: S4GNet, path: Path, extra: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save({"kind": "s4g", "preset": net.preset.as_dict(), "state": net.state_dict(), **extra}, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save({"kind": "s4g", "preset": net.preset.as_dict(), "state": net.state_dict(), **extra}, tmp)
 
 
 def load_model(path: str | Path, preset: str | None = None) -> tuple[S4GNet, dict]:
@@ -266,41 +266,23 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
     """Train (or resume) a run; returns the last epoch's metrics. `stop_after` ends this call
     after that epoch (as if killed there): calling again resumes. The models of `keep_epochs`
     are kept beside the last (`model_e{N}.pt`), to compare a net at several points of its curve."""
-    from tqdm import tqdm
-
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
-    torch.use_deterministic_algorithms(True)
+    run = TrainingRun(config.out, config, seed=config.seed, threads=config.threads, progress=progress,
+                      what="an S4G training run")
+    out = run.out
     data = load_clouds(config.labels, config.preset, config.scenes)
     val = load_clouds([config.val], config.preset) if config.val else None
     net = S4GNet(config.preset)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, config.step_epochs, 0.5)
-    ckpt_path, history, start_epoch = out / "checkpoint.pt", [], 0
-    config_json = json.dumps(asdict(config), indent=2)
-    if ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if json.loads(ckpt["config"]) != json.loads(config_json):
-            raise ConfigError(f"{out} holds an S4G training run with another config; use another --out")
-        if ckpt["label_identity"] != data.label_identity:
-            raise ConfigError(f"{out}: its run was trained on labels of another config; use another --out")
-        net.load_state_dict(ckpt["model"])
-        optimiser.load_state_dict(ckpt["optimiser"])
-        schedule.load_state_dict(ckpt["schedule"])
-        torch.set_rng_state(ckpt["torch_rng"])
-        start_epoch, history = ckpt["epoch"], ckpt["history"]
-    else:
-        (out / "config.json").write_text(config_json)
+    state = {"model": net, "optimiser": optimiser, "schedule": schedule}
+    history = run.resume({"label_identity": data.label_identity}, **state)
     scenes = len(data)
     larger = sum(len(s.points) > PRESETS[config.preset].points for s in data.scenes)
-    say = print if progress else (lambda *_: None)
-    say(f"s4g train: {scenes} scenes on a {1000 * PRESETS[config.preset].voxel:.0f} mm grid into "
-        f"{PRESETS[config.preset].points} points ({larger} with more, redrawn each epoch), positives "
-        f"{data.positive_share:.2f}, preset {config.preset}, indices {1000 * data.index_seconds / scenes:.1f} ms per "
-        f"cloud" + (f", resumed at epoch {start_epoch}" if start_epoch else ""))
-    for epoch in range(start_epoch, min(config.epochs, stop_after or config.epochs)):
+    run.say(f"s4g train: {scenes} scenes on a {1000 * PRESETS[config.preset].voxel:.0f} mm grid into "
+            f"{PRESETS[config.preset].points} points ({larger} with more, redrawn each epoch), positives "
+            f"{data.positive_share:.2f}, preset {config.preset}, indices {1000 * data.index_seconds / scenes:.1f} ms "
+            f"per cloud" + (f", resumed at epoch {run.start_epoch}" if run.start_epoch else ""))
+    for epoch in run.epochs(config.epochs, stop_after):
         net.train()
         rng = seeding.S4G_EPOCH.rng(config.seed, epoch)
         start = time.perf_counter()
@@ -308,8 +290,7 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
             data.draw(rng)
         order = rng.permutation(scenes)
         totals, batches = {"loss": 0.0}, 0
-        for b in tqdm(range(0, scenes, config.batch_size), desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
-                      disable=not progress, mininterval=1.0, leave=False):
+        for b in run.batches(range(0, scenes, config.batch_size), epoch, config.epochs):
             xyz, idx, classes, scores, rotations, offsets, real, normals = make_batch(
                 data, order[b:b + config.batch_size], rng if config.augment else None)
             loss, parts = s4g_loss(net(xyz, idx, normals), classes, scores, rotations, offsets, real)
@@ -327,51 +308,36 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
                "scenes_per_s": scenes / seconds, "seconds": seconds}
         if val is not None:
             row.update({f"val_{k}": v for k, v in evaluate(net, val).items()})
-        history.append(row)
-        say(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items() if k != "epoch"))
+        run.say(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items() if k != "epoch"))
         meta = {"epoch": epoch + 1, "trained_on": list(config.labels), "label_identity": data.label_identity,
                 "metrics": row}
         save_model(net, out / "model.pt", meta)
         if epoch + 1 in keep_epochs:
             save_model(net, out / f"model_e{epoch + 1}.pt", meta)
-        tmp = ckpt_path.with_suffix(".tmp")
-        torch.save({"model": net.state_dict(), "optimiser": optimiser.state_dict(), "schedule": schedule.state_dict(),
-                    "epoch": epoch + 1, "history": history, "config": config_json,
-                    "label_identity": data.label_identity, "torch_rng": torch.get_rng_state()}, tmp)
-        tmp.replace(ckpt_path)
-        _write_log(out, history)
+        run.end_epoch(epoch, row, {"label_identity": data.label_identity}, **state)
+        _plot_curve(out, history)
     return history[-1] if history else {}
 
 
-def _write_log(out: Path, history: list[dict]) -> None:
-    with (out / "log.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(history[-1]))
-        writer.writeheader()
-        writer.writerows(history)
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _plot_curve(out: Path, history: list[dict]) -> None:
     epochs = [r["epoch"] for r in history]
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-    for key, style in (("train_loss", "o-"), ("train_feasible", "s--"), ("train_class", "^--"),
-                       ("train_rotation", "v--"), ("train_translation", "d--")):
-        axes[0].plot(epochs, [r[key] for r in history], style, label=key.replace("_", " "))
-    axes[0].set_xlabel("epoch")
-    axes[0].set_title("training loss (weighted terms)")
-    axes[0].legend(fontsize=8)
-    if "val_class_accuracy" in history[-1]:
-        axes[1].plot(epochs, [r["val_feasible_auc"] for r in history], "o-", label="P(feasible) ROC AUC")
-        axes[1].plot(epochs, [r["val_feasible_ap"] for r in history], "s-", label="average precision")
-        axes[1].plot(epochs, [r["val_feasible_accuracy"] for r in history], "^-", label="feasible-or-not accuracy")
-        axes[1].plot(epochs, [r["val_positive_share"] for r in history], "k:", label="base rate (positives)")
-        axes[1].set_title("held-out feasibility")
-        axes[1].legend(fontsize=8)
-        axes[2].plot(epochs, [r["val_rotation_error_deg"] for r in history], "o-", label="rotation (deg)")
-        axes[2].plot(epochs, [r["val_translation_error_mm"] for r in history], "s-", label="translation (mm)")
-        axes[2].set_title("held-out median errors on positives")
-        axes[2].legend(fontsize=8)
-    for ax in axes:
-        ax.set_xlabel("epoch")
-    fig.tight_layout()
-    fig.savefig(out / "curve.png", dpi=100)
-    plt.close(fig)
+    with figure(out / "curve.png", 1, 3, figsize=(12, 3.5)) as (fig, axes):
+        for key, style in (("train_loss", "o-"), ("train_feasible", "s--"), ("train_class", "^--"),
+                           ("train_rotation", "v--"), ("train_translation", "d--")):
+            axes[0].plot(epochs, [r[key] for r in history], style, label=key.replace("_", " "))
+        axes[0].set_xlabel("epoch")
+        axes[0].set_title("training loss (weighted terms)")
+        axes[0].legend(fontsize=8)
+        if "val_class_accuracy" in history[-1]:
+            axes[1].plot(epochs, [r["val_feasible_auc"] for r in history], "o-", label="P(feasible) ROC AUC")
+            axes[1].plot(epochs, [r["val_feasible_ap"] for r in history], "s-", label="average precision")
+            axes[1].plot(epochs, [r["val_feasible_accuracy"] for r in history], "^-", label="feasible-or-not accuracy")
+            axes[1].plot(epochs, [r["val_positive_share"] for r in history], "k:", label="base rate (positives)")
+            axes[1].set_title("held-out feasibility")
+            axes[1].legend(fontsize=8)
+            axes[2].plot(epochs, [r["val_rotation_error_deg"] for r in history], "o-", label="rotation (deg)")
+            axes[2].plot(epochs, [r["val_translation_error_mm"] for r in history], "s-", label="translation (mm)")
+            axes[2].set_title("held-out median errors on positives")
+            axes[2].legend(fontsize=8)
+        for ax in axes:
+            ax.set_xlabel("epoch")
