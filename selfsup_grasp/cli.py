@@ -446,7 +446,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_gpd_labels(args: argparse.Namespace) -> int:
     """Physical labels for candidate classifiers: sampled candidates executed in training scenes."""
-    from selfsup_grasp.pipeline.candidate_labels import CandidateLabelConfig, run_candidate_labels
+    from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig, run_candidate_labels
 
     config = CandidateLabelConfig.load(args.config)
     overrides = {k: v for k, v in (("scenes", args.scenes), ("workers", args.workers)) if v is not None}
@@ -457,13 +457,11 @@ def cmd_gpd_labels(args: argparse.Namespace) -> int:
 
 
 def cmd_gpd_train(args: argparse.Namespace) -> int:
-    from selfsup_grasp.learners.gpd.train import train_classifier
-    from selfsup_grasp.pipeline.candidate_labels import load_candidate_labels
+    from selfsup_grasp.learners.gpd.train import CandidateTrainConfig, train
 
-    labels = load_candidate_labels(args.labels)
-    best = train_classifier(labels, args.kind, args.out, epochs=args.epochs, seed=args.seed)
-    print(f"{args.kind}: {len(labels['labels'])} candidates ({100 * labels['labels'].mean():.1f}% lifted); best "
-          f"epoch {best['epoch']}: val balanced accuracy {best['val_balanced_accuracy']:.3f}; "
+    config = CandidateTrainConfig(labels=args.labels, out=args.out, kind=args.kind, epochs=args.epochs, seed=args.seed)
+    best = train(config, progress=not args.quiet)
+    print(f"{args.kind}: best epoch {best['epoch']}: val balanced accuracy {best['val_balanced_accuracy']:.3f}; "
           f"model {args.out}/model.pt")
     return 0
 

@@ -88,7 +88,7 @@ def test_every_experiment_file_loads(path):
         from selfsup_grasp.pipeline.s4g_labels import LabelConfig
         assert LabelConfig.load(path).scene_spec().name
     elif path.parent.name == "gpd":
-        from selfsup_grasp.pipeline.candidate_labels import CandidateLabelConfig
+        from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig
         assert SceneSpec.load(CandidateLabelConfig.load(path).scene).name
     else:
         assert CampaignSpec.load(path).scene_spec().name

@@ -17,8 +17,9 @@ from selfsup_grasp.learners.gpd.candidates import (
 )
 from selfsup_grasp.learners.gpd.model import KINDS, load_classifier, make_net
 from selfsup_grasp.learners.gpd.policy import CandidatePolicy
-from selfsup_grasp.learners.gpd.train import train_classifier
-from selfsup_grasp.pipeline.candidate_labels import CandidateLabelConfig, load_candidate_labels, run_candidate_labels
+from selfsup_grasp.learners.gpd.data import load_candidate_labels
+from selfsup_grasp.learners.gpd.train import CandidateTrainConfig, train
+from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig, run_candidate_labels
 from selfsup_grasp.pipeline.trials import observe, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
 
@@ -49,14 +50,18 @@ def test_candidates_on_a_box_close_across_its_width():
 def test_labels_resume_train_and_grasp(tmp_path):
     config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=2, per_scene=3, seed=0, workers=1)
     run_candidate_labels(config, tmp_path / "labels", progress=False)
+    first = dict(np.load(tmp_path / "labels" / "scene_1.npz"))
     (tmp_path / "labels" / "scene_1.npz").unlink()  # as if killed before the second scene was written
     run_candidate_labels(config, tmp_path / "labels", progress=False)
+    again = dict(np.load(tmp_path / "labels" / "scene_1.npz"))
+    assert first.keys() == again.keys() and all(np.array_equal(first[k], again[k]) for k in first)
     labels = load_candidate_labels(tmp_path / "labels")
     assert set(labels["scene"]) == {0, 1} and len(labels["labels"]) == len(labels["kinds"]) > 0
     with pytest.raises(ConfigError, match="another config"):
         run_candidate_labels(CandidateLabelConfig(name="other", scenes=2), tmp_path / "labels", progress=False)
     for kind in KINDS:
-        train_classifier(labels, kind, tmp_path / kind, epochs=1, threads=1)
+        train(CandidateTrainConfig(labels=str(tmp_path / "labels"), out=str(tmp_path / kind), kind=kind, epochs=1,
+                                   threads=1), progress=False)
         net, loaded = load_classifier(tmp_path / kind / "model.pt")
         assert loaded == kind
     world = World(SceneSpec.load("random_test5"))
@@ -75,3 +80,22 @@ def test_a_foreign_model_file_is_refused(tmp_path):
         load_classifier(tmp_path / "m.pt")
     with pytest.raises(ConfigError, match="not one of"):
         make_net("gpd7")
+
+
+def test_a_killed_classifier_run_resumes_to_the_same_model(tmp_path):
+    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=4, seed=0, workers=1)
+    run_candidate_labels(config, tmp_path / "labels", progress=False)
+    whole = CandidateTrainConfig(labels=str(tmp_path / "labels"), out=str(tmp_path / "whole"), kind="gpd3",
+                                 epochs=3, threads=1)
+    killed = CandidateTrainConfig(**{**whole.__dict__, "out": str(tmp_path / "killed")})
+    train(whole, progress=False)
+    train(killed, progress=False, stop_after=2)
+    assert len((tmp_path / "killed" / "log.csv").read_text().splitlines()) == 3  # header + 2 epochs
+    train(killed, progress=False)
+    read = [(tmp_path / d / "log.csv").read_text().splitlines() for d in ("whole", "killed")]
+    assert [r.rsplit(",", 1)[0] for r in read[0]] == [r.rsplit(",", 1)[0] for r in read[1]]  # all but seconds
+    a, b = (torch.load(tmp_path / d / "model.pt", weights_only=False)["state"] for d in ("whole", "killed"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert (tmp_path / "killed" / "curve.png").is_file()
+    with pytest.raises(ConfigError, match="another config"):
+        train(CandidateTrainConfig(**{**whole.__dict__, "lr": 0.1}), progress=False)

@@ -34,21 +34,30 @@ def test_the_documented_policy_runs_through_the_robot_tests():
     finally:
         test.close()
     assert episode.objects == 2 and 1 <= len(episode.executed) <= 3
-    assert episode.end in {"cleared", "attempt cap", "nothing to grasp"}
     assert all(a.processing_ms > 0 for a in episode.attempts)
+    # the ending the runner reports is the one the attempts show
+    ends = {"cleared": episode.removed == 2, "attempt cap": len(episode.executed) == 3 and episode.removed < 2,
+            "consecutive failures": False}  # the rule allows 3 attempts and no failure limit
+    assert ends.get(episode.end, False), (episode.end, episode.removed, len(episode.executed))
 
 
 def test_policy_specs_read_one_way_everywhere():
     assert parse_spec("random") == ("random", None, {})
     assert parse_spec("cnn:runs/m/model.pt?rerank=1&mode=dense") == ("cnn", "runs/m/model.pt",
-                                                                     {"rerank": True, "mode": "dense"})
-    assert parse_spec("heuristic?samples=200") == ("heuristic", None, {"samples": 200})
+                                                                     {"rerank": "1", "mode": "dense"})
+    assert parse_spec("heuristic?samples=200") == ("heuristic", None, {"samples": "200"})
     for spec, match in [("nope", "unknown policy 'nope'"), ("cnn", "needs a model file"),
                         ("random:x.pt", "takes no target"), ("random?speed=3", "unknown option 'speed'"),
-                        ("cnn:missing.pt", "no such model file")]:
+                        ("cnn:missing.pt", "no such model file"),
+                        ("random?blind=maybe", r"option 'blind' = 'maybe' is not a switch"),
+                        ("heuristic?samples=2.5", r"option 'samples' = '2.5' is not an int"),
+                        ("analytic-view?normal_radius_mm=wide", r"'normal_radius_mm' = 'wide' is not a float")]:
         with pytest.raises(ConfigError, match=match):
             make_policy(spec)
-    assert make_policy("random?blind=0").name == "random?blind=0"
+    policy = make_policy("random?blind=0")
+    assert policy.name == "random?blind=0" and policy.blind is False  # "0" is off, not a truthy string
+    assert make_policy("random?blind=on").blind is True
+    assert make_policy("heuristic?samples=200").samples == 200
 
 
 def test_a_policy_that_sees_nothing_ends_the_episode_instead_of_grasping_blind():

@@ -26,7 +26,11 @@ from selfsup_grasp.pipeline.trials import learn_background, observe, scene_polic
 from selfsup_grasp.pipeline.workers import map_tasks, single_thread
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
+from selfsup_grasp.policies.registry import make_policy
 from selfsup_grasp.sim.scene import SceneSpec, World
+
+PRIOR_POLICY = "cnn-prior"
+"""The registered policy a 'prior' campaign draws its trials with (importance sampling on a model)."""
 
 
 @dataclass(frozen=True)
@@ -151,14 +155,11 @@ def collection_policy(campaign: CampaignSpec) -> tuple[Policy, str]:
     or importance sampling on the stage k-1 model's prior (stage k)."""
     if campaign.policy == "random":
         return RandomPlanarPolicy(blind=True), ""
-    import torch
-
-    from selfsup_grasp.learners.pinto_gupta.policy import PriorSamplingPolicy  # torch only where a model is used
-    from selfsup_grasp.learners.pinto_gupta.train import load_model
+    import torch  # only where a model is used
 
     torch.set_num_threads(1)
-    net, meta = load_model(campaign.model)
-    return PriorSamplingPolicy(net, meta["patch_px"], samples=campaign.prior_samples), meta["version"]
+    policy = make_policy(f"{PRIOR_POLICY}:{campaign.model}?samples={campaign.prior_samples}")
+    return policy, policy.version
 
 
 # --- backends: where scene tasks run -----------------------------------------------------------

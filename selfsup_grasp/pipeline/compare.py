@@ -25,6 +25,7 @@ from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
 from selfsup_grasp.core.files import write_json_atomic
 from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
+from selfsup_grasp.learners.registry import data_cost
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeRule, RobotTest
 
 
@@ -216,7 +217,8 @@ def training_cost(spec: CompareSpec, policy: ComparePolicy) -> dict[str, str]:
     data, model = spec.fill(policy.data), spec.fill(policy.model)
     out = {"data": "none", "data_time": "-", "train_time": "-"}
     if data:
-        out["data"], out["data_time"] = _data_size(Path(data))
+        cost = data_cost(data)
+        out["data"], out["data_time"] = cost.size, cost.time
     if policy.data_note:
         out["data"] = policy.data_note
     if model and (Path(model).parent / "log.csv").is_file():
@@ -226,25 +228,6 @@ def training_cost(spec: CompareSpec, policy: ComparePolicy) -> dict[str, str]:
             seconds = sum(float(r.get("seconds", 0) or 0) for r in csv.DictReader(f))
         out["train_time"] = f"{seconds / 60:.1f} min"
     return out
-
-
-def _data_size(folder: Path) -> tuple[str, str]:
-    from selfsup_grasp.data.label_store import LABEL_DB_NAME, LabelStore
-    from selfsup_grasp.data.store import DB_NAME, TrialStore
-
-    if (folder / LABEL_DB_NAME).is_file():
-        with LabelStore.open(folder, readonly=True) as store:
-            return f"{len(store)} labelled scenes", f"{store.wall_seconds / 60:.1f} min (2 workers)"
-    if (folder / DB_NAME).is_file():
-        with TrialStore.open(folder / DB_NAME, readonly=True) as store:
-            return f"{store.count()} trials", f"{float(store.meta('wall_seconds')) / 60:.1f} min"
-    from selfsup_grasp.pipeline.candidate_labels import IDENTITY_FILE, load_candidate_labels
-
-    if (folder / IDENTITY_FILE).is_file():
-        wall = folder / "wall_seconds.txt"
-        minutes = f"{float(wall.read_text()) / 60:.1f} min" if wall.is_file() else "-"
-        return f"{len(load_candidate_labels(folder)['labels'])} executed candidates", minutes
-    raise ConfigError(f"{folder}: neither a campaign, an S4G label set nor candidate labels")
 
 
 def taxonomy(episodes: list[Episode]) -> Counter:

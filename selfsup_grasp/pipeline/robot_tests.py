@@ -20,6 +20,7 @@ from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.env import TabletopGrasp6DoFEnv, TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.registry import privileged_provider
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background
 from selfsup_grasp.policies.base import Observation, Policy, decide
@@ -86,7 +87,7 @@ class RobotTest:
         self.spec = self.env.scene_spec
         self.background: BackgroundModel = learn_background(self.env.world, roi or RoiSettings(),
                                                             seeding.BACKGROUND.rng(seed))
-        self.truth = None
+        self.truth: dict[str, Callable[[], object]] = {}
 
     def observation(self, obs: dict, info: dict, privileged: str | None = None) -> Observation:
         _, regions = self.background.regions(obs["rgb"])
@@ -97,13 +98,9 @@ class RobotTest:
         """The simulator truth an oracle asks for (None for every real method)."""
         if what is None:
             return None
-        if what != "s4g-frames":
-            raise ValueError(f"robot tests cannot provide privileged {what!r}")
-        if self.truth is None:
-            from selfsup_grasp.pipeline.s4g_labels import LabelConfig, SceneLabeller
-
-            self.truth = SceneLabeller(LabelConfig(scene=self.spec.name), self.env.world)
-        return self.truth.complete_frames()
+        if what not in self.truth:
+            self.truth[what] = privileged_provider(what)(self.spec.name, self.env.world)
+        return self.truth[what]()
 
     def episode(self, policy: Policy, seed: int, index: int, rule: EpisodeRule,
                 on_attempt: Callable[[np.ndarray, dict], None] | None = None) -> Episode:

@@ -12,6 +12,7 @@ import json
 import math
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -318,3 +319,9 @@ def reject_counts(folder: str | Path) -> dict[str, int]:
             for r in store.scene(k).arrays["frame_rejects"]:
                 counts[REJECTS[int(r)]] += 1
     return counts
+
+
+def complete_frames_provider(scene: str, world: World) -> Callable[[], SceneFrames]:
+    """The privileged truth `s4g-oracle` asks for (registered by S4G's plugin): the labeller's
+    frames on the complete scene, as the world stands when called."""
+    return SceneLabeller(LabelConfig(scene=scene), world).complete_frames

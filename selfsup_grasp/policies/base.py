@@ -95,9 +95,12 @@ class Policy(ABC):
     kind: ClassVar[Literal["planar", "pose"]] = "planar"
     """The actions it returns: `PlanarGrasp` or `PoseGrasp`."""
     name: str = "policy"
+    version: str = ""
+    """The version of the model behind it (a hash of its weights), recorded with each trial it
+    chooses; '' for a policy without one."""
     privileged: ClassVar[str | None] = None
-    """What simulator truth an oracle needs in `Observation.privileged` ('s4g-frames': the
-    analytic labeller's frames on the complete scene); None for every real method."""
+    """What simulator truth an oracle needs in `Observation.privileged` (a name that a learner's
+    plugin provides, e.g. S4G's labeller frames on the complete scene); None for every real method."""
 
     def __init__(self) -> None:
         self.rng = np.random.default_rng(0)  # reproducible even before the first reset

@@ -17,20 +17,24 @@ A policy spec reads `NAME[:TARGET][?OPTION=VALUE&...]`:
     gpd:runs/gpd12/model.pt                  a GPD- or PointNetGPD-style classifier over sampled candidates
 
 TARGET is what the policy loads (a model file or a folder); OPTIONS are its keyword
-arguments (integers, floats, and 0/1/true/false for switches). Entry points are
-"module:attribute" strings, imported only when named, as Gymnasium registers envs: this
-module imports no learner.
+arguments, each read as the type its policy declares (bool: 0/1/true/false/yes/no/on/off;
+int; float; str), a wrong value a clear error. Entry points are "module:attribute" strings,
+imported only when named, as Gymnasium registers envs. The learners' policies are registered
+by the learners themselves (their `plugin.py`, found through entry points: `core.plugins`);
+this module names none of them.
 """
 
 from __future__ import annotations
 
 import importlib
 import inspect
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from urllib.parse import parse_qsl
 
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.plugins import load_plugins
 from selfsup_grasp.policies.base import Policy
 
 
@@ -46,29 +50,16 @@ class PolicyEntry:
 POLICIES: dict[str, PolicyEntry] = {
     "random": PolicyEntry("selfsup_grasp.policies.random_policy:RandomPlanarPolicy", "none",
                           "a foreground region at random, a point in it, an angle uniform in [0, pi)"),
-    "cnn": PolicyEntry("selfsup_grasp.learners.pinto_gupta.policy:CnnPolicy.from_model", "model file",
-                       "the patch CNN's best (patch, angle) in the reachable ROI"),
-    "cnn-prior": PolicyEntry("selfsup_grasp.learners.pinto_gupta.policy:PriorSamplingPolicy.from_model",
-                             "model file", "a stage-k trial: (patch, angle) drawn in proportion to the CNN's prior"),
-    "svm": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:SvmPolicy", "folder",
-                       "HoG + 18 linear SVMs scoring 800 patches x 18 angles (a `baselines --out` folder)"),
-    "knn": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:KnnPolicy", "folder",
-                       "HoG + kNN within the angle class, scoring 800 patches x 18 angles"),
     "random-pose": PolicyEntry("selfsup_grasp.policies.random_policy:RandomPosePolicy", "none",
                                "SE(3) random: a point on a foreground region, approach within 15 deg of vertical, "
                                "random yaw"),
-    "s4g": PolicyEntry("selfsup_grasp.learners.s4g.policy:S4GPolicy.from_model", "model file",
-                       "S4G: PointNet++ grasps on the view cloud, Algorithm 1 (sort, collision check, NMS, sample)"),
-    "s4g-oracle": PolicyEntry("selfsup_grasp.learners.s4g.policy:OraclePolicy", "none",
-                              "privileged ceiling: the analytic labeller's best frame on the complete scene"),
-    "analytic-view": PolicyEntry("selfsup_grasp.learners.s4g.policy:AnalyticViewPolicy", "none",
-                                 "S4G's labeller on the observed cloud only (normals from the view): no net"),
-    "gpd": PolicyEntry("selfsup_grasp.learners.gpd.policy:CandidatePolicy.from_model", "model file",
-                       "GPD / PointNetGPD style: candidates on the view cloud, the classifier's best (3 or 12 "
-                       "channel images, or points)"),
-    "heuristic": PolicyEntry("selfsup_grasp.learners.pinto_gupta.baselines:HeuristicPolicy", "none",
-                             "grasp across the smallest width (PCA) of a holdable foreground region"),
 }
+
+
+def policies() -> dict[str, PolicyEntry]:
+    """Every registered policy, the learners' included."""
+    load_plugins()
+    return POLICIES
 
 
 def register(name: str, entry: PolicyEntry) -> None:
@@ -78,16 +69,15 @@ def register(name: str, entry: PolicyEntry) -> None:
     POLICIES[name] = entry
 
 
-def parse_spec(spec: str) -> tuple[str, str | None, dict[str, object]]:
-    """(name, target or None, options) of a policy spec."""
+def parse_spec(spec: str) -> tuple[str, str | None, dict[str, str]]:
+    """(name, target or None, options as written) of a policy spec."""
     head, _, query = spec.partition("?")
     name, _, target = head.partition(":")
-    if name not in POLICIES:
-        raise ConfigError(f"policy {spec!r}: unknown policy {name!r} (known: {', '.join(sorted(POLICIES))})")
-    options = {}
-    for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):
-        options[key] = _value(value)
-    entry = POLICIES[name]
+    known = policies()
+    if name not in known:
+        raise ConfigError(f"policy {spec!r}: unknown policy {name!r} (known: {', '.join(sorted(known))})")
+    options = dict(parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)))
+    entry = known[name]
     if entry.target == "none" and target:
         raise ConfigError(f"policy {spec!r}: {name!r} takes no target, got {target!r}")
     if entry.target != "none" and not target:
@@ -96,19 +86,22 @@ def parse_spec(spec: str) -> tuple[str, str | None, dict[str, object]]:
 
 
 def make_policy(spec: str) -> Policy:
-    """The policy a spec names, built with its options; a clear error for an unknown option."""
-    name, target, options = parse_spec(spec)
+    """The policy a spec names, built with its options read as their declared types; a clear
+    error for an unknown option or a value of the wrong type."""
+    name, target, written = parse_spec(spec)
     factory = _load(POLICIES[name].entry_point)
-    parameters = inspect.signature(factory).parameters
+    parameters = _signature(factory).parameters
     owner = getattr(factory, "__self__", None)
     if isinstance(owner, type) and any(p.kind is p.VAR_KEYWORD for p in parameters.values()):
-        parameters = inspect.signature(owner.__init__).parameters  # a from_model(path, **options)
-    known = [p for p, v in parameters.items() if p not in ("self", "path", "net", "patch_px", "spec")
-             and v.kind not in (v.VAR_KEYWORD, v.VAR_POSITIONAL)]
-    unknown = sorted(set(options) - set(known))
+        extra = {k: v for k, v in parameters.items() if v.kind is not v.VAR_KEYWORD}
+        parameters = {**_signature(owner.__init__).parameters, **extra}  # a from_model(path, **options)
+    known = {p: v for p, v in parameters.items() if p not in ("self", "cls", "path", "net", "patch_px", "spec")
+             and v.kind not in (v.VAR_KEYWORD, v.VAR_POSITIONAL)}
+    unknown = sorted(set(written) - set(known))
     if unknown:
         raise ConfigError(f"policy {spec!r}: unknown option {unknown[0]!r} (options of {name!r}: "
                           f"{', '.join(known) or 'none'})")
+    options = {key: _typed(spec, key, text, known[key].annotation) for key, text in written.items()}
     try:
         policy = factory(target, **options) if target is not None else factory(**options)
     except (TypeError, ValueError) as exc:
@@ -125,15 +118,44 @@ def _load(entry_point: str) -> Callable[..., Policy]:
     return obj
 
 
-def _value(text: str) -> object:
-    lowered = text.lower()
-    if lowered in ("true", "yes", "on"):
-        return True
-    if lowered in ("false", "no", "off"):
-        return False
-    for kind in (int, float):
+def _signature(factory: Callable) -> inspect.Signature:
+    """The factory's signature with the annotations of its options evaluated (those that name
+    a type its module imports only for checkers stay strings)."""
+    signature = inspect.signature(factory)
+    namespace = vars(inspect.getmodule(factory) or typing)
+
+    def evaluated(annotation: object) -> object:
+        if not isinstance(annotation, str):
+            return annotation
+        try:
+            return eval(annotation, namespace)  # noqa: S307 - an annotation of our own code
+        except Exception:  # noqa: BLE001 - a name imported under TYPE_CHECKING
+            return annotation
+
+    return signature.replace(parameters=[p.replace(annotation=evaluated(p.annotation))
+                                         for p in signature.parameters.values()])
+
+
+TRUE, FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
+
+
+def _typed(spec: str, key: str, text: str, annotation: object) -> object:
+    """An option's written value as the type its policy declares (`X | None` reads as X)."""
+    kinds = [k for k in typing.get_args(annotation) if k is not type(None)] if typing.get_args(annotation) else [
+        annotation]
+    kind = kinds[0] if len(kinds) == 1 else str
+    if kind is bool:
+        if text.lower() in TRUE + FALSE:
+            return text.lower() in TRUE
+    elif kind in (int, float):
         try:
             return kind(text)
         except ValueError:
             pass
-    return text
+    elif kind in (str, inspect.Parameter.empty):
+        return text
+    else:
+        raise ConfigError(f"policy {spec!r}: option {key!r} is of type {kind!r}, which a spec cannot write")
+    expected = "a switch (0/1/true/false/yes/no/on/off)" if kind is bool else f"an {kind.__name__}" if kind is int \
+        else f"a {kind.__name__}"
+    raise ConfigError(f"policy {spec!r}: option {key!r} = {text!r} is not {expected}")

@@ -76,7 +76,9 @@ class CnnPolicy(Policy):
         from selfsup_grasp.learners.pinto_gupta.train import load_model
 
         net, meta = load_model(path)
-        return cls(net, meta["patch_px"], **options)
+        policy = cls(net, meta["patch_px"], **options)
+        policy.version = meta["version"]
+        return policy
 
     # --- scoring ----------------------------------------------------------------------------
     @torch.inference_mode()

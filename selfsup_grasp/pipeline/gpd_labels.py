@@ -29,12 +29,11 @@ from selfsup_grasp.learners.gpd.candidates import (
     local_points,
     sample_candidates,
 )
+from selfsup_grasp.learners.gpd.data import IDENTITY_FILE, WALL_FILE
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.pipeline.workers import map_tasks
 from selfsup_grasp.sim.scene import SceneSpec, World
-
-IDENTITY_FILE = "labels.json"
 
 
 @dataclass(frozen=True)
@@ -112,17 +111,6 @@ def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress
         bar.update(1)
     bar.close()
     seconds = time.perf_counter() - start
-    wall = out / "wall_seconds.txt"
+    wall = out / WALL_FILE
     wall.write_text(str(float(wall.read_text()) + seconds if wall.is_file() else seconds))
     return sum(len(np.load(p)["labels"]) for p in out.glob("scene_*.npz"))
-
-
-def load_candidate_labels(folder: str | Path) -> dict[str, np.ndarray]:
-    """Every stored candidate: images (N x 12 x 20 x 20), points (N x 256 x 3), labels, kinds, scene."""
-    files = sorted(Path(folder).glob("scene_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
-    if not files:
-        raise ConfigError(f"{folder}: no candidate labels here")
-    parts = [dict(np.load(p)) for p in files]
-    scenes = np.concatenate([np.full(len(p["labels"]), int(f.stem.split("_")[1])) for p, f in zip(parts, files)])
-    return {k: np.concatenate([p[k] for p in parts]) for k in ("images", "points", "labels", "kinds")} | {
-        "scene": scenes}

@@ -1,0 +1,34 @@
+"""The GPD-style learners' registration: they train on physical candidate labels, their models
+are `kind = "candidates:..."` files, their policy classifies sampled candidates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from selfsup_grasp.learners.registry import DataCost, Learner, register
+from selfsup_grasp.policies.registry import PolicyEntry
+from selfsup_grasp.policies.registry import register as register_policy
+
+
+def candidate_labels_cost(folder: Path) -> DataCost | None:
+    from selfsup_grasp.learners.gpd.data import IDENTITY_FILE, WALL_FILE, load_candidate_labels
+
+    if not (folder / IDENTITY_FILE).is_file():
+        return None
+    wall = folder / WALL_FILE
+    minutes = float(wall.read_text()) / 60 if wall.is_file() else None
+    return DataCost(f"{len(load_candidate_labels(folder)['labels'])} executed candidates", minutes)
+
+
+def model_policy(path: Path) -> str | None:
+    from selfsup_grasp.learners.model_files import model_field
+
+    kind = model_field(path, "kind")
+    return "gpd" if isinstance(kind, str) and kind.startswith("candidates:") else None
+
+
+register(Learner("gpd", "GPD- and PointNetGPD-style classifiers of candidates sampled on the view cloud",
+                 candidate_labels_cost, model_policy))
+register_policy("gpd", PolicyEntry("selfsup_grasp.learners.gpd.policy:CandidatePolicy.from_model", "model file",
+                                   "GPD / PointNetGPD style: candidates on the view cloud, the classifier's best "
+                                   "(3 or 12 channel images, or points)"))

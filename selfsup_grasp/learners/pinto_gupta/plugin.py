@@ -1,0 +1,44 @@
+"""Pinto-Gupta's registration: it trains on campaigns (the trial store), its models are
+`selfsup-grasp-model-1` files, and its policies are the CNN's and the paper's baselines'."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from selfsup_grasp.learners.registry import DataCost, Learner, register
+from selfsup_grasp.policies.registry import PolicyEntry
+from selfsup_grasp.policies.registry import register as register_policy
+
+HERE = "selfsup_grasp.learners.pinto_gupta"
+
+
+def campaign_cost(folder: Path) -> DataCost | None:
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
+
+    if not (folder / DB_NAME).is_file():
+        return None
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        return DataCost(f"{store.count()} trials", float(store.meta("wall_seconds")) / 60)
+
+
+def model_policy(path: Path) -> str | None:
+    from selfsup_grasp.learners.model_files import model_field
+
+    return "cnn" if model_field(path, "format") == "selfsup-grasp-model-1" else None
+
+
+register(Learner("pinto_gupta", "the 18-head patch CNN trained on its own planar trials (Pinto & Gupta 2016)",
+                 campaign_cost, model_policy))
+for name, entry in {
+    "cnn": PolicyEntry(f"{HERE}.policy:CnnPolicy.from_model", "model file",
+                       "the patch CNN's best (patch, angle) in the reachable ROI"),
+    "cnn-prior": PolicyEntry(f"{HERE}.policy:PriorSamplingPolicy.from_model", "model file",
+                             "a stage-k trial: (patch, angle) drawn in proportion to the CNN's prior"),
+    "svm": PolicyEntry(f"{HERE}.baselines:SvmPolicy", "folder",
+                       "HoG + 18 linear SVMs scoring 800 patches x 18 angles (a `baselines --out` folder)"),
+    "knn": PolicyEntry(f"{HERE}.baselines:KnnPolicy", "folder",
+                       "HoG + kNN within the angle class, scoring 800 patches x 18 angles"),
+    "heuristic": PolicyEntry(f"{HERE}.baselines:HeuristicPolicy", "none",
+                             "grasp across the smallest width (PCA) of a holdable foreground region"),
+}.items():
+    register_policy(name, entry)

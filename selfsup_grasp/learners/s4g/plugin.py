@@ -1,0 +1,44 @@
+"""S4G's registration: it trains on analytic label sets (the label store), its models are
+`kind = "s4g"` files, its policies are the net's and its labels' two ceilings, and its oracle
+asks the simulator floor for the labeller's frames on the complete scene."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from selfsup_grasp.learners.registry import DataCost, Learner, register
+from selfsup_grasp.policies.registry import PolicyEntry
+from selfsup_grasp.policies.registry import register as register_policy
+
+HERE = "selfsup_grasp.learners.s4g"
+COMPLETE_FRAMES = "s4g-frames"
+"""The privileged truth `s4g-oracle` reads: the labeller's frames on the complete scene."""
+
+
+def label_set_cost(folder: Path) -> DataCost | None:
+    from selfsup_grasp.data.label_store import LABEL_DB_NAME, LabelStore
+
+    if not (folder / LABEL_DB_NAME).is_file():
+        return None
+    with LabelStore.open(folder, readonly=True) as store:
+        return DataCost(f"{len(store)} labelled scenes", store.wall_seconds / 60, "2 workers")
+
+
+def model_policy(path: Path) -> str | None:
+    from selfsup_grasp.learners.model_files import model_field
+
+    return "s4g" if model_field(path, "kind") == "s4g" else None
+
+
+register(Learner("s4g", "S4G: a single-view PointNet++ trained on analytic 6-DoF labels of complete scenes",
+                 label_set_cost, model_policy,
+                 privileged={COMPLETE_FRAMES: "selfsup_grasp.pipeline.s4g_labels:complete_frames_provider"}))
+for name, entry in {
+    "s4g": PolicyEntry(f"{HERE}.policy:S4GPolicy.from_model", "model file",
+                       "S4G: PointNet++ grasps on the view cloud, Algorithm 1 (sort, collision check, NMS, sample)"),
+    "s4g-oracle": PolicyEntry(f"{HERE}.policy:OraclePolicy", "none",
+                              "privileged ceiling: the analytic labeller's best frame on the complete scene"),
+    "analytic-view": PolicyEntry(f"{HERE}.policy:AnalyticViewPolicy", "none",
+                                 "S4G's labeller on the observed cloud only (normals from the view): no net"),
+}.items():
+    register_policy(name, entry)
