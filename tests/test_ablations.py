@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from selfsup_grasp.data.store import DB_NAME, TrialStore
-from selfsup_grasp.pipeline.ablations import AblationSpec, run_table
+from selfsup_grasp.pipeline.tables import AblationSpec, run_table
 
 CAMPAIGN = 'name = "{name}"\nscene = "{scene}"\ntrials = {trials}\ntrials_per_scene = 10\nworkers = 1\nseed = {seed}\n'
 
@@ -74,8 +74,8 @@ def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tm
     from typing import get_args
 
     from selfsup_grasp.core.config import ConfigError
-    from selfsup_grasp.pipeline.ablations import TABLES, Table
-    assert set(TABLES) == set(get_args(Table))
+    from selfsup_grasp.pipeline.tables import Table, table_kinds
+    assert set(table_kinds()) == set(get_args(Table))
     with pytest.raises(ConfigError, match="needs 'robot_ours' in its file"):
         run_table(spec(files, "robot", robot_trials=2), tmp_path, progress=False)
 
@@ -85,7 +85,7 @@ S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\nwor
 
 
 def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path):
-    from selfsup_grasp.pipeline.ablations import S4GSettings
+    from selfsup_grasp.pipeline.tables import S4GSettings
 
     for name, scene, seed, geometry in (("tr", "random_train1", 1, "amodal"), ("vis", "random_train1", 1, "visible"),
                                         ("val", "random_test1", 2, "amodal")):

@@ -19,8 +19,8 @@ FLOORS = {
     "data": {"core"},
     "viz": {"core"},
     "policies": {"core", "perception"},
-    "learners": {"core", "perception", "data", "policies"},
-    "evaluation": {"core", "perception", "data", "viz", "learners"},
+    "evaluation": {"core", "perception", "data", "viz"},
+    "learners": {"core", "perception", "data", "viz", "policies", "evaluation"},
     "env": {"core", "sim", "viz"},
     "pipeline": {"core", "sim", "perception", "data", "viz", "policies", "learners", "evaluation", "env"},
     "cli": {"core", "sim", "perception", "data", "viz", "policies", "learners", "evaluation", "env", "pipeline"},
@@ -86,9 +86,9 @@ def longest_paths(graph: dict[str, set[str]]) -> dict[str, int]:
     return depth
 
 
-def test_no_import_cycle_and_at_most_seven_floors():
+def test_no_import_cycle_and_at_most_six_floors():
     """Modules import no cycle; the floors (top-level folders and modules, as the layout shows
-    them) stack at most seven high, each above everything it imports."""
+    them) stack at most six high, each above everything it imports."""
     mods = modules()
     graph = {m: {t for t in imports(p) if t in mods and t != m and not m.startswith(t + ".")} for m, p in mods.items()}
     longest_paths(graph)
@@ -98,4 +98,43 @@ def test_no_import_cycle_and_at_most_seven_floors():
         if room is not None:
             rooms.setdefault(room, set()).update(floor(t) for t in targets if floor(t) not in (None, room))
     floors = longest_paths(rooms)
-    assert max(floors.values()) + 1 <= 7, floors
+    assert max(floors.values()) + 1 <= 6, floors
+
+
+def test_no_module_over_400_lines():
+    long = {m: n for m, p in modules().items() if (n := len(p.read_text().splitlines())) > 400}
+    assert not long, f"modules over 400 lines: {long}"
+
+
+def learner_names() -> list[str]:
+    from selfsup_grasp.learners.registry import learners
+
+    return sorted(learners())
+
+
+def test_only_a_learner_and_the_modules_named_after_it_name_it():
+    """Nothing outside `learners/` depends on a learner's code unless its file is named after
+    a learner (`pipeline/s4g_labels.py`, `cli/gpd.py`): compare, bench, the robot tests, the
+    campaigns and the policy registry reach every learner through the registries."""
+    names = learner_names()
+    assert names == ["gpd", "pinto_gupta", "s4g"]
+    named = {f"{name}_" for name in names} | set(names)
+    learner_modules = {m for m in modules() if m.startswith("selfsup_grasp.learners.")
+                       and m.split(".")[2] in names}
+    wrong = []
+    for module, path in modules().items():
+        if floor(module) == "learners":
+            continue
+        stem = path.stem if path.stem != "__init__" else path.parent.name
+        if stem in names or any(stem.startswith(prefix) for prefix in named if prefix.endswith("_")):
+            continue  # a module named after its learner
+        text = path.read_text()
+        for target in imports(path):
+            parts = target.split(".")
+            if target in learner_modules or any(p in names or any(p.startswith(f"{n}_") for n in names)
+                                                for p in parts[2:3] if floor(target) not in ("learners",)):
+                wrong.append(f"{module} imports {target}")
+        for name in names:
+            if f"learners.{name}" in text or f"learners/{name}" in text:
+                wrong.append(f"{module} names learners.{name}")
+    assert not wrong, "modules that name a learner: " + "; ".join(sorted(set(wrong)))

@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def run(*args, check=True):
     return subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], capture_output=True, text=True,
@@ -35,4 +37,8 @@ def test_bad_scene_is_a_clear_error(tmp_path):
 def test_bench_policies_prints_each_policy_with_processing_and_inference():
     out = run("bench", "policies", "--policy", "random", "--policy", "heuristic", "--decisions", "2").stdout
     lines = [line for line in out.splitlines() if line.startswith("| random |") or line.startswith("| heuristic |")]
-    assert len(lines) == 2 and all(len(line.split("|")) == 9 for line in lines)
+    assert len(lines) == 2
+    for line in lines:
+        cells = [c.strip() for c in line.split("|")[2:-1]]
+        total, _, processing, _, inference, _, mog, _ = map(float, cells[:8])
+        assert total == pytest.approx(processing + inference, abs=0.11) and 0 < mog <= processing

@@ -67,12 +67,12 @@ def test_bad_exact_object_names_its_index(tmp_path: Path):
 
 @pytest.mark.parametrize("path", sorted(shipped_dir("experiments").glob("**/*.toml")), ids=lambda p: p.stem)
 def test_every_experiment_file_loads(path):
-    from selfsup_grasp.pipeline.ablations import AblationSpec
     from selfsup_grasp.pipeline.campaign import CampaignSpec
-    from selfsup_grasp.pipeline.stages import StagesSpec
+    from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec
+    from selfsup_grasp.pipeline.tables import AblationSpec
     if path.stem == "paper_figures":
-        from selfsup_grasp.pipeline.ablations import TABLES, paper_figures
-        assert set(paper_figures()) == set(TABLES)
+        from selfsup_grasp.pipeline.tables import paper_figures, table_kinds
+        assert set(paper_figures()) == set(table_kinds())
     elif path.parent.name == "ablations":
         spec = AblationSpec.load(path)
         assert CampaignSpec.load(spec.stage0).trials >= 20000 and spec.variant in path.stem

@@ -37,10 +37,14 @@ def test_box_not_lifted_across_its_wide_side(world):
 
 @pytest.mark.parametrize("theta", [0.0, math.pi / 4, math.pi / 2])
 def test_thin_plate_is_never_a_success(world, theta):
+    """A 2 cm plate is thinner than the closed fingers: across it, or diagonally, they close on
+    nothing (the gap says so); along its 10 cm, wider than the opening, the descent is blocked."""
     plate = ObjectSpec("box", size=(0.02, 0.10, 0.06), position=(0.0, 0.0))
+    assert 0.02 < BAXTER.closed_width
     o = grasp(world, [plate], 0.0, 0.0, theta)
-    assert not o.success
-    assert o.reading.gap <= BAXTER.closed_width + BAXTER.sense_gap_margin or theta > 0.1
+    assert not o.success and not o.lifted_truth
+    assert o.reading.gap <= BAXTER.closed_width + BAXTER.sense_gap_margin
+    assert o.descent_blocked == (theta > 1.0)
 
 
 @pytest.mark.parametrize("theta", np.linspace(0, math.pi, 6, endpoint=False).tolist())

@@ -237,6 +237,11 @@ def test_analytic_labels_meet_physics(labels):
     assert len(rows) == 6 and agreement.scenes >= 3
     assert {r.analytic_score > 0 for r in rows} == {True, False}
     assert all(r.kind for r in rows)
+    # the two labels agree where it matters: every analytic positive lifts in physics (99.0% at
+    # scale), and the negatives fail more often than not (75% at scale)
+    positives, negatives = [r for r in rows if r.analytic_score > 0], [r for r in rows if r.analytic_score <= 0]
+    assert all(r.success for r in positives), [(r.analytic_score, r.kind) for r in positives]
+    assert sum(r.success for r in negatives) < len(negatives) / 2
 
 
 def test_presets_are_the_papers_and_ours():

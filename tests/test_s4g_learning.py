@@ -12,7 +12,6 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.data.label_store import LabelStore
-from selfsup_grasp.evaluation.s4g_offline import settings_of, top_grasp_feasibility
 from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
 from selfsup_grasp.learners.s4g.labels import (
     LabelSettings,
@@ -23,6 +22,7 @@ from selfsup_grasp.learners.s4g.labels import (
     view_labels,
 )
 from selfsup_grasp.learners.s4g.net import PRESETS, S4GNet, batch_indices, cloud_indices, input_rows, voxel_cloud
+from selfsup_grasp.learners.s4g.offline import settings_of, top_grasp_feasibility
 from selfsup_grasp.learners.s4g.policy import AnalyticViewPolicy, OraclePolicy, S4GPolicy
 from selfsup_grasp.pipeline.robot_tests import RobotTest
 from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels

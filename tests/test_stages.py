@@ -12,7 +12,7 @@ from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 from selfsup_grasp.learners.pinto_gupta.train import load_model, save_model
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.pipeline.stages import StagesSpec, run_stages
+from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, run_stages
 
 
 def opinionated_model(path: Path) -> Path:

@@ -32,8 +32,8 @@ def test_paired_comparison_of_large_samples_and_bad_input():
 
 
 def test_score_report_tells_calibration_from_ranking():
-    from selfsup_grasp.evaluation.grasp_eval import score_report
     from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples
+    from selfsup_grasp.learners.pinto_gupta.evaluate import score_report
 
     n = 200
     labels = np.r_[np.ones(n // 2), np.zeros(n // 2)].astype(np.float32)

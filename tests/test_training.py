@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.learners.pinto_gupta.dataset import load_samples, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, load_model, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
@@ -62,7 +63,7 @@ def test_training_is_deterministic_and_resumes(data, tmp_path):
     train(config("killed"), progress=False)  # resumes at epoch 3
     a, b, c = weights("straight"), weights("same"), weights("killed")
     assert all(torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]) for k in a)
-    with pytest.raises(Exception, match="another config"):
+    with pytest.raises(ConfigError, match="another config"):
         train(TrainConfig(**{**config("straight").__dict__, "lr": 0.01}), progress=False)
     net, meta = load_model(tmp_path / "straight" / "model.pt")
     assert meta["patch_px"] > 30 and len(meta["version"]) == 12
@@ -85,7 +86,11 @@ def test_testset_evaluate_and_grasp_commands(data, tmp_path):
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert report["n"] == index["size"] and report["oracle"]["points"] == 3
-    assert 0 <= report["accuracy"]["rate"] <= 1
+    from selfsup_grasp.learners.pinto_gupta.evaluate import score_model
+
+    direct, scores, _, _ = score_model(tmp_path / "m" / "model.pt", tmp_path / "test")
+    assert (report["accuracy"]["k"], report["accuracy"]["n"]) == (direct.accuracy.k, direct.accuracy.n)
+    assert report["correct"] == direct.correct.astype(int).tolist() and scores.shape == (index["size"], 18)
     for name in ("evaluation.md", "per_angle_bin.md", "confusion.md", "calibration.png", "test_patches.png",
                  "dense_map.png"):
         assert (tmp_path / "m" / "eval_test" / name).exists(), name

@@ -48,6 +48,8 @@ class Learner:
     """The cost of a folder's data if the folder holds this learner's training data, else None."""
     model_policy: Callable[[Path], str | None] = lambda path: None
     """The policy name that loads a model file if the file is this learner's, else None."""
+    tables: str | None = None
+    """The module (simulator floor) that registers its table kinds for `selfsup-grasp ablate`."""
     privileged: dict[str, str] = field(default_factory=dict)
     """Simulator truth its oracles ask for: name -> 'module:callable' of the provider, which the
     simulator floor builds as `callable(scene_name, world)` (the learner imports no simulator)."""

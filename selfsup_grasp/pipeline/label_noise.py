@@ -1,13 +1,17 @@
-"""How often the gripper-sensed label agrees with the simulator's truth."""
+"""How often the gripper-sensed label agrees with the simulator's truth, and a picture of the
+random grasps it counts."""
 
 from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from selfsup_grasp.evaluation.stats import Rate
-from selfsup_grasp.pipeline.trials import Attempt
+from selfsup_grasp.pipeline.trials import Attempt, random_attempts, settle_scene
+from selfsup_grasp.sim.scene import SceneSpec, World
+from selfsup_grasp.viz import GREEN, RED, draw_grasp, save_rgb
 
 
 @dataclass
@@ -69,3 +73,41 @@ class LabelNoise:
             ("sensed failure, an object rose", str(c[(False, True)])),
             ("attempts/s (this process)", f"{self.attempts / self.seconds:.1f}" if self.seconds else "-"),
         ]
+
+
+def measure_label_noise(scene: SceneSpec, attempts: int, per_scene: int, seed: int,
+                        progress: bool = True) -> LabelNoise:
+    """Random grasps at objects, each gripper-sensed label counted against the simulator's truth."""
+    from tqdm import tqdm
+
+    scenes = -(-attempts // per_scene)
+    world = World(scene)
+    noise = LabelNoise()
+    bar = tqdm(total=scenes * per_scene, unit="try", desc="label noise", mininterval=1.0, disable=not progress)
+    try:
+        for attempt in random_attempts(world, seed, scenes, per_scene):
+            noise.add(attempt)
+            bar.update()
+            if attempt.attempt_index == per_scene - 1:
+                bar.set_postfix(success=f"{noise.success.value:.2f}", agree=f"{noise.agreement.value:.3f}",
+                                refresh=False)
+    finally:
+        bar.close()
+        world.close()
+    return noise
+
+
+def random_grasps_picture(scene: SceneSpec, seed: int, attempts: int, out: str | Path) -> tuple[Path, int, int]:
+    """A head-camera image of one settled scene with random grasps drawn (green: the gripper
+    sensed success, red: failure); returns (path, grasps, successes)."""
+    world = World(scene)
+    try:
+        image = settle_scene(world, seed, 0).frame.rgb.copy()
+        tried = list(random_attempts(world, seed, 1, attempts))
+        for attempt in tried:
+            o = attempt.outcome
+            draw_grasp(image, scene.camera.intrinsics, scene.camera.world_from_camera, o.pose.position,
+                       o.pose.rotation, GREEN if o.success else RED, world.gripper.spec)
+    finally:
+        world.close()
+    return save_rgb(out, image, scale=2), len(tried), sum(a.outcome.success for a in tried)

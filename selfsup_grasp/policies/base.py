@@ -82,6 +82,8 @@ class Decision:
     """Time inside the learned model (the forward passes)."""
     processing_ms: float = 0.0
     """Everything else the decision took (sampling, cropping, ROI, choosing); set by `decide`."""
+    stages_ms: dict[str, float] = field(default_factory=dict)
+    """Optional: the decision's parts by name (ms; inference among them), for the benchmarks."""
     candidates: np.ndarray | None = field(default=None, repr=False)
     """Optional: the candidates the policy scored (e.g. N x 2 patch centres, px)."""
     candidate_scores: np.ndarray | None = field(default=None, repr=False)

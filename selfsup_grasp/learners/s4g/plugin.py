@@ -31,7 +31,7 @@ def model_policy(path: Path) -> str | None:
 
 
 register(Learner("s4g", "S4G: a single-view PointNet++ trained on analytic 6-DoF labels of complete scenes",
-                 label_set_cost, model_policy,
+                 label_set_cost, model_policy, tables="selfsup_grasp.pipeline.s4g_tables",
                  privileged={COMPLETE_FRAMES: "selfsup_grasp.pipeline.s4g_labels:complete_frames_provider"}))
 for name, entry in {
     "s4g": PolicyEntry(f"{HERE}.policy:S4GPolicy.from_model", "model file",

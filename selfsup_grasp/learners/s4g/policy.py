@@ -49,8 +49,6 @@ class S4GPolicy(Policy):
 
     kind = "pose"
     name = "s4g"
-    timings: dict[str, float]
-    """The last decision's parts (ms): view cloud, sampling and grouping, inference, choice."""
 
     def __init__(self, net: S4GNet, top: int = 10, min_score: float = 0.2, epsilon_mm: float = 20.0,
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
@@ -80,26 +78,24 @@ class S4GPolicy(Policy):
         return cls(net, **options)
 
     def act(self, observation: Observation) -> Decision:
-        clock = [time.perf_counter()]
+        clock, stages = [time.perf_counter()], {}
 
         def lap(name: str) -> None:
             clock.append(time.perf_counter())
-            self.timings[name] = 1000 * (clock[-1] - clock[-2])
+            stages[name] = 1000 * (clock[-1] - clock[-2])
 
-        self.timings: dict[str, float] = {}
         cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
         if len(cloud) < MIN_POINTS:
             return Decision(None, reason=f"{len(cloud)} points above the table in reach")
         lap("view cloud")
         scores, rotations, positions, kept = self.grasps(cloud, lap)
-        inference_ms = self.timings["inference"]
         if not kept:
-            return Decision(None, reason="no collision-free grasp predicted", inference_ms=inference_ms,
-                            candidates=positions, candidate_scores=scores)
+            return Decision(None, reason="no collision-free grasp predicted", inference_ms=stages["inference"],
+                            candidates=positions, candidate_scores=scores, stages_ms=stages)
         weights = np.exp(self.beta * (scores[kept] - scores[kept].max()))
         k = kept[int(self.rng.choice(len(kept), p=weights / weights.sum()))]
-        return Decision(PoseGrasp(positions[k], rotations[k]), score=float(scores[k]), inference_ms=inference_ms,
-                        candidates=positions[kept], candidate_scores=scores[kept])
+        return Decision(PoseGrasp(positions[k], rotations[k]), score=float(scores[k]), inference_ms=stages["inference"],
+                        candidates=positions[kept], candidate_scores=scores[kept], stages_ms=stages)
 
     def grasps(self, cloud: np.ndarray, lap=lambda name: None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
         """The net's grasp at every voxel point of the view cloud (expected scores, rotations,

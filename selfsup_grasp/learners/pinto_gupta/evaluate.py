@@ -64,6 +64,20 @@ class ScoreReport:
     oracle: OracleReport | None = None
 
 
+def score_model(model: str | Path, test: str | Path | GraspSamples,
+                oracle: dict[int, np.ndarray] | None = None) -> tuple[ScoreReport, np.ndarray, GraspSamples, dict]:
+    """Load -> predict -> score, the one way: a model file on a test-set folder (read with the
+    model's own input) or on samples; returns the report, the 18 scores per point, the samples
+    and the model's metadata."""
+    from selfsup_grasp.learners.pinto_gupta.train import load_model, predict
+
+    net, meta = load_model(model)
+    if not isinstance(test, GraspSamples):
+        test, _, oracle = testset_samples(test, meta["input"])
+    scores = predict(net, test, np.arange(len(test)))
+    return score_report(scores, test, oracle or {}), scores, test, meta
+
+
 def score_report(scores: np.ndarray, samples: GraspSamples, oracle: dict[int, np.ndarray]) -> ScoreReport:
     """Metrics of 18-angle scores (N x 18, probabilities) on test samples."""
     bins = samples.angle_bin

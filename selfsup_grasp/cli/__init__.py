@@ -1,0 +1,46 @@
+"""The `selfsup-grasp` command line, in families: one module per family (campaigns, robot tests,
+tables, benchmarks, and one per learner), each declaring its parsers beside its handlers.
+
+Every command that produces results writes them under its `--out` folder (tables as
+Markdown + CSV, pictures as PNG) and prints a short summary. Handlers are thin: the work is in
+`pipeline/` (anything that runs the simulator) and `learners/`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from types import ModuleType
+
+from selfsup_grasp.cli.common import Commands
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.data.store import StoreError
+
+
+def families() -> list[ModuleType]:
+    """The command families: every module of this package but `common`, each with `add_commands`."""
+    return [importlib.import_module(f"{__name__}.{m.name}") for m in pkgutil.iter_modules(__path__)
+            if m.name not in ("common", "__main__")]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="selfsup-grasp", description="Self-supervised grasp learning in PyBullet: "
+                                     "campaigns, learners, robot tests, tables, benchmarks.")
+    commands = Commands(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
+    for family in families():
+        family.add_commands(commands)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, StoreError, FileNotFoundError) as exc:
+        print(f"selfsup-grasp: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("selfsup-grasp: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,5 @@
+import sys
+
+from selfsup_grasp.cli import main
+
+sys.exit(main())

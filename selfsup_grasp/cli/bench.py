@@ -1,0 +1,91 @@
+"""Benchmarks that print figures (speed is measured here, never asserted by a test): the
+simulator, campaigns, and every policy's decisions side by side (one timing loop)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+from selfsup_grasp.cli.common import BENCH, Commands, add_policies, add_scene, add_seed, positive
+from selfsup_grasp.sim.scene import SceneSpec
+
+
+def cmd_bench_sim(args: argparse.Namespace) -> int:
+    from selfsup_grasp.pipeline.bench import bench_sim
+
+    scene = SceneSpec.load(args.scene)
+    figures = bench_sim(scene, args.scenes, args.per_scene, args.seed)
+    if args.json:
+        print(json.dumps(figures))
+        return 0
+    print(f"scene {scene.name}: {figures['objects_per_scene']:.0f} objects, "
+          f"{args.scenes} scenes x {args.per_scene} attempts, one process")
+    print(f"  attempts/s with scene reuse (save/restore): {figures['attempts_per_s_reuse']:.1f}")
+    print(f"  attempts/s rebuilding the scene each time:  {figures['attempts_per_s_no_reuse']:.1f}")
+    print(f"  render {scene.camera.width}x{scene.camera.height} ({figures['renderer']}): "
+          f"{figures['render_ms']:.1f} ms/frame")
+    return 0
+
+
+def cmd_bench_collect(args: argparse.Namespace) -> int:
+    """Trials/s of a campaign with each worker count, disk bytes per trial, peak memory."""
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
+    from selfsup_grasp.evaluation.campaign_report import campaign_stats
+    from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+
+    campaign = CampaignSpec.load(args.config)
+    print(f"campaign {campaign.name} ({campaign.scene}), {args.trials} trials, "
+          f"{campaign.trials_per_scene} per scene")
+    for workers in args.workers:
+        with tempfile.TemporaryDirectory() as tmp:
+            run = run_campaign(replace(campaign, trials=args.trials, workers=workers), Path(tmp) / "c",
+                               progress=False)
+            with TrialStore.open(Path(tmp) / "c" / DB_NAME, readonly=True) as store:
+                stats = campaign_stats(store)
+        peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                   resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
+        print(f"  workers={workers}: {run.added / run.seconds:.1f} trials/s ({run.seconds:.1f} s, incl. start-up), "
+              f"{stats['bytes_per_trial']:.0f} disk bytes/trial, peak RSS of one process {peak:.0f} MB, "
+              f"success {stats['success_rate']['rate']:.2f}")
+    return 0
+
+
+def cmd_bench_policies(args: argparse.Namespace) -> int:
+    """Decision time of every named policy, side by side, on the same frames and threads."""
+    import torch
+
+    from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.pipeline.bench import bench_policies
+
+    rows = bench_policies(args.policy, args.scene, decisions=args.decisions)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.decisions} decisions on {args.scene} "
+          f"frames; processing includes the MOG regions; ms")
+    columns = ["total", "processing", "inference", "regions (MOG)"]
+    print(markdown_table(["policy", *(f"{c} {q}" for c in columns for q in ("median", "p90")), "its stages (medians)"],
+                         [(r["policy"], *(f"{r[f'{c}_{q}']:.1f}" for c in columns for q in ("median", "p90")),
+                           ", ".join(f"{k[:-7]} {v:.1f}" for k, v in r.items() if k.endswith("_median")
+                                     and k[:-7] not in columns) or "-") for r in rows]))
+    return 0
+
+
+def add_commands(commands: Commands) -> None:
+    bench = commands.group("bench", BENCH)
+    p = bench.add("sim", cmd_bench_sim, "grasp attempts/s with and without scene reuse; render time")
+    add_scene(p)
+    add_seed(p)
+    p.add_argument("--scenes", type=positive, default=10)
+    p.add_argument("--per-scene", type=positive, default=10)
+    p.add_argument("--json", action="store_true")
+    p = bench.add("collect", cmd_bench_collect, "campaign trials/s with 1 and 2 workers, bytes/trial, memory")
+    p.add_argument("--config", default="demo", help="campaign TOML, or a shipped name (default %(default)s)")
+    p.add_argument("--trials", type=positive, default=400)
+    p.add_argument("--workers", type=positive, nargs="+", default=[1, 2])
+    p = bench.add("policies", cmd_bench_policies, "decision time of named policies side by side: processing by "
+                  "stage, inference")
+    add_policies(p)
+    add_scene(p, "random_test5")
+    p.add_argument("--decisions", type=positive, default=20)

@@ -1,0 +1,153 @@
+"""Campaigns and the world they run in: the demo, collect / stats / export, label noise, a
+picture of random grasps."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sqlite3
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from selfsup_grasp.cli.common import (
+    Commands,
+    add_backend,
+    add_out,
+    add_quiet,
+    add_scene,
+    add_seed,
+    add_workers,
+    overrides,
+    positive,
+)
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.evaluation.campaign_report import campaign_stats, stats_rows, write_report
+from selfsup_grasp.evaluation.tables import markdown_table, write_table
+from selfsup_grasp.sim.scene import SceneSpec
+
+
+def load_campaign(args: argparse.Namespace):
+    """The campaign file with the command line's overrides, a clear error for a bad value."""
+    from selfsup_grasp.pipeline.campaign import CampaignSpec
+
+    campaign = CampaignSpec.load(args.config)
+    try:
+        return replace(campaign, **overrides(args, "trials", "workers", "seed", "backend", "ray_address"))
+    except ValueError as exc:
+        raise ConfigError(f"{args.config}: {exc}") from None
+
+
+def collect(campaign, out: Path, progress: bool) -> None:
+    """Run (or resume) a campaign into `out`, write its report and print a summary."""
+    from selfsup_grasp.pipeline.campaign import run_campaign
+
+    run = run_campaign(campaign, out, progress=progress)
+    with TrialStore.open(out / DB_NAME, readonly=True) as store:
+        stats = write_report(store, out)
+    print(f"{campaign.name}: +{run.added} trials in {run.seconds:.1f} s "
+          f"({run.added / run.seconds if run.seconds else 0:.1f}/s), {run.total} in {out}")
+    print(markdown_table(["figure", "value"], stats_rows(stats)[:6]))
+    print(f"report: {out}/summary.md, roi_scene_*.png, contact_sheet.png")
+
+
+def picture(scene: str, seed: int, attempts: int, out: str | Path) -> None:
+    from selfsup_grasp.pipeline.label_noise import random_grasps_picture
+
+    path, tried, wins = random_grasps_picture(SceneSpec.load(scene), seed, attempts, out)
+    print(f"{path}: {tried} grasps drawn, {wins} succeeded (green), {tried - wins} failed (red)")
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The quick start: the demo campaign end to end, and a picture of grasps."""
+    out = Path(args.out)
+    start = time.perf_counter()
+    collect(load_campaign(args), out / "campaign", progress=True)
+    picture("random_train5", 0, 12, out / "grasps.png")
+    print(f"demo done in {time.perf_counter() - start:.0f} s: see {out}/")
+    return 0
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    """Run (or resume) a collection campaign into --out, then write its report."""
+    collect(load_campaign(args), Path(args.out), progress=not args.quiet)
+    return 0
+
+
+def cmd_stats(args: argparse.Namespace) -> int:
+    with TrialStore.open(Path(args.dir) / DB_NAME, readonly=True) as store:
+        stats = campaign_stats(store)
+    print(json.dumps(stats, indent=2) if args.json else markdown_table(["figure", "value"], stats_rows(stats)))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    with TrialStore.open(Path(args.dir) / DB_NAME, readonly=True) as store:
+        try:
+            count = store.count(args.where)
+        except sqlite3.Error as exc:
+            raise ConfigError(f"--where {args.where!r}: not a valid filter on the trials table ({exc})") from None
+        for path in filter(None, (args.csv, args.npz)):
+            written = (store.export_csv if path == args.csv else store.export_npz)(path, args.where)
+            print(f"{written}: {count} trials")
+    return 0
+
+
+def cmd_labels(args: argparse.Namespace) -> int:
+    """Label noise: random grasps at objects, gripper-sensed label against simulator truth."""
+    from selfsup_grasp.pipeline.label_noise import measure_label_noise
+
+    scene = SceneSpec.load(args.scene)
+    noise = measure_label_noise(scene, args.attempts, args.per_scene, args.seed)
+    title = f"Label noise: {scene.name}, {noise.attempts} random grasps, seed {args.seed}"
+    md, _ = write_table(args.out, "label_noise", ["figure", "value"], noise.rows(), title=title)
+    write_table(args.out, "label_noise_reasons", ["reason", "count"], noise.reasons.most_common())
+    print(md.read_text())
+    print(f"written: {md} (+ .csv, label_noise_reasons.md)")
+    return 0
+
+
+def cmd_picture(args: argparse.Namespace) -> int:
+    """A head-camera image of one scene with random grasps drawn: green success, red failure."""
+    picture(args.scene, args.seed, args.attempts, args.out)
+    return 0
+
+
+def add_commands(commands: Commands) -> None:
+    p = commands.add("demo", cmd_demo, "quick start: the demo campaign end to end, and a picture of grasps")
+    p.add_argument("--config", default="demo", help="campaign TOML, or a shipped name (default %(default)s)")
+    p.add_argument("--trials", type=positive, default=None)
+    add_out(p, "runs/demo")
+
+    p = commands.add("collect", cmd_collect, "run or resume a collection campaign")
+    p.add_argument("config", help="campaign TOML (experiments/...)")
+    add_out(p, help="campaign folder; an existing one is resumed")
+    p.add_argument("--trials", type=positive)
+    add_workers(p)
+    add_seed(p, None, help="override the campaign's seed")
+    add_backend(p)
+    add_quiet(p)
+
+    p = commands.add("stats", cmd_stats, "counts and rates of a campaign store")
+    p.add_argument("dir")
+    p.add_argument("--json", action="store_true")
+
+    p = commands.add("export", cmd_export, "a campaign's trials as CSV and/or NumPy arrays")
+    p.add_argument("dir")
+    p.add_argument("--csv")
+    p.add_argument("--npz")
+    p.add_argument("--where", default="1", help="SQL filter on the trials table, e.g. 'valid = 1'")
+
+    p = commands.add("labels", cmd_labels, "label noise: gripper-sensed labels against simulator truth")
+    add_scene(p)
+    add_seed(p)
+    p.add_argument("--attempts", type=positive, default=1000)
+    p.add_argument("--per-scene", type=positive, default=10, help="attempts per settled scene")
+    add_out(p, "runs/label_noise")
+
+    p = commands.add("picture", cmd_picture, "a scene image with random grasps drawn on it")
+    add_scene(p)
+    add_seed(p)
+    p.add_argument("--attempts", type=positive, default=12)
+    p.add_argument("--out", default="runs/picture/grasps.png", help="PNG file (default %(default)s)")

@@ -1,0 +1,117 @@
+"""What every command family shares, defined once: the command groups, the options that recur
+(`--out`, `--seed`, `--workers`, `--backend`, `--quiet`, `--scene`, `--policy`) each with one
+validator, and the JSON form of results."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+Handler = Callable[[argparse.Namespace], int]
+POLICY_HELP = ("a policy spec NAME[:TARGET][?OPTION=VALUE&...], e.g. random, heuristic, cnn:runs/cnn0/model.pt, "
+               "cnn:runs/cnn0/model.pt?rerank=1&mode=dense")
+
+
+class Commands:
+    """Subcommands, top-level (`collect`) or in a group (`s4g train`, `bench sim`) that any
+    family may add to: `commands.group("bench", help).add("sim", handler, help)`."""
+
+    def __init__(self, sub: argparse._SubParsersAction):
+        self.sub = sub
+        self.groups: dict[str, Commands] = {}
+
+    def add(self, name: str, handler: Handler, help: str) -> argparse.ArgumentParser:
+        parser = self.sub.add_parser(name, help=help, description=help)
+        parser.set_defaults(func=handler)
+        return parser
+
+    def group(self, name: str, help: str) -> "Commands":
+        if name not in self.groups:
+            parser = self.sub.add_parser(name, help=help, description=help)
+            self.groups[name] = Commands(parser.add_subparsers(dest="what", required=True, metavar="COMMAND"))
+        return self.groups[name]
+
+
+BENCH = "benchmarks that print figures"
+
+
+def positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def non_negative(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def add_out(p: argparse.ArgumentParser, default: str | None = None, help: str = "output folder") -> None:
+    if default is None:
+        p.add_argument("--out", required=True, help=help)
+    else:
+        p.add_argument("--out", default=default, help=f"{help} (default %(default)s)")
+
+
+def add_seed(p: argparse.ArgumentParser, default: int | None = 0, help: str = "first seed") -> None:
+    p.add_argument("--seed", type=non_negative, default=default,
+                   help=help + (" (default %(default)s)" if default is not None else ""))
+
+
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines")
+
+
+def add_workers(p: argparse.ArgumentParser, default: int | None = None) -> None:
+    p.add_argument("--workers", type=positive, default=default, help="worker processes")
+
+
+def add_backend(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=["local", "ray"], help="where scene tasks run (default: the file's)")
+    p.add_argument("--ray-address", dest="ray_address", help="Ray cluster address (backend ray)")
+
+
+def add_scene(p: argparse.ArgumentParser, default: str = "random_train5") -> None:
+    p.add_argument("--scene", default=default, help="scene TOML, or a name in envs/ (default %(default)s)")
+
+
+def add_policies(p: argparse.ArgumentParser, many: bool = True) -> None:
+    if many:
+        p.add_argument("--policy", action="append", required=True, help=POLICY_HELP + " (repeatable)")
+    else:
+        p.add_argument("--policy", required=True, help=POLICY_HELP)
+
+
+def overrides(args: argparse.Namespace, *names: str) -> dict[str, Any]:
+    """The options among `names` given on the command line, to replace a config's fields."""
+    return {k: getattr(args, k) for k in names if getattr(args, k, None) is not None}
+
+
+def jsonable(value: Any) -> Any:
+    """Results (rates, dataclasses, arrays) as plain JSON values."""
+    from selfsup_grasp.evaluation.stats import Rate
+
+    if isinstance(value, Rate):
+        return {"k": value.k, "n": value.n, "rate": value.value, "interval": list(value.interval)}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.astype(int).tolist() if value.dtype == bool else value.tolist()
+    return value

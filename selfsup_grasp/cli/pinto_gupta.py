@@ -1,0 +1,188 @@
+"""The Pinto-Gupta learner's commands: train, stage, pretrain, the test set, evaluate, the
+paper's baselines, and its benchmark."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from selfsup_grasp.cli.common import BENCH, Commands, add_out, add_quiet, add_seed, jsonable, non_negative, positive
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.data.store import DB_NAME
+from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.evaluation.tables import markdown_table, write_table
+
+
+def _check_stores(folders) -> None:
+    for folder in folders:
+        if not (Path(folder) / DB_NAME).is_file():
+            raise ConfigError(f"--data {folder}: no campaign store there ({DB_NAME})")
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
+
+    weights = tuple(args.weights) if args.weights else ()
+    config = TrainConfig(data=tuple(args.data), out=args.out, data_weights=weights, preset=args.preset,
+                         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                         augment=not args.no_augment, init_from=args.init_from, input=args.input)
+    _check_stores(config.data)
+    if config.init_from and not Path(config.init_from).is_file():
+        raise ConfigError(f"--init-from {config.init_from}: no such file")
+    final = train(config, progress=not args.quiet)
+    print(f"model: {args.out}/model.pt (best validation epoch), log: {args.out}/log.csv, curve: {args.out}/curve.png")
+    print(json.dumps(final))
+    return 0
+
+
+def cmd_pretrain(args: argparse.Namespace) -> int:
+    from selfsup_grasp.learners.pinto_gupta.pretrain import pretrain
+
+    _check_stores(args.data)
+    pretrain(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed)
+    print(f"pretrained: {args.out}/model.pt (use: selfsup-grasp train --init-from {args.out}/model.pt ...)")
+    return 0
+
+
+def cmd_stage(args: argparse.Namespace) -> int:
+    from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, run_stages
+
+    spec = StagesSpec.load(args.config)
+    summaries = run_stages(spec, args.out, progress=not args.quiet)
+    header = ["stage", "trials (valid)", "hard negatives", "val balanced acc", "model"]
+    rows = [(s.stage, s.valid_trials or "-", s.hard_negatives if s.stage else "-", f"{s.val_balanced_accuracy:.3f}",
+             s.model) for s in summaries]
+    write_table(args.out, "stages", header, rows, title=f"Stages of {spec.name}")
+    print(markdown_table(header, rows))
+    return 0
+
+
+def cmd_testset(args: argparse.Namespace) -> int:
+    from selfsup_grasp.pipeline.campaign import CampaignSpec
+    from selfsup_grasp.pipeline.testset import build_testset
+
+    campaign = CampaignSpec.load(args.config)
+    if args.trials:
+        campaign = replace(campaign, trials=args.trials)
+    index = build_testset(campaign, args.out, args.size, args.oracle_points, args.seed, progress=not args.quiet)
+    print(f"test set {args.out}: {index['size']} points ({index['positives']} successes, {index['negatives']} "
+          f"failures), seed {index['seed']}, oracle labels at {len(index['oracle_trial_ids'])} points")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from selfsup_grasp.learners.pinto_gupta.evaluate import report_rows, score_model, write_report
+    from selfsup_grasp.learners.pinto_gupta.pictures import dense_overlay, score_fans
+    from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
+
+    report, scores, samples, meta = score_model(args.model, args.test)
+    out = Path(args.out or Path(args.model).parent / f"eval_{Path(args.test).name}")
+    write_report(report, out, title=f"{args.model} ({meta['input'].upper()} input) on {args.test}")
+    score_fans(samples, scores, out / "test_patches.png")
+    image = samples.images[0]
+    dense_overlay(image[..., :3], *CnnPolicy.from_model(args.model).dense_map(image), out / "dense_map.png")
+    if args.json:
+        print(json.dumps(jsonable(report)))
+    else:
+        print(markdown_table(["figure", "value"], [("input", meta["input"].upper()), *report_rows(report)]))
+        print(f"written: {out}/evaluation.md, per_angle_bin.md, confusion.md, calibration.png, test_patches.png, "
+              f"dense_map.png")
+    return 0
+
+
+def cmd_baselines(args: argparse.Namespace) -> int:
+    """Heuristic, HoG + kNN and HoG + SVM on the test set; a Markdown + CSV table."""
+    from selfsup_grasp.learners.pinto_gupta.baselines import heuristic_baseline, hog_baselines
+    from selfsup_grasp.learners.pinto_gupta.dataset import load_samples
+    from selfsup_grasp.learners.pinto_gupta.evaluate import testset_samples
+
+    train = load_samples(args.train)
+    if args.max_train and len(train) > args.max_train:
+        keep = seeding.TRAIN_SUBSAMPLE.rng(args.seed).choice(len(train), args.max_train, replace=False)
+        train = train.subset(np.sort(keep))
+    test, _, _ = testset_samples(args.test)
+    hog_results, models = hog_baselines(train, test, args.seed)
+    results = [heuristic_baseline(test), *hog_results]
+    header = ["method", "test accuracy", "chosen", "fit s", "predict s"]
+    rows = [(r.name, str(Rate(r.correct, r.n)), r.setting, f"{r.fit_seconds:.1f}", f"{r.predict_seconds:.2f}")
+            for r in results]
+    out = Path(args.out)
+    write_table(out, "baselines", header, rows, title=f"Baselines: train {', '.join(args.train)} ({len(train)} "
+                f"samples), test {args.test} ({len(test)} points)")
+    models.save(out)
+    print(markdown_table(header, rows))
+    print(f"written: {out}/baselines.md (+ .csv), {out}/hog_models.joblib (policies knn:{out}, svm:{out})")
+    return 0
+
+
+def cmd_bench_cnn(args: argparse.Namespace) -> int:
+    import torch
+
+    from selfsup_grasp.pipeline.pinto_gupta_bench import bench_cnn
+
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; decision = MOG ROI + 800 patches x 18 "
+          f"angles + choice, median of runs")
+    for row in bench_cnn(args.decisions):
+        print(f"  {row['preset']:5s}: train {row['train_patches_per_s']:7.0f} patches/s | decision: patch mode "
+              f"{row['decision_ms_patch']:7.1f} ms, dense mode {row['decision_ms_dense']:7.1f} ms")
+    return 0
+
+
+def add_commands(commands: Commands) -> None:
+    p = commands.add("train", cmd_train, "train the grasp net on campaign stores")
+    p.add_argument("--data", action="append", required=True, help="campaign folder (repeatable)")
+    p.add_argument("--weights", type=float, nargs="+", help="per --data sample weight (aggregation)")
+    add_out(p)
+    p.add_argument("--preset", choices=["small", "medium", "paper"], default="small")
+    p.add_argument("--epochs", type=positive, default=15)
+    p.add_argument("--batch-size", dest="batch_size", type=positive, default=128)
+    p.add_argument("--lr", type=float, default=1e-3)
+    add_seed(p)
+    p.add_argument("--init-from", dest="init_from", help="our model.pt, or a local torchvision AlexNet state dict")
+    p.add_argument("--no-augment", dest="no_augment", action="store_true")
+    p.add_argument("--input", choices=["rgb", "rgbd"], default="rgb",
+                   help="rgb (the paper) or rgbd: a fourth channel, the height above the table")
+    add_quiet(p)
+
+    p = commands.add("stage", cmd_stage, "multi-stage learning: random stage 0, then stages chosen by the net")
+    p.add_argument("config", help="stages TOML (experiments/stages_small.toml)")
+    add_out(p)
+    add_quiet(p)
+
+    p = commands.add("baselines", cmd_baselines, "heuristic, HoG kNN and HoG SVM baselines on the test set")
+    p.add_argument("--train", action="append", required=True)
+    p.add_argument("--test", required=True)
+    add_out(p, "runs/baselines")
+    p.add_argument("--max-train", dest="max_train", type=positive, help="subsample the training data")
+    add_seed(p)
+
+    p = commands.add("pretrain", cmd_pretrain, "our pretraining proxy: predict the MOG foreground of patches")
+    p.add_argument("--data", action="append", required=True)
+    add_out(p)
+    p.add_argument("--preset", choices=["small", "paper"], default="small")
+    p.add_argument("--epochs", type=positive, default=5)
+    add_seed(p)
+
+    p = commands.add("testset", cmd_testset, "build the balanced novel-object test set with oracle labels")
+    p.add_argument("config", help="a campaign TOML on novel objects (experiments/novel_test.toml)")
+    add_out(p)
+    p.add_argument("--size", type=positive, default=1000, help="balanced test points")
+    p.add_argument("--oracle-points", dest="oracle_points", type=non_negative, default=300)
+    p.add_argument("--trials", type=positive)
+    add_seed(p)
+    add_quiet(p)
+
+    p = commands.add("evaluate", cmd_evaluate, "a model on the test set: accuracy, per-bin, calibration, oracle")
+    p.add_argument("--model", required=True)
+    p.add_argument("--test", required=True)
+    p.add_argument("--out", help="output folder (default: beside the model)")
+    p.add_argument("--json", action="store_true")
+
+    p = commands.group("bench", BENCH).add("policy", cmd_bench_cnn,
+                                           "the patch CNN: training patches/s and decision time, patch and dense")
+    p.add_argument("--decisions", type=positive, default=20)

@@ -1,0 +1,73 @@
+"""Robot tests through the Policy seam: one grasp per scene (`grasp`), clutter removal, and the
+side-by-side comparison of every method."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from selfsup_grasp.cli.common import Commands, add_policies, add_quiet, add_seed, positive
+from selfsup_grasp.evaluation.tables import markdown_table
+from selfsup_grasp.policies.registry import make_policy
+
+
+def cmd_grasp(args: argparse.Namespace) -> int:
+    """One grasp per scene draw for each --policy, on the same seeds (paired)."""
+    from selfsup_grasp.pipeline.robot_tests import GRASP_SUCCESS_HEADER, grasp_success
+
+    policies = [make_policy(spec) for spec in args.policy]
+    rows = grasp_success(policies, args.scene, args.trials, args.seed, out=args.out, progress=not args.quiet)
+    print(markdown_table(GRASP_SUCCESS_HEADER, rows))
+    return 0
+
+
+def cmd_clutter(args: argparse.Namespace) -> int:
+    from selfsup_grasp.pipeline.robot_tests import (
+        CLUTTER_HEADER,
+        clutter_removal,
+        clutter_rows,
+        clutter_summary,
+        episode_rule,
+    )
+
+    rule = episode_rule(args.scene, args.max_attempts, args.max_failures)
+    episodes = clutter_removal(make_policy(args.policy), args.scene, args.runs, args.seed, rule, out=args.out,
+                               progress=not args.quiet)
+    print(markdown_table(CLUTTER_HEADER, clutter_rows(episodes)))
+    print(clutter_summary(episodes))
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Every policy of a comparison file on the same scenes; the report (HTML, Markdown, CSV)."""
+    from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison
+
+    run_comparison(CompareSpec.load(args.config), args.out, progress=not args.quiet)
+    print(Path(args.out, "comparison.md").read_text())
+    print(f"report: {args.out}/report.html (+ comparison.md/.csv, taxonomy.md/.csv, bars.png, pictures/)")
+    return 0
+
+
+def add_commands(commands: Commands) -> None:
+    p = commands.add("grasp", cmd_grasp, "one grasp per scene for each policy, on the same seeds: success rates")
+    add_policies(p)
+    p.add_argument("--scene", action="append", required=True, help="scene TOML or name (repeatable)")
+    p.add_argument("--trials", type=positive, default=50)
+    add_seed(p, 5000)
+    add_quiet(p)
+    p.add_argument("--out", help="also write the table here")
+
+    p = commands.add("clutter", cmd_clutter, "clutter removal with a policy: attempts to clear the table")
+    add_policies(p, many=False)
+    p.add_argument("--scene", default="clutter_test10")
+    p.add_argument("--runs", type=positive, default=5)
+    add_seed(p, 7000)
+    p.add_argument("--max-attempts", dest="max_attempts", type=positive, help="cap (default: the scene's)")
+    p.add_argument("--max-failures", dest="max_failures", type=positive, help="end after K failures in a row")
+    add_quiet(p)
+    p.add_argument("--out", help="also write the episodes and pictures here")
+
+    p = commands.add("compare", cmd_compare, "every policy of a comparison file on the same clutter; one HTML report")
+    p.add_argument("config", help="comparison TOML (experiments/compare/...)")
+    p.add_argument("--out", required=True, help="comparison folder; an existing one is resumed")
+    add_quiet(p)

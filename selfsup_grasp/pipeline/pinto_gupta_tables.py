@@ -1,0 +1,284 @@
+"""The Pinto-Gupta tables (the paper's Tables 1-4, the stages, the robot tests) and their cells:
+the stage-0 campaign, the test set, trained CNNs and their test metrics, the CNN's grasps."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from selfsup_grasp.core import seeding
+from selfsup_grasp.core.config import to_dict
+from selfsup_grasp.core.plotting import figure
+from selfsup_grasp.data.testsets import TESTSET_FILE
+from selfsup_grasp.evaluation.stats import PairedComparison, Rate
+from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples
+from selfsup_grasp.learners.pinto_gupta.evaluate import ScoreReport, score_model, testset_samples
+from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
+from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, StageSummary, run_stages
+from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode
+from selfsup_grasp.pipeline.tables import (
+    AblationSpec,
+    Cells,
+    TableResult,
+    campaign_success,
+    clutter_figures,
+    file_hash,
+    rate_text,
+    short_hash,
+    store_key,
+    table,
+)
+from selfsup_grasp.pipeline.testset import balanced_draw, build_testset
+
+
+@dataclass(frozen=True)
+class TestMetrics:
+    """A model on the test set, with each point's right/wrong for paired comparisons."""
+
+    accuracy: float
+    interval: tuple[float, float]
+    text: str
+    n: int
+    auc: float
+    correct: list[int]
+    oracle_best_angle: str | None = None
+
+    @classmethod
+    def of(cls, report: ScoreReport) -> "TestMetrics":
+        oracle = str(report.oracle.net_best_angle) if report.oracle else None
+        return cls(report.accuracy.value, report.accuracy.interval, str(report.accuracy), report.n, report.auc,
+                   report.correct.astype(int).tolist(), oracle)
+
+
+def stage0_campaign(cells: Cells) -> Path:
+    if cells.spec.stage0_dir:
+        return Path(cells.spec.stage0_dir)
+    folder = cells.out / "cells" / "stage0"
+    campaign = CampaignSpec.load(cells.spec.stage0)
+    cells.cached(folder, {"campaign": campaign.identity(), "trials": campaign.trials},
+                lambda: run_campaign(campaign, folder, progress=cells.progress).total)
+    return folder
+
+
+def testset_folder(cells: Cells) -> Path:
+    if cells.spec.testset_dir:
+        return Path(cells.spec.testset_dir)
+    folder = cells.out / "cells" / "testset"
+    campaign = CampaignSpec.load(cells.spec.testset)
+    key = {"campaign": campaign.identity(), "size": cells.spec.test_size, "oracle": cells.spec.oracle_points,
+           "seed": cells.spec.seed}
+    cells.cached(folder, key, lambda: build_testset(campaign, folder, cells.spec.test_size, cells.spec.oracle_points,
+                                                   cells.spec.seed, progress=cells.progress)["size"])
+    return folder
+
+
+def cnn_model(cells: Cells, name: str, data: list[Path], **options: Any) -> Path:
+    """A trained model (cell `cnn_<name>`), resumed or reused."""
+    folder = cells.out / "cells" / (f"cnn_{name}" if cells.spec.input == "rgb" else f"cnn_{name}_{cells.spec.input}")
+    config = TrainConfig(data=tuple(map(str, data)), out=str(folder), preset=cells.spec.preset,
+                         epochs=cells.spec.epochs, seed=cells.spec.seed, input=cells.spec.input, **options)
+    cells.cached(folder, {"config": to_dict(config), "data": [store_key(d) for d in data]},
+                lambda: train(config, progress=cells.progress))
+    return folder / "model.pt"
+
+
+def test_metrics(cells: Cells, model: Path) -> TestMetrics:
+    """Test-set metrics of a model, cached beside it for this model file and this test set."""
+    test = testset_folder(cells)
+    key = {"model": file_hash(model), "testset": file_hash(test / TESTSET_FILE)}
+
+    value = cells.cached(model.parent / "testset_metrics", key,
+                         lambda: asdict(TestMetrics.of(score_model(model, test)[0])))
+    return TestMetrics(**{**value, "interval": tuple(value["interval"])})
+
+
+def policy_campaign(cells: Cells, k: int, model: Path) -> Path:
+    """Novel-object trials chosen by `model`'s prior; every stage's on the same scenes."""
+    test = CampaignSpec.load(cells.spec.testset)
+    campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=cells.spec.policy_trials, stage=k,
+                       seed=seeding.policy_test_seed(test.seed), policy="prior", model=str(model))
+    folder = cells.out / "cells" / "policy_test" / f"stage{k}"
+    cells.cached(folder, {"campaign": {**campaign.identity(), "model": file_hash(model)},
+                         "trials": campaign.trials},
+                lambda: run_campaign(campaign, folder, progress=cells.progress).total)
+    return folder
+
+
+def cnn_grasps(cells: Cells, model: Path, scene: str, trials: int, seed: int, options: str = "") -> np.ndarray:
+    """Outcomes of one grasp per scene draw by `model`'s CNN policy (with `options`; none:
+    the best patch and angle), cached beside the model."""
+    from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
+    from selfsup_grasp.policies.registry import make_policy
+
+    key = {"model": file_hash(model), "scene": scene, "trials": trials, "seed": seed, "options": options}
+    name = f"grasps_{Path(scene).stem}_{seed}_{trials}" + (f"_{short_hash(options)}" if options else "")
+    return np.array(cells.cached(model.parent / name, key, lambda: grasp_outcomes(
+        scene, trials, seed, make_policy(f"cnn:{model}?{options}"), cells.progress).astype(int).tolist()), bool)
+
+
+def cnn_clutter(cells: Cells, model: Path, options: str, scene: str, runs: int, seed: int) -> list[Episode]:
+    """Clutter-removal episodes of `model`'s CNN policy with `options`, cached beside the model."""
+    from selfsup_grasp.pipeline.robot_tests import clutter_removal
+    from selfsup_grasp.policies.registry import make_policy
+
+    key = {"model": file_hash(model), "scene": scene, "runs": runs, "seed": seed, "options": options}
+    folder = model.parent / f"clutter_{Path(scene).stem}_{seed}_{runs}_{short_hash(options)}"
+    value = cells.cached(folder, key, lambda: [asdict(e) for e in clutter_removal(
+        make_policy(f"cnn:{model}?{options}"), scene, runs, seed, progress=cells.progress)])
+    return [Episode(**{**e, "attempts": [AttemptRecord(**a) for a in e["attempts"]]}) for e in value]
+
+
+def chosen_testset(cells: Cells, campaign: Path) -> GraspSamples:
+    """A balanced draw of a policy campaign's trials: a test set of the grasps a net chose."""
+    samples = load_samples([campaign])
+    return samples.subset(balanced_draw(samples.label > 0.5, seeding.CHOSEN_TESTSET.rng(cells.spec.seed)))
+
+
+def staged_run(cells: Cells, aggregate: bool = True) -> list[StageSummary]:
+    """The staged run (it resumes itself; each of its models is a cell of its own when evaluated)."""
+    spec = StagesSpec.load(cells.spec.need("stages"))
+    spec = replace(spec, stage0=str(stage0_campaign(cells)), aggregate=aggregate, preset=cells.spec.preset)
+    return run_stages(spec, cells.out / "cells" / ("stages" if aggregate else "stages_no_aggregation"),
+                      progress=cells.progress)
+
+
+@table("methods")
+def methods_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """The baselines and the CNN on the same test set (the paper's Table 1)."""
+    from selfsup_grasp.learners.pinto_gupta.baselines import heuristic_baseline, hog_baselines
+
+    stage0, test_dir = stage0_campaign(cells), testset_folder(cells)
+    test, _, _ = testset_samples(test_dir)
+    results = [heuristic_baseline(test), *hog_baselines(load_samples([stage0]), test, spec.seed)[0]]
+    rows = [(name, str(Rate(r.correct, r.n)), r.setting, paper[name])
+            for name, r in zip(("heuristic", "HoG + kNN", "HoG + SVM"), results)]
+    cnn0 = test_metrics(cells, cnn_model(cells, "stage0", [stage0]))
+    rows.append(("CNN stage 0", cnn0.text, spec.preset, paper["CNN stage 0"]))
+    if spec.stages:
+        last = staged_run(cells)[-1]
+        rows.append((f"CNN after {last.stage} stage(s)", test_metrics(cells, last.model).text, spec.preset,
+                     paper["CNN after stages"]))
+    return TableResult(["method", "test accuracy (ours)", "setting", "paper"], rows)
+
+
+@table("data_size")
+def data_size_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """Test accuracy against the amount of random training data."""
+    stage0 = stage0_campaign(cells)
+    points = [(n, test_metrics(cells, cnn_model(cells, f"n{n}", [stage0], max_train=n)))
+              for n in spec.need("data_sizes")]
+    rows = [(n, m.text, paper["every size"]) for n, m in points]
+    return TableResult(["training points", "test accuracy (ours)", "paper"], rows,
+                       plot=lambda path: _plot_data_size(points, path))
+
+
+@table("pretraining")
+def pretraining_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """Scratch against our MOG-foreground pretraining proxy."""
+    from selfsup_grasp.learners.pinto_gupta.pretrain import pretrain
+
+    stage0 = stage0_campaign(cells)
+    pre = cells.out / "cells" / "pretrain"
+
+    def pretrained() -> str:
+        pretrain([str(stage0)], str(pre), preset=spec.preset, seed=spec.seed)
+        return str(pre / "model.pt")
+
+    cells.cached(pre, {"data": store_key(stage0), "preset": spec.preset, "seed": spec.seed}, pretrained)
+    rows = [("scratch", test_metrics(cells, cnn_model(cells, "stage0", [stage0])).text, paper["scratch"]),
+            ("our pretraining (MOG foreground)",
+             test_metrics(cells, cnn_model(cells, "pretrained", [stage0], init_from=str(pre / "model.pt"))).text,
+             paper["pretrained"])]
+    return TableResult(["initialisation", "test accuracy (ours)", "paper"], rows)
+
+
+@table("stages")
+def stages_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """Each stage judged on points and scenes shared by all stages (paired)."""
+    stages = staged_run(cells)
+    first = test_metrics(cells, stages[0].model)
+    header = ["stage", "test accuracy (ours)", "vs stage 0 (paired)", "ROC AUC"]
+    if spec.policy_trials:
+        header += ["accuracy on grasps the stage-0 net chooses", "vs stage 0 (paired)",
+                   "its prior's grasp success, novel objects"]
+        chosen = chosen_testset(cells, policy_campaign(cells, 0, stages[0].model))
+        base = score_model(stages[0].model, chosen)[0].correct
+    if spec.stage_grasps:
+        header += ["its best grasp, one novel object", "vs stage 0 (paired)"]
+        scene, seed = spec.need("stage_grasps_scene"), spec.need("stage_grasps_seed")
+        first_grasps = cnn_grasps(cells, stages[0].model, scene, spec.stage_grasps, seed)
+    header += ["its campaign's success (chosen by stage k-1)", "hard negatives", "paper"]
+    rows = []
+    for s in stages:
+        m = test_metrics(cells, s.model)
+        versus = str(PairedComparison.of(np.array(first.correct), np.array(m.correct))) if s.stage else "-"
+        row = [s.stage, m.text, versus, f"{m.auc:.3f}"]
+        if spec.policy_trials:
+            report = score_model(s.model, chosen)[0]
+            row += [str(report.accuracy), str(PairedComparison.of(base, report.correct)) if s.stage else "-",
+                    str(campaign_success(policy_campaign(cells, s.stage, s.model)))]
+        if spec.stage_grasps:
+            wins = cnn_grasps(cells, s.model, scene, spec.stage_grasps, seed)
+            row += [str(Rate(int(wins.sum()), len(wins))),
+                    str(PairedComparison.of(first_grasps, wins)) if s.stage else "-"]
+        rows.append(tuple(row + [str(campaign_success(s.campaign)) if s.stage else "random",
+                                 s.hard_negatives if s.stage else "-", paper.get(str(s.stage), "-")]))
+    return TableResult(header, rows)
+
+
+@table("aggregation")
+def aggregation_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """The last stage trained on the aggregate against on its own stage's data."""
+    with_agg, without = staged_run(cells, True)[-1], staged_run(cells, False)[-1]
+    a, b = test_metrics(cells, with_agg.model), test_metrics(cells, without.model)
+    rows = [("with aggregation", a.text, "-", paper["with aggregation"]),
+            ("without (current stage only)", b.text,
+             str(PairedComparison.of(np.array(a.correct), np.array(b.correct))), paper["without (current stage only)"])]
+    return TableResult(["training data", "test accuracy (ours)", "vs with aggregation (paired)", "paper"], rows)
+
+
+@table("robot")
+def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """The stage-0 net in the env: the paper's choice (re-ranked) against ours (its options in
+    the file), paired on the same scenes, random beside, and what a dense oracle sweep can lift;
+    then clutter removal."""
+    model = cnn_model(cells, "stage0", [stage0_campaign(cells)])
+    options = (spec.robot_paper, spec.need("robot_ours"))
+    seed, trials = spec.need("robot_seed"), spec.robot_trials
+    header = ["robot test", f"paper's choice ({options[0]})", f"ours ({options[1]})", "ours vs paper's (paired)",
+              "random", "oracle sweep: objects it lifts", "paper"]
+    rows = []
+    for scene in spec.need("robot_scenes"):
+        a, b = (cnn_grasps(cells, model, scene, trials, seed, o) for o in options)
+        bound = cells.oracle_bound(scene, trials, seed)
+        rows.append((f"{scene}: one grasp per scene, {trials} scenes", rate_text(a), rate_text(b),
+                     str(PairedComparison.of(a, b)), rate_text(cells.random_grasps(scene, trials, seed)),
+                     str(Rate(bound.liftable, bound.objects)), paper.get(scene, "-")))
+    clutter, clutter_seed = spec.need("clutter_scene"), spec.need("clutter_seed")
+    runs = [cnn_clutter(cells, model, o, clutter, spec.clutter_runs, clutter_seed) for o in options]
+    bound = cells.oracle_bound(clutter, spec.clutter_runs, clutter_seed)
+    cleared = [np.array([e.end == "cleared" for e in episodes]) for episodes in runs]
+    rows.append((f"{clutter}: tables cleared, {spec.clutter_runs} runs", *(rate_text(c) for c in cleared),
+                 str(PairedComparison.of(*cleared)), "-", "-", paper["clutter"]))
+    figures = [clutter_figures(episodes) for episodes in runs]
+    liftable = f"{Rate(bound.liftable, bound.objects)} at the start"
+    for name in figures[0]:
+        upper = liftable if name.startswith("objects removed") else "-"
+        rows.append((f"{clutter}: {name}", figures[0][name], figures[1][name], "-", "-", upper, "-"))
+    return TableResult(header, rows)
+
+
+def _plot_data_size(points: list[tuple[int, TestMetrics]], path: Path) -> None:
+    sizes = [n for n, _ in points]
+    values = np.array([100 * m.accuracy for _, m in points])
+    bounds = np.array([[100 * m.interval[0], 100 * m.interval[1]] for _, m in points])
+    with figure(path, figsize=(5, 3.5)) as (fig, ax):
+        ax.errorbar(sizes, values, yerr=[values - bounds[:, 0], bounds[:, 1] - values], fmt="o-", capsize=3)
+        ax.set_xscale("log")
+        ax.set_xlabel("training points")
+        ax.set_ylabel("test accuracy (%)")
+        ax.set_title("accuracy against training data")

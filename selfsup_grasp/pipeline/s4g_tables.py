@@ -1,0 +1,125 @@
+"""The S4G tables (S4G in the robot tests; its ablations: amodal against visible labels, NMS,
+near-vertical approaches) and their cells: label sets and trained S4G nets."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from selfsup_grasp.core.config import to_dict
+from selfsup_grasp.evaluation.stats import PairedComparison
+from selfsup_grasp.pipeline.pinto_gupta_tables import cnn_model, stage0_campaign
+from selfsup_grasp.pipeline.tables import (
+    CELL_FILE,
+    AblationSpec,
+    Cells,
+    S4GSettings,
+    TableResult,
+    file_hash,
+    rate_text,
+    table,
+)
+
+
+def s4g_label_set(cells: Cells, config: str, scenes: int) -> Path:
+    """A label set (cell `s4g_labels/<name>`), labelled or resumed to `scenes` scenes."""
+    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
+
+    labels = replace(LabelConfig.load(config), scenes=scenes)
+    folder = cells.out / "cells" / "s4g_labels" / labels.name
+    cells.cached(folder, {"labels": labels.identity(), "scenes": scenes},
+                lambda: run_labels(labels, folder, progress=cells.progress).total)
+    return folder
+
+
+def s4g_model(cells: Cells, name: str, labels: list[Path], val: Path, scenes: int) -> Path:
+    """An S4G net trained on the first `scenes` scenes of label sets (cell `s4g_<name>`),
+    resumed or reused."""
+    from selfsup_grasp.learners.s4g.train import S4GTrainConfig
+    from selfsup_grasp.learners.s4g.train import train as train_s4g
+
+    s4g = cells.spec.need("s4g")
+    folder = cells.out / "cells" / f"s4g_{name}"
+    config = S4GTrainConfig(labels=tuple(map(str, labels)), val=str(val), out=str(folder), preset=s4g.preset,
+                            epochs=s4g.epochs, batch_size=s4g.batch_size, seed=cells.spec.seed, scenes=scenes)
+    key = {"config": to_dict(config), "labels": [json.loads((f / CELL_FILE).read_text())["key"]["labels"]
+                                                 for f in labels]}
+    cells.cached(folder, key, lambda: train_s4g(config, progress=cells.progress))
+    return folder / "model.pt"
+
+
+def _s4g_main(spec: AblationSpec, cells: Cells) -> tuple[S4GSettings, Path, Path]:
+    s4g = spec.need("s4g")
+    val = s4g_label_set(cells, s4g.val, s4g.val_scenes)
+    labels = s4g_label_set(cells, s4g.labels, s4g.scenes)
+    return s4g, s4g_model(cells, f"amodal_{s4g.scenes}", [labels], val, s4g.scenes), val
+
+
+def _s4g_spec(options: str) -> str:
+    return "s4g:{model}" + (f"?{options}" if options else "")
+
+
+@table("s4g_robot")
+def s4g_robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """S4G against the random SE(3) policy and the stage-0 CNN, one grasp per novel-object scene,
+    the same scene draws for all (paired); the S4G net's held-out label metrics below."""
+    s4g, model, val = _s4g_main(spec, cells)
+    cnn = cnn_model(cells, "stage0", [stage0_campaign(cells)])
+    header = ["robot test", "S4G", "random SE(3)", "CNN stage 0", "S4G vs random SE(3) (paired)",
+              "S4G vs CNN stage 0 (paired)", "paper"]
+    rows = []
+    for scene in s4g.robot_scenes:
+        a = cells.policy_grasps(_s4g_spec(s4g.options), model, scene, s4g.robot_trials, s4g.robot_seed)
+        r = cells.policy_grasps(s4g.random, None, scene, s4g.robot_trials, s4g.robot_seed)
+        c = cells.policy_grasps("cnn:{model}?" + spec.robot_paper, cnn, scene, s4g.robot_trials, s4g.robot_seed)
+        rows.append((f"{scene}: one grasp per scene, {s4g.robot_trials} scenes", rate_text(a), rate_text(r),
+                     rate_text(c),
+                     str(PairedComparison.of(r, a)), str(PairedComparison.of(c, a)), paper.get(scene, "-")))
+    metrics = cells.cached(model.parent / "heldout", {"model": file_hash(model), "val": str(val)},
+                           lambda: _s4g_heldout(model, val, spec.seed))
+    rows.append((f"S4G net on held-out novel-object labels ({s4g.val_scenes} scenes)",
+                 f"score class {100 * metrics['class_accuracy']:.1f}%, feasible-or-not "
+                 f"{100 * metrics['feasible_accuracy']:.1f}% (positives {100 * metrics['positive_share']:.1f}%), "
+                 f"rotation {metrics['rotation_error_deg']:.1f} deg, translation "
+                 f"{metrics['translation_error_mm']:.1f} mm (medians on positives)", "-", "-", "-", "-",
+                 paper.get("heldout", "-")))
+    return TableResult(header, rows)
+
+
+def _s4g_heldout(model: Path, val: Path, seed: int) -> dict[str, float]:
+    from selfsup_grasp.learners.s4g.train import evaluate, load_clouds
+    from selfsup_grasp.learners.s4g.train import load_model as load_s4g
+
+    net, _ = load_s4g(model)
+    return evaluate(net, load_clouds([str(val)], net.preset.name))
+
+
+@table("s4g_ablations")
+def s4g_ablations_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """S4G's choices, one at a time: amodal against visible-cloud labels (two nets on the same
+    scenes), NMS, and near-vertical approaches only; one grasp per novel-object scene, paired."""
+    s4g, model, val = _s4g_main(spec, cells)
+    scene, trials, seed = s4g.ablation_scene, s4g.ablation_trials, s4g.robot_seed
+    n = s4g.ablation_scenes
+    amodal = s4g_model(cells, f"amodal_{n}", [s4g_label_set(cells, s4g.labels, max(n, s4g.scenes))], val, n)
+    visible = s4g_model(cells, f"visible_{n}", [s4g_label_set(cells, s4g.need_visible(), n)], val, n)
+    policy = _s4g_spec(s4g.options)
+    with_amodal = cells.policy_grasps(policy, amodal, scene, trials, seed)
+    with_visible = cells.policy_grasps(policy, visible, scene, trials, seed)
+    full = cells.policy_grasps(policy, model, scene, trials, seed)
+    options = [o for o in (s4g.options,) if o]
+    no_nms = cells.policy_grasps(_s4g_spec("&".join([*options, "nms=0"])), model, scene, trials, seed)
+    vertical = cells.policy_grasps(_s4g_spec("&".join([*options, "max_tilt=15"])), model, scene, trials, seed)
+    rows = [
+        (f"amodal labels (complete scene), {n} scenes", rate_text(with_amodal), "-", paper.get("amodal", "-")),
+        (f"labels from the visible cloud only, {n} scenes", rate_text(with_visible),
+         str(PairedComparison.of(with_amodal, with_visible)), paper.get("visible", "-")),
+        (f"S4G, {s4g.scenes} scenes: NMS, full SE(3)", rate_text(full), "-", "-"),
+        (f"S4G, {s4g.scenes} scenes: without NMS (top collision-free grasps)", rate_text(no_nms),
+         str(PairedComparison.of(full, no_nms)), "-"),
+        (f"S4G, {s4g.scenes} scenes: near-vertical approaches only (<= 15 deg)", rate_text(vertical),
+         str(PairedComparison.of(full, vertical)), paper.get("vertical", "-")),
+    ]
+    return TableResult([f"variant ({scene}, one grasp per scene, {trials} scenes)", "success",
+                        "vs its reference: amodal / NMS, full SE(3) (paired)", "paper"], rows)

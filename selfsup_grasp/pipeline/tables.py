@@ -1,0 +1,282 @@
+"""The paper's tables, each from one declarative file; every cell is a cached, resumable run.
+
+A table kind is one function registered in `TABLES`; every scene, seed and trial count comes
+from its TOML (`experiments/ablations/`), the paper's figures and the column notes from
+`experiments/ablations/paper_figures.toml`. A cell is a folder under `out/cells/`: a campaign,
+a training run or an evaluation. One rule says a cell is done: its folder holds `cell.json`
+with the key of the inputs that made it (a rerun with other inputs recomputes it; campaigns
+and trainings resume from their own checkpoints meanwhile). Tables sharing an `out` share
+their cells (stage 0, the test set, trained nets).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.core.files import write_json_atomic
+from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.registry import learners
+from selfsup_grasp.pipeline.robot_tests import OracleBound
+
+Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot", "s4g_robot", "s4g_ablations"]
+
+
+CELL_FILE = "cell.json"
+
+
+@dataclass(frozen=True)
+class S4GSettings:
+    """The S4G tables' part of a table file (`[s4g]`): label sets, the net, the robot tests."""
+
+    labels: str
+    """Label-set TOML on training objects (amodal)."""
+    scenes: int
+    """Scenes labelled for the main net."""
+    val: str
+    """Held-out label-set TOML on novel objects (measured every epoch)."""
+    val_scenes: int
+    robot_seed: int
+    robot_scenes: list[str] = field(default_factory=lambda: ["random_test1", "random_test5"])
+    robot_trials: int = 200
+    epochs: int = 20
+    preset: str = "small"
+    batch_size: int = 8
+    options: str = ""
+    """The S4G policy's options in the robot tests (e.g. 'top=10&beta=5')."""
+    random: str = "random-pose"
+    """The SE(3) random baseline's policy spec."""
+    visible_labels: str | None = None
+    """Table s4g_ablations: the visible-cloud labeller's TOML (same scenes and seed as `labels`)."""
+    ablation_scenes: int = 300
+    """Table s4g_ablations: scenes both label kinds train their nets on."""
+    ablation_scene: str = "random_test5"
+    ablation_trials: int = 200
+
+    def need_visible(self) -> str:
+        if self.visible_labels is None:
+            raise ConfigError("table 's4g_ablations' needs 'visible_labels' in its [s4g] table")
+        return self.visible_labels
+
+
+@dataclass(frozen=True)
+class AblationSpec:
+    """One table (TOML in `experiments/ablations/`): what to compute, on which scenes and seeds."""
+
+    table: Table
+    variant: str
+    """'small' (this laptop) or 'paper' (the paper's scale)."""
+    stage0: str
+    """Stage-0 campaign TOML."""
+    testset: str
+    """Novel-object campaign TOML for the test set."""
+    stages: str | None = None
+    """Stages TOML (tables methods, stages, aggregation)."""
+    stage0_dir: str | None = None
+    """An existing stage-0 campaign folder to reuse instead of out/cells/stage0."""
+    testset_dir: str | None = None
+    """An existing test-set folder to reuse instead of out/cells/testset."""
+    test_size: int = 1000
+    oracle_points: int = 300
+    epochs: int = 12
+    preset: str = "small"
+    seed: int = 0
+    """Seed of the nets, the test-set draw and the baselines' validation split."""
+    input: str = "rgb"
+    """What the nets read: 'rgb' (the paper's tables) or 'rgbd' (the height channel beside)."""
+    data_sizes: list[int] | None = None
+    """Table data_size: training-sample counts of the curve."""
+    robot_trials: int = 50
+    """Table robot: grasps per scene kind."""
+    robot_scenes: list[str] | None = None
+    """Table robot: the single-object scenes, novel then seen."""
+    robot_seed: int | None = None
+    """Table robot: first scene seed of the single-grasp tests."""
+    clutter_scene: str | None = None
+    clutter_seed: int | None = None
+    clutter_runs: int = 5
+    robot_paper: str = "rerank=1"
+    """Table robot: the CNN policy's options as the paper chose (re-ranking)."""
+    robot_ours: str | None = None
+    """Table robot: our options beside it (e.g. 'rerank=1&smooth=0.5&avoid_failures=1')."""
+    policy_trials: int = 0
+    """Table stages: novel-object trials chosen by each stage's net (importance sampling on its
+    prior, the same scenes for every stage), giving the policy's success and a second test set of
+    the grasps the stage-0 net chooses. 0: skip."""
+    stage_grasps: int = 0
+    """Table stages: one grasp per single-novel-object scene by each stage's net (its best
+    patch and angle), on the same seeds for every stage. 0: skip."""
+    stage_grasps_scene: str | None = None
+    stage_grasps_seed: int | None = None
+    s4g: S4GSettings | None = None
+    """Tables s4g_robot and s4g_ablations."""
+
+    @classmethod
+    def load(cls, path: str | Path) -> "AblationSpec":
+        path = resolve("experiments", path)
+        return from_dict(cls, load_toml(path), where=str(path))
+
+    def need(self, name: str) -> Any:
+        """A setting this table cannot do without (a clear error naming it when the file lacks it)."""
+        value = getattr(self, name)
+        if value is None:
+            raise ConfigError(f"table {self.table!r} ({self.variant}) needs {name!r} in its file")
+        return value
+
+
+@dataclass
+class TableResult:
+    header: list[str]
+    rows: list[tuple]
+    plot: Callable[[Path], None] | None = None
+
+
+class Cells:
+    """The cached building blocks every table shares: the one cache rule, any policy's grasps,
+    random grasps and the oracle sweep on scene draws. A learner's own cells (its data, its
+    trained nets) are functions of a `Cells` in its own table module."""
+
+    def __init__(self, spec: AblationSpec, out: Path, progress: bool):
+        self.spec, self.out, self.progress = spec, out, progress
+        (out / "cells").mkdir(parents=True, exist_ok=True)
+
+    def cached(self, folder: Path, key: dict[str, Any], compute: Callable[[], Any]) -> Any:
+        """The one rule: `folder/cell.json` with this key is a done cell (its stored value is
+        returned); otherwise `compute()` runs and its value is stored, atomically, with the key."""
+        marker = folder / CELL_FILE
+        if marker.is_file():
+            done = json.loads(marker.read_text())
+            if done.get("key") == key:
+                return done["value"]
+        value = compute()
+        folder.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(marker, {"key": key, "value": value, "made": time.strftime("%Y-%m-%d %H:%M:%S")})
+        return value
+
+    def random_grasps(self, scene: str, trials: int, seed: int) -> np.ndarray:
+        """Outcomes of the random policy's grasps on the same scene draws."""
+        from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
+        from selfsup_grasp.policies.registry import make_policy
+
+        folder = self.out / "cells" / "random_grasps" / f"{Path(scene).stem}_{seed}_{trials}"
+        return np.array(self.cached(folder, {"scene": scene, "trials": trials, "seed": seed}, lambda: grasp_outcomes(
+            scene, trials, seed, make_policy("random"), self.progress).astype(int).tolist()), bool)
+
+    def oracle_bound(self, scene: str, episodes: int, seed: int) -> OracleBound:
+        """What the dense oracle sweep lifts on these scene draws (cached)."""
+        from selfsup_grasp.pipeline.robot_tests import oracle_bound
+
+        folder = self.out / "cells" / "oracle_bound" / f"{Path(scene).stem}_{seed}_{episodes}"
+        value = self.cached(folder, {"scene": scene, "episodes": episodes, "seed": seed},
+                            lambda: asdict(oracle_bound(scene, episodes, seed, progress=self.progress)))
+        return OracleBound(**value)
+
+    def policy_grasps(self, policy: str, model: Path | None, scene: str, trials: int, seed: int) -> np.ndarray:
+        """Outcomes of one grasp per scene draw by any policy spec (`{model}` in it stands for
+        `model`), cached under `cells/policy_grasps/`."""
+        from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
+        from selfsup_grasp.policies.registry import make_policy
+
+        spec = policy.format(model=model)
+        key = {"policy": policy, "model": file_hash(model) if model else None, "scene": scene, "trials": trials,
+               "seed": seed}
+        folder = self.out / "cells" / "policy_grasps" / f"{Path(scene).stem}_{seed}_{trials}_{short_hash(repr(key))}"
+        return np.array(self.cached(folder, key, lambda: grasp_outcomes(
+            scene, trials, seed, make_policy(spec), self.progress).astype(int).tolist()), bool)
+
+
+# --- the tables ---------------------------------------------------------------------------------
+TableFunction = Callable[[AblationSpec, Cells, dict[str, str]], TableResult]
+
+
+TABLES: dict[str, TableFunction] = {}
+
+
+def table(name: str) -> Callable[[TableFunction], TableFunction]:
+    """Register a table kind under `name`."""
+    def register(fn: TableFunction) -> TableFunction:
+        TABLES[name] = fn
+        return fn
+    return register
+
+
+def table_kinds() -> dict[str, TableFunction]:
+    """Every table kind, registered by the learners' table modules (`Learner.tables`)."""
+    for learner in learners().values():
+        if learner.tables:
+            importlib.import_module(learner.tables)
+    return TABLES
+
+
+def clutter_figures(episodes: list) -> dict[str, str]:
+    """Completion, grasp success, attempts to clear, how runs ended, objects lost, over runs."""
+    attempts = [len(e.executed) for e in episodes if e.end == "cleared"]
+    ends = sorted({e.end for e in episodes})
+    return {
+        "objects removed (completion)": str(Rate(sum(e.removed for e in episodes), sum(e.objects for e in episodes))),
+        "grasp success (successes / attempts)": str(Rate(sum(e.successes for e in episodes),
+                                                         sum(len(e.executed) for e in episodes))),
+        "mean attempts to clear": f"{np.mean(attempts):.1f}" if attempts else "-",
+        "runs ended by": ", ".join(f"{end}: {sum(e.end == end for e in episodes)}" for end in ends),
+        "objects fallen off / left out of reach": f"{sum(e.fell_off for e in episodes)} / "
+                                                  f"{sum(e.out_of_reach for e in episodes)}",
+    }
+
+
+def rate_text(outcomes: np.ndarray) -> str:
+    return str(Rate(int(np.sum(outcomes)), len(outcomes)))
+
+
+def paper_figures() -> dict[str, dict[str, Any]]:
+    """The paper's figures and the column notes of every table kind (`paper_figures.toml`)."""
+    return load_toml(resolve("experiments", "ablations/paper_figures"))
+
+
+def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
+              command: str = "selfsup-grasp ablate") -> tuple[list[str], list[tuple]]:
+    """Compute (or reuse) every cell of the table (under `out/cells/`); write its table.md/.csv,
+    report.md and plot.png under `out/<table>/`."""
+    out = Path(out)
+    figures = paper_figures()[spec.table]
+    result = table_kinds()[spec.table](spec, Cells(spec, out, progress), figures["paper"])
+    folder = out / (spec.table if spec.input == "rgb" else f"{spec.table}_{spec.input}")
+    title = f"{spec.table} ({spec.variant}{', ' + spec.input.upper() if spec.input != 'rgb' else ''})"
+    write_table(folder, "table", result.header, result.rows, title=title)
+    if result.plot:
+        result.plot(folder / "plot.png")
+    (folder / "report.md").write_text(
+        f"# {title}\n\nMade {time.strftime('%Y-%m-%d %H:%M')} by `{command}`.\n{figures['notes']}\n\n"
+        + (folder / "table.md").read_text().split("\n", 2)[2])
+    return result.header, result.rows
+
+
+def campaign_success(folder: Path) -> Rate:
+    """Gripper-sensed successes among a campaign's valid trials."""
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        return Rate(store.count("valid = 1 AND success = 1"), store.count("valid = 1"))
+
+
+def short_hash(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
+
+
+def file_hash(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def store_key(folder: Path) -> dict[str, Any]:
+    """What a campaign store holds: its identity and its trial count."""
+    with TrialStore.open(Path(folder) / DB_NAME, readonly=True) as store:
+        return {"identity": store.identity, "trials": store.count()}
