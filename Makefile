@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup setup-test demo test bench clean
+.PHONY: setup setup-test demo test test-fast bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,10 @@ demo: setup
 
 test: setup-test
 	$(BIN)/python -m pytest -q
+
+# The fast lane: everything but the physics-heavy, training and subprocess tests (marked slow).
+test-fast: setup-test
+	$(BIN)/python -m pytest -q -m "not slow"
 
 bench: setup
 	$(BIN)/selfsup-grasp bench sim

@@ -7,6 +7,8 @@ import pytest
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.pipeline.tables import AblationSpec, run_table
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 CAMPAIGN = 'name = "{name}"\nscene = "{scene}"\ntrials = {trials}\ntrials_per_scene = 10\nworkers = 1\nseed = {seed}\n'
 
 

@@ -16,6 +16,8 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 CONFIG = """
 name = "tiny"
 scene = "random_train1"

@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 
 def run(*args, check=True):
     return subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], capture_output=True, text=True,

@@ -15,6 +15,8 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison, slug
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 TINY = """
 name = "tiny comparison"
 thumbnails = 2

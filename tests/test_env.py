@@ -21,6 +21,7 @@ def env():
     e.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", IDS)
 def test_check_env(env_id):
     e = gym.make(env_id)

@@ -23,6 +23,8 @@ from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig, run_candidat
 from selfsup_grasp.pipeline.trials import observe, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 
 def box_cloud() -> np.ndarray:
     """The top and sides of a 5 x 12 x 4 cm box on the table, as a camera above would see it."""

@@ -12,6 +12,8 @@ from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 from selfsup_grasp.perception.patches import extract_patch
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 
 def test_loss_touches_only_the_executed_head():
     torch.manual_seed(0)

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # builds and installs a wheel: `make test-fast` leaves it out
+
 REPO = Path(__file__).resolve().parents[1]
 
 

@@ -35,6 +35,8 @@ from selfsup_grasp.sim.objects import ObjectSpec, random_urdf_path
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.sim.shapes import collision_parts
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 LABELS_TOML = """
 name = "{name}"
 scene = "random_train1"

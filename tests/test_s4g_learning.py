@@ -32,6 +32,8 @@ from selfsup_grasp.sim.objects import ObjectSpec
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.sim.shapes import collision_parts
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 BOX = (0.05, 0.09, 0.04)
 
 

@@ -14,6 +14,8 @@ from selfsup_grasp.learners.pinto_gupta.train import load_model, save_model
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, run_stages
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 
 def opinionated_model(path: Path) -> Path:
     """A net whose scores vary a lot between patches (an untrained net's barely do)."""

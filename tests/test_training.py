@@ -14,6 +14,8 @@ from selfsup_grasp.learners.pinto_gupta.dataset import load_samples, split_by_sc
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, load_model, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 
+pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
+
 CONFIG = """
 name = "{name}"
 scene = "{scene}"

@@ -1,6 +1,7 @@
 """Determinism and scene reuse: same seed, same scenes, images and labels."""
 
 import numpy as np
+import pytest
 
 from selfsup_grasp.pipeline.trials import random_attempts, settle_scene
 from selfsup_grasp.sim.objects import random_urdf_ids
@@ -11,11 +12,13 @@ def labels(world, seed, reuse=True):
             for a in random_attempts(world, seed, scenes=2, per_scene=4, reuse=reuse)]
 
 
+@pytest.mark.slow
 def test_same_seed_same_trials(world):
     assert labels(world, 3) == labels(world, 3)
     assert labels(world, 3) != labels(world, 4)
 
 
+@pytest.mark.slow
 def test_scene_reuse_gives_the_labels_of_fresh_scenes(world):
     assert labels(world, 5, reuse=True) == labels(world, 5, reuse=False)
 
