@@ -55,6 +55,15 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
         raise ConfigError(f"{where}: {exc}") from None
 
 
+def first_difference(a: Any, b: Any, path: str = "") -> str:
+    """Where two identities (nested dicts) first differ, for the error that refuses to mix them."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                return first_difference(a.get(key), b.get(key), f"{path}.{key}" if path else key)
+    return f"{path}: {a!r} here, {b!r} in the store"
+
+
 def to_dict(obj: Any) -> Any:
     """A dataclass as plain TOML/JSON-friendly data (tuples become lists)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

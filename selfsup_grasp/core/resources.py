@@ -10,9 +10,11 @@ from __future__ import annotations
 
 from importlib.resources import files
 from pathlib import Path
-from typing import Literal
+from typing import Literal, TypeVar
 
-from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+
+T = TypeVar("T")
 
 Kind = Literal["envs", "experiments"]
 
@@ -41,3 +43,10 @@ def resolve(kind: Kind, name: str | Path) -> Path:
     what = "scene" if kind == "envs" else "experiment"
     raise ConfigError(f"{name}: no such {what} file, and no shipped {what} of that name "
                       f"(shipped: {', '.join(shipped_names(kind))})")
+
+
+def load_experiment(cls: type[T], path: str | Path) -> T:
+    """A config dataclass from its TOML: a path, or the name of a shipped file in `experiments/`
+    (e.g. 'demo', 's4g/labels_small'); every field checked as `from_dict` checks it."""
+    path = resolve("experiments", path)
+    return from_dict(cls, load_toml(path), where=str(path))

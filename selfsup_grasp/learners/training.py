@@ -25,6 +25,7 @@ import torch
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import atomic_path, write_text_atomic
+from selfsup_grasp.core.plotting import figure
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -103,3 +104,17 @@ def write_log(path: Path, history: list[dict]) -> None:
     writer.writeheader()
     writer.writerows(history)
     write_text_atomic(path, text.getvalue())
+
+
+def plot_loss_and_accuracy(out: Path, history: list[dict], loss: str) -> None:
+    """`curve.png` of a classifier's run: the training loss (`loss` names it) and the
+    validation balanced accuracy, per epoch."""
+    epochs = [r["epoch"] for r in history]
+    with figure(out / "curve.png", figsize=(6, 3.5)) as (fig, ax):
+        ax.plot(epochs, [r["train_loss"] for r in history], "o-", label="train loss")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel(loss)
+        ax2 = ax.twinx()
+        ax2.plot(epochs, [r["val_balanced_accuracy"] for r in history], "s-", color="C1", label="val balanced acc")
+        ax2.set_ylabel("validation balanced accuracy")
+        fig.legend(loc="upper center", ncol=2, fontsize=8)

@@ -16,9 +16,9 @@ from typing import Any, Literal
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import angle_bin
-from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.core.config import ConfigError, first_difference, to_dict
 from selfsup_grasp.core.files import write_json_atomic
-from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.store import DB_NAME, SceneRecord, StoreError, TrialStore
 from selfsup_grasp.perception.roi import RoiSettings
@@ -76,8 +76,7 @@ class CampaignSpec:
     @classmethod
     def load(cls, path: str | Path) -> "CampaignSpec":
         """A campaign TOML: a path, or the name of a shipped one in `experiments/` (e.g. 'demo')."""
-        path = resolve("experiments", path)
-        return from_dict(cls, load_toml(path), where=str(path))
+        return load_experiment(cls, path)
 
     def scene_spec(self) -> SceneSpec:
         spec = SceneSpec.load(self.scene)
@@ -209,7 +208,7 @@ def open_campaign_store(campaign: CampaignSpec, out: Path) -> TrialStore:
         theirs = store.identity
         if theirs != identity:
             store.close()
-            key = _first_difference(identity, theirs)
+            key = first_difference(identity, theirs)
             raise StoreError(f"{out} holds campaign {theirs.get('name')!r} collected with a different "
                              f"config ({key}); use another --out folder")
         return store
@@ -219,14 +218,6 @@ def open_campaign_store(campaign: CampaignSpec, out: Path) -> TrialStore:
     config = out / "config.json"
     write_json_atomic(config, dict(to_dict(campaign), resolved_scene=identity["scene"]), indent=2)
     return TrialStore.create(db_path, identity)
-
-
-def _first_difference(a: Any, b: Any, path: str = "") -> str:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for key in sorted(set(a) | set(b)):
-            if a.get(key) != b.get(key):
-                return _first_difference(a.get(key), b.get(key), f"{path}.{key}" if path else key)
-    return f"{path}: {a!r} here, {b!r} in the store"
 
 
 @dataclass

@@ -21,9 +21,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import write_json_atomic
-from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
 from selfsup_grasp.learners.registry import data_cost
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeRule, RobotTest
@@ -75,8 +75,7 @@ class CompareSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> "CompareSpec":
-        path = resolve("experiments", path)
-        return from_dict(cls, load_toml(path), where=str(path))
+        return load_experiment(cls, path)
 
     def fill(self, text: str | None) -> str | None:
         if text is None:

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.config import ConfigError, from_dict, load_toml, to_dict
+from selfsup_grasp.core.config import ConfigError, to_dict
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.grasps import PoseGrasp
-from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
     candidate_images,
@@ -49,8 +49,7 @@ class CandidateLabelConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> "CandidateLabelConfig":
-        path = resolve("experiments", path)
-        return from_dict(cls, load_toml(path), where=str(path))
+        return load_experiment(cls, path)
 
 
 class CandidateLabeller:

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
-from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.perception.roi import RoiSettings
@@ -53,8 +53,7 @@ class StagesSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> "StagesSpec":
-        path = resolve("experiments", path)
-        return from_dict(cls, load_toml(path), where=str(path))
+        return load_experiment(cls, path)
 
 
 def stage_campaign(spec: StagesSpec, k: int, model: str | None) -> CampaignSpec:

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.config import from_dict, load_toml, to_dict
+from selfsup_grasp.core.config import first_difference, to_dict
 from selfsup_grasp.core.geometry import pose_matrix
-from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.label_store import LABEL_DB_NAME, LabelledScene, LabelStore
 from selfsup_grasp.data.store import StoreError
 from selfsup_grasp.evaluation.tables import write_table
@@ -38,7 +38,6 @@ from selfsup_grasp.learners.s4g.labels import (
     view_labels,
 )
 from selfsup_grasp.perception.depth import view_cloud
-from selfsup_grasp.pipeline.campaign import _first_difference
 from selfsup_grasp.pipeline.trials import settle_scene
 from selfsup_grasp.pipeline.workers import map_tasks
 from selfsup_grasp.sim.scene import SceneSpec, World
@@ -76,8 +75,7 @@ class LabelConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> "LabelConfig":
-        path = resolve("experiments", path)
-        return from_dict(cls, load_toml(path), where=str(path))
+        return load_experiment(cls, path)
 
     def scene_spec(self) -> SceneSpec:
         return SceneSpec.load(self.scene)
@@ -232,7 +230,7 @@ def open_label_store(config: LabelConfig, out: Path) -> LabelStore:
             theirs = store.identity
             store.close()
             raise StoreError(f"{out} holds labels {theirs.get('name')!r} made with a different config "
-                             f"({_first_difference(identity, theirs)}); use another --out folder")
+                             f"({first_difference(identity, theirs)}); use another --out folder")
         return store
     if out.exists() and any(out.iterdir()):
         raise StoreError(f"{out} exists and holds no label store ({LABEL_DB_NAME}); use an empty or new folder")

@@ -22,9 +22,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.core.config import ConfigError, load_toml
 from selfsup_grasp.core.files import write_json_atomic
-from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.resources import load_experiment, resolve
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
@@ -125,8 +125,7 @@ class AblationSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> "AblationSpec":
-        path = resolve("experiments", path)
-        return from_dict(cls, load_toml(path), where=str(path))
+        return load_experiment(cls, path)
 
     def need(self, name: str) -> Any:
         """A setting this table cannot do without (a clear error naming it when the file lacks it)."""

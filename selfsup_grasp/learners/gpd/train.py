@@ -14,10 +14,9 @@ from sklearn.metrics import balanced_accuracy_score
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
-from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, make_net, save_classifier
-from selfsup_grasp.learners.training import TrainingRun
+from selfsup_grasp.learners.training import TrainingRun, plot_loss_and_accuracy
 
 
 @dataclass(frozen=True)
@@ -105,17 +104,5 @@ def train(config: CandidateTrainConfig, progress: bool = True, stop_after: int |
                                                                      "train": int(len(train_idx)),
                                                                      "positives": float(positive)})
         run.end_epoch(epoch, row, {"best": best}, model=net, optimiser=optimiser)
-        _plot_curve(run.out, history)
+        plot_loss_and_accuracy(run.out, history, "balanced BCE")
     return max(history, key=lambda r: r["val_balanced_accuracy"]) if history else {}
-
-
-def _plot_curve(out: Path, history: list[dict]) -> None:
-    epochs = [r["epoch"] for r in history]
-    with figure(out / "curve.png", figsize=(6, 3.5)) as (fig, ax):
-        ax.plot(epochs, [r["train_loss"] for r in history], "o-", label="train loss")
-        ax.set_xlabel("epoch")
-        ax.set_ylabel("balanced BCE")
-        ax2 = ax.twinx()
-        ax2.plot(epochs, [r["val_balanced_accuracy"] for r in history], "s-", color="C1", label="val balanced acc")
-        ax2.set_ylabel("validation balanced accuracy")
-        fig.legend(loc="upper center", ncol=2, fontsize=8)

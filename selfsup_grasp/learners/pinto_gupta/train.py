@@ -20,7 +20,6 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import atomic_path
-from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.learners.pinto_gupta.dataset import balance_weights, load_samples, make_batch, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.graspnet import (
     PRESETS,
@@ -29,7 +28,7 @@ from selfsup_grasp.learners.pinto_gupta.graspnet import (
     executed_head_loss,
     load_alexnet_convs,
 )
-from selfsup_grasp.learners.training import TrainingRun
+from selfsup_grasp.learners.training import TrainingRun, plot_loss_and_accuracy
 from selfsup_grasp.perception.depth import NetInput
 
 
@@ -181,7 +180,7 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
                        {"trained_on": list(config.data), "data_weights": list(config.data_weights),
                         "epoch": epoch + 1, "val": metrics, "init": note})
         run.end_epoch(epoch, row, {"best": best}, model=net, optimiser=optimiser)
-        _plot_curve(out, history)
+        plot_loss_and_accuracy(out, history, "weighted BCE")
     return history[-1] if history else {}
 
 
@@ -200,15 +199,3 @@ def evaluate_samples(net: GraspNet, samples, index: np.ndarray) -> dict:
     labels = samples.label[index] > 0.5
     return {"accuracy": float(np.mean((chosen > 0.5) == labels)),
             "balanced_accuracy": float(balanced_accuracy_score(labels, chosen > 0.5)), "n": int(len(index))}
-
-
-def _plot_curve(out: Path, history: list[dict]) -> None:
-    epochs = [r["epoch"] for r in history]
-    with figure(out / "curve.png", figsize=(6, 3.5)) as (fig, ax):
-        ax.plot(epochs, [r["train_loss"] for r in history], "o-", label="train loss")
-        ax.set_xlabel("epoch")
-        ax.set_ylabel("weighted BCE")
-        ax2 = ax.twinx()
-        ax2.plot(epochs, [r["val_balanced_accuracy"] for r in history], "s-", color="C1", label="val balanced acc")
-        ax2.set_ylabel("validation balanced accuracy")
-        fig.legend(loc="upper center", ncol=2, fontsize=8)

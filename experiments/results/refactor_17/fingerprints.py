@@ -1,0 +1,117 @@
+"""Fingerprints of every kind of result, recomputed from scratch by the command line of whichever
+selfsup-grasp is first on PYTHONPATH: a refactor that changes none of them changed no result.
+
+    PYTHONPATH=<tree> python experiments/results/refactor_17/fingerprints.py WORKDIR > prints.json
+
+It collects the demo campaign's first 40 trials, trains a CNN on them (1 epoch), collects a
+stage-1 campaign with that CNN's prior, labels 4 S4G scenes and trains S4G 2 epochs on them,
+labels 3 scenes of GPD-style candidates and trains a classifier 2 epochs, and runs a small
+comparison of six policies; then prints a hash of each (timings excluded).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def cli(*args: str) -> None:
+    subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], check=True, capture_output=True, text=True)
+
+
+def digest(*parts: object) -> str:
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
+
+
+def weights(path: Path) -> str:
+    blob = torch.load(path, map_location="cpu", weights_only=False)
+    state = blob.get("state_dict") or blob.get("state")
+    return digest(*((k, v.numpy().tobytes()) for k, v in sorted(state.items())))
+
+
+def log(path: Path) -> str:
+    with open(path) as f:
+        rows = [{k: v for k, v in r.items() if "second" not in k and not k.endswith("_per_s")} for r in csv.DictReader(f)]
+    return digest(rows)
+
+
+def main(work: Path) -> dict[str, str]:
+    from selfsup_grasp.data.label_store import LabelStore
+    from selfsup_grasp.data.store import DB_NAME, TrialStore
+
+    work.mkdir(parents=True, exist_ok=True)
+    prints = {}
+    cli("collect", "demo", "--out", str(work / "demo"), "--trials", "40", "--workers", "1", "--quiet")
+    with TrialStore.open(work / "demo" / DB_NAME, readonly=True) as store:
+        prints["demo campaign, 40 trials"] = store.fingerprint()
+    cli("train", "--data", str(work / "demo"), "--out", str(work / "cnn"), "--epochs", "2", "--quiet")
+    prints["CNN trained 2 epochs: weights"] = weights(work / "cnn" / "model.pt")
+    prints["CNN trained 2 epochs: log"] = log(work / "cnn" / "log.csv")
+    (work / "stage1.toml").write_text(f'name = "stage1"\nscene = "random_train5"\ntrials = 20\ntrials_per_scene = 10\n'
+                                      f'workers = 1\nseed = 11\nstage = 1\npolicy = "prior"\nprior_samples = 200\n'
+                                      f'model = "{work / "cnn" / "model.pt"}"\n')
+    cli("collect", str(work / "stage1.toml"), "--out", str(work / "stage1"), "--quiet")
+    with TrialStore.open(work / "stage1" / DB_NAME, readonly=True) as store:
+        prints["stage-1 campaign, 20 trials by the CNN's prior"] = store.fingerprint()
+    (work / "s4g.toml").write_text('name = "tiny"\nscene = "random_train1to10"\nscenes = 4\nseed = 3\nworkers = 2\n')
+    cli("s4g", "labels", str(work / "s4g.toml"), "--out", str(work / "s4g"), "--quiet")
+    with LabelStore.open(work / "s4g", readonly=True) as store:
+        prints["S4G label set, 4 scenes"] = store.fingerprint()
+    cli("s4g", "train", "--labels", str(work / "s4g"), "--out", str(work / "s4g_net"), "--epochs", "2", "--quiet")
+    prints["S4G trained 2 epochs: weights"] = weights(work / "s4g_net" / "model.pt")
+    prints["S4G trained 2 epochs: log"] = log(work / "s4g_net" / "log.csv")
+    (work / "gpd.toml").write_text('name = "tiny"\nscene = "random_train5"\nscenes = 4\nper_scene = 4\nseed = 0\n'
+                                   'workers = 2\n')
+    cli("gpd", "labels", str(work / "gpd.toml"), "--out", str(work / "gpd"), "--quiet")
+    files = sorted((work / "gpd").glob("scene_*.npz"))
+    prints["candidate labels, 4 scenes"] = digest(*((f.name, *(np.load(f)[k].tobytes() for k in sorted(np.load(f))))
+                                                    for f in files))
+    cli("gpd", "train", "--labels", str(work / "gpd"), "--kind", "gpd3", "--out", str(work / "gpd3"), "--epochs", "2")
+    prints["GPD-style classifier 2 epochs: weights"] = weights(work / "gpd3" / "model.pt")
+    (work / "compare.toml").write_text(f"""name = "fingerprint comparison"
+thumbnails = 1
+[[policies]]
+name = "random"
+spec = "random"
+[[policies]]
+name = "random SE(3)"
+spec = "random-pose"
+[[policies]]
+name = "heuristic"
+spec = "heuristic"
+[[policies]]
+name = "CNN"
+spec = "cnn:{work / 'cnn' / 'model.pt'}?rerank=1"
+[[policies]]
+name = "S4G"
+spec = "s4g:{work / 's4g_net' / 'model.pt'}"
+[[policies]]
+name = "GPD-style"
+spec = "gpd:{work / 'gpd3' / 'model.pt'}"
+[[tables]]
+scene = "clutter_test5"
+runs = 1
+seed = 7000
+[[tables]]
+scene = "random_test1"
+runs = 4
+seed = 5000
+kind = "single"
+""")
+    cli("compare", str(work / "compare.toml"), "--out", str(work / "compare"), "--quiet")
+    with open(work / "compare" / "comparison.csv") as f:
+        rows = [{k: v for k, v in r.items() if " ms " not in k} for r in csv.DictReader(f)]
+    prints["comparison of six policies: results (timings excluded)"] = digest(rows)
+    prints["comparison: taxonomy"] = digest((work / "compare" / "taxonomy.csv").read_text())
+    return prints
+
+
+if __name__ == "__main__":
+    print(json.dumps(main(Path(sys.argv[1])), indent=1))
