@@ -84,6 +84,26 @@ def test_a_foreign_model_file_is_refused(tmp_path):
         make_net("gpd7")
 
 
+def test_candidate_labels_are_the_same_for_one_worker_two_and_ray(tmp_path):
+    from selfsup_grasp.pipeline.workers import Pool
+
+    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=3, seed=2, workers=1)
+    pools = {"one": Pool(1), "two": Pool(2)}
+    try:
+        import ray  # noqa: F401
+
+        pools["ray"] = Pool(2, "ray")
+    except ImportError:
+        pass
+    for name, pool in pools.items():
+        run_candidate_labels(config, tmp_path / name, progress=False, pool=pool)
+    first = load_candidate_labels(tmp_path / "one")
+    assert len(first["labels"]) == 9
+    for name in pools:
+        other = load_candidate_labels(tmp_path / name)
+        assert all(np.array_equal(first[k], other[k]) for k in first), name
+
+
 def test_a_killed_classifier_run_resumes_to_the_same_model(tmp_path):
     config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=4, seed=0, workers=1)
     run_candidate_labels(config, tmp_path / "labels", progress=False)

@@ -156,6 +156,18 @@ def test_labels_are_identical_after_kill_9_and_for_any_worker_count(labels, tmp_
         run_labels(replace(other, name="tiny"), out, progress=False)
 
 
+def test_labels_are_identical_on_ray(labels, tmp_path):
+    """The same pool, on Ray actors instead of local processes: the same label set to the bit."""
+    pytest.importorskip("ray")
+    from selfsup_grasp.pipeline.workers import Pool
+
+    run_labels(LabelConfig.load(label_config(labels)), tmp_path / "ray", progress=False, pool=Pool(2, "ray"))
+    with (LabelStore.open(tmp_path / "ray", readonly=True) as ray,
+          LabelStore.open(labels / "labels", readonly=True) as local):
+        assert ray.scene_indices() == local.scene_indices() == [0, 1, 2, 3]
+        assert ray.fingerprint() == local.fingerprint()
+
+
 def test_bad_clouds_are_clear_errors():
     depth = np.full((24, 32), 0.7, np.float32)
     K, pose = np.array([[30.0, 0, 16], [0, 30.0, 12], [0, 0, 1]]), np.eye(4)

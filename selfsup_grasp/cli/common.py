@@ -84,6 +84,13 @@ def add_backend(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray-address", dest="ray_address", help="Ray cluster address (backend ray)")
 
 
+def pool_of(args: argparse.Namespace, workers: int):
+    """The worker pool the command line asks for (`--backend`, `--ray-address`), `workers` strong."""
+    from selfsup_grasp.pipeline.workers import Pool
+
+    return Pool(workers, args.backend or "local", args.ray_address)
+
+
 def add_scene(p: argparse.ArgumentParser, default: str = "random_train5") -> None:
     p.add_argument("--scene", default=default, help="scene TOML, or a name in envs/ (default %(default)s)")
 

@@ -6,7 +6,17 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from selfsup_grasp.cli.common import Commands, add_out, add_quiet, add_seed, add_workers, overrides, positive
+from selfsup_grasp.cli.common import (
+    Commands,
+    add_backend,
+    add_out,
+    add_quiet,
+    add_seed,
+    add_workers,
+    overrides,
+    pool_of,
+    positive,
+)
 
 
 def cmd_gpd_labels(args: argparse.Namespace) -> int:
@@ -14,7 +24,7 @@ def cmd_gpd_labels(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig, run_candidate_labels
 
     config = replace(CandidateLabelConfig.load(args.config), **overrides(args, "scenes", "workers"))
-    n = run_candidate_labels(config, args.out, progress=not args.quiet)
+    n = run_candidate_labels(config, args.out, progress=not args.quiet, pool=pool_of(args, config.workers))
     print(f"{n} labelled candidates in {args.out}")
     return 0
 
@@ -36,6 +46,7 @@ def add_commands(commands: Commands) -> None:
     add_out(p)
     p.add_argument("--scenes", type=positive)
     add_workers(p)
+    add_backend(p)
     add_quiet(p)
     p = gpd.add("train", cmd_gpd_train, "train a candidate classifier: gpd3, gpd12 (images) or pointnet (points); "
                 "resumes")

@@ -11,6 +11,7 @@ from dataclasses import replace
 from selfsup_grasp.cli.common import (
     BENCH,
     Commands,
+    add_backend,
     add_out,
     add_policies,
     add_quiet,
@@ -18,6 +19,7 @@ from selfsup_grasp.cli.common import (
     add_workers,
     non_negative,
     overrides,
+    pool_of,
     positive,
 )
 from selfsup_grasp.core.config import ConfigError
@@ -29,7 +31,7 @@ def cmd_s4g_labels(args: argparse.Namespace) -> int:
 
     config = LabelConfig.load(args.config)
     config = replace(config, **overrides(args, "scenes", "workers", "seed"))
-    run = run_labels(config, args.out, progress=not args.quiet)
+    run = run_labels(config, args.out, progress=not args.quiet, pool=pool_of(args, config.workers))
     print(f"{run.added} scenes labelled in {run.seconds:.1f} s ({60 * run.added / max(run.seconds, 1e-9):.1f} "
           f"scenes/min, {run.view_points / max(run.seconds, 1e-9):.0f} labelled points/s, {config.workers} workers); "
           f"{run.total} of {config.scenes} stored in {args.out}")
@@ -128,7 +130,8 @@ def cmd_s4g_consistency(args: argparse.Namespace) -> int:
                                           if v})
         config = replace(config, labels=labels)
     config = replace(config, seed=args.seed, workers=args.workers)
-    for name, value in label_consistency(config, args.scenes, progress=not args.quiet).items():
+    for name, value in label_consistency(config, args.scenes, progress=not args.quiet,
+                                             pool=pool_of(args, config.workers)).items():
         print(f"{name}: {value:.4g}" if isinstance(value, float) else f"{name}: {value}")
     return 0
 
@@ -160,6 +163,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--out", required=True, help="label-set folder; an existing one is resumed")
     p.add_argument("--scenes", type=positive)
     add_workers(p)
+    add_backend(p)
     add_seed(p, None, help="override the label set's seed")
     add_quiet(p)
 
@@ -212,6 +216,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--target", choices=["vertical", "best"], help="override the label rule")
     p.add_argument("--max-pairs", type=positive, help="override the pairs kept per object")
     add_workers(p, 2)
+    add_backend(p)
     add_quiet(p)
 
     p = s4g.add("agreement", cmd_s4g_agreement,

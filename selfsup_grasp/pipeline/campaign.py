@@ -9,21 +9,20 @@ killed and resumed. Workers only compute; the driver alone writes the store.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import angle_bin
-from selfsup_grasp.core.config import ConfigError, first_difference, to_dict
+from selfsup_grasp.core.config import first_difference, to_dict
 from selfsup_grasp.core.files import write_json_atomic
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.store import DB_NAME, SceneRecord, StoreError, TrialStore
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
-from selfsup_grasp.pipeline.workers import map_tasks, single_thread
+from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
 from selfsup_grasp.policies.registry import make_policy
@@ -161,43 +160,6 @@ def collection_policy(campaign: CampaignSpec) -> tuple[Policy, str]:
     return policy, policy.version
 
 
-# --- backends: where scene tasks run -----------------------------------------------------------
-def run_local(campaign: CampaignSpec, tasks: list[tuple[int, int]]) -> Iterator[SceneRecord]:
-    """Scene tasks in a process pool (or in this process for one worker)."""
-    yield from map_tasks(SceneCollector, campaign, tasks, campaign.workers)
-
-
-def run_ray(campaign: CampaignSpec, tasks: list[tuple[int, int]]) -> Iterator[SceneRecord]:
-    """The same scene tasks on a Ray cluster (or a local Ray); the driver writes the store."""
-    try:
-        import ray
-        from ray.util import ActorPool
-    except ImportError:
-        raise ConfigError("backend 'ray' needs Ray: pip install 'selfsup-grasp[ray]'") from None
-    if not tasks:
-        return
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=campaign.ray_address, include_dashboard=False, log_to_driver=False,
-                 num_cpus=None if campaign.ray_address else campaign.workers)
-    try:
-        actor = ray.remote(num_cpus=1)(_RayCollector)
-        actors = [actor.remote(campaign) for _ in range(min(campaign.workers, len(tasks)))]
-        yield from ActorPool(actors).map_unordered(lambda a, task: a.collect.remote(*task), tasks)
-    finally:
-        if started:
-            ray.shutdown()
-
-
-class _RayCollector:
-    def __init__(self, campaign: CampaignSpec):
-        single_thread()
-        self.collector = SceneCollector(campaign)
-
-    def collect(self, scene_index: int, count: int) -> SceneRecord:
-        return self.collector.collect(scene_index, count)
-
-
 # --- the driver --------------------------------------------------------------------------------
 def open_campaign_store(campaign: CampaignSpec, out: Path) -> TrialStore:
     """The store in `out`: created for a new campaign, or checked to be this campaign's."""
@@ -248,12 +210,12 @@ def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True)
                   f"{campaign.trials} trials stored, {len(tasks)} scenes to go, workers={campaign.workers} "
                   f"backend={campaign.backend}\n")
         log.flush()
-        backend = run_ray if campaign.backend == "ray" else run_local
+        pool = Pool(campaign.workers, campaign.backend, campaign.ray_address)
         start = time.perf_counter()
         added = successes = 0
         bar = tqdm(total=campaign.trials, initial=already, unit="trial", desc=campaign.name,
                    disable=not progress, mininterval=1.0, smoothing=0.1)
-        for record in backend(campaign, tasks):
+        for record in map_tasks(SceneCollector, campaign, tasks, pool):
             new = store.add_scene(record)
             added += new
             successes += sum(t.success for t in record.trials[-new:]) if new else 0

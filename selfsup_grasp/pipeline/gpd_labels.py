@@ -32,7 +32,7 @@ from selfsup_grasp.learners.gpd.candidates import (
 from selfsup_grasp.learners.gpd.data import IDENTITY_FILE, WALL_FILE
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
-from selfsup_grasp.pipeline.workers import map_tasks
+from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 
@@ -84,8 +84,10 @@ class CandidateLabeller:
         self.world.close()
 
 
-def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress: bool = True) -> int:
-    """Label (or resume) `config.scenes` scenes into folder `out`; returns the candidates stored."""
+def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress: bool = True,
+                         pool: Pool | None = None) -> int:
+    """Label (or resume) `config.scenes` scenes into folder `out` on `pool` (default:
+    `config.workers` local processes); returns the candidates stored."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -104,7 +106,7 @@ def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress
     start = time.perf_counter()
     bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                disable=not progress, mininterval=1.0)
-    for index, arrays in map_tasks(CandidateLabeller, config, tasks, config.workers):
+    for index, arrays in map_tasks(CandidateLabeller, config, tasks, pool or Pool(config.workers)):
         with atomic_path(out / f"scene_{index}.npz") as tmp:  # a scene is stored whole or not at all
             np.savez_compressed(tmp, **arrays)
         bar.update(1)

@@ -39,7 +39,7 @@ from selfsup_grasp.learners.s4g.labels import (
 )
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.trials import settle_scene
-from selfsup_grasp.pipeline.workers import map_tasks
+from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.sim.shapes import collision_parts
 
@@ -204,13 +204,14 @@ class ReseedLabeller(SceneLabeller):
                     centre_mm=1000 * np.linalg.norm(first.offsets[both] - second.offsets[both], axis=1))
 
 
-def label_consistency(config: LabelConfig, scenes: int, progress: bool = True) -> dict[str, float]:
+def label_consistency(config: LabelConfig, scenes: int, progress: bool = True,
+                      pool: Pool | None = None) -> dict[str, float]:
     """Over `scenes` scenes of the config: the share of view points whose feasibility flips when
     the pair sampler is reseeded, and on points positive both times the median change of the
     kept frame (rotation, flip-symmetric; grasp centre)."""
     from tqdm import tqdm
 
-    rows = list(tqdm(map_tasks(ReseedLabeller, config, list(range(scenes)), config.workers), total=scenes,
+    rows = list(tqdm(map_tasks(ReseedLabeller, config, list(range(scenes)), pool or Pool(config.workers)), total=scenes,
                      desc="label consistency", unit="scene", disable=not progress, mininterval=1.0))
     cat = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
     return {"scenes": scenes, "view points": len(cat["flipped"]), "feasibility flipped": float(cat["flipped"].mean()),
@@ -248,8 +249,9 @@ class LabelRun:
     """Labelled view points added by this run."""
 
 
-def run_labels(config: LabelConfig, out: str | Path, progress: bool = True) -> LabelRun:
-    """Label (or resume) `config.scenes` scenes into folder `out`, with scenes/s and an ETA."""
+def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool: Pool | None = None) -> LabelRun:
+    """Label (or resume) `config.scenes` scenes into folder `out`, with scenes/s and an ETA, on
+    `pool` (default: `config.workers` local processes)."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -260,7 +262,7 @@ def run_labels(config: LabelConfig, out: str | Path, progress: bool = True) -> L
         bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                    disable=not progress, mininterval=1.0, smoothing=0.1)
         start, added, points = time.perf_counter(), 0, 0
-        for scene in map_tasks(SceneLabeller, config, tasks, config.workers):
+        for scene in map_tasks(SceneLabeller, config, tasks, pool or Pool(config.workers)):
             if store.add_scene(scene):
                 added += 1
                 points += len(scene.arrays["view_points"])
