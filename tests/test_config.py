@@ -92,3 +92,11 @@ def test_every_experiment_file_loads(path):
         assert SceneSpec.load(CandidateLabelConfig.load(path).scene).name
     else:
         assert CampaignSpec.load(path).scene_spec().name
+
+
+def test_a_table_without_its_paper_figures_is_named():
+    from selfsup_grasp.pipeline.tables import figures_of
+
+    assert "notes" in figures_of("methods") and "CNN stage 0" in figures_of("methods")["paper"]
+    with pytest.raises(ConfigError, match=r"paper_figures\.toml: no \[my_table\]"):
+        figures_of("my_table")

@@ -243,12 +243,24 @@ def paper_figures() -> dict[str, dict[str, Any]]:
     return load_toml(resolve("experiments", "ablations/paper_figures"))
 
 
+def figures_of(table: str) -> dict[str, Any]:
+    """A table kind's section of `paper_figures.toml`: its `notes` and its `[<table>.paper]`
+    figures; a missing one is an error naming the file and the section."""
+    path = resolve("experiments", "ablations/paper_figures")
+    section = load_toml(path).get(table)
+    for key, what in (("notes", "its column notes"), ("paper", "the paper's figures")):
+        if not isinstance(section, dict) or key not in section:
+            name = f"[{table}]" if key == "notes" else f"[{table}.paper]"
+            raise ConfigError(f"{path}: no {name} ({what} for table {table!r}); add it beside the other tables'")
+    return section
+
+
 def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
               command: str = "selfsup-grasp ablate") -> tuple[list[str], list[tuple]]:
     """Compute (or reuse) every cell of the table (under `out/cells/`); write its table.md/.csv,
     report.md and plot.png under `out/<table>/`."""
     out = Path(out)
-    figures = paper_figures()[spec.table]
+    figures = figures_of(spec.table)
     result = table_kinds()[spec.table](spec, Cells(spec, out, progress), figures["paper"])
     folder = out / (spec.table if spec.input == "rgb" else f"{spec.table}_{spec.input}")
     title = f"{spec.table} ({spec.variant}{', ' + spec.input.upper() if spec.input != 'rgb' else ''})"

@@ -10,8 +10,6 @@ set against the best any angle could do at the same points.
 from __future__ import annotations
 
 import json
-import multiprocessing
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +23,7 @@ from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.data.testsets import ORACLE_FILE, TESTSET_FILE
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
+from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.sim.scene import World
 
 
@@ -65,27 +64,25 @@ def balanced_draw(labels: np.ndarray, rng: np.random.Generator, half: int | None
     return np.sort(np.r_[rng.choice(wins, half, replace=False), rng.choice(losses, half, replace=False)])
 
 
-_world: World | None = None
-_campaign: CampaignSpec | None = None
+class OracleReplayer:
+    """Replays every bin-centre angle at a scene's test points, from the settled scene."""
 
+    def __init__(self, campaign: CampaignSpec):
+        self.campaign, self.world = campaign, World(campaign.scene_spec())
 
-def _init(campaign: CampaignSpec) -> None:
-    global _world, _campaign
-    from threadpoolctl import threadpool_limits
-    threadpool_limits(1)
-    _campaign, _world = campaign, World(campaign.scene_spec())
+    def run(self, task: tuple[int, list[tuple[int, float, float, float, float]]]) -> list[tuple[int, list[int]]]:
+        scene_index, points = task
+        scene = settle_scene(self.world, self.campaign.seed, scene_index)
+        results = []
+        for trial_id, u, v, x, y in points:
+            row = [int(attempt_from_state(self.world, scene, PlanarGrasp(u, v, x, y, float(bin_centre(b)))).success)
+                   for b in range(ANGLE_BINS)]
+            results.append((trial_id, row))
+        self.world.discard(scene.state)
+        return results
 
-
-def _oracle_scene(task: tuple[int, list[tuple[int, float, float, float, float]]]) -> list[tuple[int, list[int]]]:
-    scene_index, points = task
-    scene = settle_scene(_world, _campaign.seed, scene_index)
-    results = []
-    for trial_id, u, v, x, y in points:
-        row = [int(attempt_from_state(_world, scene, PlanarGrasp(u, v, x, y, float(bin_centre(b)))).success)
-               for b in range(ANGLE_BINS)]
-        results.append((trial_id, row))
-    _world.discard(scene.state)
-    return results
+    def close(self) -> None:
+        self.world.close()
 
 
 def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int]) -> np.ndarray:
@@ -100,11 +97,10 @@ def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int]) 
             (int(t["trial_id"][i]), float(t["u"][i]), float(t["v"][i]), float(t["x"][i]), float(t["y"][i])))
     tasks = sorted(by_scene.items())
     results: dict[int, list[int]] = {}
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(max(1, min(campaign.workers, len(tasks))), initializer=_init, initargs=(replace(campaign),)) as pool:
-        bar = tqdm(total=len(trial_ids) * ANGLE_BINS, unit="try", desc="oracle", mininterval=1.0)
-        for rows in pool.imap_unordered(_oracle_scene, tasks):
-            results.update(rows)
-            bar.update(len(rows) * ANGLE_BINS)
-        bar.close()
+    pool = Pool(campaign.workers, campaign.backend, campaign.ray_address, one_here=False)
+    bar = tqdm(total=len(trial_ids) * ANGLE_BINS, unit="try", desc="oracle", mininterval=1.0)
+    for rows in map_tasks(OracleReplayer, campaign, tasks, pool):
+        results.update(rows)
+        bar.update(len(rows) * ANGLE_BINS)
+    bar.close()
     return np.array([results[i] for i in trial_ids], dtype=np.int8)

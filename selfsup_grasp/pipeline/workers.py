@@ -50,6 +50,8 @@ class Pool:
     workers: int = 2
     backend: Literal["local", "ray"] = "local"
     ray_address: str | None = None
+    one_here: bool = True
+    """One local worker runs in this process (False: in a fresh process of its own)."""
 
     def __post_init__(self) -> None:
         if self.workers <= 0:
@@ -68,7 +70,7 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
         yield from _map_ray(factory, config, tasks, pool)
         return
     workers = pool.workers
-    if workers == 1:
+    if workers == 1 and pool.one_here:
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(1):  # as a worker would run; restored afterwards

@@ -3,8 +3,8 @@ selfsup-grasp is first on PYTHONPATH: a refactor that changes none of them chang
 
     PYTHONPATH=<tree> python experiments/results/refactor_17/fingerprints.py WORKDIR > prints.json
 
-It collects the demo campaign's first 40 trials, trains a CNN on them (1 epoch), collects a
-stage-1 campaign with that CNN's prior, labels 4 S4G scenes and trains S4G 2 epochs on them,
+It collects the demo campaign's first 40 trials, trains a CNN on them (2 epochs), collects a
+stage-1 campaign with that CNN's prior, builds a novel-object test set with oracle replays, labels 4 S4G scenes and trains S4G 2 epochs on them,
 labels 3 scenes of GPD-style candidates and trains a classifier 2 epochs, and runs a small
 comparison of six policies; then prints a hash of each (timings excluded).
 """
@@ -60,6 +60,14 @@ def main(work: Path) -> dict[str, str]:
     cli("collect", str(work / "stage1.toml"), "--out", str(work / "stage1"), "--quiet")
     with TrialStore.open(work / "stage1" / DB_NAME, readonly=True) as store:
         prints["stage-1 campaign, 20 trials by the CNN's prior"] = store.fingerprint()
+    (work / "novel.toml").write_text('name = "novel"\nscene = "random_test1"\ntrials = 60\ntrials_per_scene = 2\n'
+                                     'workers = 2\nseed = 9\nsplit = "test"\n')
+    cli("testset", str(work / "novel.toml"), "--out", str(work / "test"), "--size", "20", "--oracle-points", "4",
+        "--quiet")
+    oracle = np.load(work / "test" / "oracle.npz")
+    prints["test set of 20 points, oracle replays at 4"] = digest(
+        json.loads((work / "test" / "testset.json").read_text())["trial_ids"], oracle["trial_id"].tobytes(),
+        oracle["success"].tobytes())
     (work / "s4g.toml").write_text('name = "tiny"\nscene = "random_train1to10"\nscenes = 4\nseed = 3\nworkers = 2\n')
     cli("s4g", "labels", str(work / "s4g.toml"), "--out", str(work / "s4g"), "--quiet")
     with LabelStore.open(work / "s4g", readonly=True) as store:
