@@ -9,3 +9,13 @@ def world():
     w = World(SceneSpec.load("random_train5"))
     yield w
     w.close()
+
+
+@pytest.fixture(scope="session")
+def ray_local():
+    """One local Ray for every test of the Ray backend (each start costs ~10 s); the pool uses
+    a Ray that is already up and leaves it running."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()

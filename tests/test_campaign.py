@@ -222,8 +222,7 @@ def test_stats_export_and_report(tmp_path):
     assert scene.roi_mask.any()
 
 
-def test_ray_backend_gives_the_same_trials(tmp_path, reference):
-    pytest.importorskip("ray")
+def test_ray_backend_gives_the_same_trials(tmp_path, reference, ray_local):
     campaign = replace(CampaignSpec.load(config(tmp_path)), backend="ray", workers=2)
     run_campaign(campaign, tmp_path / "ray", progress=False)
     assert_same(stored(tmp_path / "ray"), reference)

@@ -84,17 +84,11 @@ def test_a_foreign_model_file_is_refused(tmp_path):
         make_net("gpd7")
 
 
-def test_candidate_labels_are_the_same_for_one_worker_two_and_ray(tmp_path):
+def test_candidate_labels_are_the_same_for_one_worker_two_and_ray(tmp_path, ray_local):
     from selfsup_grasp.pipeline.workers import Pool
 
     config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=3, seed=2, workers=1)
-    pools = {"one": Pool(1), "two": Pool(2)}
-    try:
-        import ray  # noqa: F401
-
-        pools["ray"] = Pool(2, "ray")
-    except ImportError:
-        pass
+    pools = {"one": Pool(1), "two": Pool(2), "ray": Pool(2, "ray")}
     for name, pool in pools.items():
         run_candidate_labels(config, tmp_path / name, progress=False, pool=pool)
     first = load_candidate_labels(tmp_path / "one")

@@ -156,9 +156,8 @@ def test_labels_are_identical_after_kill_9_and_for_any_worker_count(labels, tmp_
         run_labels(replace(other, name="tiny"), out, progress=False)
 
 
-def test_labels_are_identical_on_ray(labels, tmp_path):
+def test_labels_are_identical_on_ray(labels, tmp_path, ray_local):
     """The same pool, on Ray actors instead of local processes: the same label set to the bit."""
-    pytest.importorskip("ray")
     from selfsup_grasp.pipeline.workers import Pool
 
     run_labels(LabelConfig.load(label_config(labels)), tmp_path / "ray", progress=False, pool=Pool(2, "ray"))
