@@ -10,14 +10,12 @@ from __future__ import annotations
 
 import io
 import json
-import sqlite3
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from selfsup_grasp.data.store import StoreError, create_database, open_database
+from selfsup_grasp.data.sqlite_store import SqliteStore, StoreError
 
 LABEL_SCHEMA_VERSION = 1
 LABEL_DB_NAME = "labels.sqlite"
@@ -69,56 +67,11 @@ def _unpack(blob: bytes) -> dict[str, np.ndarray]:
         return {k: archive[k] for k in archive.files}
 
 
-class LabelStore:
-    """A label set's SQLite store. `create` a new one, `open` an existing one."""
+class LabelStore(SqliteStore):
+    """A label set's SQLite store. `create` a new one, `open` an existing one (or its folder)."""
 
-    def __init__(self, path: Path, connection: sqlite3.Connection):
-        self.path = path
-        self.db = connection
-
-    @classmethod
-    def create(cls, path: str | Path, identity: dict[str, Any]) -> "LabelStore":
-        path = Path(path)
-        create_database(path, SCHEMA, [("schema_version", str(LABEL_SCHEMA_VERSION)), ("kind", "s4g labels"),
-                                       ("identity", json.dumps(identity, sort_keys=True)), ("wall_seconds", "0")])
-        return cls.open(path)
-
-    @classmethod
-    def open(cls, path: str | Path, readonly: bool = False) -> "LabelStore":
-        path = Path(path)
-        if path.is_dir():
-            path = path / LABEL_DB_NAME
-        db, rows = open_database(path, readonly, "S4G label store")
-        if rows.get("kind") != "s4g labels":
-            db.close()
-            raise StoreError(f"{path}: not an S4G label store (a trial store? use it with the Pinto-Gupta commands)")
-        if rows.get("schema_version") != str(LABEL_SCHEMA_VERSION):
-            db.close()
-            raise StoreError(f"{path}: label schema {rows.get('schema_version')}, this selfsup-grasp reads "
-                             f"{LABEL_SCHEMA_VERSION}; label it anew")
-        return cls(path, db)
-
-    def close(self) -> None:
-        self.db.close()
-
-    def __enter__(self) -> "LabelStore":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    @property
-    def identity(self) -> dict[str, Any]:
-        return json.loads(self.db.execute("SELECT value FROM meta WHERE key = 'identity'").fetchone()[0])
-
-    @property
-    def wall_seconds(self) -> float:
-        return float(self.db.execute("SELECT value FROM meta WHERE key = 'wall_seconds'").fetchone()[0])
-
-    def add_wall_seconds(self, seconds: float) -> None:
-        with self.db:
-            self.db.execute("UPDATE meta SET value = CAST(CAST(value AS REAL) + ? AS TEXT) "
-                            "WHERE key = 'wall_seconds'", (seconds,))
+    SCHEMA, SCHEMA_VERSION, FILE_NAME = SCHEMA, LABEL_SCHEMA_VERSION, LABEL_DB_NAME
+    WHAT, HOLDS, KIND = "S4G label store", "label", "s4g labels"
 
     def add_scene(self, scene: LabelledScene) -> bool:
         """Insert a scene unless it is stored already (atomic); True if it was added."""

@@ -25,6 +25,7 @@ import numpy as np
 
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.data.records import TRIAL_COLUMNS, Trial, trial_column_sql, trial_defaults
+from selfsup_grasp.data.sqlite_store import SqliteStore, StoreError
 
 SCHEMA_VERSION = 2
 """2: the trials table gained processing_ms and inference_ms (the policy's decision time);
@@ -58,10 +59,6 @@ FINGERPRINT_COLUMNS = ("trial_id", "scene_index", "trial_index", "roi_index", "u
                        "angle_bin", "success", "valid", "lifted_truth", "truth_object", "truth_object_name", "gap",
                        "pad_force_left", "pad_force_right", "descent_blocked", "reason")
 """What makes two campaigns' trials the same (timings excluded)."""
-
-
-class StoreError(RuntimeError):
-    """A trial store that cannot be used as asked (names the file and the problem)."""
 
 
 @dataclass
@@ -98,88 +95,23 @@ def _unpng(blob: bytes) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_UNCHANGED)
 
 
-def create_database(path: Path, schema: str, meta: list[tuple[str, str]]) -> None:
-    """A new SQLite store with its tables and meta rows, made under a temporary name and
-    renamed: a store exists whole or not at all."""
-    if path.exists():
-        raise StoreError(f"{path}: already exists")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        db = sqlite3.connect(tmp)
-        with db:
-            db.executescript(schema)
-            db.executemany("INSERT INTO meta VALUES (?, ?)", meta)
-        db.close()
-
-
-def open_database(path: Path, readonly: bool, what: str) -> tuple[sqlite3.Connection, dict[str, str]]:
-    """An existing SQLite store (WAL when writing) and its meta rows; a clear error naming the
-    file when it is not one."""
-    if not path.is_file():
-        raise StoreError(f"{path}: no {what} here")
-    uri = f"file:{path}?mode={'ro' if readonly else 'rw'}"
-    try:
-        db = sqlite3.connect(uri, uri=True, timeout=30)
-        if not readonly:
-            db.execute("PRAGMA journal_mode=WAL")
-            db.execute("PRAGMA synchronous=NORMAL")
-        return db, dict(db.execute("SELECT key, value FROM meta").fetchall())
-    except sqlite3.DatabaseError as exc:
-        raise StoreError(f"{path}: not a readable {what} ({exc})") from None
-
-
-class TrialStore:
+class TrialStore(SqliteStore):
     """A campaign's SQLite store. Use `create` for a new one, `open` for an existing one."""
 
-    def __init__(self, path: Path, connection: sqlite3.Connection):
-        self.path = path
-        self.db = connection
-
-    # --- opening ----------------------------------------------------------------------------
-    @classmethod
-    def create(cls, path: str | Path, identity: dict[str, Any]) -> "TrialStore":
-        """A new, empty store recording the campaign `identity` (what makes its trials)."""
-        path = Path(path)
-        create_database(path, SCHEMA, [("schema_version", str(SCHEMA_VERSION)),
-                                       ("identity", json.dumps(identity, sort_keys=True)), ("wall_seconds", "0")])
-        return cls.open(path)
+    SCHEMA, SCHEMA_VERSION, FILE_NAME = SCHEMA, SCHEMA_VERSION, DB_NAME
+    WHAT, HOLDS = "trial store", "campaign"
 
     @classmethod
-    def open(cls, path: str | Path, readonly: bool = False) -> "TrialStore":
-        """Open an existing store, checking that it is one and of our schema version."""
-        path = Path(path)
-        db, rows = open_database(path, readonly, "trial store")
-        version = rows.get("schema_version")
+    def check_meta(cls, path: Path, db: sqlite3.Connection, meta: dict[str, str], readonly: bool) -> None:
+        """Any schema from 1 to ours; an older one is migrated when opened for writing."""
+        if meta.get("kind") is not None:
+            raise StoreError(f"{path}: not a trial store (an {meta['kind']} store? use it with its own commands)")
+        version = meta.get("schema_version")
         if version not in {str(v) for v in range(1, SCHEMA_VERSION + 1)}:
-            db.close()
             raise StoreError(f"{path}: schema version {version}, this selfsup-grasp reads versions 1 to "
                              f"{SCHEMA_VERSION}; collect it anew or use a matching release")
         if version != str(SCHEMA_VERSION) and not readonly:
             _migrate(db)
-        return cls(path, db)
-
-    def close(self) -> None:
-        self.db.close()
-
-    def __enter__(self) -> "TrialStore":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    # --- metadata ---------------------------------------------------------------------------
-    def meta(self, key: str) -> str | None:
-        row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
-        return row[0] if row else None
-
-    @property
-    def identity(self) -> dict[str, Any]:
-        return json.loads(self.meta("identity"))
-
-    def add_wall_seconds(self, seconds: float) -> None:
-        with self.db:
-            self.db.execute("UPDATE meta SET value = CAST(CAST(value AS REAL) + ? AS TEXT) "
-                            "WHERE key = 'wall_seconds'", (seconds,))
 
     def integrity(self) -> str:
         return self.db.execute("PRAGMA integrity_check").fetchone()[0]

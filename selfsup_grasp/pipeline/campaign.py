@@ -15,11 +15,10 @@ from typing import Any, Literal
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import angle_bin
-from selfsup_grasp.core.config import first_difference, to_dict
-from selfsup_grasp.core.files import write_json_atomic
+from selfsup_grasp.core.config import to_dict
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.records import Trial
-from selfsup_grasp.data.store import DB_NAME, SceneRecord, StoreError, TrialStore
+from selfsup_grasp.data.store import SceneRecord, TrialStore
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
@@ -163,23 +162,8 @@ def collection_policy(campaign: CampaignSpec) -> tuple[Policy, str]:
 # --- the driver --------------------------------------------------------------------------------
 def open_campaign_store(campaign: CampaignSpec, out: Path) -> TrialStore:
     """The store in `out`: created for a new campaign, or checked to be this campaign's."""
-    db_path = out / DB_NAME
     identity = campaign.identity()
-    if db_path.exists():
-        store = TrialStore.open(db_path)
-        theirs = store.identity
-        if theirs != identity:
-            store.close()
-            key = first_difference(identity, theirs)
-            raise StoreError(f"{out} holds campaign {theirs.get('name')!r} collected with a different "
-                             f"config ({key}); use another --out folder")
-        return store
-    if out.exists() and any(out.iterdir()):
-        raise StoreError(f"{out} exists and holds no campaign store ({DB_NAME}); use an empty or new folder")
-    out.mkdir(parents=True, exist_ok=True)
-    config = out / "config.json"
-    write_json_atomic(config, dict(to_dict(campaign), resolved_scene=identity["scene"]), indent=2)
-    return TrialStore.create(db_path, identity)
+    return TrialStore.resume_or_create(out, identity, dict(to_dict(campaign), resolved_scene=identity["scene"]))
 
 
 @dataclass

@@ -20,11 +20,10 @@ from typing import Any
 import numpy as np
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.config import first_difference, to_dict
+from selfsup_grasp.core.config import to_dict
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.resources import load_experiment
-from selfsup_grasp.data.label_store import LABEL_DB_NAME, LabelledScene, LabelStore
-from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.data.label_store import LabelledScene, LabelStore
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g.labels import (
     REJECTS,
@@ -223,21 +222,7 @@ def label_consistency(config: LabelConfig, scenes: int, progress: bool = True,
 
 def open_label_store(config: LabelConfig, out: Path) -> LabelStore:
     """The store in `out`: created for a new label set, or checked to be this config's."""
-    db = out / LABEL_DB_NAME
-    identity = config.identity()
-    if db.exists():
-        store = LabelStore.open(db)
-        if store.identity != identity:
-            theirs = store.identity
-            store.close()
-            raise StoreError(f"{out} holds labels {theirs.get('name')!r} made with a different config "
-                             f"({first_difference(identity, theirs)}); use another --out folder")
-        return store
-    if out.exists() and any(out.iterdir()):
-        raise StoreError(f"{out} exists and holds no label store ({LABEL_DB_NAME}); use an empty or new folder")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(to_dict(config), indent=2))
-    return LabelStore.create(db, identity)
+    return LabelStore.resume_or_create(out, config.identity(), to_dict(config))
 
 
 @dataclass

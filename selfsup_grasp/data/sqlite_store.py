@@ -1,0 +1,135 @@
+"""What every store shares, once: one SQLite file (WAL when writing) with a `meta` table of its
+kind, schema version, identity (what made its content) and wall seconds; made whole or not at
+all; opened with a clear error naming the file; and the folder rule of a resumable job (an
+existing store of the same identity is resumed, any other is refused, naming what differs)."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+from selfsup_grasp.core.config import first_difference
+from selfsup_grasp.core.files import atomic_path, write_json_atomic
+
+S = TypeVar("S", bound="SqliteStore")
+
+
+class StoreError(RuntimeError):
+    """A store that cannot be used as asked (missing, foreign, of another schema or config)."""
+
+
+class SqliteStore:
+    """A store of one kind. Subclasses set the class attributes and add their own tables' rows."""
+
+    SCHEMA: ClassVar[str]
+    """Its tables (a `meta (key, value)` table among them)."""
+    SCHEMA_VERSION: ClassVar[int]
+    FILE_NAME: ClassVar[str]
+    WHAT: ClassVar[str]
+    """How errors name it, e.g. 'trial store'."""
+    HOLDS: ClassVar[str]
+    """How errors name what a folder of it holds, e.g. 'campaign', 'label'."""
+    KIND: ClassVar[str | None] = None
+    """Its `meta.kind` row (None: a store of before kinds, told apart by its schema alone)."""
+
+    def __init__(self, path: Path, connection: sqlite3.Connection):
+        self.path = path
+        self.db = connection
+
+    @classmethod
+    def create(cls: type[S], path: str | Path, identity: dict[str, Any]) -> S:
+        """A new, empty store recording `identity` (what makes its content), made whole or not at all."""
+        path = Path(path)
+        if path.exists():
+            raise StoreError(f"{path}: already exists")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = [("schema_version", str(cls.SCHEMA_VERSION)), *((("kind", cls.KIND),) if cls.KIND else ()),
+                ("identity", json.dumps(identity, sort_keys=True)), ("wall_seconds", "0")]
+        with atomic_path(path) as tmp:
+            db = sqlite3.connect(tmp)
+            with db:
+                db.executescript(cls.SCHEMA)
+                db.executemany("INSERT INTO meta VALUES (?, ?)", meta)
+            db.close()
+        return cls.open(path)
+
+    @classmethod
+    def open(cls: type[S], path: str | Path, readonly: bool = False) -> S:
+        """An existing store (a file, or the folder that holds it), checked to be of this kind
+        and of a schema this code reads."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / cls.FILE_NAME
+        if not path.is_file():
+            raise StoreError(f"{path}: no {cls.WHAT} here")
+        try:
+            db = sqlite3.connect(f"file:{path}?mode={'ro' if readonly else 'rw'}", uri=True, timeout=30)
+            if not readonly:
+                db.execute("PRAGMA journal_mode=WAL")
+                db.execute("PRAGMA synchronous=NORMAL")
+            meta = dict(db.execute("SELECT key, value FROM meta").fetchall())
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{path}: not a readable {cls.WHAT} ({exc})") from None
+        try:
+            cls.check_meta(path, db, meta, readonly)
+        except StoreError:
+            db.close()
+            raise
+        return cls(path, db)
+
+    @classmethod
+    def check_meta(cls, path: Path, db: sqlite3.Connection, meta: dict[str, str], readonly: bool) -> None:
+        """Refuse a store of another kind or schema (a subclass may migrate older schemas here)."""
+        if meta.get("kind") != cls.KIND:
+            raise StoreError(f"{path}: not a {cls.WHAT} (its kind: {meta.get('kind') or 'trial store'})")
+        if meta.get("schema_version") != str(cls.SCHEMA_VERSION):
+            raise StoreError(f"{path}: {cls.WHAT} schema {meta.get('schema_version')}, this selfsup-grasp reads "
+                             f"{cls.SCHEMA_VERSION}; make it anew")
+
+    @classmethod
+    def resume_or_create(cls: type[S], out: Path, identity: dict[str, Any], config: dict[str, Any]) -> S:
+        """The store of a resumable job in folder `out`: the one there if it was made by this
+        identity, else a new one in an empty or new folder (its `config.json` beside it)."""
+        path = out / cls.FILE_NAME
+        if path.exists():
+            store = cls.open(path)
+            theirs = store.identity
+            if theirs != identity:
+                store.close()
+                raise StoreError(f"{out} holds the {cls.HOLDS} store {theirs.get('name')!r}, made with a different "
+                                 f"config ({first_difference(identity, theirs)}); use another --out folder")
+            return store
+        if out.exists() and any(out.iterdir()):
+            raise StoreError(f"{out} exists and holds no {cls.HOLDS} store ({cls.FILE_NAME}); use an empty or new "
+                             f"folder")
+        out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(out / "config.json", config, indent=2)
+        return cls.create(path, identity)
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self: S) -> S:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def meta(self, key: str) -> str | None:
+        row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return row[0] if row else None
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        return json.loads(self.meta("identity"))
+
+    @property
+    def wall_seconds(self) -> float:
+        return float(self.meta("wall_seconds"))
+
+    def add_wall_seconds(self, seconds: float) -> None:
+        with self.db:
+            self.db.execute("UPDATE meta SET value = CAST(CAST(value AS REAL) + ? AS TEXT) "
+                            "WHERE key = 'wall_seconds'", (seconds,))
