@@ -238,16 +238,19 @@ def rate_text(outcomes: np.ndarray) -> str:
     return str(Rate(int(np.sum(outcomes)), len(outcomes)))
 
 
+PAPER_FIGURES = "ablations/paper_figures"
+
+
 def paper_figures() -> dict[str, dict[str, Any]]:
     """The paper's figures and the column notes of every table kind (`paper_figures.toml`)."""
-    return load_toml(resolve("experiments", "ablations/paper_figures"))
+    return load_toml(resolve("experiments", PAPER_FIGURES))
 
 
 def figures_of(table: str) -> dict[str, Any]:
     """A table kind's section of `paper_figures.toml`: its `notes` and its `[<table>.paper]`
     figures; a missing one is an error naming the file and the section."""
-    path = resolve("experiments", "ablations/paper_figures")
-    section = load_toml(path).get(table)
+    path = resolve("experiments", PAPER_FIGURES)
+    section = paper_figures().get(table)
     for key, what in (("notes", "its column notes"), ("paper", "the paper's figures")):
         if not isinstance(section, dict) or key not in section:
             name = f"[{table}]" if key == "notes" else f"[{table}.paper]"
