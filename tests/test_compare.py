@@ -111,3 +111,22 @@ def test_the_page_in_headless_chromium(comparison, tmp_path):
     subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1300,1800", page], capture_output=True,
                    timeout=120)
     assert shot.read_bytes()[:4] == b"\x89PNG" and shot.stat().st_size > 20_000
+
+
+@pytest.mark.parametrize("pool", ["2 workers", "ray"])
+def test_any_pool_gives_the_same_episodes(comparison, tmp_path, pool, request):
+    """Episodes run on the pool (2 local processes, or Ray actors) equal those run in this process."""
+    from selfsup_grasp.pipeline.workers import Pool
+
+    spec, out = comparison
+    if pool == "ray":
+        request.getfixturevalue("ray_local")
+    run_comparison(spec, tmp_path / "out", progress=False, pool=Pool(2, "ray" if pool == "ray" else "local"))
+    for cell in sorted((out / "cells").rglob("*.json")):
+        other = tmp_path / "out" / cell.relative_to(out)
+        episode, same = json.loads(cell.read_text())["episode"], json.loads(other.read_text())["episode"]
+        for record in (episode, same):
+            for attempt in record["attempts"]:
+                attempt.pop("processing_ms"), attempt.pop("inference_ms")
+        assert same == episode, cell
+    assert (tmp_path / "out" / "comparison.md").read_text() != ""

@@ -6,7 +6,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from selfsup_grasp.cli.common import Commands, add_policies, add_quiet, add_seed, positive
+from selfsup_grasp.cli.common import (
+    Commands,
+    add_backend,
+    add_policies,
+    add_quiet,
+    add_seed,
+    add_workers,
+    pool_of,
+    positive,
+)
 from selfsup_grasp.evaluation.tables import markdown_table
 from selfsup_grasp.policies.registry import make_policy
 
@@ -42,7 +51,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """Every policy of a comparison file on the same scenes; the report (HTML, Markdown, CSV)."""
     from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison
 
-    run_comparison(CompareSpec.load(args.config), args.out, progress=not args.quiet)
+    run_comparison(CompareSpec.load(args.config), args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     print(Path(args.out, "comparison.md").read_text())
     print(f"report: {args.out}/report.html (+ comparison.md/.csv, taxonomy.md/.csv, bars.png, pictures/)")
     return 0
@@ -70,4 +79,6 @@ def add_commands(commands: Commands) -> None:
     p = commands.add("compare", cmd_compare, "every policy of a comparison file on the same clutter; one HTML report")
     p.add_argument("config", help="comparison TOML (experiments/compare/...)")
     p.add_argument("--out", required=True, help="comparison folder; an existing one is resumed")
+    add_workers(p, 1)
+    add_backend(p)
     add_quiet(p)

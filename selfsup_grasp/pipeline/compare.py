@@ -27,6 +27,7 @@ from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
 from selfsup_grasp.learners.registry import data_cost
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeRule, RobotTest
+from selfsup_grasp.pipeline.workers import Pool, map_tasks
 
 
 @dataclass(frozen=True)
@@ -128,69 +129,95 @@ class Run:
                             self.thumbnails, self.thumbnail_kinds)
 
 
+@dataclass(frozen=True)
+class EpisodeJob:
+    """What every episode of one (policy, table) shares; picklable, so a worker builds from it."""
+
+    policy: str
+    """The filled policy spec."""
+    scene: str
+    seed: int
+    rule: EpisodeRule
+    pictures: int
+    """Attempts pictured in each of the first three episodes (the driver keeps the first few)."""
+
+
+class EpisodeWorker:
+    """Runs episodes of one job: its policy and the scene's robot test, built once per worker."""
+
+    def __init__(self, job: EpisodeJob):
+        from selfsup_grasp.policies.registry import make_policy
+
+        self.job = job
+        self.policy = make_policy(job.policy)
+        self.test = RobotTest(job.scene, self.policy.kind, seed=job.seed)
+
+    def run(self, index: int) -> tuple[int, Episode, list[tuple[np.ndarray, str]]]:
+        """(index, the episode, thumbnails of its first attempts as (image, kind))."""
+        from selfsup_grasp.core.geometry import project
+        from selfsup_grasp.viz import GREEN, RED, crop, draw_grasp
+
+        wanted = self.job.pictures if index < 3 else 0
+        shots: list[tuple[np.ndarray, str]] = []
+
+        def keep(rgb: np.ndarray, info: dict) -> None:
+            if len(shots) < wanted:
+                image = draw_grasp(rgb, info["intrinsics"], info["extrinsics"], info["grasp_position"],
+                                   info["grasp_rotation"], GREEN if info["success"] else RED)
+                u, v = project(info["grasp_position"][None], info["intrinsics"], info["extrinsics"])[0]
+                shots.append((crop(image, u, v, THUMBNAIL_PX), info["kind"]))
+
+        episode = self.test.episode(self.policy, self.job.seed, index, self.job.rule, on_attempt=keep)
+        return index, episode, shots
+
+    def close(self) -> None:
+        self.test.close()
+
+
+def table_rule(spec: CompareSpec, table: CompareTable) -> EpisodeRule:
+    """The table's stopping rule: one grasp (single), or the comparison's clutter rule."""
+    from selfsup_grasp.sim.scene import SceneSpec
+
+    if table.kind == "single":
+        return EpisodeRule(1)
+    scene = SceneSpec.load(table.scene)
+    n = len(scene.exact_objects) if scene.exact_objects else scene.objects.count[1]
+    return EpisodeRule(max(1, int(round(spec.attempts_per_object * n))), spec.max_consecutive_failures)
+
+
 def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: CompareTable,
-                  progress: bool = True) -> Run:
-    """Every episode of a (policy, table), from its cell or run now (and stored)."""
+                  progress: bool = True, pool: Pool | int = 1) -> Run:
+    """Every episode of a (policy, table): from its cell, or run now on the pool and stored."""
     from tqdm import tqdm
 
-    from selfsup_grasp.core.geometry import project
-    from selfsup_grasp.policies.registry import make_policy
-    from selfsup_grasp.viz import GREEN, RED, crop, draw_grasp, save_rgb
+    from selfsup_grasp.viz import save_rgb
 
     policy_spec = spec.fill(policy.spec)
     folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
     key = {"policy": policy_spec, "files": [_hash_file(f) for f in _model_files(policy_spec)], "scene": table.scene,
            "kind": table.kind, "per_object": spec.attempts_per_object, "k": spec.max_consecutive_failures}
     pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
-    episodes: list[Episode] = []
-    thumbs: list[str] = []
-    kinds: list[str] = []
-    test: RobotTest | None = None
-
-    def run_episode(i: int) -> dict[str, Any]:
-        """Run episode i (pictures of its first attempts while too few are kept) and store its cell."""
-        nonlocal test, made
-        if test is None:
-            made = make_policy(policy_spec)
-            test = RobotTest(table.scene, made.kind, seed=table.seed)
-        pictures_left = max(0, spec.thumbnails - len(thumbs)) if i < 3 else 0
-        shots: list[tuple[np.ndarray, dict]] = []
-
-        def keep(rgb: np.ndarray, info: dict) -> None:
-            if len(shots) < pictures_left:
-                shots.append((rgb.copy(), info))
-
-        scene = test.env.scene_spec
-        n = len(scene.exact_objects) if scene.exact_objects else scene.objects.count[1]
-        rule = EpisodeRule(1) if table.kind == "single" else EpisodeRule(
-            max(1, int(round(spec.attempts_per_object * n))), spec.max_consecutive_failures)
-        episode = test.episode(made, table.seed, i, rule, on_attempt=keep)
-        for j, (rgb, info) in enumerate(shots):
-            image = draw_grasp(rgb, info["intrinsics"], info["extrinsics"], info["grasp_position"],
-                               info["grasp_rotation"], GREEN if info["success"] else RED)
-            u, v = project(info["grasp_position"][None], info["intrinsics"], info["extrinsics"])[0]
-            save_rgb(pictures / f"{i}_{j}.png", crop(image, u, v, THUMBNAIL_PX), scale=2)
-        record = {"key": key, "episode": asdict(episode), "pictures": [f"{i}_{j}.png" for j in range(len(shots))],
-                  "kinds": [info["kind"] for _, info in shots], "made": time.strftime("%Y-%m-%d %H:%M:%S")}
-        folder.mkdir(parents=True, exist_ok=True)
+    records: dict[int, dict[str, Any]] = {}
+    for i in range(table.runs):
         cell = folder / f"{i}.json"
-        write_json_atomic(cell, record)  # an episode is stored whole or not at all
-        return record
-
-    made = None
-    try:
-        for i in tqdm(range(table.runs), desc=f"{policy.name} on {table.scene}", unit="episode", leave=False,
-                      disable=not progress, mininterval=1.0):
-            cell = folder / f"{i}.json"
-            record = json.loads(cell.read_text()) if cell.is_file() else {}
-            if record.get("key") != key:
-                record = run_episode(i)
-            episodes.append(_episode(record["episode"]))
-            thumbs += [str((pictures / p).relative_to(out)) for p in record.get("pictures", [])]
-            kinds += record.get("kinds", [])
-    finally:
-        if test is not None:
-            test.close()
+        record = json.loads(cell.read_text()) if cell.is_file() else {}
+        if record.get("key") == key:
+            records[i] = record
+    missing = [i for i in range(table.runs) if i not in records]
+    job = EpisodeJob(policy_spec, table.scene, table.seed, table_rule(spec, table), spec.thumbnails)
+    done = map_tasks(EpisodeWorker, job, missing, pool)
+    for i, episode, shots in tqdm(done, total=len(missing), desc=f"{policy.name} on {table.scene}", unit="episode",
+                                  leave=False, disable=not progress, mininterval=1.0):
+        for j, (image, _) in enumerate(shots):
+            save_rgb(pictures / f"{i}_{j}.png", image, scale=2)
+        record = {"key": key, "episode": asdict(episode), "pictures": [f"{i}_{j}.png" for j in range(len(shots))],
+                  "kinds": [kind for _, kind in shots], "made": time.strftime("%Y-%m-%d %H:%M:%S")}
+        folder.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(folder / f"{i}.json", record)  # an episode is stored whole or not at all
+        records[i] = record
+    episodes = [_episode(records[i]["episode"]) for i in range(table.runs)]
+    thumbs = [str((pictures / p).relative_to(out)) for i in range(table.runs) for p in records[i].get("pictures", [])]
+    kinds = [k for i in range(table.runs) for k in records[i].get("kinds", [])]
     return Run(policy, table, episodes, thumbs[:spec.thumbnails], kinds[:spec.thumbnails])
 
 
@@ -198,11 +225,12 @@ def _episode(value: dict[str, Any]) -> Episode:
     return Episode(**{**value, "attempts": [AttemptRecord(**a) for a in value["attempts"]]})
 
 
-def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True) -> list[Run]:
-    """Every (table, policy), resumed episode by episode; then the report."""
+def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, pool: Pool | int = 1) -> list[Run]:
+    """Every (table, policy), resumed episode by episode (missing episodes on the pool); then the report."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = [episode_cells(spec, out, policy, table, progress) for table in spec.tables for policy in spec.policies]
+    runs = [episode_cells(spec, out, policy, table, progress, pool) for table in spec.tables
+            for policy in spec.policies]
     costs = {p.name: training_cost(spec, p) for p in spec.policies}
     write_report(spec.name, [r.result() for r in runs], out, costs=costs,
                  rule=f"clutter: a run ends when the table is clear, after {spec.attempts_per_object:g} attempts per "
