@@ -64,10 +64,23 @@ def first_difference(a: Any, b: Any, path: str = "") -> str:
     return f"{path}: {a!r} here, {b!r} in the store"
 
 
+def added(default: Any = dataclasses.MISSING, *, default_factory: Any = dataclasses.MISSING) -> Any:
+    """A field added to a config after stores and caches were made with it: `to_dict` leaves it
+    out while it holds its default, so every identity made before stays the same."""
+    return dataclasses.field(default=default, default_factory=default_factory, metadata={"added": True})
+
+
+def _at_default(f: dataclasses.Field, value: Any) -> bool:
+    default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+    return value == default
+
+
 def to_dict(obj: Any) -> Any:
-    """A dataclass as plain TOML/JSON-friendly data (tuples become lists)."""
+    """A dataclass as plain TOML/JSON-friendly data (tuples become lists); `added` fields at
+    their default are left out."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if not (f.metadata.get("added") and _at_default(f, getattr(obj, f.name)))}
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):

@@ -41,6 +41,19 @@ class MethodResult:
     pictures: list[str] = field(default_factory=list)
     """Paths (relative to the report) of pictures of attempts, outcome in the name's colour."""
     picture_kinds: list[str] = field(default_factory=list)
+    groups: int = 1
+    """Seed groups the episodes fall into, in order (GIGA: 5 seeds of 100 rounds)."""
+    success_tilts: list[float] = field(default_factory=list)
+    """Approach tilt from straight down (degrees) of every successful grasp."""
+
+    def per_group(self) -> tuple[np.ndarray, np.ndarray]:
+        """GSR and DR (%) of each seed group, pooled over its rounds as VGN / GIGA pool them:
+        successful grasps / attempts, objects removed / objects placed."""
+        n = len(self.placed) // self.groups
+        chunks = [slice(g * n, (g + 1) * n) for g in range(self.groups)]
+        gsr = [100 * sum(self.successes[c]) / max(1, sum(self.attempts[c])) for c in chunks]
+        dr = [100 * sum(self.removed[c]) / max(1, sum(self.placed[c])) for c in chunks]
+        return np.array(gsr), np.array(dr)
 
     @property
     def success(self) -> Rate:
@@ -100,6 +113,44 @@ def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]
                          paired_against(best, r), " / ".join(_ms(r.processing_ms)), " / ".join(_ms(r.inference_ms)),
                          cost.get("data", "-"), cost.get("data_time", "-"), cost.get("train_time", "-")))
     return rows
+
+
+GIGA_HEADER = ["table", "method", "GSR % (mean +- std over seeds)", "DR % (mean +- std over seeds)", "seeds",
+               "successes from the side (approach tilted > 30 deg)", "median tilt of successes (deg)"]
+
+
+def giga_rows(results: list[MethodResult]) -> list[tuple]:
+    """GIGA's Table I columns for clutter tables: GSR and DR per seed group, mean +- std
+    (population std, numpy's default), and how steeply each method's successes came in."""
+    rows = []
+    for r in results:
+        if r.kind != "clutter":
+            continue
+        gsr, dr = r.per_group()
+        tilts = np.array(r.success_tilts)
+        side = f"{int((tilts > 30).sum())} / {len(tilts)}" if len(tilts) else "-"
+        median = f"{np.median(tilts):.0f}" if len(tilts) else "-"
+        rows.append((r.table, r.method, f"{gsr.mean():.1f} +- {gsr.std():.1f}", f"{dr.mean():.1f} +- {dr.std():.1f}",
+                     r.groups, side, median))
+    return rows
+
+
+def tilt_histogram(results: list[MethodResult], path: Path) -> Path | None:
+    """Per clutter table, a histogram of the approach tilt of each method's successes."""
+    tables = list(dict.fromkeys(r.table for r in results if r.kind == "clutter"))
+    if not tables:
+        return None
+    bins = np.arange(0, 95, 10)
+    with figure(path, 1, len(tables), figsize=(max(6, 4.5 * len(tables)), 3.6), squeeze=False) as (fig, axes):
+        for ax, table in zip(axes[0], tables):
+            for r in (r for r in results if r.table == table and r.success_tilts):
+                counts, _ = np.histogram(r.success_tilts, bins)
+                ax.step(bins[:-1], counts, where="post", label=r.method)
+            ax.set_xlabel("approach tilt of successful grasps (deg from straight down)")
+            ax.set_ylabel("successes")
+            ax.set_title(table, fontsize=9)
+            ax.legend(fontsize=6)
+    return path
 
 
 def taxonomy_rows(results: list[MethodResult]) -> tuple[list[str], list[tuple]]:
@@ -163,6 +214,7 @@ this page: <a href="comparison.md">comparison.md</a>, <a href="comparison.csv">c
 {table}
 <h2>Success and completion</h2>
 <img id="bars" src="bars.png" alt="success and completion per method with 95% intervals">
+{giga}
 <h2>What happened, attempt by attempt (failure taxonomy)</h2>
 {taxonomy}
 <h2>Sample attempts (scene before the grasp, the chosen grasp drawn: green lifted, red failed)</h2>
@@ -180,13 +232,22 @@ window.addEventListener("load", function () {{
 
 
 def write_report(title: str, results: list[MethodResult], out: Path, costs: dict[str, dict[str, str]],
-                 rule: str) -> Path:
-    """comparison.md/.csv, taxonomy.md/.csv, bars.png and report.html under `out`."""
+                 rule: str, per_seed: bool = False) -> Path:
+    """comparison.md/.csv, taxonomy.md/.csv, bars.png and report.html under `out`; with
+    `per_seed` (GIGA's protocol) also giga.md/.csv and tilt.png."""
     rows = comparison_rows(results, costs)
     write_table(out, "comparison", HEADER, rows, title=title)
     tax_header, tax_rows = taxonomy_rows(results)
     write_table(out, "taxonomy", tax_header, tax_rows, title=f"{title}: what happened per attempt")
     bar_chart(results, out / "bars.png")
+    giga = ""
+    rows_giga = giga_rows(results) if per_seed else []
+    if rows_giga:
+        write_table(out, "giga", GIGA_HEADER, rows_giga, title=f"{title}: GSR and DR per seed, as GIGA's Table I")
+        tilt_histogram(results, out / "tilt.png")
+        giga = ("<h2>As GIGA's Table I: GSR and DR, mean +- std over seeds, and how steep the successes were</h2>"
+                + _html_table(GIGA_HEADER, rows_giga, "giga")
+                + '<img id="tilt" src="tilt.png" alt="approach tilt of each method\'s successful grasps">')
     pictures = []
     for r in results:
         figures = "".join(f'<figure><img src="{html.escape(p)}" alt="{html.escape(r.method)}"><figcaption>'
@@ -194,7 +255,8 @@ def write_report(title: str, results: list[MethodResult], out: Path, costs: dict
         if figures:
             pictures.append(f"<h3>{html.escape(r.method)} on {html.escape(r.table)}</h3>{figures}")
     page = PAGE.format(title=html.escape(title), rule=html.escape(rule), table=_html_table(HEADER, rows, "main"),
-                       taxonomy=_html_table(tax_header, tax_rows, "taxonomy"), pictures="\n".join(pictures))
+                       taxonomy=_html_table(tax_header, tax_rows, "taxonomy"), pictures="\n".join(pictures),
+                       giga=giga)
     path = out / "report.html"
     path.write_text(page)
     return path

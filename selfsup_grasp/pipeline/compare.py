@@ -52,6 +52,17 @@ class CompareTable:
     seed: int
     kind: Literal["clutter", "single"] = "clutter"
     """clutter: remove objects until the rule ends the run; single: one grasp per scene."""
+    seeds: int = 1
+    """Groups of `runs` rounds (scene seeds seed, seed + 1, ... in turn): GIGA reports the mean
+    and spread over 5 such seeds; the episodes are runs x seeds."""
+
+    def __post_init__(self) -> None:
+        if self.runs <= 0 or self.seeds <= 0:
+            raise ConfigError(f"table {self.scene!r}: runs and seeds must be > 0, got {self.runs}, {self.seeds}")
+
+    @property
+    def episodes(self) -> int:
+        return self.runs * self.seeds
 
 
 @dataclass(frozen=True)
@@ -64,6 +75,10 @@ class CompareSpec:
     """Clutter: the attempt cap is this times the objects placed."""
     max_consecutive_failures: int = 3
     """Clutter: K, the run ends after K failed grasps in a row (S4G's slides give no rule)."""
+    rule: Literal["cap", "giga"] = "cap"
+    """Clutter: 'cap' ends a run at `attempts_per_object` x objects or K failures in a row;
+    'giga' is VGN / GIGA's protocol: a round ends when the table is clear, when no grasp is
+    found or after 2 failures in a row (no attempt cap), and GSR / DR come per seed group."""
     thumbnails: int = 6
     """Pictures of the first attempts per policy and table."""
 
@@ -88,6 +103,8 @@ class CompareSpec:
                               f"lacks") from None
 
 
+GIGA_CONSECUTIVE_FAILURES = 2
+"""VGN / GIGA's clutter removal: a round ends after two failed grasps in a row."""
 THUMBNAIL_PX = 120
 """Side of the square cut around each pictured grasp (px of the head camera), shown at 2x."""
 
@@ -122,11 +139,15 @@ class Run:
         """The report's view of it: per-episode numbers only."""
         e = self.episodes
         times = [a for ep in e for a in ep.attempts]
-        return MethodResult(self.policy.name, f"{self.table.scene} ({self.table.kind}, {self.table.runs} runs)",
-                            self.table.kind, [x.objects for x in e], [x.removed for x in e],
+        t = self.table
+        runs = f"{t.runs} runs" if t.seeds == 1 else f"{t.runs} rounds x {t.seeds} seeds"
+        return MethodResult(self.policy.name, f"{t.scene} ({t.kind}, {runs})",
+                            t.kind, [x.objects for x in e], [x.removed for x in e],
                             [x.successes for x in e], [len(x.executed) for x in e],
                             [a.processing_ms for a in times], [a.inference_ms for a in times], taxonomy(e),
-                            self.thumbnails, self.thumbnail_kinds)
+                            self.thumbnails, self.thumbnail_kinds, groups=t.seeds,
+                            success_tilts=[a.approach_tilt_deg for a in times
+                                           if a.success and a.approach_tilt_deg is not None])
 
 
 @dataclass(frozen=True)
@@ -182,6 +203,8 @@ def table_rule(spec: CompareSpec, table: CompareTable) -> EpisodeRule:
         return EpisodeRule(1)
     scene = SceneSpec.load(table.scene)
     n = len(scene.exact_objects) if scene.exact_objects else scene.objects.count[1]
+    if spec.rule == "giga":  # each success takes an object away, so 2 n + 2 attempts bound a round
+        return EpisodeRule(2 * n + 2, GIGA_CONSECUTIVE_FAILURES)
     return EpisodeRule(max(1, int(round(spec.attempts_per_object * n))), spec.max_consecutive_failures)
 
 
@@ -196,14 +219,16 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
     folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
     key = {"policy": policy_spec, "files": [_hash_file(f) for f in _model_files(policy_spec)], "scene": table.scene,
            "kind": table.kind, "per_object": spec.attempts_per_object, "k": spec.max_consecutive_failures}
+    if spec.rule != "cap":  # keys made before the rule existed stay as they were
+        key["rule"] = spec.rule
     pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
     records: dict[int, dict[str, Any]] = {}
-    for i in range(table.runs):
+    for i in range(table.episodes):
         cell = folder / f"{i}.json"
         record = json.loads(cell.read_text()) if cell.is_file() else {}
         if record.get("key") == key:
             records[i] = record
-    missing = [i for i in range(table.runs) if i not in records]
+    missing = [i for i in range(table.episodes) if i not in records]
     job = EpisodeJob(policy_spec, table.scene, table.seed, table_rule(spec, table), spec.thumbnails)
     done = map_tasks(EpisodeWorker, job, missing, pool)
     for i, episode, shots in tqdm(done, total=len(missing), desc=f"{policy.name} on {table.scene}", unit="episode",
@@ -215,9 +240,9 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
         folder.mkdir(parents=True, exist_ok=True)
         write_json_atomic(folder / f"{i}.json", record)  # an episode is stored whole or not at all
         records[i] = record
-    episodes = [_episode(records[i]["episode"]) for i in range(table.runs)]
-    thumbs = [str((pictures / p).relative_to(out)) for i in range(table.runs) for p in records[i].get("pictures", [])]
-    kinds = [k for i in range(table.runs) for k in records[i].get("kinds", [])]
+    episodes = [_episode(records[i]["episode"]) for i in range(table.episodes)]
+    thumbs = [str((pictures / p).relative_to(out)) for i in range(table.episodes) for p in records[i].get("pictures", [])]
+    kinds = [k for i in range(table.episodes) for k in records[i].get("kinds", [])]
     return Run(policy, table, episodes, thumbs[:spec.thumbnails], kinds[:spec.thumbnails])
 
 
@@ -232,10 +257,14 @@ def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, po
     runs = [episode_cells(spec, out, policy, table, progress, pool) for table in spec.tables
             for policy in spec.policies]
     costs = {p.name: training_cost(spec, p) for p in spec.policies}
+    clutter = (f"clutter (VGN / GIGA's protocol): a round ends when the table is clear, after "
+               f"{GIGA_CONSECUTIVE_FAILURES} failures in a row, or when the policy finds no grasp"
+               if spec.rule == "giga" else
+               f"clutter: a run ends when the table is clear, after {spec.attempts_per_object:g} attempts per "
+               f"object placed, after {spec.max_consecutive_failures} failures in a row, or when the policy "
+               f"sees nothing to grasp")
     write_report(spec.name, [r.result() for r in runs], out, costs=costs,
-                 rule=f"clutter: a run ends when the table is clear, after {spec.attempts_per_object:g} attempts per "
-                      f"object placed, after {spec.max_consecutive_failures} failures in a row, or when the policy "
-                      f"sees nothing to grasp; single: one grasp per scene")
+                 rule=f"{clutter}; single: one grasp per scene", per_seed=spec.rule == "giga")
     return runs
 
 

@@ -48,6 +48,8 @@ class AttemptRecord:
     executed: bool = True
     kind: str = ""
     """What happened (`sim.grasp.FAILURE_KINDS`, 'lifted', 'two objects grasped'); '' if not executed."""
+    approach_tilt_deg: float | None = None
+    """How far the executed approach leaned from straight down (0: top-down; 90: from the side)."""
 
 
 @dataclass
@@ -125,8 +127,10 @@ class RobotTest:
             if on_attempt is not None:
                 on_attempt(before, info)
             success = reward > 0
+            approach = np.asarray(info["grasp_rotation"])[:, 0]  # gripper x: the approach direction
+            tilt = float(np.degrees(np.arccos(np.clip(-approach[2], -1.0, 1.0))))
             episode.attempts.append(AttemptRecord(success, decision.score, info["reason"], decision.processing_ms,
-                                                  decision.inference_ms, kind=info["kind"]))
+                                                  decision.inference_ms, kind=info["kind"], approach_tilt_deg=tilt))
             episode.objects_left = info["objects_left"]
             episode.fell_off, episode.out_of_reach = info["objects_fallen"], info["objects_out_of_reach"]
             policy.feedback(decision, success)

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 from pathlib import Path
 
 import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from selfsup_grasp.core.config import from_dict, load_toml
+from selfsup_grasp.core.config import added, from_dict, load_toml
 from selfsup_grasp.core.geometry import CameraSpec
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.core.resources import resolve
@@ -76,6 +77,28 @@ class Physics:
 
 
 @dataclass(frozen=True)
+class Layout:
+    """How a scene's objects come to rest (VGN / GIGA's scene families beside our own drop)."""
+
+    family: Literal["drop", "pile", "packed"] = "drop"
+    """drop: dropped loosely over the workspace; pile: dropped into a box of walls that is then
+    removed, so they heap; packed: stood upright at random yaw, close together."""
+    box_size: float = 0.3
+    """pile: inner side of the square box of walls (m), centred on the workspace."""
+    wall_height: float = 0.12
+    placement_tries: int = 12
+    """packed: poses tried per object before it is left out (VGN's 12)."""
+    packed_margin: float = 0.03
+    """packed: how far inside the workspace edges objects are stood (m)."""
+
+    def __post_init__(self) -> None:
+        if self.family not in ("drop", "pile", "packed"):
+            raise ValueError(f"layout family must be 'drop', 'pile' or 'packed', got {self.family!r}")
+        if self.box_size <= 0 or self.wall_height <= 0 or self.placement_tries <= 0 or self.packed_margin < 0:
+            raise ValueError("layout box_size, wall_height and placement_tries must be > 0, packed_margin >= 0")
+
+
+@dataclass(frozen=True)
 class SceneSpec:
     """A tabletop scene: objects, workspace, head camera, physics and episode length."""
 
@@ -85,6 +108,7 @@ class SceneSpec:
     reach: Reach = field(default_factory=Reach)
     camera: CameraSpec = field(default_factory=CameraSpec)
     physics: Physics = field(default_factory=Physics)
+    layout: Layout = added(default_factory=Layout)
     exact_objects: list[ObjectSpec] = field(default_factory=list)
     """If given (`[[exact_objects]]` tables), every scene is exactly these objects and
     `objects` is not sampled."""
@@ -216,6 +240,9 @@ class World:
             elif spec.shape == "cylinder":
                 geom = dict(shapeType=pb.GEOM_CYLINDER, radius=spec.size[0] / 2, height=spec.size[1])
                 vis = dict(shapeType=pb.GEOM_CYLINDER, radius=spec.size[0] / 2, length=spec.size[1])
+            elif spec.shape == "capsule":  # PyBullet's height is the straight part between the caps
+                geom = dict(shapeType=pb.GEOM_CAPSULE, radius=spec.size[0] / 2, height=spec.size[1] - spec.size[0])
+                vis = dict(shapeType=pb.GEOM_CAPSULE, radius=spec.size[0] / 2, length=spec.size[1] - spec.size[0])
             else:
                 geom = dict(shapeType=pb.GEOM_SPHERE, radius=spec.size[0] / 2)
                 vis = dict(geom)
@@ -240,12 +267,18 @@ class World:
         self.remove_fallen()
 
     def sample_scene(self, rng: np.random.Generator) -> list[ObjectSpec]:
-        """Draw and build a scene from the spec (or its exact objects); returns the specs."""
+        """Draw and build a scene from the spec (or its exact objects) as its layout family asks;
+        returns the specs as placed (a packed scene leaves out objects it found no room for)."""
+        from selfsup_grasp.sim import layouts
+
         ws = self.spec.workspace
         specs = list(self.spec.exact_objects) or sample_objects(self.spec.objects, rng, (ws.x, ws.y),
                                                                ws.drop_height)
-        self.load_objects(specs)
-        return specs
+        family = self.spec.layout.family
+        if family == "drop":
+            self.load_objects(specs)
+            return specs
+        return layouts.pile(self, specs, rng) if family == "pile" else layouts.packed(self, specs, rng)
 
     def settle(self) -> int:
         """Step until every object is at rest (or the step budget runs out); returns steps."""

@@ -1,0 +1,109 @@
+"""VGN / GIGA's two clutter families, built in a World: pile (dropped into a box of walls that
+is then taken away, so the objects heap and lean) and packed (stood upright, close together).
+
+Every draw comes from the scene's rng, after the objects were drawn, so a seed gives one scene.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pybullet as pb
+
+from selfsup_grasp.sim.objects import ObjectSpec, rest_normal
+
+if TYPE_CHECKING:
+    from selfsup_grasp.sim.scene import World
+
+WALL_THICKNESS = 0.01
+SPAWN_MARGIN = 0.05
+"""pile: objects start this far (m) inside the walls, so none starts in one."""
+
+
+def pile(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> list[ObjectSpec]:
+    """Drop the objects in random poses into the box, settle, remove the walls, settle again."""
+    layout, ws = world.spec.layout, world.spec.workspace
+    cx, cy = (ws.x[0] + ws.x[1]) / 2, (ws.y[0] + ws.y[1]) / 2
+    inner = layout.box_size / 2 - SPAWN_MARGIN
+    world.load_objects([], settle=False)
+    walls = _walls(world.client, cx, cy, layout.box_size, layout.wall_height)
+    placed = []
+    for spec in specs:
+        x, y = cx + rng.uniform(-inner, inner), cy + rng.uniform(-inner, inner)
+        roll, pitch = rng.uniform(-math.pi, math.pi), rng.uniform(-math.pi / 2, math.pi / 2)
+        z = spec.position[2] if len(spec.position) == 3 else world.spec.workspace.drop_height
+        placed.append(replace(spec, position=(float(x), float(y), float(z)), roll=float(roll), pitch=float(pitch)))
+        world.add_object(placed[-1])
+    world.settle()
+    for wall in walls:
+        pb.removeBody(wall, physicsClientId=world.client)
+    world.settle()
+    world.remove_fallen()
+    return placed
+
+
+def packed(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> list[ObjectSpec]:
+    """Stand each object upright at a random place and yaw, trying up to `placement_tries`
+    poses for one that touches no object placed before (else it is left out); then settle."""
+    layout, ws = world.spec.layout, world.spec.workspace
+    (x0, x1), (y0, y1) = ws.x, ws.y
+    m = layout.packed_margin
+    world.load_objects([], settle=False)
+    placed = []
+    for spec in specs:
+        roll, pitch = upright(spec)
+        for _ in range(layout.placement_tries):
+            x, y = rng.uniform(x0 + m, x1 - m), rng.uniform(y0 + m, y1 - m)
+            yaw = rng.uniform(-math.pi, math.pi)
+            pose = replace(spec, position=(float(x), float(y)), roll=roll, pitch=pitch, yaw=float(yaw))
+            obj = world.add_object(pose)
+            if not any(pb.getClosestPoints(obj.body, other.body, 0.0, physicsClientId=world.client)
+                       for other in world.objects if other is not obj):
+                placed.append(pose)
+                break
+            world.remove_object(obj)
+    world.settle()
+    world.remove_fallen()
+    return placed
+
+
+def upright(spec: ObjectSpec) -> tuple[float, float]:
+    """(roll, pitch) of an object's standing pose: a primitive as its size gives it (height along
+    z), a mesh on the hull facet it rests on most stably (`rest_normal` turned to point down).
+    Measured: 60 % of random_urdfs meshes stood on their longest extent toppled, and blobby ones
+    laid on their broadest side rocked over 10 degrees as often."""
+    if spec.shape != "urdf":
+        return 0.0, 0.0
+    n = np.array(rest_normal(spec.urdf))
+    down = np.array([0.0, 0.0, -1.0])
+    axis, cos = np.cross(n, down), float(np.dot(n, down))
+    if np.linalg.norm(axis) < 1e-9:
+        quaternion = (0.0, 0.0, 0.0, 1.0) if cos > 0 else (1.0, 0.0, 0.0, 0.0)
+    else:
+        angle = math.atan2(float(np.linalg.norm(axis)), cos)
+        quaternion = pb.getQuaternionFromAxisAngle((axis / np.linalg.norm(axis)).tolist(), angle)
+    roll, pitch, _ = pb.getEulerFromQuaternion(quaternion)  # the yaw is drawn afterwards
+    return float(roll), float(pitch)
+
+
+def tilt_degrees(quaternion: np.ndarray, spec: ObjectSpec) -> float:
+    """How far an object's standing axis leans from vertical (degrees), for the object as placed
+    by `packed`: the body axis that `upright` turned to z."""
+    rotation = np.array(pb.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
+    stand = np.array(pb.getMatrixFromQuaternion(pb.getQuaternionFromEuler([*upright(spec), 0.0]))).reshape(3, 3)
+    axis = rotation @ stand.T @ np.array([0.0, 0.0, 1.0])
+    return float(np.degrees(np.arccos(np.clip(axis[2], -1.0, 1.0))))
+
+
+def _walls(client: int, cx: float, cy: float, side: float, height: float) -> list[int]:
+    """Four static walls around the square of `side` (inner) centred on (cx, cy)."""
+    half, t = side / 2, WALL_THICKNESS
+    walls = []
+    for dx, dy, ex, ey in ((half + t / 2, 0, t / 2, half + t), (-half - t / 2, 0, t / 2, half + t),
+                           (0, half + t / 2, half + t, t / 2), (0, -half - t / 2, half + t, t / 2)):
+        shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[ex, ey, height / 2], physicsClientId=client)
+        walls.append(pb.createMultiBody(0, shape, -1, [cx + dx, cy + dy, height / 2], physicsClientId=client))
+    return walls
