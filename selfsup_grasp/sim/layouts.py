@@ -19,30 +19,27 @@ if TYPE_CHECKING:
     from selfsup_grasp.sim.scene import World
 
 WALL_THICKNESS = 0.01
-SPAWN_MARGIN = 0.05
-"""pile: objects start this far (m) inside the walls, so none starts in one."""
 
 
 def pile(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> list[ObjectSpec]:
-    """Drop the objects in random poses into the box, settle, remove the walls, settle again."""
+    """Drop the objects in random poses over the middle of the box, settle, remove the walls,
+    settle again; returns the specs of the objects left (as dropped)."""
     layout, ws = world.spec.layout, world.spec.workspace
     cx, cy = (ws.x[0] + ws.x[1]) / 2, (ws.y[0] + ws.y[1]) / 2
-    inner = layout.box_size / 2 - SPAWN_MARGIN
+    inner = layout.drop_area / 2
     world.load_objects([], settle=False)
     walls = _walls(world.client, cx, cy, layout.box_size, layout.wall_height)
-    placed = []
     for spec in specs:
         x, y = cx + rng.uniform(-inner, inner), cy + rng.uniform(-inner, inner)
         roll, pitch = rng.uniform(-math.pi, math.pi), rng.uniform(-math.pi / 2, math.pi / 2)
         z = spec.position[2] if len(spec.position) == 3 else world.spec.workspace.drop_height
-        placed.append(replace(spec, position=(float(x), float(y), float(z)), roll=float(roll), pitch=float(pitch)))
-        world.add_object(placed[-1])
+        world.add_object(replace(spec, position=(float(x), float(y), float(z)), roll=float(roll), pitch=float(pitch)))
     world.settle()
     for wall in walls:
         pb.removeBody(wall, physicsClientId=world.client)
     world.settle()
-    world.remove_fallen()
-    return placed
+    _remove_out_of_reach(world)
+    return [o.spec for o in world.objects]
 
 
 def packed(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> list[ObjectSpec]:
@@ -52,7 +49,6 @@ def packed(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> l
     (x0, x1), (y0, y1) = ws.x, ws.y
     m = layout.packed_margin
     world.load_objects([], settle=False)
-    placed = []
     for spec in specs:
         roll, pitch = upright(spec)
         for _ in range(layout.placement_tries):
@@ -62,12 +58,22 @@ def packed(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> l
             obj = world.add_object(pose)
             if not any(pb.getClosestPoints(obj.body, other.body, 0.0, physicsClientId=world.client)
                        for other in world.objects if other is not obj):
-                placed.append(pose)
                 break
             world.remove_object(obj)
     world.settle()
+    _remove_out_of_reach(world)
+    return [o.spec for o in world.objects]
+
+
+def _remove_out_of_reach(world: World) -> None:
+    """As VGN does once a scene has settled: what rolled off the table or out of the reach is
+    taken away, so a round starts with graspable objects only (it may start with fewer)."""
     world.remove_fallen()
-    return placed
+    (x0, x1), (y0, y1) = world.spec.reach_bounds
+    for obj in list(world.objects):
+        x, y = world.object_poses()[world.objects.index(obj), :2]
+        if not (x0 < x < x1 and y0 < y < y1):
+            world.remove_object(obj)
 
 
 def upright(spec: ObjectSpec) -> tuple[float, float]:

@@ -83,8 +83,11 @@ class Layout:
     family: Literal["drop", "pile", "packed"] = "drop"
     """drop: dropped loosely over the workspace; pile: dropped into a box of walls that is then
     removed, so they heap; packed: stood upright at random yaw, close together."""
-    box_size: float = 0.3
+    box_size: float = 0.16
     """pile: inner side of the square box of walls (m), centred on the workspace."""
+    drop_area: float = 0.1
+    """pile: side of the square (m, centred) objects are dropped over: VGN drops them over the
+    middle third of its 30 cm workspace, so they heap."""
     wall_height: float = 0.12
     placement_tries: int = 12
     """packed: poses tried per object before it is left out (VGN's 12)."""
@@ -94,6 +97,8 @@ class Layout:
     def __post_init__(self) -> None:
         if self.family not in ("drop", "pile", "packed"):
             raise ValueError(f"layout family must be 'drop', 'pile' or 'packed', got {self.family!r}")
+        if not 0 < self.drop_area <= self.box_size:
+            raise ValueError(f"layout drop_area must be in (0, box_size], got {self.drop_area}")
         if self.box_size <= 0 or self.wall_height <= 0 or self.placement_tries <= 0 or self.packed_margin < 0:
             raise ValueError("layout box_size, wall_height and placement_tries must be > 0, packed_margin >= 0")
 
