@@ -9,6 +9,7 @@ import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from selfsup_grasp.core.config import ConfigError
@@ -40,6 +41,88 @@ runs = 2
 seed = 5000
 kind = "single"
 """
+
+
+TINY_GIGA = """
+name = "tiny GIGA protocol"
+rule = "giga"
+thumbnails = 2
+
+[[policies]]
+name = "random planar"
+spec = "random"
+
+[[policies]]
+name = "random SE(3)"
+spec = "random-pose"
+
+[[tables]]
+scene = "pile_test"
+runs = 2
+seeds = 2
+seed = 9000
+
+[[tables]]
+scene = "packed_test"
+runs = 1
+seeds = 2
+seed = 9000
+"""
+
+
+@pytest.fixture(scope="module")
+def giga(tmp_path_factory):
+    root = tmp_path_factory.mktemp("giga")
+    (root / "giga.toml").write_text(TINY_GIGA)
+    spec = CompareSpec.load(root / "giga.toml")
+    run_comparison(spec, root / "out", progress=False, pool=2)
+    return spec, root / "out"
+
+
+def _episodes(out, method: str, scene: str) -> list[dict]:
+    cells = sorted((out / "cells" / slug(method)).glob(f"{scene}_*_clutter/*.json"), key=lambda c: int(c.stem))
+    return [json.loads(c.read_text())["episode"] for c in cells]
+
+
+def test_giga_rounds_end_as_vgn_ends_them(giga):
+    """A round ends at a clear table, when no grasp is found, or at the second failure in a row."""
+    _, out = giga
+    ends = []
+    for method in ("random planar", "random SE(3)"):
+        for scene, rounds in (("pile_test", 4), ("packed_test", 2)):
+            episodes = _episodes(out, method, scene)
+            assert len(episodes) == rounds
+            for e in episodes:
+                ends.append(e["end"])
+                outcomes = [a["success"] for a in e["attempts"] if a["executed"]]
+                pairs = [not a and not b for a, b in zip(outcomes, outcomes[1:])]
+                if e["end"] == "consecutive failures":
+                    assert pairs[-1] and not any(pairs[:-1]), outcomes
+                else:
+                    assert e["end"] in ("cleared", "nothing to grasp") and not any(pairs), (e["end"], outcomes)
+    assert "consecutive failures" in ends
+
+
+def test_giga_table_pools_each_seed(giga):
+    """GSR and DR of each seed pool its rounds (GIGA's code); the table gives mean +- std."""
+    _, out = giga
+    rows = {(r["table"].split(" (")[0], r["method"]): r for r in csv.DictReader(open(out / "giga.csv"))}
+    assert len(rows) == 4
+    for (scene, method), row in rows.items():
+        episodes = _episodes(out, method, scene)
+        half = len(episodes) // 2
+        gsr, dr = [], []
+        for group in (episodes[:half], episodes[half:]):
+            executed = [a for e in group for a in e["attempts"] if a["executed"]]
+            gsr.append(100 * sum(a["success"] for a in executed) / max(1, len(executed)))
+            dr.append(100 * sum(e["objects"] - e["objects_left"] - e["fell_off"] for e in group)
+                      / sum(e["objects"] for e in group))
+        assert row["GSR % (mean +- std over seeds)"] == f"{np.mean(gsr):.1f} +- {np.std(gsr):.1f}"
+        assert row["DR % (mean +- std over seeds)"] == f"{np.mean(dr):.1f} +- {np.std(dr):.1f}"
+        tilts = [a["approach_tilt_deg"] for e in episodes for a in e["attempts"] if a["success"]]
+        assert row["successes from the side (approach tilted > 30 deg)"] == (
+            f"{sum(t > 30 for t in tilts)} / {len(tilts)}" if tilts else "-")
+    assert (out / "tilt.png").read_bytes()[:4] == b"\x89PNG"
 
 
 @pytest.fixture(scope="module")
@@ -94,19 +177,22 @@ def _chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 
 
-def test_the_page_in_headless_chromium(comparison, tmp_path):
+@pytest.mark.parametrize("which", ["comparison", "giga"])
+def test_the_page_in_headless_chromium(which, tmp_path, request):
     browser = _chromium()
     if browser is None:
         pytest.skip("Chromium is not installed (Debian: apt-get install chromium; .ci/run does): the report page "
                     "was not opened in a browser")
-    _, out = comparison
+    _, out = request.getfixturevalue(which)
     page = (out / "report.html").resolve().as_uri()
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000"]
     dom = subprocess.run([browser, *flags, "--dump-dom", page], capture_output=True, text=True, timeout=120).stdout
     loaded, total = map(int, re.search(r'data-images="(\d+)/(\d+)"', dom).groups())
     pictures = len(list((out / "pictures").rglob("*.png")))
-    assert total == 1 + pictures and pictures >= 4 and loaded == total  # the chart and every attempt picture
+    charts = 2 if which == "giga" else 1  # the bars (and GIGA's: the tilt histogram)
+    assert total == charts + pictures and pictures >= 4 and loaded == total  # every chart and attempt picture
     assert dom.count("<tr>") >= 1 + 4 + 1 + 4 and 'class="main"' in dom and "random SE(3)" in dom
+    assert ('class="giga"' in dom) == (which == "giga")
     shot = tmp_path / "report.png"
     subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1300,1800", page], capture_output=True,
                    timeout=120)
