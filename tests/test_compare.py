@@ -188,7 +188,7 @@ def test_the_page_in_headless_chromium(which, tmp_path, request):
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000"]
     dom = subprocess.run([browser, *flags, "--dump-dom", page], capture_output=True, text=True, timeout=120).stdout
     loaded, total = map(int, re.search(r'data-images="(\d+)/(\d+)"', dom).groups())
-    pictures = len(list((out / "pictures").rglob("*.png")))
+    pictures = (out / "report.html").read_text().count('src="pictures/')
     charts = 2 if which == "giga" else 1  # the bars (and GIGA's: the tilt histogram)
     assert total == charts + pictures and pictures >= 4 and loaded == total  # every chart and attempt picture
     assert dom.count("<tr>") >= 1 + 4 + 1 + 4 and 'class="main"' in dom and "random SE(3)" in dom

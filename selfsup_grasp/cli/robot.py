@@ -24,8 +24,10 @@ def cmd_grasp(args: argparse.Namespace) -> int:
     """One grasp per scene draw for each --policy, on the same seeds (paired)."""
     from selfsup_grasp.pipeline.robot_tests import GRASP_SUCCESS_HEADER, grasp_success
 
-    policies = [make_policy(spec) for spec in args.policy]
-    rows = grasp_success(policies, args.scene, args.trials, args.seed, out=args.out, progress=not args.quiet)
+    for spec in args.policy:
+        make_policy(spec)  # a bad spec is an error here, before any scene is simulated
+    rows = grasp_success(args.policy, args.scene, args.trials, args.seed, out=args.out, progress=not args.quiet,
+                         pool=pool_of(args, args.workers))
     print(markdown_table(GRASP_SUCCESS_HEADER, rows))
     return 0
 
@@ -40,8 +42,9 @@ def cmd_clutter(args: argparse.Namespace) -> int:
     )
 
     rule = episode_rule(args.scene, args.max_attempts, args.max_failures)
-    episodes = clutter_removal(make_policy(args.policy), args.scene, args.runs, args.seed, rule, out=args.out,
-                               progress=not args.quiet)
+    make_policy(args.policy)  # a bad spec is an error here, before any scene is simulated
+    episodes = clutter_removal(args.policy, args.scene, args.runs, args.seed, rule, out=args.out,
+                               progress=not args.quiet, pool=pool_of(args, args.workers))
     print(markdown_table(CLUTTER_HEADER, clutter_rows(episodes)))
     print(clutter_summary(episodes))
     return 0
@@ -63,6 +66,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--scene", action="append", required=True, help="scene TOML or name (repeatable)")
     p.add_argument("--trials", type=positive, default=50)
     add_seed(p, 5000)
+    add_workers(p, 1)
+    add_backend(p)
     add_quiet(p)
     p.add_argument("--out", help="also write the table here")
 
@@ -73,6 +78,8 @@ def add_commands(commands: Commands) -> None:
     add_seed(p, 7000)
     p.add_argument("--max-attempts", dest="max_attempts", type=positive, help="cap (default: the scene's)")
     p.add_argument("--max-failures", dest="max_failures", type=positive, help="end after K failures in a row")
+    add_workers(p, 1)
+    add_backend(p)
     add_quiet(p)
     p.add_argument("--out", help="also write the episodes and pictures here")
 

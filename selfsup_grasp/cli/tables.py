@@ -7,7 +7,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from selfsup_grasp.cli.common import Commands, add_out, add_quiet
+from selfsup_grasp.cli.common import Commands, add_backend, add_out, add_quiet, add_workers, pool_of
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.evaluation.tables import markdown_table
 
@@ -24,7 +24,8 @@ def cmd_ablate(args: argparse.Namespace) -> int:
         if folder and not Path(folder).is_dir():
             raise ConfigError(f"{name} to reuse {folder!r}: no such folder")
     command = "selfsup-grasp " + " ".join(sys.argv[1:])
-    header, rows = run_table(spec, args.out, progress=not args.quiet, command=command)
+    header, rows = run_table(spec, args.out, progress=not args.quiet, command=command,
+                             pool=pool_of(args, args.workers))
     print(markdown_table(header, rows))
     print(f"written: {args.out}/{spec.table}/table.md (+ .csv), report.md"
           + (", plot.png" if spec.table == "data_size" else ""))
@@ -37,4 +38,6 @@ def add_commands(commands: Commands) -> None:
     add_out(p)
     p.add_argument("--reuse-stage0", dest="reuse_stage0", help="an existing stage-0 campaign folder")
     p.add_argument("--reuse-testset", dest="reuse_testset", help="an existing test-set folder")
+    add_workers(p, 1)  # robot-test episodes; campaigns and label sets keep their files' workers
+    add_backend(p)
     add_quiet(p)

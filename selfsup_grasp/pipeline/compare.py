@@ -26,7 +26,7 @@ from selfsup_grasp.core.files import write_json_atomic
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
 from selfsup_grasp.learners.registry import data_cost
-from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeRule, RobotTest
+from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeJob, EpisodeRule, EpisodeWorker
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 
 
@@ -105,8 +105,6 @@ class CompareSpec:
 
 GIGA_CONSECUTIVE_FAILURES = 2
 """VGN / GIGA's clutter removal: a round ends after two failed grasps in a row."""
-THUMBNAIL_PX = 120
-"""Side of the square cut around each pictured grasp (px of the head camera), shown at 2x."""
 
 
 def slug(text: str) -> str:
@@ -148,51 +146,6 @@ class Run:
                             self.thumbnails, self.thumbnail_kinds, groups=t.seeds,
                             success_tilts=[a.approach_tilt_deg for a in times
                                            if a.success and a.approach_tilt_deg is not None])
-
-
-@dataclass(frozen=True)
-class EpisodeJob:
-    """What every episode of one (policy, table) shares; picklable, so a worker builds from it."""
-
-    policy: str
-    """The filled policy spec."""
-    scene: str
-    seed: int
-    rule: EpisodeRule
-    pictures: int
-    """Attempts pictured in each of the first three episodes (the driver keeps the first few)."""
-
-
-class EpisodeWorker:
-    """Runs episodes of one job: its policy and the scene's robot test, built once per worker."""
-
-    def __init__(self, job: EpisodeJob):
-        from selfsup_grasp.policies.registry import make_policy
-
-        self.job = job
-        self.policy = make_policy(job.policy)
-        self.test = RobotTest(job.scene, self.policy.kind, seed=job.seed)
-
-    def run(self, index: int) -> tuple[int, Episode, list[tuple[np.ndarray, str]]]:
-        """(index, the episode, thumbnails of its first attempts as (image, kind))."""
-        from selfsup_grasp.core.geometry import project
-        from selfsup_grasp.viz import GREEN, RED, crop, draw_grasp
-
-        wanted = self.job.pictures if index < 3 else 0
-        shots: list[tuple[np.ndarray, str]] = []
-
-        def keep(rgb: np.ndarray, info: dict) -> None:
-            if len(shots) < wanted:
-                image = draw_grasp(rgb, info["intrinsics"], info["extrinsics"], info["grasp_position"],
-                                   info["grasp_rotation"], GREEN if info["success"] else RED)
-                u, v = project(info["grasp_position"][None], info["intrinsics"], info["extrinsics"])[0]
-                shots.append((crop(image, u, v, THUMBNAIL_PX), info["kind"]))
-
-        episode = self.test.episode(self.policy, self.job.seed, index, self.job.rule, on_attempt=keep)
-        return index, episode, shots
-
-    def close(self) -> None:
-        self.test.close()
 
 
 def table_rule(spec: CompareSpec, table: CompareTable) -> EpisodeRule:

@@ -112,23 +112,21 @@ def cnn_grasps(cells: Cells, model: Path, scene: str, trials: int, seed: int, op
     """Outcomes of one grasp per scene draw by `model`'s CNN policy (with `options`; none:
     the best patch and angle), cached beside the model."""
     from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
-    from selfsup_grasp.policies.registry import make_policy
 
     key = {"model": file_hash(model), "scene": scene, "trials": trials, "seed": seed, "options": options}
     name = f"grasps_{Path(scene).stem}_{seed}_{trials}" + (f"_{short_hash(options)}" if options else "")
     return np.array(cells.cached(model.parent / name, key, lambda: grasp_outcomes(
-        scene, trials, seed, make_policy(f"cnn:{model}?{options}"), cells.progress).astype(int).tolist()), bool)
+        scene, trials, seed, f"cnn:{model}?{options}", cells.progress, cells.pool).astype(int).tolist()), bool)
 
 
 def cnn_clutter(cells: Cells, model: Path, options: str, scene: str, runs: int, seed: int) -> list[Episode]:
     """Clutter-removal episodes of `model`'s CNN policy with `options`, cached beside the model."""
     from selfsup_grasp.pipeline.robot_tests import clutter_removal
-    from selfsup_grasp.policies.registry import make_policy
 
     key = {"model": file_hash(model), "scene": scene, "runs": runs, "seed": seed, "options": options}
     folder = model.parent / f"clutter_{Path(scene).stem}_{seed}_{runs}_{short_hash(options)}"
     value = cells.cached(folder, key, lambda: [asdict(e) for e in clutter_removal(
-        make_policy(f"cnn:{model}?{options}"), scene, runs, seed, progress=cells.progress)])
+        f"cnn:{model}?{options}", scene, runs, seed, progress=cells.progress, pool=cells.pool)])
     return [Episode(**{**e, "attempts": [AttemptRecord(**a) for a in e["attempts"]]}) for e in value]
 
 

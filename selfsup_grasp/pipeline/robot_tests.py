@@ -9,7 +9,7 @@ of how a policy decides (VGN's clutter experiment takes its planner the same way
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +23,7 @@ from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.registry import privileged_provider
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background
+from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.base import Observation, Policy, decide
 
 
@@ -149,32 +150,86 @@ class RobotTest:
         self.env.close()
 
 
-def run_episodes(scene: str, policy: Policy, episodes: int, seed: int, rule: EpisodeRule | None,
-                 progress: bool = True, desc: str = "") -> Iterator[Episode]:
-    """`episodes` episodes of `policy` on scene draws seed, seed + 1, ...; `rule` None: one grasp each."""
+THUMBNAIL_PX = 120
+"""Side of the square cut around each pictured grasp (px of the head camera), shown at 2x."""
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """What every episode of one (policy spec, scene) run shares; picklable, so a worker builds
+    its policy and robot test from it once."""
+
+    policy: str | Policy
+    """A policy spec, or a Policy (built here; it must pickle to reach other workers)."""
+    scene: str
+    seed: int
+    rule: EpisodeRule
+    pictures: int = 0
+    """Attempts pictured in each of the first three episodes (the driver keeps the first few)."""
+
+
+class EpisodeWorker:
+    """Runs episodes of one job: its policy and the scene's robot test, built once per worker."""
+
+    def __init__(self, job: EpisodeJob):
+        from selfsup_grasp.policies.registry import make_policy
+
+        self.job = job
+        self.policy = make_policy(job.policy) if isinstance(job.policy, str) else job.policy
+        self.test = RobotTest(job.scene, self.policy.kind, seed=job.seed)
+
+    def run(self, index: int) -> tuple[int, Episode, list[tuple[np.ndarray, str]]]:
+        """(index, the episode, thumbnails of its first attempts as (image, kind))."""
+        from selfsup_grasp.core.geometry import project
+        from selfsup_grasp.viz import GREEN, RED, crop, draw_grasp
+
+        wanted = self.job.pictures if index < 3 else 0
+        shots: list[tuple[np.ndarray, str]] = []
+
+        def keep(rgb: np.ndarray, info: dict) -> None:
+            if len(shots) < wanted:
+                image = draw_grasp(rgb, info["intrinsics"], info["extrinsics"], info["grasp_position"],
+                                   info["grasp_rotation"], GREEN if info["success"] else RED)
+                u, v = project(info["grasp_position"][None], info["intrinsics"], info["extrinsics"])[0]
+                shots.append((crop(image, u, v, THUMBNAIL_PX), info["kind"]))
+
+        episode = self.test.episode(self.policy, self.job.seed, index, self.job.rule, on_attempt=keep)
+        return index, episode, shots
+
+    def close(self) -> None:
+        self.test.close()
+
+
+def policy_name(policy: str | Policy) -> str:
+    return policy if isinstance(policy, str) else policy.name
+
+
+def run_episodes(scene: str, policy: str | Policy, episodes: int, seed: int, rule: EpisodeRule | None,
+                 progress: bool = True, desc: str = "", pool: Pool | int = 1) -> list[Episode]:
+    """`episodes` episodes of the policy spec on scene draws seed, seed + 1, ... on the pool (in
+    index order); `rule` None: one grasp each."""
     from tqdm import tqdm
 
-    test = RobotTest(scene, policy.kind, seed=seed)
-    rule = rule or EpisodeRule(max_attempts=1)
-    try:
-        for i in tqdm(range(episodes), desc=desc or f"{test.spec.name}: {policy.name}", unit="episode",
-                      mininterval=1.0, leave=False, disable=not progress):
-            yield test.episode(policy, seed, i, rule)
-    finally:
-        test.close()
+    job = EpisodeJob(policy, scene, seed, rule or EpisodeRule(max_attempts=1))
+    done = {i: e for i, e, _ in tqdm(map_tasks(EpisodeWorker, job, list(range(episodes)), pool), total=episodes,
+                                      desc=desc or f"{Path(scene).stem}: {policy_name(policy)}", unit="episode", mininterval=1.0,
+                                      leave=False, disable=not progress)}
+    return [done[i] for i in range(episodes)]
 
 
-def grasp_outcomes(scene: str, trials: int, seed: int, policy: Policy, progress: bool = True) -> np.ndarray:
+def grasp_outcomes(scene: str, trials: int, seed: int, policy: str | Policy, progress: bool = True,
+                   pool: Pool | int = 1) -> np.ndarray:
     """Success of one grasp per scene draw, seeds seed..seed+trials-1; the same seeds give the
     same scenes to every policy, so outcomes pair up (a policy that grasps nothing fails)."""
-    return np.array([e.successes > 0 for e in run_episodes(scene, policy, trials, seed, None, progress)], bool)
+    return np.array([e.successes > 0 for e in run_episodes(scene, policy, trials, seed, None, progress, pool=pool)],
+                    bool)
 
 
 GRASP_SUCCESS_HEADER = ["scene", "objects", "policy", "success", "vs the first policy (paired)"]
 
 
-def grasp_success(policies: list[Policy], scenes: list[str], trials: int, seed: int, out: str | None = None,
-                  progress: bool = True) -> list[tuple]:
+def grasp_success(policies: list[str | Policy], scenes: list[str], trials: int, seed: int, out: str | None = None,
+                  progress: bool = True, pool: Pool | int = 1) -> list[tuple]:
     """One grasp per scene draw for each policy on each scene; success rates, and each policy
     against the first on the same scenes (paired difference, exact McNemar)."""
     from selfsup_grasp.evaluation.stats import PairedComparison
@@ -185,11 +240,11 @@ def grasp_success(policies: list[Policy], scenes: list[str], trials: int, seed: 
         spec = SceneSpec.load(scene)
         first = None
         for policy in policies:
-            wins = grasp_outcomes(scene, trials, seed, policy, progress)
+            wins = grasp_outcomes(scene, trials, seed, policy, progress, pool)
             paired = "-" if first is None else str(PairedComparison.of(first, wins))
             first = wins if first is None else first
             rows.append((spec.name, f"{spec.objects.count[0]}-{spec.objects.count[1]} {spec.objects.split}",
-                         policy.name, str(Rate(int(wins.sum()), trials)), paired))
+                         policy_name(policy), str(Rate(int(wins.sum()), trials)), paired))
     if out:
         write_table(Path(out), "grasp_success", GRASP_SUCCESS_HEADER, rows,
                     title=f"Grasp success, {trials} trials per scene, seeds {seed}..{seed + trials - 1}")
@@ -262,18 +317,18 @@ def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.r
 CLUTTER_HEADER = ["run", "objects", "removed", "attempts", "cleared", "ended by", "fell off", "out of reach"]
 
 
-def clutter_removal(policy: Policy, scene: str, runs: int, seed: int, rule: EpisodeRule | None = None,
-                    out: str | None = None, progress: bool = True) -> list[Episode]:
+def clutter_removal(policy: str | Policy, scene: str, runs: int, seed: int, rule: EpisodeRule | None = None,
+                    out: str | None = None, progress: bool = True, pool: Pool | int = 1) -> list[Episode]:
     """Clear a cluttered table: attempts until the rule ends each run (default: the scene's
     `max_attempts` cap and `max_consecutive_failures`); the paper: 26 attempts for 10 objects."""
     from selfsup_grasp.sim.scene import SceneSpec
 
     spec = SceneSpec.load(scene)
     rule = rule or EpisodeRule(spec.max_attempts, spec.max_consecutive_failures)
-    episodes = list(run_episodes(scene, policy, runs, seed, rule, progress, desc=f"clutter: {policy.name}"))
+    episodes = run_episodes(scene, policy, runs, seed, rule, progress, desc=f"clutter: {policy_name(policy)}", pool=pool)
     if out:
         write_table(Path(out), "clutter_removal", CLUTTER_HEADER, clutter_rows(episodes),
-                    title=f"Clutter removal with {policy.name} on {scene}, seeds {seed}..{seed + runs - 1}")
+                    title=f"Clutter removal with {policy_name(policy)} on {scene}, seeds {seed}..{seed + runs - 1}")
     return episodes
 
 

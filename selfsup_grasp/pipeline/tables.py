@@ -30,6 +30,7 @@ from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.registry import learners
 from selfsup_grasp.pipeline.robot_tests import OracleBound
+from selfsup_grasp.pipeline.workers import Pool
 
 Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot", "s4g_robot", "s4g_ablations"]
 
@@ -147,8 +148,9 @@ class Cells:
     random grasps and the oracle sweep on scene draws. A learner's own cells (its data, its
     trained nets) are functions of a `Cells` in its own table module."""
 
-    def __init__(self, spec: AblationSpec, out: Path, progress: bool):
-        self.spec, self.out, self.progress = spec, out, progress
+    def __init__(self, spec: AblationSpec, out: Path, progress: bool, pool: Pool | int = 1):
+        self.spec, self.out, self.progress, self.pool = spec, out, progress, pool
+        """`pool`: where robot-test episodes run (the same outcomes on any pool)."""
         (out / "cells").mkdir(parents=True, exist_ok=True)
 
     def cached(self, folder: Path, key: dict[str, Any], compute: Callable[[], Any]) -> Any:
@@ -167,11 +169,10 @@ class Cells:
     def random_grasps(self, scene: str, trials: int, seed: int) -> np.ndarray:
         """Outcomes of the random policy's grasps on the same scene draws."""
         from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
-        from selfsup_grasp.policies.registry import make_policy
 
         folder = self.out / "cells" / "random_grasps" / f"{Path(scene).stem}_{seed}_{trials}"
         return np.array(self.cached(folder, {"scene": scene, "trials": trials, "seed": seed}, lambda: grasp_outcomes(
-            scene, trials, seed, make_policy("random"), self.progress).astype(int).tolist()), bool)
+            scene, trials, seed, "random", self.progress, self.pool).astype(int).tolist()), bool)
 
     def oracle_bound(self, scene: str, episodes: int, seed: int) -> OracleBound:
         """What the dense oracle sweep lifts on these scene draws (cached)."""
@@ -186,14 +187,13 @@ class Cells:
         """Outcomes of one grasp per scene draw by any policy spec (`{model}` in it stands for
         `model`), cached under `cells/policy_grasps/`."""
         from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
-        from selfsup_grasp.policies.registry import make_policy
 
         spec = policy.format(model=model)
         key = {"policy": policy, "model": file_hash(model) if model else None, "scene": scene, "trials": trials,
                "seed": seed}
         folder = self.out / "cells" / "policy_grasps" / f"{Path(scene).stem}_{seed}_{trials}_{short_hash(repr(key))}"
         return np.array(self.cached(folder, key, lambda: grasp_outcomes(
-            scene, trials, seed, make_policy(spec), self.progress).astype(int).tolist()), bool)
+            scene, trials, seed, spec, self.progress, self.pool).astype(int).tolist()), bool)
 
 
 # --- the tables ---------------------------------------------------------------------------------
@@ -259,12 +259,12 @@ def figures_of(table: str) -> dict[str, Any]:
 
 
 def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
-              command: str = "selfsup-grasp ablate") -> tuple[list[str], list[tuple]]:
+              command: str = "selfsup-grasp ablate", pool: Pool | int = 1) -> tuple[list[str], list[tuple]]:
     """Compute (or reuse) every cell of the table (under `out/cells/`); write its table.md/.csv,
     report.md and plot.png under `out/<table>/`."""
     out = Path(out)
     figures = figures_of(spec.table)
-    result = table_kinds()[spec.table](spec, Cells(spec, out, progress), figures["paper"])
+    result = table_kinds()[spec.table](spec, Cells(spec, out, progress, pool), figures["paper"])
     folder = out / (spec.table if spec.input == "rgb" else f"{spec.table}_{spec.input}")
     title = f"{spec.table} ({spec.variant}{', ' + spec.input.upper() if spec.input != 'rgb' else ''})"
     write_table(folder, "table", result.header, result.rows, title=title)
