@@ -163,3 +163,12 @@ def test_robot_tests_give_the_same_episodes_on_any_pool(pool, request):
     random_here = clutter_removal("random", "clutter_test5", runs=3, seed=7000, progress=False)
     random_there = clutter_removal("random", "clutter_test5", runs=3, seed=7000, progress=False, pool=there)
     assert plain(random_there) == plain(random_here) and sum(len(e.executed) for e in random_here) >= 3
+
+
+@pytest.mark.slow
+def test_the_oracle_sweep_lifts_the_box_and_cylinder_the_same_on_any_pool():
+    from selfsup_grasp.pipeline.robot_tests import oracle_bound
+
+    here = oracle_bound("exact_box_cylinder", 2, 0, points=2, progress=False)
+    assert here.objects == 4 and here.liftable >= 2 and here.attempts >= here.objects
+    assert oracle_bound("exact_box_cylinder", 2, 0, points=2, progress=False, pool=2) == here

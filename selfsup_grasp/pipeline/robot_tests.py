@@ -265,7 +265,32 @@ class OracleBound:
         return Rate(self.objects - self.liftable, self.objects)
 
 
-def oracle_bound(scene: str, episodes: int, seed: int, points: int = 8, progress: bool = True) -> OracleBound:
+class OracleSweeper:
+    """Sweeps the objects of scene draws of one scene kind (a worker of `oracle_bound`)."""
+
+    def __init__(self, job: tuple[str, int, int]):
+        self.scene, self.seed, self.points = job
+        self.env = TabletopGraspEnv(self.scene)
+
+    def run(self, index: int) -> tuple[int, int, int]:
+        """(objects, liftable, grasps tried) of episode `index`'s first scene."""
+        env = self.env
+        env.reset(seed=self.seed + index)
+        state, rng = env.world.save(), seeding.EPISODE_POLICY.rng(self.seed, index)
+        objects = liftable = attempts = 0
+        for obj in list(env.world.objects):
+            lifted, tries = _sweep_object(env, state, obj, self.points, rng)
+            objects, liftable, attempts = objects + 1, liftable + lifted, attempts + tries
+        env.world.restore(state)
+        env.world.discard(state)
+        return objects, liftable, attempts
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def oracle_bound(scene: str, episodes: int, seed: int, points: int = 8, progress: bool = True,
+                 pool: Pool | int = 1) -> OracleBound:
     """For each object of each episode's first scene (seeds as `run_episodes`), replay planar
     grasps from the saved state at `points` pixels of the object (simulator segmentation) x the
     18 bin-centre angles, until one lifts it (gripper-sensed, and the truth says it was this
@@ -273,20 +298,11 @@ def oracle_bound(scene: str, episodes: int, seed: int, points: int = 8, progress
     clutter it is the bound at the start (an object may become liftable once others are gone)."""
     from tqdm import tqdm
 
-    env = TabletopGraspEnv(scene)
-    objects = liftable = attempts = 0
-    try:
-        for i in tqdm(range(episodes), desc=f"oracle sweep: {scene}", unit="scene", disable=not progress, leave=False):
-            env.reset(seed=seed + i)
-            state, rng = env.world.save(), seeding.EPISODE_POLICY.rng(seed, i)
-            for obj in list(env.world.objects):
-                lifted, tries = _sweep_object(env, state, obj, points, rng)
-                objects, liftable, attempts = objects + 1, liftable + lifted, attempts + tries
-            env.world.restore(state)
-            env.world.discard(state)
-    finally:
-        env.close()
-    return OracleBound(objects, liftable, attempts)
+    sums = np.zeros(3, int)
+    for counts in tqdm(map_tasks(OracleSweeper, (scene, seed, points), list(range(episodes)), pool), total=episodes,
+                       desc=f"oracle sweep: {scene}", unit="scene", disable=not progress, leave=False):
+        sums += counts
+    return OracleBound(*map(int, sums))
 
 
 def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.random.Generator) -> tuple[bool, int]:

@@ -180,7 +180,7 @@ class Cells:
 
         folder = self.out / "cells" / "oracle_bound" / f"{Path(scene).stem}_{seed}_{episodes}"
         value = self.cached(folder, {"scene": scene, "episodes": episodes, "seed": seed},
-                            lambda: asdict(oracle_bound(scene, episodes, seed, progress=self.progress)))
+                            lambda: asdict(oracle_bound(scene, episodes, seed, progress=self.progress, pool=self.pool)))
         return OracleBound(**value)
 
     def policy_grasps(self, policy: str, model: Path | None, scene: str, trials: int, seed: int) -> np.ndarray:
