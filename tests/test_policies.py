@@ -172,3 +172,18 @@ def test_the_oracle_sweep_lifts_the_box_and_cylinder_the_same_on_any_pool():
     here = oracle_bound("exact_box_cylinder", 2, 0, points=2, progress=False)
     assert here.objects == 4 and here.liftable >= 2 and here.attempts >= here.objects
     assert oracle_bound("exact_box_cylinder", 2, 0, points=2, progress=False, pool=2) == here
+
+
+@pytest.mark.slow
+def test_the_first_grasps_sheet_draws_each_policy_on_the_same_scenes(tmp_path):
+    from PIL import Image
+
+    from selfsup_grasp.pipeline.robot_tests import first_grasps_sheet
+
+    path = first_grasps_sheet("exact_box_cylinder", ["random", "heuristic"], 0, 2, tmp_path / "sheet.png")
+    image = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    assert image.shape[0] > 200 and image.shape[1] > 300
+    from selfsup_grasp.viz import GREEN, RED
+
+    drawn = sum(int((np.abs(image - np.array(c)).sum(-1) < 40).sum()) for c in (GREEN, RED))
+    assert drawn > 50  # grasps were drawn (the objects' own red is (204, 51, 51), further than 40 away)

@@ -19,6 +19,7 @@ from selfsup_grasp.cli.common import (
     add_seed,
     add_workers,
     overrides,
+    pool_of,
     positive,
 )
 from selfsup_grasp.core.config import ConfigError
@@ -109,8 +110,18 @@ def cmd_labels(args: argparse.Namespace) -> int:
 
 
 def cmd_picture(args: argparse.Namespace) -> int:
-    """A head-camera image of one scene with random grasps drawn: green success, red failure."""
-    picture(args.scene, args.seed, args.attempts, args.out)
+    """A head-camera image of one scene with random grasps drawn (green success, red failure);
+    with --policy, each policy's first grasp on the same scene draws, side by side."""
+    if not args.policy:
+        picture(args.scene, args.seed, args.attempts, args.out)
+        return 0
+    from selfsup_grasp.pipeline.robot_tests import first_grasps_sheet
+    from selfsup_grasp.policies.registry import make_policy
+
+    for spec in args.policy:
+        make_policy(spec)  # a bad spec is an error before any scene is simulated
+    path = first_grasps_sheet(args.scene, args.policy, args.seed, args.scenes, args.out, pool_of(args, args.workers))
+    print(f"{path}: the first grasp of {len(args.policy)} policies on {args.scenes} scenes")
     return 0
 
 
@@ -151,3 +162,7 @@ def add_commands(commands: Commands) -> None:
     add_seed(p)
     p.add_argument("--attempts", type=positive, default=12)
     p.add_argument("--out", default="runs/picture/grasps.png", help="PNG file (default %(default)s)")
+    p.add_argument("--policy", action="append", help="draw this policy's first grasp instead (repeatable: side by side)")
+    p.add_argument("--scenes", type=positive, default=3, help="with --policy: scene draws, one row each")
+    add_workers(p, 1)
+    add_backend(p)
