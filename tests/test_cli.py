@@ -44,3 +44,15 @@ def test_bench_policies_prints_each_policy_with_processing_and_inference():
         cells = [c.strip() for c in line.split("|")[2:-1]]
         total, _, processing, _, inference, _, mog, _ = map(float, cells[:8])
         assert total == pytest.approx(processing + inference, abs=0.11) and 0 < mog <= processing
+
+
+def test_no_pybullet_banner_from_any_process(tmp_path):
+    """Commands (and their worker processes) import the simulator quietly: the C-level
+    'pybullet build time' line never reaches stdout or stderr."""
+    png = tmp_path / "sheet.png"
+    for args in (["--help"], ["picture", "--attempts", "1", "--out", str(tmp_path / "p.png")],
+                 ["picture", "--policy", "random", "--scenes", "2", "--workers", "2", "--scene", "exact_box_cylinder",
+                  "--out", str(png)]):
+        result = run(*args)
+        assert "pybullet build time" not in result.stdout + result.stderr, args
+    assert png.read_bytes()[:4] == b"\x89PNG"

@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
 import pkgutil
-import sys
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
 
 from selfsup_grasp.core.geometry import CameraSpec, depth_from_buffer
+from selfsup_grasp.sim import quiet_stdout
 
 
 @dataclass
@@ -23,20 +20,6 @@ class RGBD:
     depth: np.ndarray
     segmentation: np.ndarray
     """Body id per pixel (-1 = nothing): simulator truth, never an input to a learner."""
-
-
-@contextlib.contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Silence C-level writes to stdout (file descriptor 1) for the duration."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 class Renderer:
