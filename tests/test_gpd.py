@@ -3,6 +3,8 @@ candidate labels that resume, the classifiers and their policy."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -51,16 +53,18 @@ def test_candidates_on_a_box_close_across_its_width():
 
 def test_labels_resume_train_and_grasp(tmp_path):
     config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=2, per_scene=3, seed=0, workers=1)
-    run_candidate_labels(config, tmp_path / "labels", progress=False)
-    first = dict(np.load(tmp_path / "labels" / "scene_1.npz"))
-    (tmp_path / "labels" / "scene_1.npz").unlink()  # as if killed before the second scene was written
-    run_candidate_labels(config, tmp_path / "labels", progress=False)
-    again = dict(np.load(tmp_path / "labels" / "scene_1.npz"))
-    assert first.keys() == again.keys() and all(np.array_equal(first[k], again[k]) for k in first)
+    run_candidate_labels(config, tmp_path / "whole", progress=False)
+    run_candidate_labels(replace(config, scenes=1), tmp_path / "labels", progress=False)  # killed after scene 0
+    assert set(load_candidate_labels(tmp_path / "labels")["scene"]) == {0}
+    run_candidate_labels(config, tmp_path / "labels", progress=False)  # resumed: scene 1 only
+    whole, resumed = load_candidate_labels(tmp_path / "whole"), load_candidate_labels(tmp_path / "labels")
+    assert whole.keys() == resumed.keys() and all(np.array_equal(whole[k], resumed[k]) for k in whole)
     labels = load_candidate_labels(tmp_path / "labels")
     assert set(labels["scene"]) == {0, 1} and len(labels["labels"]) == len(labels["kinds"]) > 0
-    with pytest.raises(ConfigError, match="another config"):
+    with pytest.raises(ConfigError, match=r"made with a different config \(name: 'other' here, 'tiny' in the store"):
         run_candidate_labels(CandidateLabelConfig(name="other", scenes=2), tmp_path / "labels", progress=False)
+    with pytest.raises(ConfigError, match="no candidate-label store here"):
+        load_candidate_labels(tmp_path)
     for kind in KINDS:
         train(CandidateTrainConfig(labels=str(tmp_path / "labels"), out=str(tmp_path / kind), kind=kind, epochs=1,
                                    threads=1), progress=False)

@@ -56,13 +56,13 @@ class LabelledScene:
         return int(np.sum(self.arrays["classes"] > 0))
 
 
-def _pack(arrays: dict[str, np.ndarray]) -> bytes:
+def pack_arrays(arrays: dict[str, np.ndarray]) -> bytes:
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **arrays)
     return buffer.getvalue()
 
 
-def _unpack(blob: bytes) -> dict[str, np.ndarray]:
+def unpack_arrays(blob: bytes) -> dict[str, np.ndarray]:
     with np.load(io.BytesIO(blob)) as archive:
         return {k: archive[k] for k in archive.files}
 
@@ -78,7 +78,7 @@ class LabelStore(SqliteStore):
         with self.db:
             cursor = self.db.execute(
                 "INSERT OR IGNORE INTO scenes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (scene.scene_index, json.dumps(scene.objects), json.dumps(scene.camera), _pack(scene.arrays),
+                (scene.scene_index, json.dumps(scene.objects), json.dumps(scene.camera), pack_arrays(scene.arrays),
                  len(scene.arrays["view_points"]), scene.positives, scene.frames, scene.feasible, scene.seconds))
         return cursor.rowcount == 1
 
@@ -93,7 +93,7 @@ class LabelStore(SqliteStore):
                               "WHERE scene_index = ?", (scene_index,)).fetchone()
         if row is None:
             raise StoreError(f"{self.path}: no scene {scene_index}")
-        return LabelledScene(scene_index, json.loads(row[0]), json.loads(row[1]), _unpack(row[2]), row[3], row[4],
+        return LabelledScene(scene_index, json.loads(row[0]), json.loads(row[1]), unpack_arrays(row[2]), row[3], row[4],
                              row[5])
 
     def summary_rows(self) -> list[tuple]:
@@ -110,7 +110,7 @@ class LabelStore(SqliteStore):
                                                     "ORDER BY scene_index"):
             digest.update(str(index).encode())
             digest.update(objects.encode())
-            for key, value in sorted(_unpack(blob).items()):
+            for key, value in sorted(unpack_arrays(blob).items()):
                 digest.update(key.encode())
                 digest.update(np.ascontiguousarray(value).tobytes())
         return digest.hexdigest()

@@ -3,13 +3,12 @@ view cloud of training scenes, each executed from the settled scene's snapshot a
 the gripper's own sensing (the project's label standard; the analytic labeller of S4G would
 need the complete scene's normals at each candidate, which GPD's candidates do not carry).
 
-One file per scene (`scene_<k>.npz`, written whole): a killed run resumes scene by scene, and
-a scene's candidates and labels depend on (seed, scene index) alone.
+One row per scene in a `CandidateStore` (committed whole): a killed run resumes scene by scene,
+and a scene's candidates and labels depend on (seed, scene index) alone.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,9 +17,10 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, to_dict
-from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.resources import load_experiment
+from selfsup_grasp.data.candidate_store import CandidateStore
+from selfsup_grasp.data.sqlite_store import StoreError
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
     candidate_images,
@@ -29,7 +29,6 @@ from selfsup_grasp.learners.gpd.candidates import (
     local_points,
     sample_candidates,
 )
-from selfsup_grasp.learners.gpd.data import IDENTITY_FILE, WALL_FILE
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
@@ -86,32 +85,25 @@ class CandidateLabeller:
 
 def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress: bool = True,
                          pool: Pool | None = None) -> int:
-    """Label (or resume) `config.scenes` scenes into folder `out` on `pool` (default:
-    `config.workers` local processes); returns the candidates stored."""
+    """Label (or resume) `config.scenes` scenes into the store in folder `out` on `pool`
+    (default: `config.workers` local processes); returns the candidates stored."""
     from tqdm import tqdm
 
-    out = Path(out)
     identity = to_dict(config)
-    identity.pop("scenes"), identity.pop("workers")
-    marker = out / IDENTITY_FILE
-    if marker.is_file():
-        if json.loads(marker.read_text()) != identity:
-            raise ConfigError(f"{out} holds candidate labels of another config; use another --out folder")
-    elif out.exists() and any(out.iterdir()):
-        raise ConfigError(f"{out} exists and holds no candidate labels ({IDENTITY_FILE}); use a new folder")
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        marker.write_text(json.dumps(identity, indent=2))
-    tasks = [k for k in range(config.scenes) if not (out / f"scene_{k}.npz").is_file()]
-    start = time.perf_counter()
-    bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
-               disable=not progress, mininterval=1.0)
-    for index, arrays in map_tasks(CandidateLabeller, config, tasks, pool or Pool(config.workers)):
-        with atomic_path(out / f"scene_{index}.npz") as tmp:  # a scene is stored whole or not at all
-            np.savez_compressed(tmp, **arrays)
-        bar.update(1)
-    bar.close()
-    seconds = time.perf_counter() - start
-    wall = out / WALL_FILE
-    wall.write_text(str(float(wall.read_text()) + seconds if wall.is_file() else seconds))
-    return sum(len(np.load(p)["labels"]) for p in out.glob("scene_*.npz"))
+    identity.pop("scenes"), identity.pop("workers")  # more scenes or workers extend the same set
+    try:
+        store = CandidateStore.resume_or_create(Path(out), identity, to_dict(config))
+    except StoreError as exc:
+        raise ConfigError(str(exc)) from None
+    with store:
+        done = set(store.scene_indices())
+        tasks = [k for k in range(config.scenes) if k not in done]
+        start = time.perf_counter()
+        bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
+                   disable=not progress, mininterval=1.0)
+        for index, arrays in map_tasks(CandidateLabeller, config, tasks, pool or Pool(config.workers)):
+            store.add_scene(index, arrays)
+            bar.update(1)
+        bar.close()
+        store.add_wall_seconds(time.perf_counter() - start)
+        return store.candidates()

@@ -30,6 +30,24 @@ def digest(*parts: object) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
+def candidate_digest(folder: Path) -> str:
+    """The candidate labels' content, hashed as it was when each scene was a `scene_<k>.npz`
+    file (in file-name order, its arrays by name): the same digest from either format."""
+    files = sorted(folder.glob("scene_*.npz"))
+    if files:
+        scenes = [(f.name, {k: np.load(f)[k] for k in np.load(f)}) for f in files]
+    else:
+        from selfsup_grasp.data.candidate_store import CandidateStore
+
+        with CandidateStore.open(folder, readonly=True) as store:
+            labels = store.load()
+        scenes = [(f"scene_{k}.npz", {key: labels[key][labels["scene"] == k]
+                                      for key in ("images", "points", "labels", "kinds")})
+                  for k in sorted(set(labels["scene"].tolist()))]
+        scenes.sort(key=lambda item: item[0])
+    return digest(*((name, *(arrays[k].tobytes() for k in sorted(arrays))) for name, arrays in scenes))
+
+
 def weights(path: Path) -> str:
     blob = torch.load(path, map_location="cpu", weights_only=False)
     state = blob.get("state_dict") or blob.get("state")
@@ -78,9 +96,7 @@ def main(work: Path) -> dict[str, str]:
     (work / "gpd.toml").write_text('name = "tiny"\nscene = "random_train5"\nscenes = 4\nper_scene = 4\nseed = 0\n'
                                    'workers = 2\n')
     cli("gpd", "labels", str(work / "gpd.toml"), "--out", str(work / "gpd"), "--quiet")
-    files = sorted((work / "gpd").glob("scene_*.npz"))
-    prints["candidate labels, 4 scenes"] = digest(*((f.name, *(np.load(f)[k].tobytes() for k in sorted(np.load(f))))
-                                                    for f in files))
+    prints["candidate labels, 4 scenes"] = candidate_digest(work / "gpd")
     cli("gpd", "train", "--labels", str(work / "gpd"), "--kind", "gpd3", "--out", str(work / "gpd3"), "--epochs", "2")
     prints["GPD-style classifier 2 epochs: weights"] = weights(work / "gpd3" / "model.pt")
     (work / "compare.toml").write_text(f"""name = "fingerprint comparison"

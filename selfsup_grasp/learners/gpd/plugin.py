@@ -11,13 +11,12 @@ from selfsup_grasp.policies.registry import register as register_policy
 
 
 def candidate_labels_cost(folder: Path) -> DataCost | None:
-    from selfsup_grasp.learners.gpd.data import IDENTITY_FILE, WALL_FILE, load_candidate_labels
+    from selfsup_grasp.data.candidate_store import CandidateStore
 
-    if not (folder / IDENTITY_FILE).is_file():
+    if not (folder / CandidateStore.FILE_NAME).is_file():
         return None
-    wall = folder / WALL_FILE
-    minutes = float(wall.read_text()) / 60 if wall.is_file() else None
-    return DataCost(f"{len(load_candidate_labels(folder)['labels'])} executed candidates", minutes)
+    with CandidateStore.open(folder, readonly=True) as store:
+        return DataCost(f"{store.candidates()} executed candidates", store.wall_seconds / 60)
 
 
 def model_policy(path: Path) -> str | None:
