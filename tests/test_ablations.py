@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from selfsup_grasp.data.store import DB_NAME, TrialStore
-from selfsup_grasp.pipeline.tables import AblationSpec, run_table
+from selfsup_grasp.pipeline.tables import AblationSpec, DataSizeSettings, RobotSettings, StageTests, run_table
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -34,9 +34,8 @@ def test_methods_and_stages_tables_share_cells(files, tmp_path):
     assert all("%" in r[1] for r in rows) and rows[3][3] == "76.9%"
     model = tmp_path / "cells" / "stages" / "stage1" / "model" / "model.pt"
     stamp = model.stat().st_mtime
-    header, stage_rows = run_table(spec(files, "stages", policy_trials=20, stage_grasps=3,
-                                                stage_grasps_scene="random_test1", stage_grasps_seed=5000),
-                                      tmp_path, progress=False)
+    tests = StageTests(policy_trials=20, grasps=3, grasps_scene="random_test1", grasps_seed=5000)
+    header, stage_rows = run_table(spec(files, "stages", stage_tests=tests), tmp_path, progress=False)
     assert [r[0] for r in stage_rows] == [0, 1] and model.stat().st_mtime == stamp  # reused, not retrained
     assert "McNemar" in stage_rows[1][2] and stage_rows[0][2] == "-"
     assert "its prior's grasp success, novel objects" in header and all("/20)" in r[6] for r in stage_rows)
@@ -52,16 +51,17 @@ def test_methods_and_stages_tables_share_cells(files, tmp_path):
 
 
 def test_data_size_table_plots_the_curve(files, tmp_path):
-    _, rows = run_table(spec(files, "data_size", data_sizes=[10, 30]), tmp_path, progress=False)
+    _, rows = run_table(spec(files, "data_size", data_size=DataSizeSettings([10, 30])), tmp_path, progress=False)
     assert [r[0] for r in rows] == [10, 30]
     assert (tmp_path / "data_size" / "plot.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "data_size" / "table.csv").read_text().splitlines()[0] == "training points,test accuracy (ours),paper"
 
 
 def test_robot_table(files, tmp_path):
-    header, rows = run_table(spec(files, "robot", robot_trials=2, clutter_runs=1, robot_scenes=["random_test1"],
-                                  robot_seed=5000, clutter_scene="exact_box_cylinder", clutter_seed=7000,
-                                  robot_ours="rerank=1&smooth=0.5&avoid_failures=1"), tmp_path, progress=False)
+    robot = RobotSettings(trials=2, clutter_runs=1, scenes=["random_test1"], seed=5000,
+                          clutter_scene="exact_box_cylinder", clutter_seed=7000,
+                          ours="rerank=1&smooth=0.5&avoid_failures=1")
+    header, rows = run_table(spec(files, "robot", robot=robot), tmp_path, progress=False)
     assert header[1].startswith("paper's choice") and header[2] == "ours (rerank=1&smooth=0.5&avoid_failures=1)"
     assert rows[0][0].startswith("random_test1: one grasp per scene") and "/2)" in rows[0][1] and "/2)" in rows[0][4]
     assert "McNemar" in rows[0][3] and "/2)" in rows[0][5]  # the oracle sweep on the same two scenes
@@ -78,8 +78,13 @@ def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tm
     from selfsup_grasp.core.config import ConfigError
     from selfsup_grasp.pipeline.tables import Table, table_kinds
     assert set(table_kinds()) == set(get_args(Table))
-    with pytest.raises(ConfigError, match="needs 'robot_ours' in its file"):
-        run_table(spec(files, "robot", robot_trials=2), tmp_path, progress=False)
+    with pytest.raises(ConfigError, match=r"table 'robot' \(tiny\) needs 'robot' in its file"):
+        run_table(spec(files, "robot"), tmp_path, progress=False)
+    (tmp_path / "bad.toml").write_text('table = "robot"\nvariant = "small"\nstage0 = "a"\ntestset = "b"\n'
+                                       '[robot]\nscenes = ["random_test1"]\nseed = 1\nclutter_scene = "c"\n'
+                                       'clutter_seed = 2\nours = "rerank=1"\nrobot_trials = 5\n')
+    with pytest.raises(ConfigError, match=r"bad.toml.robot: unknown key 'robot_trials'"):
+        AblationSpec.load(tmp_path / "bad.toml")
 
 
 S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\nworkers = 1\n' \

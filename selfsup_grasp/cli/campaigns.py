@@ -162,7 +162,8 @@ def add_commands(commands: Commands) -> None:
     add_seed(p)
     p.add_argument("--attempts", type=positive, default=12)
     p.add_argument("--out", default="runs/picture/grasps.png", help="PNG file (default %(default)s)")
-    p.add_argument("--policy", action="append", help="draw this policy's first grasp instead (repeatable: side by side)")
+    p.add_argument("--policy", action="append",
+                   help="draw this policy's first grasp instead (repeatable: side by side)")
     p.add_argument("--scenes", type=positive, default=3, help="with --policy: scene draws, one row each")
     add_workers(p, 1)
     add_backend(p)

@@ -19,8 +19,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
-
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import write_json_atomic
 from selfsup_grasp.core.resources import load_experiment
@@ -194,7 +192,8 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
         write_json_atomic(folder / f"{i}.json", record)  # an episode is stored whole or not at all
         records[i] = record
     episodes = [_episode(records[i]["episode"]) for i in range(table.episodes)]
-    thumbs = [str((pictures / p).relative_to(out)) for i in range(table.episodes) for p in records[i].get("pictures", [])]
+    thumbs = [str((pictures / p).relative_to(out)) for i in range(table.episodes)
+              for p in records[i].get("pictures", [])]
     kinds = [k for i in range(table.episodes) for k in records[i].get("kinds", [])]
     return Run(policy, table, episodes, thumbs[:spec.thumbnails], kinds[:spec.thumbnails])
 

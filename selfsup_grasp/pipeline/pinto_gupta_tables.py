@@ -99,7 +99,7 @@ def test_metrics(cells: Cells, model: Path) -> TestMetrics:
 def policy_campaign(cells: Cells, k: int, model: Path) -> Path:
     """Novel-object trials chosen by `model`'s prior; every stage's on the same scenes."""
     test = CampaignSpec.load(cells.spec.testset)
-    campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=cells.spec.policy_trials, stage=k,
+    campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=cells.spec.stage_tests.policy_trials, stage=k,
                        seed=seeding.policy_test_seed(test.seed), policy="prior", model=str(model))
     folder = cells.out / "cells" / "policy_test" / f"stage{k}"
     cells.cached(folder, {"campaign": {**campaign.identity(), "model": file_hash(model)},
@@ -168,7 +168,7 @@ def data_size_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> 
     """Test accuracy against the amount of random training data."""
     stage0 = stage0_campaign(cells)
     points = [(n, test_metrics(cells, cnn_model(cells, f"n{n}", [stage0], max_train=n)))
-              for n in spec.need("data_sizes")]
+              for n in spec.need("data_size").sizes]
     rows = [(n, m.text, paper["every size"]) for n, m in points]
     return TableResult(["training points", "test accuracy (ours)", "paper"], rows,
                        plot=lambda path: _plot_data_size(points, path))
@@ -197,30 +197,30 @@ def pretraining_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -
 @table("stages")
 def stages_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
     """Each stage judged on points and scenes shared by all stages (paired)."""
-    stages = staged_run(cells)
+    stages, tests = staged_run(cells), spec.stage_tests
     first = test_metrics(cells, stages[0].model)
     header = ["stage", "test accuracy (ours)", "vs stage 0 (paired)", "ROC AUC"]
-    if spec.policy_trials:
+    if tests.policy_trials:
         header += ["accuracy on grasps the stage-0 net chooses", "vs stage 0 (paired)",
                    "its prior's grasp success, novel objects"]
         chosen = chosen_testset(cells, policy_campaign(cells, 0, stages[0].model))
         base = score_model(stages[0].model, chosen)[0].correct
-    if spec.stage_grasps:
+    if tests.grasps:
         header += ["its best grasp, one novel object", "vs stage 0 (paired)"]
-        scene, seed = spec.need("stage_grasps_scene"), spec.need("stage_grasps_seed")
-        first_grasps = cnn_grasps(cells, stages[0].model, scene, spec.stage_grasps, seed)
+        scene, seed = tests.need("grasps_scene"), tests.need("grasps_seed")
+        first_grasps = cnn_grasps(cells, stages[0].model, scene, tests.grasps, seed)
     header += ["its campaign's success (chosen by stage k-1)", "hard negatives", "paper"]
     rows = []
     for s in stages:
         m = test_metrics(cells, s.model)
         versus = str(PairedComparison.of(np.array(first.correct), np.array(m.correct))) if s.stage else "-"
         row = [s.stage, m.text, versus, f"{m.auc:.3f}"]
-        if spec.policy_trials:
+        if tests.policy_trials:
             report = score_model(s.model, chosen)[0]
             row += [str(report.accuracy), str(PairedComparison.of(base, report.correct)) if s.stage else "-",
                     str(campaign_success(policy_campaign(cells, s.stage, s.model)))]
-        if spec.stage_grasps:
-            wins = cnn_grasps(cells, s.model, scene, spec.stage_grasps, seed)
+        if tests.grasps:
+            wins = cnn_grasps(cells, s.model, scene, tests.grasps, seed)
             row += [str(Rate(int(wins.sum()), len(wins))),
                     str(PairedComparison.of(first_grasps, wins)) if s.stage else "-"]
         rows.append(tuple(row + [str(campaign_success(s.campaign)) if s.stage else "random",
@@ -245,22 +245,23 @@ def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
     the file), paired on the same scenes, random beside, and what a dense oracle sweep can lift;
     then clutter removal."""
     model = cnn_model(cells, "stage0", [stage0_campaign(cells)])
-    options = (spec.robot_paper, spec.need("robot_ours"))
-    seed, trials = spec.need("robot_seed"), spec.robot_trials
+    robot = spec.need("robot")
+    options = (robot.paper, robot.ours)
+    seed, trials = robot.seed, robot.trials
     header = ["robot test", f"paper's choice ({options[0]})", f"ours ({options[1]})", "ours vs paper's (paired)",
               "random", "oracle sweep: objects it lifts", "paper"]
     rows = []
-    for scene in spec.need("robot_scenes"):
+    for scene in robot.scenes:
         a, b = (cnn_grasps(cells, model, scene, trials, seed, o) for o in options)
         bound = cells.oracle_bound(scene, trials, seed)
         rows.append((f"{scene}: one grasp per scene, {trials} scenes", rate_text(a), rate_text(b),
                      str(PairedComparison.of(a, b)), rate_text(cells.random_grasps(scene, trials, seed)),
                      str(Rate(bound.liftable, bound.objects)), paper.get(scene, "-")))
-    clutter, clutter_seed = spec.need("clutter_scene"), spec.need("clutter_seed")
-    runs = [cnn_clutter(cells, model, o, clutter, spec.clutter_runs, clutter_seed) for o in options]
-    bound = cells.oracle_bound(clutter, spec.clutter_runs, clutter_seed)
+    clutter, clutter_seed, clutter_runs = robot.clutter_scene, robot.clutter_seed, robot.clutter_runs
+    runs = [cnn_clutter(cells, model, o, clutter, clutter_runs, clutter_seed) for o in options]
+    bound = cells.oracle_bound(clutter, clutter_runs, clutter_seed)
     cleared = [np.array([e.end == "cleared" for e in episodes]) for episodes in runs]
-    rows.append((f"{clutter}: tables cleared, {spec.clutter_runs} runs", *(rate_text(c) for c in cleared),
+    rows.append((f"{clutter}: tables cleared, {clutter_runs} runs", *(rate_text(c) for c in cleared),
                  str(PairedComparison.of(*cleared)), "-", "-", paper["clutter"]))
     figures = [clutter_figures(episodes) for episodes in runs]
     liftable = f"{Rate(bound.liftable, bound.objects)} at the start"

@@ -238,7 +238,8 @@ def first_grasps_sheet(scene: str, policies: list[str], seed: int, scenes: int, 
                 ax.set_title(f"{policy_name(p)[:28]}: {'lifted' if won else 'failed' if image is not None else 'none'}"
                              if i == 0 else ("lifted" if won else "failed" if image is not None else "no grasp"),
                              fontsize=7)
-        fig.suptitle(f"{Path(scene).stem}: first grasp of each method on scenes {seed}..{seed + scenes - 1}", fontsize=9)
+        fig.suptitle(f"{Path(scene).stem}: first grasp of each method on scenes {seed}..{seed + scenes - 1}",
+                     fontsize=9)
     return Path(out)
 
 
@@ -254,8 +255,8 @@ def run_episodes(scene: str, policy: str | Policy, episodes: int, seed: int, rul
 
     job = EpisodeJob(policy, scene, seed, rule or EpisodeRule(max_attempts=1))
     done = {i: e for i, e, _ in tqdm(map_tasks(EpisodeWorker, job, list(range(episodes)), pool), total=episodes,
-                                      desc=desc or f"{Path(scene).stem}: {policy_name(policy)}", unit="episode", mininterval=1.0,
-                                      leave=False, disable=not progress)}
+                                      desc=desc or f"{Path(scene).stem}: {policy_name(policy)}", unit="episode",
+                                      mininterval=1.0, leave=False, disable=not progress)}
     return [done[i] for i in range(episodes)]
 
 
@@ -383,7 +384,8 @@ def clutter_removal(policy: str | Policy, scene: str, runs: int, seed: int, rule
 
     spec = SceneSpec.load(scene)
     rule = rule or EpisodeRule(spec.max_attempts, spec.max_consecutive_failures)
-    episodes = run_episodes(scene, policy, runs, seed, rule, progress, desc=f"clutter: {policy_name(policy)}", pool=pool)
+    episodes = run_episodes(scene, policy, runs, seed, rule, progress, desc=f"clutter: {policy_name(policy)}",
+                            pool=pool)
     if out:
         write_table(Path(out), "clutter_removal", CLUTTER_HEADER, clutter_rows(episodes),
                     title=f"Clutter removal with {policy_name(policy)} on {scene}, seeds {seed}..{seed + runs - 1}")

@@ -72,7 +72,7 @@ def s4g_robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> 
     for scene in s4g.robot_scenes:
         a = cells.policy_grasps(_s4g_spec(s4g.options), model, scene, s4g.robot_trials, s4g.robot_seed)
         r = cells.policy_grasps(s4g.random, None, scene, s4g.robot_trials, s4g.robot_seed)
-        c = cells.policy_grasps("cnn:{model}?" + spec.robot_paper, cnn, scene, s4g.robot_trials, s4g.robot_seed)
+        c = cells.policy_grasps("cnn:{model}?" + s4g.cnn_options, cnn, scene, s4g.robot_trials, s4g.robot_seed)
         rows.append((f"{scene}: one grasp per scene, {s4g.robot_trials} scenes", rate_text(a), rate_text(r),
                      rate_text(c),
                      str(PairedComparison.of(r, a)), str(PairedComparison.of(c, a)), paper.get(scene, "-")))

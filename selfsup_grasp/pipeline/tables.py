@@ -59,6 +59,8 @@ class S4GSettings:
     """The S4G policy's options in the robot tests (e.g. 'top=10&beta=5')."""
     random: str = "random-pose"
     """The SE(3) random baseline's policy spec."""
+    cnn_options: str = "rerank=1"
+    """The CNN stage 0 column's policy options (the paper's choice: re-ranking)."""
     visible_labels: str | None = None
     """Table s4g_ablations: the visible-cloud labeller's TOML (same scenes and seed as `labels`)."""
     ablation_scenes: int = 300
@@ -70,6 +72,54 @@ class S4GSettings:
         if self.visible_labels is None:
             raise ConfigError("table 's4g_ablations' needs 'visible_labels' in its [s4g] table")
         return self.visible_labels
+
+
+@dataclass(frozen=True)
+class DataSizeSettings:
+    """Table data_size's part of a table file (`[data_size]`)."""
+
+    sizes: list[int]
+    """Training-sample counts of the curve."""
+
+
+@dataclass(frozen=True)
+class RobotSettings:
+    """Table robot's part of a table file (`[robot]`): single objects, then clutter."""
+
+    scenes: list[str]
+    """The single-object scenes, novel then seen."""
+    seed: int
+    """First scene seed of the single-grasp tests."""
+    clutter_scene: str
+    clutter_seed: int
+    ours: str
+    """Our CNN policy options beside the paper's (e.g. 'rerank=1&smooth=0.5&avoid_failures=1')."""
+    trials: int = 50
+    """Grasps per scene kind."""
+    clutter_runs: int = 5
+    paper: str = "rerank=1"
+    """The CNN policy's options as the paper chose (re-ranking)."""
+
+
+@dataclass(frozen=True)
+class StageTests:
+    """Table stages' tests of each stage's net besides the test set (`[stage_tests]`)."""
+
+    policy_trials: int = 0
+    """Novel-object trials chosen by each stage's net (importance sampling on its prior, the
+    same scenes for every stage), giving the policy's success and a second test set of the
+    grasps the stage-0 net chooses. 0: skip."""
+    grasps: int = 0
+    """One grasp per single-novel-object scene by each stage's net (its best patch and angle),
+    on the same seeds for every stage. 0: skip."""
+    grasps_scene: str | None = None
+    grasps_seed: int | None = None
+
+    def need(self, name: str) -> Any:
+        value = getattr(self, name)
+        if value is None:
+            raise ConfigError(f"table 'stages' needs {name!r} in its [stage_tests] table")
+        return value
 
 
 @dataclass(frozen=True)
@@ -97,39 +147,22 @@ class AblationSpec:
     """Seed of the nets, the test-set draw and the baselines' validation split."""
     input: str = "rgb"
     """What the nets read: 'rgb' (the paper's tables) or 'rgbd' (the height channel beside)."""
-    data_sizes: list[int] | None = None
-    """Table data_size: training-sample counts of the curve."""
-    robot_trials: int = 50
-    """Table robot: grasps per scene kind."""
-    robot_scenes: list[str] | None = None
-    """Table robot: the single-object scenes, novel then seen."""
-    robot_seed: int | None = None
-    """Table robot: first scene seed of the single-grasp tests."""
-    clutter_scene: str | None = None
-    clutter_seed: int | None = None
-    clutter_runs: int = 5
-    robot_paper: str = "rerank=1"
-    """Table robot: the CNN policy's options as the paper chose (re-ranking)."""
-    robot_ours: str | None = None
-    """Table robot: our options beside it (e.g. 'rerank=1&smooth=0.5&avoid_failures=1')."""
-    policy_trials: int = 0
-    """Table stages: novel-object trials chosen by each stage's net (importance sampling on its
-    prior, the same scenes for every stage), giving the policy's success and a second test set of
-    the grasps the stage-0 net chooses. 0: skip."""
-    stage_grasps: int = 0
-    """Table stages: one grasp per single-novel-object scene by each stage's net (its best
-    patch and angle), on the same seeds for every stage. 0: skip."""
-    stage_grasps_scene: str | None = None
-    stage_grasps_seed: int | None = None
+    data_size: DataSizeSettings | None = None
+    """Table data_size (`[data_size]`)."""
+    robot: RobotSettings | None = None
+    """Table robot (`[robot]`)."""
+    stage_tests: StageTests = field(default_factory=lambda: StageTests())
+    """Table stages (`[stage_tests]`): what each stage's net is tested on besides the test set."""
     s4g: S4GSettings | None = None
-    """Tables s4g_robot and s4g_ablations."""
+    """Tables s4g_robot and s4g_ablations (`[s4g]`)."""
 
     @classmethod
     def load(cls, path: str | Path) -> "AblationSpec":
         return load_experiment(cls, path)
 
     def need(self, name: str) -> Any:
-        """A setting this table cannot do without (a clear error naming it when the file lacks it)."""
+        """A setting or section this table cannot do without (a clear error naming it when the
+        file lacks it)."""
         value = getattr(self, name)
         if value is None:
             raise ConfigError(f"table {self.table!r} ({self.variant}) needs {name!r} in its file")
