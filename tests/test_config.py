@@ -106,3 +106,15 @@ def test_a_table_without_its_paper_figures_is_named():
     assert "notes" in figures_of("methods") and "CNN stage 0" in figures_of("methods")["paper"]
     with pytest.raises(ConfigError, match=r"paper_figures\.toml: no \[my_table\]"):
         figures_of("my_table")
+
+
+def test_fields_added_later_leave_old_identities_as_they_were():
+    """A scene or object source that does not use the layout families, capsules or fitted meshes
+    has the identity it had before they existed: stores and cached cells made then still match."""
+    from selfsup_grasp.core.config import to_dict
+    from selfsup_grasp.sim.scene import SceneSpec
+
+    old = to_dict(SceneSpec.load("random_train5"))
+    assert "layout" not in old and not {"primitives", "fit_width"} & set(old["objects"])
+    new = to_dict(SceneSpec.load("pile_train"))
+    assert new["layout"]["family"] == "pile" and new["objects"]["fit_width"] == 0.05
