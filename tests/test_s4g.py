@@ -69,9 +69,11 @@ def test_collision_meshes_are_what_pybullet_collides_with():
     world = World(SceneSpec.load("random_train1"))
     rng = np.random.default_rng(0)
     errors = []
-    for object_id in (1, 42, 310):
-        obj = world.add_object(ObjectSpec(shape="urdf", urdf=str(random_urdf_path(object_id)), scale=0.65,
-                                          position=(0.05, -0.02, 0.2), roll=0.4, pitch=-0.3, yaw=1.1))
+    capsule = ObjectSpec(shape="capsule", size=(0.04, 0.09), position=(0.05, -0.02, 0.2), roll=0.4, pitch=-0.3, yaw=1.1)
+    for obj_spec in [*(ObjectSpec(shape="urdf", urdf=str(random_urdf_path(object_id)), scale=0.65,
+                                  position=(0.05, -0.02, 0.2), roll=0.4, pitch=-0.3, yaw=1.1)
+                       for object_id in (1, 42, 310)), capsule]:
+        obj = world.add_object(obj_spec)
         surface = sample_surface(collision_parts(world, obj), LabelSettings(), rng)
         pos, quat = pb.getBasePositionAndOrientation(obj.body, physicsClientId=world.client)
         pose = pose_matrix(pos, quat)

@@ -31,6 +31,8 @@ def collision_parts(world: World, obj: SceneObject) -> list[trimesh.Trimesh]:
             meshes = [trimesh.creation.box(extents=dims)]
         elif geometry == pb.GEOM_CYLINDER:
             meshes = [trimesh.creation.cylinder(radius=dims[1], height=dims[0], sections=48)]
+        elif geometry == pb.GEOM_CAPSULE:  # dims: (the straight part's length, radius), as trimesh's
+            meshes = [trimesh.creation.capsule(height=dims[0], radius=dims[1], count=[24, 24])]
         elif geometry == pb.GEOM_SPHERE:
             meshes = [trimesh.creation.icosphere(subdivisions=3, radius=dims[0])]
         else:
