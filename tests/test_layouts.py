@@ -90,3 +90,17 @@ def test_a_layout_needs_a_known_family(tmp_path):
     (tmp_path / "bad.toml").write_text('name = "bad"\n[layout]\nfamily = "heap"\n')
     with pytest.raises(ConfigError, match=r"bad.toml.layout.family: 'heap' is not one of"):
         SceneSpec.load(tmp_path / "bad.toml")
+
+
+def test_a_mesh_without_a_size_is_never_drawn_for_a_family():
+    """random_urdfs/168 has only NaN vertices: a family that fits meshes to the gripper draws
+    another object instead, and every object it draws can be sized and stood."""
+    from dataclasses import replace
+
+    from selfsup_grasp.sim.objects import mesh_vertices, random_urdf_path, sample_objects
+
+    assert len(mesh_vertices(str(random_urdf_path(168)))) == 0
+    source = replace(SceneSpec.load("pile_train").objects, primitives=0.0)
+    names = {o.name for seed in range(300) for o in sample_objects(source, np.random.default_rng(seed),
+                                                                   ((-0.1, 0.1), (-0.1, 0.1)), 0.1)}
+    assert len(names) > 300 and "random_urdfs/168" not in names
