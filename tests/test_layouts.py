@@ -51,6 +51,8 @@ def test_piles_heap_and_packed_objects_stand(family):
         poses = world.object_poses()
         assert 3 <= len(world.objects) <= 5  # what rolled out of reach is taken away, as VGN does
         heaps += resting_on_another(world)
+        if name.startswith("packed"):  # refused placements leave no gaps in the object indices
+            assert [o.index for o in world.objects] == list(range(len(world.objects)))
         for obj, pose in zip(world.objects, poses):
             tilts.append(tilt_degrees(pose[3:], obj.spec))
             if obj.spec.shape != "urdf":

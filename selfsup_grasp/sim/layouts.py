@@ -59,7 +59,7 @@ def packed(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> l
             if not any(pb.getClosestPoints(obj.body, other.body, 0.0, physicsClientId=world.client)
                        for other in world.objects if other is not obj):
                 break
-            world.remove_object(obj)
+            world.take_back(obj)
     world.settle()
     _remove_out_of_reach(world)
     return [o.spec for o in world.objects]

@@ -327,6 +327,14 @@ class World:
         pb.removeBody(obj.body, physicsClientId=self.client)
         self.objects.remove(obj)
 
+    def take_back(self, obj: SceneObject) -> None:
+        """Remove the object added last as if it had never been added (its index is reused):
+        a placement that was tried and refused leaves no gap in the scene's object indices."""
+        if not self.objects or self.objects[-1] is not obj or obj.index != self._next_index - 1:
+            raise ValueError(f"take_back: {obj.spec.label!r} is not the object added last")
+        self.remove_object(obj)
+        self._next_index -= 1
+
     def object_by_body(self, body: int) -> SceneObject | None:
         return next((o for o in self.objects if o.body == body), None)
 
