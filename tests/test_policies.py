@@ -178,7 +178,7 @@ def test_the_oracle_sweep_lifts_the_box_and_cylinder_the_same_on_any_pool():
 def test_the_first_grasps_sheet_draws_each_policy_on_the_same_scenes(tmp_path):
     from PIL import Image
 
-    from selfsup_grasp.pipeline.robot_tests import first_grasps_sheet
+    from selfsup_grasp.pipeline.grasp_pictures import first_grasps_sheet
 
     path = first_grasps_sheet("exact_box_cylinder", ["random", "heuristic"], 0, 2, tmp_path / "sheet.png")
     image = np.asarray(Image.open(path).convert("RGB")).astype(int)

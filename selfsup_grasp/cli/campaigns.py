@@ -115,7 +115,7 @@ def cmd_picture(args: argparse.Namespace) -> int:
     if not args.policy:
         picture(args.scene, args.seed, args.attempts, args.out)
         return 0
-    from selfsup_grasp.pipeline.robot_tests import first_grasps_sheet
+    from selfsup_grasp.pipeline.grasp_pictures import first_grasps_sheet
     from selfsup_grasp.policies.registry import make_policy
 
     for spec in args.policy:

@@ -200,49 +200,6 @@ class EpisodeWorker:
         self.test.close()
 
 
-class FirstGraspPicturer(EpisodeWorker):
-    """Pictures a policy's first grasp on scene draws: the whole head-camera frame before it,
-    the grasp drawn green (lifted) or red (failed)."""
-
-    def run(self, index: int) -> tuple[int, np.ndarray | None, bool]:
-        from selfsup_grasp.viz import GREEN, RED, draw_grasp
-
-        shots: list[np.ndarray] = []
-
-        def keep(rgb: np.ndarray, info: dict) -> None:
-            shots.append(draw_grasp(rgb.copy(), info["intrinsics"], info["extrinsics"], info["grasp_position"],
-                                    info["grasp_rotation"], GREEN if info["success"] else RED))
-
-        episode = self.test.episode(self.policy, self.job.seed, index, EpisodeRule(1), on_attempt=keep)
-        return index, (shots[0] if shots else None), episode.successes > 0
-
-
-def first_grasps_sheet(scene: str, policies: list[str], seed: int, scenes: int, out: str | Path,
-                       pool: Pool | int = 1) -> Path:
-    """A grid (a row per scene draw, a column per policy) of each policy's first grasp on the
-    same scenes: where people would rather look than read which grasps each method picks."""
-    from selfsup_grasp.core.plotting import figure
-
-    rows = {p: dict((i, (image, won)) for i, image, won in map_tasks(
-        FirstGraspPicturer, EpisodeJob(p, scene, seed, EpisodeRule(1)), list(range(scenes)), pool)) for p in policies}
-    with figure(Path(out), scenes, len(policies), figsize=(2.6 * len(policies), 2.1 * scenes),
-                squeeze=False) as (fig, axes):
-        for j, p in enumerate(policies):
-            for i in range(scenes):
-                image, won = rows[p][i]
-                ax = axes[i][j]
-                ax.axis("off")
-                if image is not None:  # the middle of the view, where the families put their objects
-                    h, w = image.shape[:2]
-                    ax.imshow(image[h // 2 - 85:h // 2 + 85, w // 2 - 85:w // 2 + 85])
-                ax.set_title(f"{policy_name(p)[:28]}: {'lifted' if won else 'failed' if image is not None else 'none'}"
-                             if i == 0 else ("lifted" if won else "failed" if image is not None else "no grasp"),
-                             fontsize=7)
-        fig.suptitle(f"{Path(scene).stem}: first grasp of each method on scenes {seed}..{seed + scenes - 1}",
-                     fontsize=9)
-    return Path(out)
-
-
 def policy_name(policy: str | Policy) -> str:
     return policy if isinstance(policy, str) else policy.name
 

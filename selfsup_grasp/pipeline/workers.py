@@ -5,11 +5,21 @@ this machine or a cluster (`Pool(backend="ray", ray_address=...)`), each with it
 A worker is built once per process from a picklable config (`factory(config)`) and answers
 `run(task)`; results come back in completion order, and the driver alone writes them, so a
 task's result may depend only on the task (never on which worker ran it, where, or when).
+
+PyBullet keeps state across scenes and clients within a process that moves a settled scene by
+up to 0.6 mm (experiments/results/refactor_17, "The state that carries over"), so each task
+runs in a fork of its worker, made after the worker was built and before it ran anything
+(~16 ms a task): every scene starts from the worker's prepared state, not from the scenes
+before it. Measured, that removes the history (30 of 30 settles alike, against 1 of 16 moved
+without); it is not a proof: once, inside pytest, a forked settle still moved, so the state
+also depends on something of the worker process that the fork carries.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
+import pickle
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
@@ -26,16 +36,57 @@ class Worker(Protocol):
 _worker: Worker | None = None
 
 
+class ForkEachTask:
+    """A worker whose every task runs in a fork of this process: the worker itself never runs a
+    task, so each starts from the state the worker was built in."""
+
+    def __init__(self, worker: Worker):
+        self.worker = worker
+
+    def run(self, task: Any) -> Any:
+        read, write = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: run, send the outcome, leave without cleanup handlers
+            os.close(read)
+            try:
+                try:
+                    payload = pickle.dumps((True, self.worker.run(task)))
+                except BaseException as exc:  # noqa: BLE001 - the parent raises it
+                    payload = pickle.dumps((False, exc))
+                with os.fdopen(write, "wb") as out:
+                    out.write(payload)
+            finally:
+                os._exit(0)
+        os.close(write)
+        with os.fdopen(read, "rb") as source:
+            data = source.read()
+        os.waitpid(pid, 0)
+        if not data:
+            raise RuntimeError(f"the worker's fork for task {task!r} died without an answer")
+        ok, value = pickle.loads(data)
+        if not ok:
+            raise value
+        return value
+
+    def close(self) -> None:
+        self.worker.close()
+
+
 def single_thread() -> None:
     """One BLAS / torch thread per worker: the workers are the parallelism."""
     from threadpoolctl import threadpool_limits
     threadpool_limits(1)
 
 
-def _init(factory: Callable[[Any], Worker], config: Any) -> None:
+def _prepared(factory: Callable[[Any], Worker], config: Any, fork_each_task: bool) -> Worker:
+    worker = factory(config)
+    return ForkEachTask(worker) if fork_each_task else worker
+
+
+def _init(factory: Callable[[Any], Worker], config: Any, fork_each_task: bool) -> None:
     global _worker
     single_thread()
-    _worker = factory(config)
+    _worker = _prepared(factory, config, fork_each_task)
 
 
 def _run(task: Any) -> Any:
@@ -51,7 +102,12 @@ class Pool:
     backend: Literal["local", "ray"] = "local"
     ray_address: str | None = None
     one_here: bool = True
-    """One local worker runs in this process (False: in a fresh process of its own)."""
+    """One local worker runs in this process (False: in a fresh process of its own). A fork of
+    this process starts from what it simulated before; a fresh process from nothing."""
+    fork_each_task: bool = True
+    """Run each task in a fork of its prepared worker (the same start for every task); False
+    runs tasks one after another in the worker itself, as before (faster by ~16 ms a task, but
+    a scene's physics may then depend on the scenes simulated before it in that process)."""
 
     def __post_init__(self) -> None:
         if self.workers <= 0:
@@ -74,7 +130,7 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(1):  # as a worker would run; restored afterwards
-            worker = factory(config)
+            worker = _prepared(factory, config, pool.fork_each_task)
             try:
                 for task in tasks:
                     yield worker.run(task)
@@ -82,16 +138,17 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
                 worker.close()
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(tasks)), initializer=_init, initargs=(factory, config)) as pool:
-        yield from pool.imap_unordered(_run, tasks, chunksize=1)
+    with ctx.Pool(min(workers, len(tasks)), initializer=_init,
+                  initargs=(factory, config, pool.fork_each_task)) as processes:
+        yield from processes.imap_unordered(_run, tasks, chunksize=1)
 
 
 class _RayWorker:
     """A worker in a Ray actor: one BLAS thread, built once from the config like a process's."""
 
-    def __init__(self, factory: Callable[[Any], Worker], config: Any):
+    def __init__(self, factory: Callable[[Any], Worker], config: Any, fork_each_task: bool):
         single_thread()
-        self.worker = factory(config)
+        self.worker = _prepared(factory, config, fork_each_task)
 
     def run(self, task: Any) -> Any:
         return self.worker.run(task)
@@ -109,7 +166,7 @@ def _map_ray(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any]
                  num_cpus=None if pool.ray_address else pool.workers)
     try:
         actor = ray.remote(num_cpus=1)(_RayWorker)
-        actors = [actor.remote(factory, config) for _ in range(min(pool.workers, len(tasks)))]
+        actors = [actor.remote(factory, config, pool.fork_each_task) for _ in range(min(pool.workers, len(tasks)))]
         yield from ActorPool(actors).map_unordered(lambda a, task: a.run.remote(task), tasks)
     finally:
         if started:
