@@ -8,15 +8,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as pb
 
 from selfsup_grasp.sim.objects import ObjectSpec, rest_normal
-
-if TYPE_CHECKING:
-    from selfsup_grasp.sim.scene import World
+from selfsup_grasp.sim.scene import FAMILIES, World
 
 WALL_THICKNESS = 0.01
 
@@ -113,3 +110,6 @@ def _walls(client: int, cx: float, cy: float, side: float, height: float) -> lis
         shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[ex, ey, height / 2], physicsClientId=client)
         walls.append(pb.createMultiBody(0, shape, -1, [cx + dx, cy + dy, height / 2], physicsClientId=client))
     return walls
+
+
+FAMILIES.update(pile=pile, packed=packed)

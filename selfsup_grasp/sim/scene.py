@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -169,6 +170,10 @@ def _table_points(pixels: np.ndarray, camera: CameraSpec) -> np.ndarray:
     return origin + t[:, None] * directions
 
 
+FAMILIES: dict[str, Callable[["World", list[ObjectSpec], np.random.Generator], list[ObjectSpec]]] = {}
+"""How each layout family but 'drop' builds a scene (`sim/layouts.py` registers pile and packed)."""
+
+
 @dataclass
 class SceneObject:
     """An object in the world: its spec and its PyBullet body id."""
@@ -274,8 +279,6 @@ class World:
     def sample_scene(self, rng: np.random.Generator) -> list[ObjectSpec]:
         """Draw and build a scene from the spec (or its exact objects) as its layout family asks;
         returns the specs as placed (a packed scene leaves out objects it found no room for)."""
-        from selfsup_grasp.sim import layouts
-
         ws = self.spec.workspace
         specs = list(self.spec.exact_objects) or sample_objects(self.spec.objects, rng, (ws.x, ws.y),
                                                                ws.drop_height)
@@ -283,7 +286,7 @@ class World:
         if family == "drop":
             self.load_objects(specs)
             return specs
-        return layouts.pile(self, specs, rng) if family == "pile" else layouts.packed(self, specs, rng)
+        return FAMILIES[family](self, specs, rng)
 
     def settle(self) -> int:
         """Step until every object is at rest (or the step budget runs out); returns steps."""
