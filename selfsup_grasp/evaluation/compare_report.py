@@ -140,12 +140,14 @@ def tilt_histogram(results: list[MethodResult], path: Path) -> Path | None:
     tables = list(dict.fromkeys(r.table for r in results if r.kind == "clutter"))
     if not tables:
         return None
-    bins = np.arange(0, 95, 10)
+    bins = np.arange(0, 91, 5)
     with figure(path, 1, len(tables), figsize=(max(6, 4.5 * len(tables)), 3.6), squeeze=False) as (fig, axes):
         for ax, table in zip(axes[0], tables):
             for r in (r for r in results if r.table == table and r.success_tilts):
                 counts, _ = np.histogram(r.success_tilts, bins)
                 ax.step(bins[:-1], counts, where="post", label=r.method)
+            ax.set_yscale("symlog", linthresh=1)  # a few side grasps show beside hundreds from above
+            ax.set_xlim(0, 90)
             ax.set_xlabel("approach tilt of successful grasps (deg from straight down)")
             ax.set_ylabel("successes")
             ax.set_title(table, fontsize=9)
