@@ -1,5 +1,5 @@
-"""The worker pool runs each task in a fork of its prepared worker: the answer comes back, an
-error comes back as the error, and the worker's own state never sees a task."""
+"""The worker pool can run each task in a fork of its prepared worker: the answer comes back,
+an error comes back as the error, and the worker's own state never sees a task."""
 
 from __future__ import annotations
 
@@ -34,8 +34,8 @@ def test_every_task_starts_from_the_prepared_worker():
         worker.run(-1)
 
 
-def test_the_pool_forks_unless_told_not_to():
-    forked = sorted(map_tasks(Counter, 0, [0, 1, 2], Pool(1)))
+def test_the_pool_forks_when_told_to():
+    forked = sorted(map_tasks(Counter, 0, [0, 1, 2], Pool(1, fork_each_task=True)))
     assert forked == [(0, 1, True), (1, 1, True), (2, 1, True)]
-    plain = sorted(map_tasks(Counter, 0, [0, 1, 2], Pool(1, fork_each_task=False)))
+    plain = sorted(map_tasks(Counter, 0, [0, 1, 2], Pool(1)))
     assert plain == [(0, 1, False), (1, 2, False), (2, 3, False)]

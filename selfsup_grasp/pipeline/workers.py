@@ -7,12 +7,11 @@ A worker is built once per process from a picklable config (`factory(config)`) a
 task's result may depend only on the task (never on which worker ran it, where, or when).
 
 PyBullet keeps state across scenes and clients within a process that moves a settled scene by
-up to 0.6 mm (experiments/results/refactor_17, "The state that carries over"), so each task
-runs in a fork of its worker, made after the worker was built and before it ran anything
-(~16 ms a task): every scene starts from the worker's prepared state, not from the scenes
-before it. Measured, that removes the history (30 of 30 settles alike, against 1 of 16 moved
-without); it is not a proof: once, inside pytest, a forked settle still moved, so the state
-also depends on something of the worker process that the fork carries.
+up to 0.6 mm (experiments/results/refactor_17, "The state that carries over"). `Pool(
+fork_each_task=True)` runs each task in a fork of its worker, made after the worker was built
+and before it ran anything (~16 ms a task), so every scene starts from the worker's prepared
+state (measured: 30 of 30 settles alike, against 1 of 16 moved without). It is off by default:
+a fork of a worker whose torch has started its thread pool can hang (a CNN policy's fork did).
 """
 
 from __future__ import annotations
@@ -104,10 +103,11 @@ class Pool:
     one_here: bool = True
     """One local worker runs in this process (False: in a fresh process of its own). A fork of
     this process starts from what it simulated before; a fresh process from nothing."""
-    fork_each_task: bool = True
-    """Run each task in a fork of its prepared worker (the same start for every task); False
-    runs tasks one after another in the worker itself, as before (faster by ~16 ms a task, but
-    a scene's physics may then depend on the scenes simulated before it in that process)."""
+    fork_each_task: bool = False
+    """Run each task in a fork of its prepared worker (the same start for every task; ~16 ms a
+    task; for simulation-only workers: a fork of a worker whose torch started its threads can
+    hang). False: tasks run one after another in the worker, whose physics may then carry
+    state from the scenes before."""
 
     def __post_init__(self) -> None:
         if self.workers <= 0:
