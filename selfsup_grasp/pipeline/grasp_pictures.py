@@ -28,6 +28,17 @@ class FirstGraspPicturer(EpisodeWorker):
         return index, (shots[0] if shots else None), episode.successes > 0
 
 
+def short_name(policy: str | object) -> str:
+    """'cnn (cnn_stage0)' for 'cnn:runs/.../cnn_stage0/model.pt?rerank=1': the kind and the
+    folder of its model, short enough for a picture's title."""
+    name = policy_name(policy)
+    kind, _, target = name.partition("?")[0].partition(":")
+    if not target:
+        return kind
+    path = Path(target)
+    return f"{kind} ({path.parent.name if path.suffix else path.name})"  # a model file's folder, or the folder
+
+
 def first_grasps_sheet(scene: str, policies: list[str], seed: int, scenes: int, out: str | Path,
                        pool: Pool | int = 1) -> Path:
     """A grid (a row per scene draw, a column per policy) of each policy's first grasp on the
@@ -46,7 +57,7 @@ def first_grasps_sheet(scene: str, policies: list[str], seed: int, scenes: int, 
                 if image is not None:  # the middle of the view, where the families put their objects
                     h, w = image.shape[:2]
                     ax.imshow(image[h // 2 - 85:h // 2 + 85, w // 2 - 85:w // 2 + 85])
-                ax.set_title(f"{policy_name(p)[:28]}: {'lifted' if won else 'failed' if image is not None else 'none'}"
+                ax.set_title(f"{short_name(p)}: {'lifted' if won else 'failed' if image is not None else 'no grasp'}"
                              if i == 0 else ("lifted" if won else "failed" if image is not None else "no grasp"),
                              fontsize=7)
         fig.suptitle(f"{Path(scene).stem}: first grasp of each method on scenes {seed}..{seed + scenes - 1}",
