@@ -18,10 +18,7 @@ from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison, slug
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
-TINY = """
-name = "tiny comparison"
-thumbnails = 2
-
+RANDOM_POLICIES = """
 [[policies]]
 name = "random planar"
 spec = "random"
@@ -29,7 +26,12 @@ spec = "random"
 [[policies]]
 name = "random SE(3)"
 spec = "random-pose"
+"""
 
+TINY = """
+name = "tiny comparison"
+thumbnails = 2
+""" + RANDOM_POLICIES + """
 [[tables]]
 scene = "exact_box_cylinder"
 runs = 1
@@ -42,20 +44,11 @@ seed = 5000
 kind = "single"
 """
 
-
 TINY_GIGA = """
 name = "tiny GIGA protocol"
 rule = "giga"
 thumbnails = 2
-
-[[policies]]
-name = "random planar"
-spec = "random"
-
-[[policies]]
-name = "random SE(3)"
-spec = "random-pose"
-
+""" + RANDOM_POLICIES + """
 [[tables]]
 scene = "pile_test"
 runs = 2
