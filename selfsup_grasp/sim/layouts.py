@@ -67,8 +67,7 @@ def _remove_out_of_reach(world: World) -> None:
     taken away, so a round starts with graspable objects only (it may start with fewer)."""
     world.remove_fallen()
     (x0, x1), (y0, y1) = world.spec.reach_bounds
-    for obj in list(world.objects):
-        x, y = world.object_poses()[world.objects.index(obj), :2]
+    for obj, (x, y) in zip(list(world.objects), world.object_poses()[:, :2]):  # poses read once
         if not (x0 < x < x1 and y0 < y < y1):
             world.remove_object(obj)
 
