@@ -14,6 +14,7 @@ import pytest
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
+from selfsup_grasp.learners.s4g.labels import REJECTS
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
@@ -179,23 +180,36 @@ def test_other_schema_version_and_corrupt_db_are_refused_untouched(tmp_path):
     assert snapshot(corrupt) == before
 
 
-def test_a_version_1_store_is_read_as_it_is_and_migrated_when_resumed(tmp_path):
+SCHEMA_COLUMNS = {2: ("processing_ms", "inference_ms"),
+                  3: ("grasp_kind", "rotvec_x", "rotvec_y", "rotvec_z", "failure_kind", "analytic_verdict",
+                      "analytic_score")}
+"""The trial columns each schema added."""
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_an_older_store_is_read_as_it_is_and_migrated_when_resumed(tmp_path, version):
     campaign = replace(CampaignSpec.load(config(tmp_path)), trials=10)
     out = tmp_path / "run"
     run_campaign(campaign, out, progress=False)
+    fingerprint = TrialStore.open(out / DB_NAME, readonly=True).fingerprint()
     db = sqlite3.connect(out / DB_NAME)
-    with db:  # what a store of schema 1 looked like: no decision times
-        db.execute("ALTER TABLE trials DROP COLUMN processing_ms")
-        db.execute("ALTER TABLE trials DROP COLUMN inference_ms")
-        db.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
+    with db:  # what a store of that schema looked like: none of the later columns
+        for later in range(version + 1, SCHEMA_VERSION + 1):
+            for column in SCHEMA_COLUMNS[later]:
+                db.execute(f"ALTER TABLE trials DROP COLUMN {column}")
+        db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(version),))
     db.close()
     with TrialStore.open(out / DB_NAME, readonly=True) as store:
-        assert store.meta("schema_version") == "1" and np.all(store.trials()["processing_ms"] == 0)
+        t = store.trials()
+        assert store.meta("schema_version") == str(version) and store.fingerprint() == fingerprint
+        assert set(t["grasp_kind"]) == {"planar"} and np.all(np.isnan(t["rotvec_x"]))
+        assert np.all(t["processing_ms"] == 0) == (version == 1)
     run_campaign(replace(campaign, trials=20), out, progress=False)  # opened for writing: migrated, then resumed
     with TrialStore.open(out / DB_NAME, readonly=True) as store:
         t = store.trials()
         assert store.meta("schema_version") == str(SCHEMA_VERSION) and len(t["trial_id"]) == 20
-        assert np.all(t["processing_ms"][:10] == 0) and np.all(t["processing_ms"][10:] > 0)
+        assert np.all(t["processing_ms"][10:] > 0) and np.all(t["failure_kind"][10:] != "")
+        assert set(t["grasp_kind"]) == {"planar"} and np.all(np.isnan(t["analytic_score"]))
 
 
 def test_stats_export_and_report(tmp_path):
@@ -247,3 +261,69 @@ def test_the_demo_campaign_collects_the_trials_it_always_did(tmp_path):
     with TrialStore.open(tmp_path / "demo" / DB_NAME, readonly=True) as store:
         assert store.count() == 40
         assert store.fingerprint() in DEMO_40_FINGERPRINTS
+
+
+POSE_CONFIG = CONFIG + """policy = "random-pose?max_tilt=30"
+judge = "s4g-verdict"
+"""
+POSE_COMPARED = ("grasp_kind", "rotvec_x", "rotvec_y", "rotvec_z", "analytic_verdict", "analytic_score",
+                 "failure_kind")
+
+
+def pose_config(tmp_path: Path, trials: int) -> Path:
+    path = tmp_path / "pose.toml"
+    path.write_text(POSE_CONFIG.format(trials=trials))
+    return path
+
+
+def stored_poses(folder: Path) -> tuple[dict, dict, str]:
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        t = store.trials()
+        return {c: t[c] for c in COMPARED}, {c: t[c] for c in POSE_COMPARED}, store.fingerprint()
+
+
+@pytest.fixture(scope="module")
+def pose_reference(tmp_path_factory):
+    """An uninterrupted 30-trial SE(3) campaign, judged by S4G's labeller, with one worker."""
+    tmp = tmp_path_factory.mktemp("pose")
+    run_campaign(CampaignSpec.load(pose_config(tmp, 30)), tmp / "run", progress=False)
+    return stored_poses(tmp / "run")
+
+
+def test_an_se3_campaign_stores_poses_and_the_judges_verdict(pose_reference):
+    planar, pose, _ = pose_reference
+    assert list(planar["trial_id"]) == list(range(30))
+    assert set(pose["grasp_kind"]) == {"pose"} and np.all(np.isfinite(pose["rotvec_x"]))
+    assert set(pose["analytic_verdict"]) <= set(REJECTS) and len(set(pose["analytic_verdict"])) > 1
+    feasible = pose["analytic_verdict"] == "feasible"
+    assert np.all(pose["analytic_score"][feasible] > 0) and np.all(pose["analytic_score"][~feasible] == 0)
+    assert np.all((planar["theta"] >= 0) & (planar["theta"] < np.pi))
+    assert set(pose["failure_kind"][planar["success"] == 1]) <= {"lifted", "two objects grasped"}
+
+
+def test_an_se3_campaign_is_the_same_on_two_workers_and_after_a_resume(tmp_path, pose_reference):
+    two = replace(CampaignSpec.load(pose_config(tmp_path, 30)), workers=2)
+    run_campaign(replace(two, trials=15), tmp_path / "two", progress=False)  # stopped half-way through a scene
+    run_campaign(two, tmp_path / "two", progress=False)
+    planar, pose, fingerprint = stored_poses(tmp_path / "two")
+    assert_same(planar, pose_reference[0])
+    for c in POSE_COMPARED:
+        assert np.array_equal(pose[c], pose_reference[1][c]), c
+    assert fingerprint == pose_reference[2]
+
+
+def test_the_fingerprint_covers_a_pose_trials_rotation(tmp_path, pose_reference):
+    campaign = replace(CampaignSpec.load(pose_config(tmp_path, 30)), trials=10)
+    run_campaign(campaign, tmp_path / "run", progress=False)
+    with TrialStore.open(tmp_path / "run" / DB_NAME) as store:
+        before = store.fingerprint()
+        with store.db:
+            store.db.execute("UPDATE trials SET rotvec_z = rotvec_z + 1e-9 WHERE trial_id = 3")
+        assert store.fingerprint() != before
+
+
+def test_a_campaign_with_an_unknown_policy_or_judge_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match="unknown policy 'nosuch'"):
+        replace(CampaignSpec.load(config(tmp_path)), policy="nosuch:x")
+    with pytest.raises(ConfigError, match="no learner provides privileged 'no-such-truth'"):
+        replace(CampaignSpec.load(config(tmp_path)), judge="no-such-truth")

@@ -63,6 +63,24 @@ class Trial:
     """The policy's decision time outside its model (schema 2)."""
     inference_ms: float = 0.0
     """The policy's time inside its model (schema 2)."""
+    grasp_kind: str = "planar"
+    """'planar': (x, y, theta) at the height the depth gives; 'pose': an SE(3) grasp, whose TCP is
+    (x, y, z) and whose rotation is `rotvec_*` (schema 3; u, v are then its projection into the
+    image and theta the closing axis' heading)."""
+    rotvec_x: float | None = None
+    rotvec_y: float | None = None
+    rotvec_z: float | None = None
+    """The rotation vector (rad) of a pose grasp's frame (columns: approach, closing, normal);
+    NULL for planar trials (schema 3)."""
+    failure_kind: str = ""
+    """What happened (`sim.grasp.FAILURE_KINDS`, 'lifted', ...), from the readings and the
+    simulator's truth: for failure taxonomies, never a label (schema 3)."""
+    analytic_verdict: str = ""
+    """A privileged judge's verdict on the executed grasp against the complete scene
+    ('feasible' or why not), stored beside the gripper's label to compare the two; '' where the
+    campaign named no judge (schema 3)."""
+    analytic_score: float | None = None
+    """That judge's score of the executed grasp; NULL where none (schema 3)."""
 
     def row(self) -> tuple:
         return dataclasses.astuple(self)
@@ -86,10 +104,15 @@ def trial_column_sql() -> list[str]:
     out = []
     for f in TRIAL_FIELDS:
         sql, _, nullable = _kind(_HINTS[f.name])
-        default = "" if f.default is dataclasses.MISSING else f" DEFAULT {f.default!r}"
+        default = "" if f.default is dataclasses.MISSING else f" DEFAULT {sql_literal(f.default)}"
         extra = f" {f.metadata['sql']}" if "sql" in f.metadata else ""
         out.append(f"{f.name} {sql}{'' if nullable else ' NOT NULL'}{default}{extra}")
     return out
+
+
+def sql_literal(value: Any) -> str:
+    """A default value as SQL writes it."""
+    return "NULL" if value is None else repr(value)
 
 
 def trial_defaults() -> dict[str, Any]:

@@ -16,6 +16,7 @@ import csv
 import hashlib
 import json
 import sqlite3
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,12 +25,13 @@ import cv2
 import numpy as np
 
 from selfsup_grasp.core.files import atomic_path
-from selfsup_grasp.data.records import TRIAL_COLUMNS, Trial, trial_column_sql, trial_defaults
+from selfsup_grasp.data.records import TRIAL_COLUMNS, Trial, sql_literal, trial_column_sql, trial_defaults
 from selfsup_grasp.data.sqlite_store import SqliteStore, StoreError
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """2: the trials table gained processing_ms and inference_ms (the policy's decision time);
-version-1 stores are migrated when opened for writing and read as they are otherwise."""
+3: SE(3) trials (grasp_kind, rotvec_*), the failure kind, and a judge's analytic verdict and score.
+Older stores are migrated when opened for writing and read as they are otherwise."""
 DEPTH_UNIT = 1e-4
 """Metres per unit of the stored 16-bit depth."""
 DB_NAME = "trials.sqlite"
@@ -59,6 +61,9 @@ FINGERPRINT_COLUMNS = ("trial_id", "scene_index", "trial_index", "roi_index", "u
                        "angle_bin", "success", "valid", "lifted_truth", "truth_object", "truth_object_name", "gap",
                        "pad_force_left", "pad_force_right", "descent_blocked", "reason")
 """What makes two campaigns' trials the same (timings excluded)."""
+POSE_FINGERPRINT_COLUMNS = ("grasp_kind", "rotvec_x", "rotvec_y", "rotvec_z", "analytic_verdict", "analytic_score")
+"""What a pose or judged trial adds to its row of the fingerprint (a planar, unjudged trial's
+row is what it was before schema 3, so older fingerprints stand)."""
 
 
 @dataclass
@@ -151,18 +156,21 @@ class TrialStore(SqliteStore):
         columns = list(zip(*rows)) if rows else [()] * len(TRIAL_COLUMNS)
         return {name: np.array(values, dtype=dtype) for (name, dtype), values in zip(TRIAL_COLUMNS.items(), columns)}
 
-    def _select_list(self) -> str:
-        """Every trial column; those a version-1 store lacks read as their defaults."""
+    def _select_list(self, columns: Sequence[str] = tuple(TRIAL_COLUMNS)) -> str:
+        """Trial columns (all by default); those an older store lacks read as their defaults."""
         present = {r[1] for r in self.db.execute("PRAGMA table_info(trials)")}
         defaults = trial_defaults()
-        return ", ".join(c if c in present else f"{defaults[c]!r} AS {c}" for c in TRIAL_COLUMNS)
+        return ", ".join(c if c in present else f"{sql_literal(defaults[c])} AS {c}" for c in columns)
 
     def fingerprint(self) -> str:
         """SHA-256 of every trial's ids, grasp, label, truth and readings, in trial order: two
         campaigns with the same fingerprint collected the same trials."""
         digest = hashlib.sha256()
-        for row in self.db.execute(f"SELECT {', '.join(FINGERPRINT_COLUMNS)} FROM trials ORDER BY trial_id"):
-            digest.update(repr(row).encode())
+        select = self._select_list(FINGERPRINT_COLUMNS + POSE_FINGERPRINT_COLUMNS)
+        base = len(FINGERPRINT_COLUMNS)
+        for row in self.db.execute(f"SELECT {select} FROM trials ORDER BY trial_id"):
+            kind, verdict = row[base], row[base + 4]
+            digest.update(repr(row if kind == "pose" or verdict else row[:base]).encode())
         return digest.hexdigest()
 
     def scene_indices(self) -> list[int]:
@@ -198,7 +206,7 @@ class TrialStore(SqliteStore):
 
 
 def _migrate(db: sqlite3.Connection) -> None:
-    """Version 1 -> 2 in one transaction: add the decision-time columns."""
+    """Any older version -> this one in one transaction: add the columns it lacks."""
     present = {r[1] for r in db.execute("PRAGMA table_info(trials)")}
     with db:
         for column, sql in zip(TRIAL_COLUMNS, trial_column_sql()):

@@ -1,30 +1,38 @@
-"""Self-supervised collection campaigns: random trials in MOG regions, written to a store.
+"""Self-supervised collection campaigns: trials chosen by a policy, labelled by the gripper, stored.
 
 The unit of work is a scene: settle it, render it once, find its ROIs, run its trials from
-one saved state. A scene's draws come from (campaign seed, scene index) alone, so the trials
+one saved state. The chooser is any registered policy, planar or SE(3): random (stage 0), a
+model's prior (stage k), or a learner's own net; a privileged judge may record its verdict on
+each executed grasp beside the gripper's label (only to compare the two, never to train). A scene's draws come from (campaign seed, scene index) alone, so the trials
 do not depend on how many workers ran, in which order, or how often the campaign was
 killed and resumed. Workers only compute; the driver alone writes the store.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.angles import angle_bin
-from selfsup_grasp.core.config import to_dict
+from selfsup_grasp.core.angles import angle_bin, wrap_angle
+from selfsup_grasp.core.geometry import CameraSpec, project, rotvec_from_matrix
+from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp
+from selfsup_grasp.core.config import added, to_dict
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.store import SceneRecord, TrialStore
+from selfsup_grasp.learners.registry import privileged_provider
 from selfsup_grasp.perception.roi import RoiSettings
-from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
+from selfsup_grasp.pipeline.trials import FALLBACK, learn_background, observe, scene_policy_attempts, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.base import Policy
-from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
-from selfsup_grasp.policies.registry import make_policy
+from selfsup_grasp.policies.random_policy import RandomPlanarPolicy, RandomPosePolicy
+from selfsup_grasp.policies.registry import make_policy, parse_spec
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 PRIOR_POLICY = "cnn-prior"
@@ -48,11 +56,16 @@ class CampaignSpec:
     stage: int = 0
     split: Literal["train", "test"] | None = None
     """Override the scene's random_urdfs split."""
-    policy: Literal["random", "prior"] = "random"
-    """'random' (stage 0) or 'prior': importance sampling on `model`'s 800 x 18 prior (stage k)."""
+    policy: str = "random"
+    """'random' (stage 0), 'prior' (importance sampling on `model`'s 800 x 18 prior: stage k), or
+    any policy spec (`selfsup-grasp policies`), planar or SE(3), e.g. 's4g:runs/s4g/model.pt'.
+    Where a spec's policy finds no grasp, that trial is a random one of its kind."""
     model: str | None = None
     """The stage k-1 model.pt that scores the prior (policy 'prior')."""
     prior_samples: int = 800
+    judge: str | None = added(None)
+    """Privileged truth a learner provides (e.g. 's4g-verdict') that judges every executed grasp
+    against the complete scene; its verdict and score are stored beside the gripper's label."""
     backend: Literal["local", "ray"] = "local"
     ray_address: str | None = None
     """For backend 'ray': a cluster address for `ray.init`, or None for a local Ray."""
@@ -70,6 +83,10 @@ class CampaignSpec:
             raise ValueError("policy 'prior' needs a model, and only it does")
         if self.model is not None and not Path(self.model).is_file():
             raise ValueError(f"model {self.model!r}: no such file")
+        if self.policy not in ("random", "prior"):
+            parse_spec(self.policy)  # a ConfigError naming the policy where it is unknown or mistyped
+        if self.judge is not None:
+            privileged_provider(self.judge)  # a ConfigError where no learner provides it
 
     @classmethod
     def load(cls, path: str | Path) -> "CampaignSpec":
@@ -104,6 +121,9 @@ class SceneCollector:
         self.world = World(campaign.scene_spec())
         self.background = learn_background(self.world, campaign.roi, seeding.BACKGROUND.rng(campaign.seed))
         self.policy, self.model_version = collection_policy(campaign)
+        self.fallback = RandomPosePolicy(blind=True) if self.policy.kind == "pose" else RandomPlanarPolicy(blind=True)
+        self.judge = (privileged_provider(campaign.judge)(campaign.scene, self.world)
+                      if campaign.judge else None)
 
     def collect(self, scene_index: int, count: int) -> SceneRecord:
         """Scene `scene_index` and its first `count` trials."""
@@ -117,21 +137,25 @@ class SceneCollector:
         split = splits.pop() if len(splits) == 1 else ("mixed" if splits else "none")
         observation = observe(scene.frame, world.spec.camera, world.spec.reach_bounds, [r.mask for r in regions])
         self.policy.reset(seeding.GRASPS.entropy(c.seed, scene_index))
+        self.fallback.reset([*seeding.GRASPS.entropy(c.seed, scene_index), 1])  # a stream of its own
         trials = []
-        for j, (decision, o, seconds) in enumerate(scene_policy_attempts(world, scene, observation, self.policy,
-                                                                        count)):
-            grasp = decision.action
+        attempts = scene_policy_attempts(world, scene, observation, self.policy, count, self.fallback, self.judge)
+        for j, (decision, o, seconds, verdict) in enumerate(attempts):
+            grasp, chooser = decision.action, (c.policy if decision.reason != FALLBACK else self.fallback.name)
+            u, v, theta, region, pose = grasp_fields(grasp, o.pose.rotation, world.spec.camera)
             trials.append(Trial(
                 trial_id=scene_index * c.trials_per_scene + j, scene_index=scene_index, trial_index=j,
-                campaign=c.name, stage=c.stage, seed=c.seed, object_split=split, roi_index=grasp.region,
-                u=grasp.u, v=grasp.v, x=float(o.pose.position[0]), y=float(o.pose.position[1]),
-                z=float(o.pose.position[2]), theta=grasp.theta, angle_bin=angle_bin(grasp.theta),
+                campaign=c.name, stage=c.stage, seed=c.seed, object_split=split, roi_index=region,
+                u=u, v=v, x=float(o.pose.position[0]), y=float(o.pose.position[1]),
+                z=float(o.pose.position[2]), theta=theta, angle_bin=angle_bin(theta),
                 success=int(o.success), valid=int(o.valid), lifted_truth=int(o.lifted_truth),
                 truth_object=o.object_index, truth_object_name=o.object_name, gap=o.reading.gap,
                 pad_force_left=o.reading.pad_forces[0], pad_force_right=o.reading.pad_forces[1],
-                descent_blocked=int(o.descent_blocked), reason=o.reason, policy=c.policy,
+                descent_blocked=int(o.descent_blocked), reason=o.reason, policy=chooser,
                 model_version=self.model_version, prior_score=decision.score, seconds=seconds,
-                processing_ms=decision.processing_ms, inference_ms=decision.inference_ms,
+                processing_ms=decision.processing_ms, inference_ms=decision.inference_ms, **pose,
+                failure_kind=o.kind, analytic_verdict=verdict[0] if verdict else "",
+                analytic_score=verdict[1] if verdict else None,
             ))
         world.discard(scene.state)
         cam = world.spec.camera
@@ -147,15 +171,29 @@ class SceneCollector:
         self.world.close()
 
 
+def grasp_fields(grasp: GraspAction, rotation: np.ndarray, camera: CameraSpec) -> tuple[float, float, float, int, dict]:
+    """(u, v, theta, region, pose columns) of a trial: a planar grasp's own; a pose grasp's TCP
+    projected into the image, its closing axis' heading, no region, and its rotation vector."""
+    if isinstance(grasp, PlanarGrasp):
+        return grasp.u, grasp.v, grasp.theta, grasp.region, {}
+    u, v = project(np.asarray(grasp.position, float)[None], camera.intrinsics, camera.world_from_camera)[0]
+    closing = rotation[:, 1]
+    theta = float(wrap_angle(math.atan2(closing[1], closing[0])))
+    rx, ry, rz = (float(r) for r in rotvec_from_matrix(np.asarray(rotation, float)))
+    return float(u), float(v), theta, -1, dict(grasp_kind="pose", rotvec_x=rx, rotvec_y=ry, rotvec_z=rz)
+
+
 def collection_policy(campaign: CampaignSpec) -> tuple[Policy, str]:
     """The campaign's chooser and its model version: random trials (stage 0) that always grasp,
-    or importance sampling on the stage k-1 model's prior (stage k)."""
+    importance sampling on the stage k-1 model's prior (stage k), or the policy its spec names."""
     if campaign.policy == "random":
         return RandomPlanarPolicy(blind=True), ""
     import torch  # only where a model is used
 
     torch.set_num_threads(1)
-    policy = make_policy(f"{PRIOR_POLICY}:{campaign.model}?samples={campaign.prior_samples}")
+    spec = (f"{PRIOR_POLICY}:{campaign.model}?samples={campaign.prior_samples}" if campaign.policy == "prior"
+            else campaign.policy)
+    policy = make_policy(spec)
     return policy, policy.version
 
 

@@ -30,7 +30,9 @@ from selfsup_grasp.learners.s4g.labels import (
     LabelSettings,
     ObjectGrasps,
     SceneFrames,
+    Surface,
     ViewLabels,
+    judge_grasp,
     object_grasps,
     sample_surface,
     scene_frames,
@@ -180,6 +182,23 @@ class SceneLabeller:
         empty = np.zeros((0, 3))
         return scene_frames(placed, empty, np.zeros(0, np.int64), self.world.gripper.spec, self.config.labels)[0]
 
+    def verdict(self, rotation: np.ndarray, position: np.ndarray) -> tuple[str, float]:
+        """The labeller's verdict on one grasp (`judge_grasp`) against the complete scene as the
+        world stands now: 'feasible' or why not (`REJECTS`), and its score."""
+        points, normals, owners = [], [], []
+        for o, p in zip(self.world.objects, self.world.object_poses()):
+            pose = pose_matrix(p[:3], p[3:])
+            surface = self.grasps_of(o).surface
+            points.append(surface.points @ pose[:3, :3].T + pose[:3, 3])
+            normals.append(surface.normals @ pose[:3, :3].T)
+            owners.append(np.full(len(surface.points), o.index))
+        if not points:
+            return "too few points", 0.0
+        complete = Surface(np.concatenate(points), np.concatenate(normals))
+        reject, score = judge_grasp(rotation, position, complete, np.concatenate(owners), self.world.gripper.spec,
+                                    self.config.labels)
+        return REJECTS[reject], score
+
     def close(self) -> None:
         if self.owns_world:
             self.world.close()
@@ -310,3 +329,9 @@ def complete_frames_provider(scene: str, world: World) -> Callable[[], SceneFram
     """The privileged truth `s4g-oracle` asks for (registered by S4G's plugin): the labeller's
     frames on the complete scene, as the world stands when called."""
     return SceneLabeller(LabelConfig(scene=scene), world).complete_frames
+
+
+def verdict_provider(scene: str, world: World) -> Callable[[np.ndarray, np.ndarray], tuple[str, float]]:
+    """The privileged judge a campaign asks for (registered by S4G's plugin): the labeller's
+    verdict on a grasp (rotation, TCP position) against the complete scene as it stands."""
+    return SceneLabeller(LabelConfig(scene=scene), world).verdict

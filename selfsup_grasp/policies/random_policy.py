@@ -65,19 +65,20 @@ class RandomPlanarPolicy(Policy):
 class RandomPosePolicy(Policy):
     """The SE(3) random baseline: a point on a foreground region (as the planar random policy
     draws it), an approach within `max_tilt` degrees of straight down, a random yaw; the TCP
-    `depth` metres past the surface along the approach, its pads kept off the table."""
+    `depth` metres past the surface along the approach, its pads kept off the table. `blind`, as
+    for the planar policy: with no region in reach it grasps at a random point of the reach."""
 
     kind = "pose"
     name = "random-pose"
 
-    def __init__(self, max_tilt: float = 15.0, depth: float = 0.02):
+    def __init__(self, max_tilt: float = 15.0, depth: float = 0.02, blind: bool = False):
         super().__init__()
         if not 0 <= max_tilt <= 90 or depth < 0:
             raise ValueError(f"need 0 <= max_tilt <= 90 and depth >= 0, got max_tilt={max_tilt} depth={depth}")
-        self.max_tilt, self.depth = math.radians(max_tilt), depth
+        self.max_tilt, self.depth, self.blind = math.radians(max_tilt), depth, blind
 
     def act(self, observation: Observation) -> Decision:
-        grasp = random_region_grasp(self.rng, observation, blind=False)
+        grasp = random_region_grasp(self.rng, observation, blind=self.blind)
         if grasp is None:
             return Decision(None, reason="no foreground region in reach")
         surface = backproject(observation.depth, observation.intrinsics, observation.extrinsics,

@@ -203,7 +203,10 @@ class SceneFrames:
     """The contact pair's width (m)."""
 
 
-REJECTS = ("feasible", "self collision or empty", "collision", "table", "two objects", "too few points")
+REJECTS = ("feasible", "self collision or empty", "collision", "table", "two objects", "too few points",
+           "not antipodal", "too thin or too wide")
+"""Why a frame is not a positive; the last two only for another's grasp (`judge_grasp`): the
+labeller's own frames come from antipodal contact pairs of a graspable width."""
 
 
 @dataclass
@@ -275,6 +278,29 @@ def judge_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     verdict[check.collides] = 2
     log_points = np.log(np.maximum(check.closing_points, 1))
     return verdict, np.minimum(log_points, settings.occupancy_log) / settings.occupancy_log
+
+
+def judge_grasp(rotation: np.ndarray, position: np.ndarray, surface: Surface, owners: np.ndarray,
+                spec: GripperSpec, settings: LabelSettings) -> tuple[int, float]:
+    """The labeller's verdict on any grasp (a policy's) against a complete cloud with normals:
+    its checks (`judge_frames`), then the contact pair its own frames are built from - the first
+    surface points each pad meets along the closing axis - which must be antipodal and of a
+    width the gripper holds. Returns (reject code, score = antipodality x occupancy; 0 if rejected)."""
+    rotation, position = np.asarray(rotation, float), np.asarray(position, float)
+    reject, occupancy = judge_frames(rotation[None], position[None], surface.points, owners, spec, settings)
+    if reject[0] != 0:
+        return int(reject[0]), 0.0
+    boxes = GripperBoxes.of(spec, settings.approach_distance)
+    _, member, local = closing_members(rotation[None], position[None], surface.points, boxes)
+    first, last = member[np.argmin(local[:, 1])], member[np.argmax(local[:, 1])]
+    closing = rotation[:, 1]
+    antipodal = abs(float(surface.normals[first] @ closing)) * abs(float(surface.normals[last] @ closing))
+    width = float(local[:, 1].max() - local[:, 1].min())
+    if not spec.closed_width + settings.width_margin < width < spec.open_width - settings.width_margin:
+        return REJECTS.index("too thin or too wide"), 0.0
+    if antipodal < settings.antipodal_threshold:
+        return REJECTS.index("not antipodal"), 0.0
+    return 0, antipodal * float(occupancy[0])
 
 
 def view_labels(frames: SceneFrames, complete: np.ndarray, view_points: np.ndarray, spec: GripperSpec,

@@ -13,6 +13,8 @@ from selfsup_grasp.policies.registry import register as register_policy
 HERE = "selfsup_grasp.learners.s4g"
 COMPLETE_FRAMES = "s4g-frames"
 """The privileged truth `s4g-oracle` reads: the labeller's frames on the complete scene."""
+VERDICT = "s4g-verdict"
+"""The privileged judge a campaign may name: the labeller's verdict on an executed grasp."""
 
 
 def label_set_cost(folder: Path) -> DataCost | None:
@@ -32,7 +34,8 @@ def model_policy(path: Path) -> str | None:
 
 register(Learner("s4g", "S4G: a single-view PointNet++ trained on analytic 6-DoF labels of complete scenes",
                  label_set_cost, model_policy, tables="selfsup_grasp.pipeline.s4g_tables",
-                 privileged={COMPLETE_FRAMES: "selfsup_grasp.pipeline.s4g_labels:complete_frames_provider"}))
+                 privileged={COMPLETE_FRAMES: "selfsup_grasp.pipeline.s4g_labels:complete_frames_provider",
+                             VERDICT: "selfsup_grasp.pipeline.s4g_labels:verdict_provider"}))
 for name, entry in {
     "s4g": PolicyEntry(f"{HERE}.policy:S4GPolicy.from_model", "model file",
                        "S4G: PointNet++ grasps on the view cloud, Algorithm 1 (sort, collision check, NMS, sample)"),
