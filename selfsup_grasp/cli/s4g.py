@@ -147,6 +147,19 @@ def cmd_s4g_agreement(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_s4g_stage(args: argparse.Namespace) -> int:
+    """Stage 0 on analytic labels, then stages of physical trials chosen by the net, and the
+    physical-only contrast (resumable step by step)."""
+    from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec, run_s4g_stages
+
+    spec = S4GStagesSpec.load(args.config)
+    spec = replace(spec, **overrides(args, "workers"))
+    for stage in run_s4g_stages(spec, args.out, progress=not args.quiet):
+        print(f"{stage.name}: model {stage.model}" + (f", trials {stage.campaign}" if stage.campaign else "")
+              + f" ({stage.analytic_scenes} analytic scenes, {stage.attempts} physical attempts)")
+    return 0
+
+
 def cmd_bench_s4g(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.s4g_bench import bench_s4g
 
@@ -226,6 +239,13 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--per-scene", type=positive, default=8)
     add_seed(p)
     add_out(p)
+    add_quiet(p)
+
+    p = s4g.add("stage", cmd_s4g_stage,
+                "stages of physical self-supervision on top of analytic labels (resumes)")
+    p.add_argument("config", help="stages TOML (experiments/s4g/stages_small.toml)")
+    add_out(p)
+    add_workers(p)
     add_quiet(p)
 
     p = commands.group("bench", BENCH).add("s4g", cmd_bench_s4g,

@@ -17,13 +17,12 @@ import csv
 import io
 import json
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.config import ConfigError, to_dict
 from selfsup_grasp.core.files import atomic_path, write_text_atomic
 from selfsup_grasp.core.plotting import figure
 
@@ -38,7 +37,7 @@ class TrainingRun:
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.progress = progress
-        self.config_json = json.dumps(asdict(config), indent=2)
+        self.config_json = json.dumps(to_dict(config), indent=2)
         self._same_config = same_config or (lambda stored, mine: stored == mine)
         self._what = what
         self.history: list[dict] = []

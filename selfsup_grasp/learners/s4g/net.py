@@ -251,16 +251,27 @@ def feasible_logit(logits: torch.Tensor) -> torch.Tensor:
 
 
 def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.Tensor, rotations: torch.Tensor,
-             offsets: torch.Tensor, real: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+             offsets: torch.Tensor, real: torch.Tensor | None = None,
+             weights: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """Over the real (not repeated) points: balanced binary cross-entropy of feasibility (the
     positives and the negatives weigh half each), the score class's cross-entropy on positives,
     and on positives the rotation (squared Frobenius, the smaller over the gripper's two
-    symmetric flips, weighted by the label score, as S4G) and the translation (squared error, cm)."""
+    symmetric flips, weighted by the label score, as S4G) and the translation (squared error, cm).
+    `weights` (per point, optional) scale each point's feasibility term (Gamma for a hard
+    negative); a point of weight 0 is one no label speaks for and is left out of every term."""
     real = torch.ones_like(classes, dtype=torch.bool) if real is None else real
+    if weights is not None:
+        real = real & (weights > 0)
+        if not real.any():
+            zero = out["logits"].sum() * 0
+            return zero, {k: 0.0 for k in LOSS_WEIGHTS}
     logits, classes = out["logits"][real], classes[real]
     target = (classes > 0).to(logits.dtype)
     share = target.mean().clamp(1e-3, 1 - 1e-3)
     weight = torch.where(target > 0, 0.5 / share, 0.5 / (1 - share))
+    if weights is not None:
+        w = weights[real].to(logits.dtype)
+        weight = weight * w / w.mean()
     bce = nn.functional.binary_cross_entropy_with_logits(feasible_logit(logits), target, reduction="none")
     parts = {"feasible": (bce * weight).mean()}
     positive = classes > 0

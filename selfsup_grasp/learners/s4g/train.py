@@ -17,11 +17,12 @@ import numpy as np
 import torch
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
+from selfsup_grasp.learners.s4g.physical import OverrideCounts, apply_trials, read_trials
 from selfsup_grasp.learners.s4g.net import (
     PRESETS,
     CloudIndices,
@@ -57,6 +58,17 @@ class S4GTrainConfig:
     """Rotate each cloud and its labels by a random angle about the vertical."""
     scenes: int | None = None
     """Train on the first this many scenes of each label set (None: all)."""
+    trials: tuple[str, ...] = added(())
+    """Campaign folders of SE(3) trials run on the first label set's scenes (`s4g stage`): each
+    trial's gripper label overrides the analytic one around its grasp (`physical.apply_trials`)."""
+    gamma: float = added(3.0)
+    """The weight of a hard negative: a failed trial its chooser scored at least `hard_score`."""
+    hard_score: float = added(0.5)
+    physical_only: bool = added(False)
+    """Learn from the trials alone: a point no trial labels carries no loss, a scene without
+    trials is left out (the physical-only contrast)."""
+    init: str | None = added(None)
+    """A model file to start from (stage k fine-tunes stage k-1's net)."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -65,6 +77,10 @@ class S4GTrainConfig:
             raise ConfigError("train needs at least one label set (--labels)")
         if self.epochs <= 0 or self.batch_size <= 0 or self.lr <= 0 or self.step_epochs <= 0:
             raise ConfigError("epochs, batch_size, lr and step_epochs must be > 0")
+        if self.physical_only and not self.trials:
+            raise ConfigError("physical_only needs trial folders (trials)")
+        if self.gamma <= 0:
+            raise ConfigError(f"gamma must be > 0, got {self.gamma}")
 
 
 @dataclass
@@ -78,6 +94,8 @@ class SceneLabels:
     offsets: np.ndarray
     normals: np.ndarray
     """The view's surface normals at the points (`view_normals`)."""
+    weights: np.ndarray | None = None
+    """Per-point loss weights where physical trials set them (0: unlabelled); None: all 1."""
 
 
 @dataclass
@@ -94,6 +112,8 @@ class CloudSamples:
     indices: list[CloudIndices] = field(default_factory=list)
     index_seconds: float = 0.0
     """CPU time spent on sampling and grouping indices (all draws)."""
+    sources: list[tuple[int, int]] = field(default_factory=list)
+    """(label folder, scene index) of each scene."""
 
     def __len__(self) -> int:
         return len(self.scenes)
@@ -134,8 +154,8 @@ def scene_labels(arrays: dict[str, np.ndarray], voxel: float) -> SceneLabels:
 def load_clouds(folders: list[str] | tuple[str, ...], preset: str, limit: int | None = None) -> CloudSamples:
     """The scenes of label sets on the preset's voxel grid, with their first draw of rows."""
     p = PRESETS[preset]
-    scenes, identity = [], None
-    for folder in folders:
+    scenes, identity, sources = [], None, []
+    for f, folder in enumerate(folders):
         with LabelStore.open(folder, readonly=True) as store:
             mine = store.identity
             if identity is not None and _labeller(mine) != _labeller(identity):
@@ -146,11 +166,39 @@ def load_clouds(folders: list[str] | tuple[str, ...], preset: str, limit: int | 
                 a = store.scene(k).arrays
                 if len(a["view_points"]):
                     scenes.append(scene_labels(a, p.voxel))
+                    sources.append((f, k))
     if not scenes:
         raise ConfigError(f"no labelled scenes in {', '.join(folders)}")
-    samples = CloudSamples(scenes, preset, identity)
+    samples = CloudSamples(scenes, preset, identity, sources=sources)
     samples.draw(None)
     return samples
+
+
+def add_trials(samples: CloudSamples, config: S4GTrainConfig) -> OverrideCounts:
+    """Override the first label set's labels with the physical trials of `config.trials` (run on
+    its scenes), in place; physical-only keeps only the trials' labels and scenes."""
+    with LabelStore.open(config.labels[0], readonly=True) as store:
+        identity = store.identity
+    by_scene: dict[int, list] = {}
+    for folder in config.trials:
+        for trial in read_trials(folder, identity["scene"], identity["seed"]):
+            by_scene.setdefault(trial.scene_index, []).append(trial)
+    counts, keep = OverrideCounts(), []
+    for i, (scene, (f, k)) in enumerate(zip(samples.scenes, samples.sources)):
+        trials = by_scene.get(k, []) if f == 0 else []
+        if config.physical_only:
+            scene.classes[:], scene.scores[:] = 0, 0.0
+        scene.weights = np.full(len(scene.points), 0.0 if config.physical_only else 1.0, np.float32)
+        apply_trials(scene.points, scene.classes, scene.scores, scene.rotations, scene.offsets, scene.weights,
+                     trials, config.gamma, config.hard_score, counts)
+        if not config.physical_only or trials:
+            keep.append(i)
+    if not counts.trials:
+        raise ConfigError(f"no valid SE(3) trials on the label set's scenes in {', '.join(config.trials)}")
+    if len(keep) < len(samples.scenes):
+        for name in ("scenes", "sources", "rows", "distinct", "indices"):
+            setattr(samples, name, [getattr(samples, name)[i] for i in keep])
+    return counts
 
 
 def _labeller(identity: dict) -> dict:
@@ -173,6 +221,8 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
     xyz, rotations, offsets, classes, scores, normals = (
         np.stack([getattr(s, name)[r] for s, r in zip(scenes, rows)])
         for name in ("points", "rotations", "offsets", "classes", "scores", "normals"))
+    weights = None if scenes[0].weights is None else torch.from_numpy(np.stack([s.weights[r] for s, r in
+                                                                               zip(scenes, rows)]))
     real = np.arange(n)[None, :] < np.array([samples.distinct[i] for i in pick])[:, None]
     if rng is not None:
         turn = rotate_about_z(rng.uniform(-math.pi, math.pi, len(pick)))
@@ -183,7 +233,7 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
     t = torch.from_numpy
     return (t(np.ascontiguousarray(xyz, np.float32)), batch_indices([samples.indices[i] for i in pick]),
             t(classes), t(scores), t(np.ascontiguousarray(rotations, np.float32)),
-            t(np.ascontiguousarray(offsets, np.float32)), t(real), t(np.ascontiguousarray(normals, np.float32)))
+            t(np.ascontiguousarray(offsets, np.float32)), t(real), t(np.ascontiguousarray(normals, np.float32)), weights)
 
 
 @torch.no_grad()
@@ -198,7 +248,7 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
     rot_err, trans_err = [], []
     for b in range(0, len(samples), batch_size):
         pick = np.arange(b, min(len(samples), b + batch_size))
-        xyz, idx, classes, _, rotations, offsets, real, normals = make_batch(samples, pick, None)
+        xyz, idx, classes, _, rotations, offsets, real, normals, _ = make_batch(samples, pick, None)
         out = net(xyz, idx, normals)
         real = real.numpy()
         classes = classes.numpy()[real]
@@ -270,8 +320,9 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
                       what="an S4G training run")
     out = run.out
     data = load_clouds(config.labels, config.preset, config.scenes)
+    physical = add_trials(data, config) if config.trials else None
     val = load_clouds([config.val], config.preset) if config.val else None
-    net = S4GNet(config.preset)
+    net = S4GNet(config.preset) if config.init is None else load_model(config.init, config.preset)[0]
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, config.step_epochs, 0.5)
     state = {"model": net, "optimiser": optimiser, "schedule": schedule}
@@ -281,7 +332,10 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
     run.say(f"s4g train: {scenes} scenes on a {1000 * PRESETS[config.preset].voxel:.0f} mm grid into "
             f"{PRESETS[config.preset].points} points ({larger} with more, redrawn each epoch), positives "
             f"{data.positive_share:.2f}, preset {config.preset}, indices {1000 * data.index_seconds / scenes:.1f} ms "
-            f"per cloud" + (f", resumed at epoch {run.start_epoch}" if run.start_epoch else ""))
+            f"per cloud" + (f", resumed at epoch {run.start_epoch}" if run.start_epoch else "")
+            + (f"; {physical.trials} physical trials set {physical.points} point labels ({physical.flipped_to_positive}"
+               f" negatives made positive, {physical.flipped_to_negative} positives made negative, "
+               f"{physical.hard_negatives} hard negatives x {config.gamma:g})" if physical else ""))
     for epoch in run.epochs(config.epochs, stop_after):
         net.train()
         rng = seeding.S4G_EPOCH.rng(config.seed, epoch)
@@ -291,9 +345,9 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
         order = rng.permutation(scenes)
         totals, batches = {"loss": 0.0}, 0
         for b in run.batches(range(0, scenes, config.batch_size), epoch, config.epochs):
-            xyz, idx, classes, scores, rotations, offsets, real, normals = make_batch(
+            xyz, idx, classes, scores, rotations, offsets, real, normals, weights = make_batch(
                 data, order[b:b + config.batch_size], rng if config.augment else None)
-            loss, parts = s4g_loss(net(xyz, idx, normals), classes, scores, rotations, offsets, real)
+            loss, parts = s4g_loss(net(xyz, idx, normals), classes, scores, rotations, offsets, real, weights)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
