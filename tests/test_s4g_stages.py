@@ -15,7 +15,7 @@ from selfsup_grasp.learners.s4g.net import s4g_loss
 from selfsup_grasp.learners.s4g.physical import TOP_CLASS, OverrideCounts, PhysicalTrial, apply_trials
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train
 from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
-from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec, run_s4g_stages
+from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec, run_s4g_stages, stage_report
 from selfsup_grasp.policies.random_policy import rotation_about
 
 DOWN = rotation_about(np.array([0.0, 0.0, -1.0]), 0.0)  # approach straight down, closing along +x
@@ -108,6 +108,9 @@ def test_a_staged_run_lands_its_trials_on_the_label_scenes_and_resumes(tmp_path)
     assert set(t["grasp_kind"]) == {"pose"} and set(t["scene_index"]) == {0, 1, 2}
     assert all(v for v in t["analytic_verdict"])
     assert set(t["policy"]) <= {f"s4g:{spec.stage0}?{spec.choose}", "random-pose"}  # random where the net saw none
+    stages_md, agreement_md, _ = stage_report(spec, stages, tmp_path / "run")
+    assert len(stages_md.read_text().splitlines()) == 4 + 3 and "| stage1 | 3 | 6 |" in stages_md.read_text()
+    assert len(agreement_md.read_text().splitlines()) == 4 + 2
     again = run_s4g_stages(spec, tmp_path / "run", progress=False)  # everything done: reused as it is
     assert [s.model for s in again] == [s.model for s in stages]
     with TrialStore.open(stages[1].campaign / DB_NAME, readonly=True) as store:

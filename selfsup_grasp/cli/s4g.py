@@ -150,13 +150,16 @@ def cmd_s4g_agreement(args: argparse.Namespace) -> int:
 def cmd_s4g_stage(args: argparse.Namespace) -> int:
     """Stage 0 on analytic labels, then stages of physical trials chosen by the net, and the
     physical-only contrast (resumable step by step)."""
-    from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec, run_s4g_stages
+    from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec, run_s4g_stages, stage_report
 
     spec = S4GStagesSpec.load(args.config)
     spec = replace(spec, **overrides(args, "workers"))
-    for stage in run_s4g_stages(spec, args.out, progress=not args.quiet):
+    stages = run_s4g_stages(spec, args.out, progress=not args.quiet)
+    for stage in stages:
         print(f"{stage.name}: model {stage.model}" + (f", trials {stage.campaign}" if stage.campaign else "")
               + f" ({stage.analytic_scenes} analytic scenes, {stage.attempts} physical attempts)")
+    for path in stage_report(spec, stages, args.out):
+        print(f"written: {path}")
     return 0
 
 

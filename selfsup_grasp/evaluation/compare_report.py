@@ -102,11 +102,15 @@ HEADER = ["table", "method", "success", "completion", "paired vs best", "process
           "inference ms (median / p90)", "training data", "data CPU time", "training time"]
 
 
-def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]]) -> list[tuple]:
+def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]],
+                    reference: str | None = None) -> list[tuple]:
+    """A row per (table, method); the paired test is against `reference` (a method's name), or the
+    table's best method where none is named."""
     rows = []
     for table in dict.fromkeys(r.table for r in results):
         mine = [r for r in results if r.table == table]
-        best = max(mine, key=lambda r: (r.success if r.kind == "single" else r.completion).value)
+        named = [r for r in mine if r.method == reference]
+        best = named[0] if named else max(mine, key=lambda r: (r.success if r.kind == "single" else r.completion).value)
         for r in mine:
             cost = costs.get(r.method, {})
             rows.append((table, r.method, str(r.success), str(r.completion) if r.kind == "clutter" else "-",
@@ -234,11 +238,14 @@ window.addEventListener("load", function () {{
 
 
 def write_report(title: str, results: list[MethodResult], out: Path, costs: dict[str, dict[str, str]],
-                 rule: str, per_seed: bool = False) -> Path:
+                 rule: str, per_seed: bool = False, reference: str | None = None) -> Path:
     """comparison.md/.csv, taxonomy.md/.csv, bars.png and report.html under `out`; with
-    `per_seed` (GIGA's protocol) also giga.md/.csv and tilt.png."""
-    rows = comparison_rows(results, costs)
-    write_table(out, "comparison", HEADER, rows, title=title)
+    `per_seed` (GIGA's protocol) also giga.md/.csv and tilt.png. Paired tests are against
+    `reference` where one is named, else against each table's best."""
+    rows = comparison_rows(results, costs, reference)
+    header = HEADER if reference is None else [h if h != "paired vs best" else f"paired vs {reference}"
+                                               for h in HEADER]
+    write_table(out, "comparison", header, rows, title=title)
     tax_header, tax_rows = taxonomy_rows(results)
     write_table(out, "taxonomy", tax_header, tax_rows, title=f"{title}: what happened per attempt")
     bar_chart(results, out / "bars.png")
@@ -256,7 +263,7 @@ def write_report(title: str, results: list[MethodResult], out: Path, costs: dict
                           f"{html.escape(k)}</figcaption></figure>" for p, k in zip(r.pictures, r.picture_kinds))
         if figures:
             pictures.append(f"<h3>{html.escape(r.method)} on {html.escape(r.table)}</h3>{figures}")
-    page = PAGE.format(title=html.escape(title), rule=html.escape(rule), table=_html_table(HEADER, rows, "main"),
+    page = PAGE.format(title=html.escape(title), rule=html.escape(rule), table=_html_table(header, rows, "main"),
                        taxonomy=_html_table(tax_header, tax_rows, "taxonomy"), pictures="\n".join(pictures),
                        giga=giga)
     path = out / "report.html"

@@ -245,7 +245,8 @@ def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True)
             bar.set_postfix(success=f"{successes / max(added, 1):.2f}", refresh=False)
         bar.close()
         seconds = time.perf_counter() - start
-        store.add_wall_seconds(seconds)
+        if added:  # a rerun with nothing left to do costs the campaign nothing
+            store.add_wall_seconds(seconds)
         total = store.count()
         log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} done: +{added} trials in {seconds:.1f} s, "
                   f"{total} stored\n")

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import write_json_atomic
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
@@ -79,6 +79,8 @@ class CompareSpec:
     found or after 2 failures in a row (no attempt cap), and GSR / DR come per seed group."""
     thumbnails: int = 6
     """Pictures of the first attempts per policy and table."""
+    reference: str | None = added(None)
+    """The method every paired test is against (a policy's name); None: each table's best."""
 
     def __post_init__(self) -> None:
         names = [p.name for p in self.policies]
@@ -86,6 +88,9 @@ class CompareSpec:
             raise ConfigError(f"comparison {self.name!r}: policy names repeat: {names}")
         if not self.policies or not self.tables:
             raise ConfigError(f"comparison {self.name!r} needs at least one policy and one table")
+        if self.reference is not None and self.reference not in names:
+            raise ConfigError(f"comparison {self.name!r}: reference {self.reference!r} is none of its policies "
+                              f"({', '.join(names)})")
 
     @classmethod
     def load(cls, path: str | Path) -> "CompareSpec":
@@ -216,7 +221,8 @@ def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, po
                f"object placed, after {spec.max_consecutive_failures} failures in a row, or when the policy "
                f"sees nothing to grasp")
     write_report(spec.name, [r.result() for r in runs], out, costs=costs,
-                 rule=f"{clutter}; single: one grasp per scene", per_seed=spec.rule == "giga")
+                 rule=f"{clutter}; single: one grasp per scene", per_seed=spec.rule == "giga",
+                 reference=spec.reference)
     return runs
 
 

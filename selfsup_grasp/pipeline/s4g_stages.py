@@ -13,15 +13,21 @@ trials alone, as many as all stages together. Every step resumes where it stoppe
 
 from __future__ import annotations
 
+import csv
 import json
 import math
+from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g.plugin import VERDICT
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
@@ -138,6 +144,74 @@ def run_s4g_stages(spec: S4GStagesSpec, out: str | Path, progress: bool = True) 
     return stages
 
 
-def campaign_minutes(folder: Path) -> float:
+def training_minutes(model: Path) -> float:
+    """The wall minutes of a training run, from its log (0 for a model without one)."""
+    log = model.parent / "log.csv"
+    if not log.is_file():
+        return 0.0
+    with log.open() as f:
+        return sum(float(row["seconds"]) for row in csv.DictReader(f)) / 60
+
+
+def stage_report(spec: S4GStagesSpec, stages: list[S4GStage], out: str | Path) -> list[Path]:
+    """`stages.md/.csv` (each model's data and what it cost, everything it rests on counted) and
+    `agreement.md/.csv` + `agreement_kinds` (the labeller's verdict on each stage's executed
+    grasps against the gripper's label, and where they disagree, by failure kind), in `out`."""
+    with LabelStore.open(spec.labels, readonly=True) as store:
+        label_minutes_per_scene = store.wall_seconds / 60 / max(1, len(store))
+    cost, agreement, kinds = [], [], []
+    rests_on: list[S4GStage] = []
+    for stage in stages:
+        rests_on = [stage] if stage.name == "physical_only" else [*rests_on, stage]
+        collection = sum(_wall_minutes(s.campaign) for s in rests_on if s.campaign)
+        training = sum(training_minutes(s.model) for s in rests_on)
+        row = [stage.name, stage.analytic_scenes, stage.attempts, f"{label_minutes_per_scene * stage.analytic_scenes:.1f}",
+               f"{collection:.1f}", f"{training:.1f}"]
+        if stage.campaign is None:
+            cost.append((*row, "-", "-", "-"))
+            continue
+        t, chooser = _trials(stage.campaign)
+        valid = t["valid"] == 1
+        success = t["success"][valid] == 1
+        hard = ~success & (np.nan_to_num(t["prior_score"][valid]) >= spec.hard_score)
+        fallback = int(np.sum(t["policy"][valid] != chooser))
+        cost.append((*row, _rate(success.sum(), len(success)), int(hard.sum()),
+                     f"{fallback} of {len(success)}"))
+        verdict, kind = t["analytic_verdict"][valid], t["failure_kind"][valid]
+        positive = verdict == "feasible"
+        agreement.append((stage.name, len(success), _rate(positive.sum(), len(success)),
+                          _rate(np.sum(~success[positive]), positive.sum()),
+                          _rate(np.sum(success[~positive]), (~positive).sum()),
+                          _rate(np.sum(positive == success), len(success))))
+        for label, group, what in (("analytic positive that failed", positive & ~success, kind),
+                                   ("analytic negative that lifted", ~positive & success, verdict)):
+            for value, n in Counter(what[group]).most_common():
+                kinds.append((stage.name, label, value, n, f"{100 * n / max(1, int(group.sum())):.1f}%"))
+    return [write_table(out, "stages", ["model", "analytic label scenes", "physical attempts",
+                                        "labelling min (2 workers)", "collection min (2 workers)",
+                                        "training min", "collection success (gripper)",
+                                        f"hard negatives (failed, chooser score >= {spec.hard_score:g})",
+                                        "random where the net chose none"], cost,
+                        title=f"{spec.name}: what each model rests on and what it cost (all stages before it counted)")[0],
+            write_table(out, "agreement", ["campaign", "executed grasps", "analytic positive (labeller: feasible)",
+                                           "analytic positives that failed", "analytic negatives that lifted",
+                                           "analytic verdict = gripper's label"], agreement,
+                        title=f"{spec.name}: the labeller's verdict on the executed grasps")[0],
+            write_table(out, "agreement_kinds", ["campaign", "disagreement", "failure kind / labeller's reason",
+                                                 "grasps", "share"], kinds,
+                        title=f"{spec.name}: where the labeller and the gripper disagree")[0]]
+
+
+def _rate(k, n) -> str:
+    return str(Rate(int(k), int(n))) if n else "-"
+
+
+def _trials(folder: Path) -> tuple[dict[str, np.ndarray], str]:
+    """A campaign's trials and the policy it chose them with."""
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        return store.trials(), store.identity["policy"]
+
+
+def _wall_minutes(folder: Path) -> float:
     with TrialStore.open(folder / DB_NAME, readonly=True) as store:
         return store.wall_seconds / 60
