@@ -120,3 +120,42 @@ def test_bad_model_file_is_a_clear_error(tmp_path):
     bad.write_bytes(b"not a model")
     result = cli("evaluate", "--model", str(bad), "--test", str(tmp_path))
     assert result.returncode == 2 and "not a readable model file" in result.stderr
+
+
+def test_the_shared_head_scores_every_angle_on_turned_patches(data, tmp_path):
+    from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
+    from selfsup_grasp.learners.pinto_gupta.dataset import make_batch, patch_tensor
+    from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
+    from selfsup_grasp.learners.pinto_gupta.train import executed_scores, predict
+    from selfsup_grasp.perception.patches import extract_patch
+
+    config = TrainConfig(data=(str(data / "train"),), out=str(tmp_path / "shared"), epochs=1, heads="shared")
+    train(config, progress=False)
+    net, meta = load_model(tmp_path / "shared" / "model.pt")
+    assert net.heads == "shared" and net.fc8.out_features == 1 and meta["heads"] == "shared"
+    samples = load_samples([data / "train"])
+    index = np.arange(6)
+    x, bins, _ = make_batch(samples, index, net.preset.input_px, shared=True)  # no rng: turned by -theta exactly
+    i = int(index[2])
+    turned = extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i], samples.patch_px,
+                           net.preset.input_px, -float(samples.theta[i]))
+    assert torch.equal(x[2], torch.from_numpy(turned).permute(2, 0, 1).float() / 255) and not bins.any()
+    scores = predict(net, samples, index)
+    assert scores.shape == (6, ANGLE_BINS) and len(np.unique(scores[0])) > 1  # the angle matters
+    at_bin_5 = torch.sigmoid(net(patch_tensor(samples, index, net.preset.input_px, np.full(6, -bin_centre(5)))))
+    assert np.allclose(scores[:, 5], at_bin_5.detach().numpy()[:, 0], atol=1e-6)
+    assert np.allclose(executed_scores(net, samples, index, -bin_centre(5)), scores[:, 5], atol=1e-6)
+    policy = CnnPolicy.from_model(tmp_path / "shared" / "model.pt", samples=40, coarse=3, refine=4)
+    image = samples.images[0]
+    centres = np.c_[np.linspace(100, 200, 5), np.full(5, 120.0)]
+    assert np.allclose(policy.score_patches(image, centres), policy.score_patches(image, centres, np.arange(18)))
+    region = np.zeros(image.shape[:2], bool)
+    region[100:140, 120:200] = True
+    policy.reset(0)
+    found, coarse = policy.candidates(region, image)
+    refined = np.count_nonzero(coarse, axis=1) == ANGLE_BINS
+    assert refined.sum() == 4 and np.all(np.count_nonzero(coarse[~refined], axis=1) <= 3)
+    with pytest.raises(ValueError, match="dense mode needs the 18-head net"):
+        CnnPolicy.from_model(tmp_path / "shared" / "model.pt", mode="dense")
+    with pytest.raises(ConfigError, match="heads must be one of"):
+        TrainConfig(data=(str(data / "train"),), out=str(tmp_path / "x"), heads="9")

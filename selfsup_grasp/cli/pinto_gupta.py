@@ -30,7 +30,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     weights = tuple(args.weights) if args.weights else ()
     config = TrainConfig(data=tuple(args.data), out=args.out, data_weights=weights, preset=args.preset,
                          epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         augment=not args.no_augment, init_from=args.init_from, input=args.input)
+                         augment=not args.no_augment, init_from=args.init_from, input=args.input, heads=args.heads)
     _check_stores(config.data)
     if config.init_from and not Path(config.init_from).is_file():
         raise ConfigError(f"--init-from {config.init_from}: no such file")
@@ -147,6 +147,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--no-augment", dest="no_augment", action="store_true")
     p.add_argument("--input", choices=["rgb", "rgbd"], default="rgb",
                    help="rgb (the paper) or rgbd: a fourth channel, the height above the table")
+    p.add_argument("--heads", choices=["18", "shared"], default="18",
+                   help="18 (the paper: a head per angle bin) or shared (one head on patches turned to the grasp)")
     add_quiet(p)
 
     p = commands.add("stage", cmd_stage, "multi-stage learning: random stage 0, then stages chosen by the net")

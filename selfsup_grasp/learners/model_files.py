@@ -15,3 +15,21 @@ def model_field(path: Path, key: str) -> Any:
     except Exception:  # noqa: BLE001 - not a torch file: not this learner's
         return None
     return blob.get(key) if isinstance(blob, dict) else None
+
+
+def flush_subnormal_weights(net: Any) -> int:
+    """Zero a loaded net's subnormal weights (|w| < 1.2e-38; training leaves a few on dead units)
+    and return how many: on x86 every multiply by one takes the slow microcoded path, which cost
+    the trained planar CNN ~25 ms a decision. Their products are below float32's resolution of any
+    sum they join, so no output changes (the benchmark checks it on 100 frames); no process-wide
+    flush-to-zero switch is left on."""
+    import torch
+
+    flushed = 0
+    with torch.no_grad():
+        for tensor in net.state_dict().values():
+            if tensor.is_floating_point():
+                tiny = (tensor != 0) & (tensor.abs() < torch.finfo(tensor.dtype).tiny)
+                flushed += int(tiny.sum())
+                tensor[tiny] = 0
+    return flushed

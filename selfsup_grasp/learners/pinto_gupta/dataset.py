@@ -111,15 +111,25 @@ def balance_weights(samples: GraspSamples, index: np.ndarray) -> np.ndarray:
     return (out / out.mean()).astype(np.float32)
 
 
-def make_batch(samples: GraspSamples, index: np.ndarray, out_px: int, rng: np.random.Generator | None = None
-               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def make_batch(samples: GraspSamples, index: np.ndarray, out_px: int, rng: np.random.Generator | None = None,
+               shared: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(patches B x C x S x S in [0, 1], angle bins, labels); with `rng`, each patch is rotated by
-    a random angle and its grasp angle relabelled by the same turn."""
-    turns = rng.uniform(0, 2 * np.pi, len(index)) if rng is not None else np.zeros(len(index))
+    a random angle and its grasp angle relabelled by the same turn. `shared` (the one-head net):
+    each patch is turned by -theta so that its grasp closes along the horizontal (bin 0), and
+    with `rng` by a further half turn at random (the same grasp, its fingers swapped)."""
+    if shared:
+        flips = np.pi * rng.integers(0, 2, len(index)) if rng is not None else np.zeros(len(index))
+        turns = flips - samples.theta[index]
+    else:
+        turns = rng.uniform(0, 2 * np.pi, len(index)) if rng is not None else np.zeros(len(index))
+    bins = np.zeros(len(index), np.int64) if shared else angle_bin(samples.theta[index] + turns)
+    return patch_tensor(samples, index, out_px, turns), torch.as_tensor(bins), torch.from_numpy(samples.label[index])
+
+
+def patch_tensor(samples: GraspSamples, index: np.ndarray, out_px: int, turns: np.ndarray) -> torch.Tensor:
+    """The samples' patches, each turned counter-clockwise by its turn (rad), as the net reads them."""
     patches = np.stack([
         extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i], samples.patch_px, out_px, a)
         for i, a in zip(index, turns)
     ])
-    bins = angle_bin(samples.theta[index] + turns)
-    x = torch.from_numpy(patches).permute(0, 3, 1, 2).float().div_(255.0)
-    return x, torch.as_tensor(bins), torch.from_numpy(samples.label[index])
+    return torch.from_numpy(patches).permute(0, 3, 1, 2).float().div_(255.0)

@@ -1,7 +1,10 @@
 """Pinto & Gupta's grasp net: AlexNet-shaped, 18 binary heads, one per 10-degree angle bin.
 
 Five conv layers, fc6, fc7 and an 18-way output of independent sigmoids: output b is the
-probability that a grasp at the patch centre with angle bin b succeeds. Convolutions are
+probability that a grasp at the patch centre with angle bin b succeeds. The rotation-equivariant
+variant (`heads = "shared"`) has one output instead: the probability that a grasp closing along
+the patch's horizontal succeeds; a grasp at angle theta is scored on the patch turned by -theta,
+so every trial teaches the one head (the 18-head net's head b learns from 1/18 of them). Convolutions are
 unpadded, so the fully-connected layers can be recast as convolutions (`dense_scores`) and the
 net run over a whole image in one pass gives exactly the patch scores at stride-aligned centres.
 """
@@ -48,13 +51,22 @@ PRESETS = {
 }
 
 
+SHARED = "shared"
+HEADS = ("18", SHARED)
+"""The paper's 18 angle heads, or one head shared by all angles on turned patches."""
+
+
 class GraspNet(nn.Module):
     """Patches (B x C x S x S, float in [0, 1]; C = 3 for RGB, 4 for RGB-D) -> 18 logits."""
 
-    def __init__(self, preset: NetPreset | str = "small", outputs: int = ANGLE_BINS, channels: int = 3):
+    def __init__(self, preset: NetPreset | str = "small", outputs: int = ANGLE_BINS, channels: int = 3,
+                 heads: str = "18"):
         super().__init__()
+        if heads not in HEADS:
+            raise ValueError(f"heads must be one of {', '.join(HEADS)}, got {heads!r}")
         self.preset = PRESETS[preset] if isinstance(preset, str) else preset
-        self.channels = channels
+        self.channels, self.heads = channels, heads
+        outputs = 1 if heads == SHARED else outputs
         p = self.preset
         layers, channels = [], self.channels
         for i, (out, k, pool) in enumerate(zip(p.conv, p.kernels, p.pool)):

@@ -6,6 +6,10 @@ forward pass into an 800 x 18 graspability prior. Optional re-ranking (section 4
 each. Dense mode: the same net run fully-convolutionally over the whole image gives the
 18-angle map at every stride-aligned centre in one pass. `PriorSamplingPolicy` is a stage-k
 trial (section 3.D): it draws the executed (patch, angle) in proportion to that prior.
+
+A shared-head net scores a (patch, angle) on the patch turned by -angle, one forward pass per
+pair, so 800 x 18 would cost 18 times the paper's pass: it scores the 800 patches at `coarse`
+evenly spaced angles, then the `refine` best of them at all 18 (800 x 3 + 16 x 18 = 2688 patches).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import torch
 from selfsup_grasp.core.angles import ANGLE_BINS, BIN_WIDTH, bin_centre
 from selfsup_grasp.core.geometry import backproject
 from selfsup_grasp.core.grasps import PlanarGrasp
-from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
+from selfsup_grasp.learners.pinto_gupta.graspnet import SHARED, GraspNet
 from selfsup_grasp.perception.depth import net_image
 from selfsup_grasp.perception.patches import patches
 from selfsup_grasp.policies.base import Decision, Observation, Policy
@@ -46,10 +50,16 @@ class CnnPolicy(Policy):
     def __init__(self, net: GraspNet, patch_px: float, samples: int = 800, rerank: bool = False,
                  mode: str = "patch", top: int = 10, neighbours: int = 10, smooth: float = 0.0,
                  avoid_failures: bool = False, avoid_radius: float = 0.015, avoid_degrees: float = 20.0,
-                 avoid_factor: float = 0.1):
+                 avoid_factor: float = 0.1, coarse: int = 3, refine: int = 16):
         super().__init__()
         if mode not in ("patch", "dense"):
             raise ValueError(f"mode must be 'patch' or 'dense', got {mode!r}")
+        if mode == "dense" and net.heads == SHARED:
+            raise ValueError("dense mode needs the 18-head net (a shared head scores turned patches)")
+        if not 1 <= coarse <= ANGLE_BINS or refine < 1:
+            raise ValueError(f"need 1 <= coarse <= {ANGLE_BINS} and refine >= 1, got coarse={coarse} refine={refine}")
+        self.coarse_bins = np.round(np.arange(coarse) * ANGLE_BINS / coarse).astype(int)
+        self.refine = int(refine)
         if not 0 <= smooth <= 1 or not 0 <= avoid_factor <= 1:
             raise ValueError(f"smooth and avoid_factor must lie in [0, 1], got {smooth} and {avoid_factor}")
         self.net, self.patch_px = net.eval(), patch_px
@@ -82,17 +92,22 @@ class CnnPolicy(Policy):
 
     # --- scoring ----------------------------------------------------------------------------
     @torch.inference_mode()
-    def score_patches(self, image: np.ndarray, centres: np.ndarray) -> np.ndarray:
-        """Success probabilities (N x 18) of patches of `image` (the net's input: `net_image`)
-        at centres (N x 2, (u, v) px)."""
+    def score_patches(self, image: np.ndarray, centres: np.ndarray, bins: np.ndarray | None = None) -> np.ndarray:
+        """Success probabilities (N x 18, or N x len(bins)) of grasps at centres (N x 2, (u, v)
+        px) of `image` (the net's input: `net_image`): the 18 heads on one patch per centre, or
+        the shared head on each centre's patch turned to each bin."""
+        bins = np.arange(ANGLE_BINS) if bins is None else np.asarray(bins)
         if len(centres) == 0:
-            return np.zeros((0, ANGLE_BINS), np.float32)
-        x = patches(image, centres, self.patch_px, self.net.preset.input_px)
+            return np.zeros((0, len(bins)), np.float32)
+        shared = self.net.heads == SHARED
+        turns = np.tile(-bin_centre(bins), len(centres)) if shared else None
+        x = patches(image, np.repeat(centres, len(bins), axis=0) if shared else centres, self.patch_px,
+                    self.net.preset.input_px, turns)
         x = torch.from_numpy(x).permute(0, 3, 1, 2).float().div_(255.0)
         start = time.perf_counter()
         scores = torch.sigmoid(self.net(x)).numpy()
         self._inference_s += time.perf_counter() - start
-        return scores
+        return scores.reshape(len(centres), len(bins)) if shared else scores[:, bins]
 
     @torch.inference_mode()
     def dense_map(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -118,8 +133,9 @@ class CnnPolicy(Policy):
         net_input = "rgbd" if self.net.channels == 4 else "rgb"
         return net_image(observation.rgb, observation.depth, observation.intrinsics, observation.extrinsics, net_input)
 
-    def candidates(self, region: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Centres in the region and their 18-angle scores, by patch or dense mode."""
+    def candidates(self, region: np.ndarray, image: np.ndarray, full: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Centres in the region and their 18-angle scores, by patch or dense mode; a shared-head
+        net scores every angle of the best few only, unless `full`."""
         rng = self.rng
         if self.mode == "dense":
             centres, scores = self.dense_map(image)
@@ -135,7 +151,13 @@ class CnnPolicy(Policy):
             return np.zeros((0, 2)), np.zeros((0, ANGLE_BINS), np.float32)
         pick = rng.integers(len(rows), size=self.samples)
         centres = np.c_[cols[pick], rows[pick]].astype(np.float64)
-        return centres, self.score_patches(image, centres)
+        if self.net.heads != SHARED or full:
+            return centres, self.score_patches(image, centres)
+        scores = np.zeros((len(centres), ANGLE_BINS), np.float32)  # unscored (patch, angle) pairs rank last
+        scores[:, self.coarse_bins] = self.score_patches(image, centres, self.coarse_bins)
+        best = np.argsort(-scores.max(axis=1), kind="stable")[:self.refine]
+        scores[best] = self.score_patches(image, centres[best])
+        return centres, scores
 
     # --- choosing ---------------------------------------------------------------------------
     def choice_scores(self, observation: Observation, centres: np.ndarray, scores: np.ndarray) -> np.ndarray:
@@ -200,7 +222,7 @@ class PriorSamplingPolicy(CnnPolicy):
         if not regions:
             return Decision(random_region_grasp(self.rng, observation))
         index = int(self.rng.integers(len(regions)))
-        centres, scores = self.candidates(observation.reachable(regions[index]), self.image(observation))
+        centres, scores = self.candidates(observation.reachable(regions[index]), self.image(observation), full=True)
         if len(centres) == 0:
             return Decision(random_region_grasp(self.rng, observation))
         p = scores.ravel().astype(np.float64)

@@ -17,12 +17,21 @@ import torch
 from sklearn.metrics import balanced_accuracy_score
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.angles import ANGLE_BINS
-from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
+from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
-from selfsup_grasp.learners.pinto_gupta.dataset import balance_weights, load_samples, make_batch, split_by_scene
+from selfsup_grasp.learners.model_files import flush_subnormal_weights
+from selfsup_grasp.learners.pinto_gupta.dataset import (
+    balance_weights,
+    load_samples,
+    make_batch,
+    patch_tensor,
+    split_by_scene,
+)
 from selfsup_grasp.learners.pinto_gupta.graspnet import (
+    HEADS,
     PRESETS,
+    SHARED,
     GraspNet,
     NetPreset,
     executed_head_loss,
@@ -58,6 +67,9 @@ class TrainConfig:
     """Train on this many training samples at most (drawn by the seed): the data-size ablation."""
     input: NetInput = "rgb"
     """'rgb' (the paper) or 'rgbd': a fourth channel, the height above the table (mm)."""
+    heads: str = added("18")
+    """'18' (the paper: a head per angle bin, each taught by its own trials) or 'shared' (one
+    head on patches turned so the grasp closes along the horizontal: every trial teaches it)."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -70,6 +82,8 @@ class TrainConfig:
             raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
         if self.input not in ("rgb", "rgbd"):
             raise ConfigError(f"input must be 'rgb' or 'rgbd', got {self.input!r}")
+        if self.heads not in HEADS:
+            raise ConfigError(f"heads must be one of {', '.join(HEADS)}, got {self.heads!r}")
 
 
 def model_version(net: GraspNet) -> str:
@@ -83,8 +97,9 @@ def model_version(net: GraspNet) -> str:
 def save_model(net: GraspNet, path: Path, patch_px: float, extra: dict) -> str:
     version = model_version(net)
     with atomic_path(path) as tmp:
+        heads = {"heads": net.heads} if net.heads != "18" else {}  # the paper's files stay as they were
         torch.save({"format": "selfsup-grasp-model-1", "preset": asdict(net.preset), "outputs": net.fc8.out_features,
-                    "input": "rgbd" if net.channels == 4 else "rgb", "state_dict": net.state_dict(),
+                    "input": "rgbd" if net.channels == 4 else "rgb", **heads, "state_dict": net.state_dict(),
                     "patch_px": patch_px, "version": version, **extra}, tmp)
     return version
 
@@ -102,8 +117,10 @@ def load_model(path: str | Path) -> tuple[GraspNet, dict]:
         raise ConfigError(f"{path}: not a selfsup-grasp model (no 'format' field)")
     preset = NetPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
     data.setdefault("input", "rgb")  # models before RGB-D
-    net = GraspNet(preset, outputs=data.get("outputs", ANGLE_BINS), channels=4 if data["input"] == "rgbd" else 3)
+    net = GraspNet(preset, outputs=data.get("outputs", ANGLE_BINS), channels=4 if data["input"] == "rgbd" else 3,
+                   heads=data.get("heads", "18"))
     net.load_state_dict(data["state_dict"])
+    data["subnormal_weights_flushed"] = flush_subnormal_weights(net)
     net.eval()
     return net, data
 
@@ -121,13 +138,30 @@ def initialise(net: GraspNet, path: str) -> str:
 
 @torch.no_grad()
 def predict(net: GraspNet, samples, index: np.ndarray, batch_size: int = 512) -> np.ndarray:
-    """Sigmoid scores of all 18 heads for samples (N x 18)."""
+    """Success probabilities of all 18 angle bins for samples (N x 18): the 18 heads, or the
+    shared head on each sample's patch turned to each bin's centre."""
     net.eval()
+    if net.heads == SHARED:
+        return np.stack([executed_scores(net, samples, index, -bin_centre(b), batch_size)
+                         for b in range(ANGLE_BINS)], axis=1) if len(index) else np.zeros((0, ANGLE_BINS))
     out = []
     for start in range(0, len(index), batch_size):
         x, _, _ = make_batch(samples, index[start:start + batch_size], net.preset.input_px)
         out.append(torch.sigmoid(net(x)).numpy())
     return np.concatenate(out) if out else np.zeros((0, ANGLE_BINS))
+
+
+@torch.no_grad()
+def executed_scores(net: GraspNet, samples, index: np.ndarray, turn: float | None = None,
+                    batch_size: int = 512) -> np.ndarray:
+    """The shared head's probability for each sample's patch turned by `turn` (rad; None: by
+    -theta, so that the executed grasp closes along the horizontal)."""
+    out = []
+    for start in range(0, len(index), batch_size):
+        pick = index[start:start + batch_size]
+        turns = -samples.theta[pick] if turn is None else np.full(len(pick), turn)
+        out.append(torch.sigmoid(net(patch_tensor(samples, pick, net.preset.input_px, turns))).numpy()[:, 0])
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 def train(config: TrainConfig, progress: bool = True, stop_after: int | None = None) -> dict:
@@ -142,7 +176,7 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
         keep = seeding.MAX_TRAIN.rng(config.seed).choice(len(train_idx), config.max_train, replace=False)
         train_idx = train_idx[np.sort(keep)]
     weights = balance_weights(samples, train_idx)
-    net = GraspNet(config.preset, channels=4 if config.input == "rgbd" else 3)
+    net = GraspNet(config.preset, channels=4 if config.input == "rgbd" else 3, heads=config.heads)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     note = initialise(net, config.init_from) if config.init_from else "from scratch"
     history = run.resume(model=net, optimiser=optimiser)
@@ -160,7 +194,7 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
         for b in run.batches(range(0, len(order), config.batch_size), epoch, config.epochs):
             pick = order[b:b + config.batch_size]
             x, bins, labels = make_batch(samples, train_idx[pick], net.preset.input_px,
-                                         rng if config.augment else None)
+                                         rng if config.augment else None, shared=net.heads == SHARED)
             loss = executed_head_loss(net(x), bins, labels, torch.from_numpy(weights[pick]))
             optimiser.zero_grad()
             loss.backward()
@@ -194,8 +228,11 @@ def evaluate_samples(net: GraspNet, samples, index: np.ndarray) -> dict:
     """Accuracy of the executed angle's head at threshold 0.5 (plain and class-balanced)."""
     if len(index) == 0:
         return {"accuracy": float("nan"), "balanced_accuracy": float("nan"), "n": 0}
-    scores = predict(net, samples, index)
-    chosen = scores[np.arange(len(index)), samples.angle_bin[index]]
+    if net.heads == SHARED:
+        chosen = executed_scores(net, samples, index)
+    else:
+        scores = predict(net, samples, index)
+        chosen = scores[np.arange(len(index)), samples.angle_bin[index]]
     labels = samples.label[index] > 0.5
     return {"accuracy": float(np.mean((chosen > 0.5) == labels)),
             "balanced_accuracy": float(balanced_accuracy_score(labels, chosen > 0.5)), "n": int(len(index))}
