@@ -50,7 +50,7 @@ def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_poi
                  "campaign_config": campaign.identity()}
         write_json_atomic(index_path, index, indent=1)
     if not (out / ORACLE_FILE).exists() and index["oracle_trial_ids"]:
-        outcomes = oracle_outcomes(campaign, out / "campaign", index["oracle_trial_ids"])
+        outcomes = oracle_outcomes(campaign, out / "campaign", index["oracle_trial_ids"], progress)
         with atomic_path(out / ORACLE_FILE) as tmp:
             np.savez(tmp, trial_id=np.array(index["oracle_trial_ids"]), success=outcomes)
     return index
@@ -85,7 +85,7 @@ class OracleReplayer:
         self.world.close()
 
 
-def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int]) -> np.ndarray:
+def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int], progress: bool = True) -> np.ndarray:
     """Success of all 18 bin-centre angles at each test point, replayed from its scene."""
     from tqdm import tqdm
 
@@ -98,7 +98,7 @@ def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int]) 
     tasks = sorted(by_scene.items())
     results: dict[int, list[int]] = {}
     pool = Pool(campaign.workers, campaign.backend, campaign.ray_address, one_here=False)
-    bar = tqdm(total=len(trial_ids) * ANGLE_BINS, unit="try", desc="oracle", mininterval=1.0)
+    bar = tqdm(total=len(trial_ids) * ANGLE_BINS, unit="try", desc="oracle", mininterval=1.0, disable=not progress)
     for rows in map_tasks(OracleReplayer, campaign, tasks, pool):
         results.update(rows)
         bar.update(len(rows) * ANGLE_BINS)
