@@ -77,21 +77,27 @@ def cmd_testset(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from selfsup_grasp.learners.pinto_gupta.evaluate import report_rows, score_model, write_report
-    from selfsup_grasp.learners.pinto_gupta.pictures import dense_overlay, score_fans
+    from selfsup_grasp.data.testsets import load_testset
+    from selfsup_grasp.learners.pinto_gupta.pictures import dense_overlay, oracle_fans, score_fans
     from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 
     report, scores, samples, meta = score_model(args.model, args.test)
     out = Path(args.out or Path(args.model).parent / f"eval_{Path(args.test).name}")
     write_report(report, out, title=f"{args.model} ({meta['input'].upper()} input) on {args.test}")
+    written = ["evaluation.md", "per_angle_bin.md", "confusion.md", "calibration.png", "test_patches.png"]
     score_fans(samples, scores, out / "test_patches.png")
-    image = samples.images[0]
-    dense_overlay(image[..., :3], *CnnPolicy.from_model(args.model).dense_map(image), out / "dense_map.png")
+    if oracle_fans(samples, scores, load_testset(args.test)[1], out / "oracle_fans.png"):
+        written.append("oracle_fans.png")
+    policy = CnnPolicy.from_model(args.model)
+    if policy.net.heads == "18":  # a shared head has no dense mode
+        image = samples.images[0]
+        dense_overlay(image[..., :3], *policy.dense_map(image), out / "dense_map.png")
+        written.append("dense_map.png")
     if args.json:
         print(json.dumps(jsonable(report)))
     else:
         print(markdown_table(["figure", "value"], [("input", meta["input"].upper()), *report_rows(report)]))
-        print(f"written: {out}/evaluation.md, per_angle_bin.md, confusion.md, calibration.png, test_patches.png, "
-              f"dense_map.png")
+        print(f"written: {out}/" + ", ".join(written))
     return 0
 
 

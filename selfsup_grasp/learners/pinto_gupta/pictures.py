@@ -42,6 +42,35 @@ def score_fans(samples: GraspSamples, scores: np.ndarray, path: str | Path, coun
     return save_rgb(path, grid(tiles, columns=8))
 
 
+def oracle_fans(samples: GraspSamples, scores: np.ndarray, oracle: dict[int, np.ndarray], path: str | Path,
+                count: int = 24, most_lifting: int = 4, px: int = 96) -> Path | None:
+    """The oracle points where the angle matters most (at most `most_lifting` of the 18 angles
+    lift: long, thin objects), each with the net's 18-angle fan and a white dot at the rim for
+    every angle the oracle lifted with; the net's best angle drawn as a white line. The points
+    depend on the oracle alone, so two models' pictures show the same patches."""
+    ids = np.array([int(k.rsplit(":", 1)[1]) for k in samples.trial_key])
+    picks = [k for k, i in enumerate(ids) if int(i) in oracle and 0 < oracle[int(i)].sum() <= most_lifting][:count]
+    if not picks:
+        return None
+    tiles = []
+    for i in picks:
+        lifts = oracle[int(ids[i])]
+        tile = fan_tile(extract_patch(samples.images[samples.image[i]][..., :3], samples.u[i], samples.v[i],
+                                      samples.patch_px, px), scores[i], int(samples.angle_bin[i]),
+                        bool(samples.label[i] > 0.5))
+        c, rim = (px - 1) / 2, 0.47 * px
+        for b in np.flatnonzero(lifts):
+            for sign in (1, -1):
+                theta = float(bin_centre(b))
+                cv2.circle(tile, (int(round(c + sign * rim * math.cos(theta))), int(round(c - sign * rim * math.sin(theta)))),
+                           3, (255, 255, 255), -1, cv2.LINE_AA)
+        best = float(bin_centre(int(np.argmax(scores[i]))))
+        d = np.array([math.cos(best), -math.sin(best)]) * 0.3 * px
+        cv2.line(tile, (int(c - d[0]), int(c - d[1])), (int(c + d[0]), int(c + d[1])), (255, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(tile)
+    return save_rgb(path, grid(tiles, columns=8))
+
+
 def dense_overlay(rgb: np.ndarray, centres: np.ndarray, scores: np.ndarray, path: str | Path) -> Path:
     """The image beside its best-angle graspability map (jet colours, red = likely success),
     with the best angle drawn where it is likely to succeed."""
