@@ -37,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if getattr(args, "device", None):
+            from selfsup_grasp.learners import devices
+
+            devices.use(args.device)
         return args.func(args)
     except (ConfigError, StoreError, FileNotFoundError) as exc:
         print(f"selfsup-grasp: error: {exc}", file=sys.stderr)

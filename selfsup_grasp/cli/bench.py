@@ -10,7 +10,7 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-from selfsup_grasp.cli.common import BENCH, Commands, add_policies, add_scene, add_seed, positive
+from selfsup_grasp.cli.common import BENCH, Commands, add_device, add_policies, add_scene, add_seed, positive
 from selfsup_grasp.sim.scene import SceneSpec
 
 
@@ -86,6 +86,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--workers", type=positive, nargs="+", default=[1, 2])
     p = bench.add("policies", cmd_bench_policies, "decision time of named policies side by side: processing by "
                   "stage, inference")
+    add_device(p)
     add_policies(p)
     add_scene(p, "random_test5")
     p.add_argument("--decisions", type=positive, default=20)

@@ -75,6 +75,11 @@ def add_quiet(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines")
 
 
+def add_device(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                   help="where nets train and infer: a CUDA device where present (auto, the default), or the CPU")
+
+
 def add_workers(p: argparse.ArgumentParser, default: int | None = None) -> None:
     p.add_argument("--workers", type=positive, default=default, help="worker processes")
 

@@ -9,6 +9,7 @@ from dataclasses import replace
 from selfsup_grasp.cli.common import (
     Commands,
     add_backend,
+    add_device,
     add_out,
     add_quiet,
     add_seed,
@@ -50,6 +51,7 @@ def add_commands(commands: Commands) -> None:
     add_quiet(p)
     p = gpd.add("train", cmd_gpd_train, "train a candidate classifier: gpd3, gpd12 (images) or pointnet (points); "
                 "resumes")
+    add_device(p)
     p.add_argument("--labels", required=True)
     p.add_argument("--kind", choices=["gpd3", "gpd12", "pointnet"], required=True)
     add_out(p)

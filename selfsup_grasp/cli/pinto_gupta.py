@@ -10,7 +10,17 @@ from pathlib import Path
 
 import numpy as np
 
-from selfsup_grasp.cli.common import BENCH, Commands, add_out, add_quiet, add_seed, jsonable, non_negative, positive
+from selfsup_grasp.cli.common import (
+    BENCH,
+    Commands,
+    add_device,
+    add_out,
+    add_quiet,
+    add_seed,
+    jsonable,
+    non_negative,
+    positive,
+)
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.store import DB_NAME
@@ -76,8 +86,8 @@ def cmd_testset(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from selfsup_grasp.learners.pinto_gupta.evaluate import report_rows, score_model, write_report
     from selfsup_grasp.data.testsets import load_testset
+    from selfsup_grasp.learners.pinto_gupta.evaluate import report_rows, score_model, write_report
     from selfsup_grasp.learners.pinto_gupta.pictures import dense_overlay, oracle_fans, score_fans
     from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 
@@ -141,6 +151,7 @@ def cmd_bench_cnn(args: argparse.Namespace) -> int:
 
 def add_commands(commands: Commands) -> None:
     p = commands.add("train", cmd_train, "train the grasp net on campaign stores")
+    add_device(p)
     p.add_argument("--data", action="append", required=True, help="campaign folder (repeatable)")
     p.add_argument("--weights", type=float, nargs="+", help="per --data sample weight (aggregation)")
     add_out(p)
@@ -186,6 +197,7 @@ def add_commands(commands: Commands) -> None:
     add_quiet(p)
 
     p = commands.add("evaluate", cmd_evaluate, "a model on the test set: accuracy, per-bin, calibration, oracle")
+    add_device(p)
     p.add_argument("--model", required=True)
     p.add_argument("--test", required=True)
     p.add_argument("--out", help="output folder (default: beside the model)")
@@ -193,4 +205,5 @@ def add_commands(commands: Commands) -> None:
 
     p = commands.group("bench", BENCH).add("policy", cmd_bench_cnn,
                                            "the patch CNN: training patches/s and decision time, patch and dense")
+    add_device(p)
     p.add_argument("--decisions", type=positive, default=20)

@@ -9,6 +9,7 @@ from pathlib import Path
 from selfsup_grasp.cli.common import (
     Commands,
     add_backend,
+    add_device,
     add_policies,
     add_quiet,
     add_seed,
@@ -62,6 +63,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def add_commands(commands: Commands) -> None:
     p = commands.add("grasp", cmd_grasp, "one grasp per scene for each policy, on the same seeds: success rates")
+    add_device(p)
     add_policies(p)
     p.add_argument("--scene", action="append", required=True, help="scene TOML or name (repeatable)")
     p.add_argument("--trials", type=positive, default=50)
@@ -72,6 +74,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--out", help="also write the table here")
 
     p = commands.add("clutter", cmd_clutter, "clutter removal with a policy: attempts to clear the table")
+    add_device(p)
     add_policies(p, many=False)
     p.add_argument("--scene", default="clutter_test10")
     p.add_argument("--runs", type=positive, default=5)
@@ -84,6 +87,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--out", help="also write the episodes and pictures here")
 
     p = commands.add("compare", cmd_compare, "every policy of a comparison file on the same clutter; one HTML report")
+    add_device(p)
     p.add_argument("config", help="comparison TOML (experiments/compare/...)")
     p.add_argument("--out", required=True, help="comparison folder; an existing one is resumed")
     add_workers(p, 1)

@@ -12,6 +12,7 @@ from selfsup_grasp.cli.common import (
     BENCH,
     Commands,
     add_backend,
+    add_device,
     add_out,
     add_policies,
     add_quiet,
@@ -196,6 +197,7 @@ def add_commands(commands: Commands) -> None:
 
     p = s4g.add("train", cmd_s4g_train,
                 "train S4G's PointNet++ on label sets (resumes)")
+    add_device(p)
     p.add_argument("--labels", nargs="+", required=True)
     p.add_argument("--val", help="held-out label set measured every epoch")
     add_out(p)
@@ -211,6 +213,7 @@ def add_commands(commands: Commands) -> None:
 
     p = s4g.add("evaluate", cmd_s4g_evaluate,
                 "an S4G model on a held-out label set")
+    add_device(p)
     p.add_argument("model")
     p.add_argument("--labels", required=True)
     add_seed(p)
@@ -246,6 +249,7 @@ def add_commands(commands: Commands) -> None:
 
     p = s4g.add("stage", cmd_s4g_stage,
                 "stages of physical self-supervision on top of analytic labels (resumes)")
+    add_device(p)
     p.add_argument("config", help="stages TOML (experiments/s4g/stages_small.toml)")
     add_out(p)
     add_workers(p)
@@ -253,6 +257,7 @@ def add_commands(commands: Commands) -> None:
 
     p = commands.group("bench", BENCH).add("s4g", cmd_bench_s4g,
                                            "S4G label generation (scenes/min, points/s) and decision time, split")
+    add_device(p)
     p.add_argument("--config", default="s4g/labels_small", help="label-set TOML (default %(default)s)")
     p.add_argument("--scenes", type=non_negative, default=20, help="label-set scenes to time (0: none)")
     add_workers(p, 2)

@@ -3,9 +3,10 @@
 The unit of work is a scene: settle it, render it once, find its ROIs, run its trials from
 one saved state. The chooser is any registered policy, planar or SE(3): random (stage 0), a
 model's prior (stage k), or a learner's own net; a privileged judge may record its verdict on
-each executed grasp beside the gripper's label (only to compare the two, never to train). A scene's draws come from (campaign seed, scene index) alone, so the trials
-do not depend on how many workers ran, in which order, or how often the campaign was
-killed and resumed. Workers only compute; the driver alone writes the store.
+each executed grasp beside the gripper's label (only to compare the two, never to train). A
+scene's draws come from (campaign seed, scene index) alone, so the trials do not depend on how
+many workers ran, in which order, or how often the campaign was killed and resumed. Workers
+only compute; the driver alone writes the store.
 """
 
 from __future__ import annotations
@@ -20,9 +21,9 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import angle_bin, wrap_angle
+from selfsup_grasp.core.config import added, to_dict
 from selfsup_grasp.core.geometry import CameraSpec, project, rotvec_from_matrix
 from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp
-from selfsup_grasp.core.config import added, to_dict
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.store import SceneRecord, TrialStore

@@ -65,7 +65,8 @@ class S4GStagesSpec:
 
     def __post_init__(self) -> None:
         if not self.trials or len(self.trials) != len(self.epochs):
-            raise ConfigError(f"trials and epochs need one entry per stage after 0, got {self.trials} and {self.epochs}")
+            raise ConfigError(f"trials and epochs need one entry per stage after 0, got {self.trials} and "
+                              f"{self.epochs}")
         if min(self.trials) <= 0 or min(self.epochs) <= 0 or self.gamma <= 0:
             raise ConfigError("trials, epochs and gamma must be > 0")
 
@@ -165,7 +166,8 @@ def stage_report(spec: S4GStagesSpec, stages: list[S4GStage], out: str | Path) -
         rests_on = [stage] if stage.name == "physical_only" else [*rests_on, stage]
         collection = sum(_wall_minutes(s.campaign) for s in rests_on if s.campaign)
         training = sum(training_minutes(s.model) for s in rests_on)
-        row = [stage.name, stage.analytic_scenes, stage.attempts, f"{label_minutes_per_scene * stage.analytic_scenes:.1f}",
+        row = [stage.name, stage.analytic_scenes, stage.attempts,
+               f"{label_minutes_per_scene * stage.analytic_scenes:.1f}",
                f"{collection:.1f}", f"{training:.1f}"]
         if stage.campaign is None:
             cost.append((*row, "-", "-", "-"))
@@ -192,7 +194,8 @@ def stage_report(spec: S4GStagesSpec, stages: list[S4GStage], out: str | Path) -
                                         "training min", "collection success (gripper)",
                                         f"hard negatives (failed, chooser score >= {spec.hard_score:g})",
                                         "random where the net chose none"], cost,
-                        title=f"{spec.name}: what each model rests on and what it cost (all stages before it counted)")[0],
+                        title=f"{spec.name}: what each model rests on and what it cost (the stages before it "
+                              f"counted)")[0],
             write_table(out, "agreement", ["campaign", "executed grasps", "analytic positive (labeller: feasible)",
                                            "analytic positives that failed", "analytic negatives that lifted",
                                            "analytic verdict = gripper's label"], agreement,

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from selfsup_grasp.core.grasps import PoseGrasp
+from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
     candidate_images,
@@ -46,7 +47,7 @@ class CandidatePolicy(Policy):
     @classmethod
     def from_model(cls, path: str | Path, **options) -> "CandidatePolicy":
         net, kind = load_classifier(path)
-        return cls(net, kind, **options)
+        return cls(net.to(devices.current()), kind, **options)
 
     def act(self, observation: Observation) -> Decision:
         cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
@@ -59,7 +60,8 @@ class CandidatePolicy(Policy):
         inputs = candidate_inputs(self.classifier, rotations, positions, cloud, normals, self.rng)
         start = time.perf_counter()
         with torch.no_grad():
-            scores = torch.sigmoid(self.net(torch.from_numpy(inputs))).numpy()
+            device = next(self.net.parameters()).device
+            scores = torch.sigmoid(self.net(torch.from_numpy(inputs).to(device))).cpu().numpy()
         inference_ms = 1000 * (time.perf_counter() - start)
         best = int(np.argmax(scores))
         return Decision(PoseGrasp(positions[best], rotations[best]), score=float(scores[best]),

@@ -14,6 +14,7 @@ from sklearn.metrics import balanced_accuracy_score
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, make_net, save_classifier
 from selfsup_grasp.learners.training import TrainingRun, plot_loss_and_accuracy
@@ -70,7 +71,8 @@ def train(config: CandidateTrainConfig, progress: bool = True, stop_after: int |
                           f"on after the split by scene; label more scenes")
     positive = y[train_idx].mean()
     weight = np.where(y > 0.5, 0.5 / max(positive, 1e-6), 0.5 / max(1 - positive, 1e-6)).astype(np.float32)
-    net = make_net(config.kind)
+    device = devices.current()
+    net = make_net(config.kind).to(device)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
     history = run.resume(model=net, optimiser=optimiser)
     best = run.stored.get("best", -1.0)
@@ -82,16 +84,16 @@ def train(config: CandidateTrainConfig, progress: bool = True, stop_after: int |
         start, total = time.perf_counter(), 0.0
         for b in run.batches(range(0, len(order), config.batch_size), epoch, config.epochs):
             pick = order[b:b + config.batch_size]
-            logits = net(torch.from_numpy(x[pick]))
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(
-                logits, torch.from_numpy(y[pick]), weight=torch.from_numpy(weight[pick]))
+            inputs, target, w = devices.to((torch.from_numpy(x[pick]), torch.from_numpy(y[pick]),
+                                            torch.from_numpy(weight[pick])), device)
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(net(inputs), target, weight=w)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             total += loss.item() * len(pick)
         net.eval()
         with torch.no_grad():
-            predicted = torch.sigmoid(net(torch.from_numpy(x[val_idx]))).numpy() > 0.5
+            predicted = torch.sigmoid(net(torch.from_numpy(x[val_idx]).to(device))).cpu().numpy() > 0.5
         truth = y[val_idx] > 0.5
         row = {"epoch": epoch + 1, "train_loss": total / len(order), "val_accuracy": float(np.mean(predicted == truth)),
                "val_balanced_accuracy": float(balanced_accuracy_score(truth, predicted)),

@@ -62,8 +62,8 @@ def oracle_fans(samples: GraspSamples, scores: np.ndarray, oracle: dict[int, np.
         for b in np.flatnonzero(lifts):
             for sign in (1, -1):
                 theta = float(bin_centre(b))
-                cv2.circle(tile, (int(round(c + sign * rim * math.cos(theta))), int(round(c - sign * rim * math.sin(theta)))),
-                           3, (255, 255, 255), -1, cv2.LINE_AA)
+                dot = (int(round(c + sign * rim * math.cos(theta))), int(round(c - sign * rim * math.sin(theta))))
+                cv2.circle(tile, dot, 3, (255, 255, 255), -1, cv2.LINE_AA)
         best = float(bin_centre(int(np.argmax(scores[i]))))
         d = np.array([math.cos(best), -math.sin(best)]) * 0.3 * px
         cv2.line(tile, (int(c - d[0]), int(c - d[1])), (int(c + d[0]), int(c + d[1])), (255, 255, 255), 1, cv2.LINE_AA)

@@ -25,6 +25,7 @@ import torch
 from selfsup_grasp.core.angles import ANGLE_BINS, BIN_WIDTH, bin_centre
 from selfsup_grasp.core.geometry import backproject
 from selfsup_grasp.core.grasps import PlanarGrasp
+from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.pinto_gupta.graspnet import SHARED, GraspNet
 from selfsup_grasp.perception.depth import net_image
 from selfsup_grasp.perception.patches import patches
@@ -86,7 +87,7 @@ class CnnPolicy(Policy):
         from selfsup_grasp.learners.pinto_gupta.train import load_model
 
         net, meta = load_model(path)
-        policy = cls(net, meta["patch_px"], **options)
+        policy = cls(net.to(devices.current()), meta["patch_px"], **options)
         policy.version = meta["version"]
         return policy
 
@@ -103,9 +104,9 @@ class CnnPolicy(Policy):
         turns = np.tile(-bin_centre(bins), len(centres)) if shared else None
         x = patches(image, np.repeat(centres, len(bins), axis=0) if shared else centres, self.patch_px,
                     self.net.preset.input_px, turns)
-        x = torch.from_numpy(x).permute(0, 3, 1, 2).float().div_(255.0)
+        x = torch.from_numpy(x).permute(0, 3, 1, 2).float().div_(255.0).to(self.net.fc8.weight.device)
         start = time.perf_counter()
-        scores = torch.sigmoid(self.net(x)).numpy()
+        scores = torch.sigmoid(self.net(x)).cpu().numpy()
         self._inference_s += time.perf_counter() - start
         return scores.reshape(len(centres), len(bins)) if shared else scores[:, bins]
 
@@ -118,9 +119,9 @@ class CnnPolicy(Policy):
         # Same bilinear sampling as `extract_patch`: scaled pixel q samples original q / s.
         scaled = cv2.warpAffine(image, np.array([[1 / s, 0, 0], [0, 1 / s, 0]]), size,
                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-        x = torch.from_numpy(scaled).permute(2, 0, 1)[None].float().div_(255.0)
+        x = torch.from_numpy(scaled).permute(2, 0, 1)[None].float().div_(255.0).to(self.net.fc8.weight.device)
         start = time.perf_counter()
-        logits = self.net.dense_scores(x)  # 18 x H' x W'
+        logits = self.net.dense_scores(x).cpu()  # 18 x H' x W'
         self._inference_s += time.perf_counter() - start
         rows, cols = np.indices(logits.shape[1:])
         half = (self.net.preset.input_px - 1) / 2

@@ -20,6 +20,7 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
+from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.model_files import flush_subnormal_weights
 from selfsup_grasp.learners.pinto_gupta.dataset import (
     balance_weights,
@@ -144,10 +145,10 @@ def predict(net: GraspNet, samples, index: np.ndarray, batch_size: int = 512) ->
     if net.heads == SHARED:
         return np.stack([executed_scores(net, samples, index, -bin_centre(b), batch_size)
                          for b in range(ANGLE_BINS)], axis=1) if len(index) else np.zeros((0, ANGLE_BINS))
-    out = []
+    out, device = [], net.fc8.weight.device
     for start in range(0, len(index), batch_size):
         x, _, _ = make_batch(samples, index[start:start + batch_size], net.preset.input_px)
-        out.append(torch.sigmoid(net(x)).numpy())
+        out.append(torch.sigmoid(net(x.to(device))).cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, ANGLE_BINS))
 
 
@@ -156,11 +157,12 @@ def executed_scores(net: GraspNet, samples, index: np.ndarray, turn: float | Non
                     batch_size: int = 512) -> np.ndarray:
     """The shared head's probability for each sample's patch turned by `turn` (rad; None: by
     -theta, so that the executed grasp closes along the horizontal)."""
-    out = []
+    out, device = [], net.fc8.weight.device
     for start in range(0, len(index), batch_size):
         pick = index[start:start + batch_size]
         turns = -samples.theta[pick] if turn is None else np.full(len(pick), turn)
-        out.append(torch.sigmoid(net(patch_tensor(samples, pick, net.preset.input_px, turns))).numpy()[:, 0])
+        x = patch_tensor(samples, pick, net.preset.input_px, turns).to(device)
+        out.append(torch.sigmoid(net(x)).cpu().numpy()[:, 0])
     return np.concatenate(out) if out else np.zeros(0)
 
 
@@ -176,7 +178,8 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
         keep = seeding.MAX_TRAIN.rng(config.seed).choice(len(train_idx), config.max_train, replace=False)
         train_idx = train_idx[np.sort(keep)]
     weights = balance_weights(samples, train_idx)
-    net = GraspNet(config.preset, channels=4 if config.input == "rgbd" else 3, heads=config.heads)
+    device = devices.current()
+    net = GraspNet(config.preset, channels=4 if config.input == "rgbd" else 3, heads=config.heads).to(device)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     note = initialise(net, config.init_from) if config.init_from else "from scratch"
     history = run.resume(model=net, optimiser=optimiser)
@@ -195,7 +198,8 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
             pick = order[b:b + config.batch_size]
             x, bins, labels = make_batch(samples, train_idx[pick], net.preset.input_px,
                                          rng if config.augment else None, shared=net.heads == SHARED)
-            loss = executed_head_loss(net(x), bins, labels, torch.from_numpy(weights[pick]))
+            x, bins, labels, w = devices.to((x, bins, labels, torch.from_numpy(weights[pick])), device)
+            loss = executed_head_loss(net(x), bins, labels, w)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()

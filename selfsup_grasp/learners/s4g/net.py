@@ -278,7 +278,7 @@ def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.
     if positive.any():
         parts["class"] = nn.functional.cross_entropy(logits[positive][:, 1:], classes[positive] - 1)
         pred, truth = out["rotations"][real][positive], rotations[real][positive]
-        flipped = truth * torch.tensor([1.0, -1.0, -1.0])
+        flipped = truth * truth.new_tensor([1.0, -1.0, -1.0])
         error = torch.minimum(((pred - truth) ** 2).sum((-1, -2)), ((pred - flipped) ** 2).sum((-1, -2)))
         w = scores[real][positive]
         parts["rotation"] = (error * w).sum() / w.sum().clamp_min(1e-6)
@@ -295,4 +295,4 @@ def expected_score(logits: torch.Tensor) -> torch.Tensor:
     times the expected score class given feasible."""
     from selfsup_grasp.learners.s4g.labels import CLASS_VALUES
 
-    return torch.softmax(logits, dim=-1) @ torch.from_numpy(CLASS_VALUES)
+    return torch.softmax(logits, dim=-1) @ torch.from_numpy(CLASS_VALUES).to(logits.device)

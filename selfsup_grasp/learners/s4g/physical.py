@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -24,6 +25,7 @@ from scipy.spatial import cKDTree
 from selfsup_grasp.core.config import ConfigError, first_difference
 from selfsup_grasp.core.geometry import matrix_from_rotvec
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
+from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, closing_members, rotation_distance
 from selfsup_grasp.learners.s4g.labels import CLASS_VALUES, LabelSettings
@@ -109,3 +111,31 @@ def apply_trials(points: np.ndarray, classes: np.ndarray, scores: np.ndarray, ro
             counts.hard_negatives += int(hard)
             classes[near], scores[near] = 0, 0.0
             weights[near] = gamma if hard else 1.0
+
+
+def add_trials(samples: Any, labels: str, config: Any) -> OverrideCounts:
+    """Override the label set `labels`' labels (the first of `samples`' folders: a training
+    run's `CloudSamples`) with the physical trials of `config.trials` (run on its scenes), in
+    place; `config.physical_only` keeps only the trials' labels and scenes."""
+    with LabelStore.open(labels, readonly=True) as store:
+        identity = store.identity
+    by_scene: dict[int, list] = {}
+    for folder in config.trials:
+        for trial in read_trials(folder, identity["scene"], identity["seed"]):
+            by_scene.setdefault(trial.scene_index, []).append(trial)
+    counts, keep = OverrideCounts(), []
+    for i, (scene, (f, k)) in enumerate(zip(samples.scenes, samples.sources)):
+        trials = by_scene.get(k, []) if f == 0 else []
+        if config.physical_only:
+            scene.classes[:], scene.scores[:] = 0, 0.0
+        scene.weights = np.full(len(scene.points), 0.0 if config.physical_only else 1.0, np.float32)
+        apply_trials(scene.points, scene.classes, scene.scores, scene.rotations, scene.offsets, scene.weights,
+                     trials, config.gamma, config.hard_score, counts)
+        if not config.physical_only or trials:
+            keep.append(i)
+    if not counts.trials:
+        raise ConfigError(f"no valid SE(3) trials on the label set's scenes in {', '.join(config.trials)}")
+    if len(keep) < len(samples.scenes):
+        for name in ("scenes", "sources", "rows", "distinct", "indices"):
+            setattr(samples, name, [getattr(samples, name)[i] for i in keep])
+    return counts

@@ -21,6 +21,7 @@ import torch
 
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
+from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, rotation_distance
 from selfsup_grasp.learners.s4g.labels import LabelSettings, Surface, judge_frames, object_grasps
 from selfsup_grasp.learners.s4g.net import (
@@ -75,7 +76,7 @@ class S4GPolicy(Policy):
         from selfsup_grasp.learners.s4g.train import load_model
 
         net, _ = load_model(path, preset)
-        return cls(net, **options)
+        return cls(net.to(devices.current()), **options)
 
     def act(self, observation: Observation) -> Decision:
         clock, stages = [time.perf_counter()], {}
@@ -112,8 +113,9 @@ class S4GPolicy(Policy):
         normals = None if normals is None else normals[:, rows]
         idx = batch_indices([cloud_indices(points, preset, distinct)])
         lap("voxels, sampling and grouping")
+        device = next(self.net.parameters()).device
         with torch.no_grad():
-            out = self.net(torch.from_numpy(points[None]), idx, normals)
+            out = devices.to(self.net(*devices.to((torch.from_numpy(points[None]), idx, normals), device)), "cpu")
         lap("inference")
         scores = expected_score(out["logits"])[0, :distinct].numpy()
         rotations = out["rotations"][0, :distinct].numpy().astype(np.float64)

@@ -21,8 +21,8 @@ from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.data.label_store import LabelStore
+from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
-from selfsup_grasp.learners.s4g.physical import OverrideCounts, apply_trials, read_trials
 from selfsup_grasp.learners.s4g.net import (
     PRESETS,
     CloudIndices,
@@ -35,6 +35,7 @@ from selfsup_grasp.learners.s4g.net import (
     view_normals,
     voxel_cloud,
 )
+from selfsup_grasp.learners.s4g.physical import add_trials
 from selfsup_grasp.learners.training import TrainingRun
 
 
@@ -174,33 +175,6 @@ def load_clouds(folders: list[str] | tuple[str, ...], preset: str, limit: int | 
     return samples
 
 
-def add_trials(samples: CloudSamples, config: S4GTrainConfig) -> OverrideCounts:
-    """Override the first label set's labels with the physical trials of `config.trials` (run on
-    its scenes), in place; physical-only keeps only the trials' labels and scenes."""
-    with LabelStore.open(config.labels[0], readonly=True) as store:
-        identity = store.identity
-    by_scene: dict[int, list] = {}
-    for folder in config.trials:
-        for trial in read_trials(folder, identity["scene"], identity["seed"]):
-            by_scene.setdefault(trial.scene_index, []).append(trial)
-    counts, keep = OverrideCounts(), []
-    for i, (scene, (f, k)) in enumerate(zip(samples.scenes, samples.sources)):
-        trials = by_scene.get(k, []) if f == 0 else []
-        if config.physical_only:
-            scene.classes[:], scene.scores[:] = 0, 0.0
-        scene.weights = np.full(len(scene.points), 0.0 if config.physical_only else 1.0, np.float32)
-        apply_trials(scene.points, scene.classes, scene.scores, scene.rotations, scene.offsets, scene.weights,
-                     trials, config.gamma, config.hard_score, counts)
-        if not config.physical_only or trials:
-            keep.append(i)
-    if not counts.trials:
-        raise ConfigError(f"no valid SE(3) trials on the label set's scenes in {', '.join(config.trials)}")
-    if len(keep) < len(samples.scenes):
-        for name in ("scenes", "sources", "rows", "distinct", "indices"):
-            setattr(samples, name, [getattr(samples, name)[i] for i in keep])
-    return counts
-
-
 def _labeller(identity: dict) -> dict:
     return identity.get("labels", {})
 
@@ -233,7 +207,8 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
     t = torch.from_numpy
     return (t(np.ascontiguousarray(xyz, np.float32)), batch_indices([samples.indices[i] for i in pick]),
             t(classes), t(scores), t(np.ascontiguousarray(rotations, np.float32)),
-            t(np.ascontiguousarray(offsets, np.float32)), t(real), t(np.ascontiguousarray(normals, np.float32)), weights)
+            t(np.ascontiguousarray(offsets, np.float32)), t(real), t(np.ascontiguousarray(normals, np.float32)),
+            weights)
 
 
 @torch.no_grad()
@@ -244,12 +219,13 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
     from sklearn.metrics import average_precision_score, roc_auc_score
 
     net.eval()
+    device = next(net.parameters()).device
     truth, predicted, feasible = [], [], []
     rot_err, trans_err = [], []
     for b in range(0, len(samples), batch_size):
         pick = np.arange(b, min(len(samples), b + batch_size))
         xyz, idx, classes, _, rotations, offsets, real, normals, _ = make_batch(samples, pick, None)
-        out = net(xyz, idx, normals)
+        out = devices.to(net(*devices.to((xyz, idx, normals), device)), "cpu")
         real = real.numpy()
         classes = classes.numpy()[real]
         truth.append(classes)
@@ -320,9 +296,10 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
                       what="an S4G training run")
     out = run.out
     data = load_clouds(config.labels, config.preset, config.scenes)
-    physical = add_trials(data, config) if config.trials else None
+    physical = add_trials(data, config.labels[0], config) if config.trials else None
     val = load_clouds([config.val], config.preset) if config.val else None
-    net = S4GNet(config.preset) if config.init is None else load_model(config.init, config.preset)[0]
+    device = devices.current()
+    net = (S4GNet(config.preset) if config.init is None else load_model(config.init, config.preset)[0]).to(device)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, config.step_epochs, 0.5)
     state = {"model": net, "optimiser": optimiser, "schedule": schedule}
@@ -345,8 +322,8 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
         order = rng.permutation(scenes)
         totals, batches = {"loss": 0.0}, 0
         for b in run.batches(range(0, scenes, config.batch_size), epoch, config.epochs):
-            xyz, idx, classes, scores, rotations, offsets, real, normals, weights = make_batch(
-                data, order[b:b + config.batch_size], rng if config.augment else None)
+            xyz, idx, classes, scores, rotations, offsets, real, normals, weights = devices.to(make_batch(
+                data, order[b:b + config.batch_size], rng if config.augment else None), device)
             loss, parts = s4g_loss(net(xyz, idx, normals), classes, scores, rotations, offsets, real, weights)
             optimiser.zero_grad()
             loss.backward()
