@@ -10,13 +10,18 @@ import pytest
 import torch
 
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.gpd.candidates import (
+    SamplerSettings,
+    candidate_frames,
     candidate_images,
     candidate_points,
     cloud_normals,
+    feasible,
     local_points,
     sample_candidates,
 )
+from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, load_classifier, make_net
 from selfsup_grasp.learners.gpd.policy import CandidatePolicy
@@ -49,6 +54,21 @@ def test_candidates_on_a_box_close_across_its_width():
     assert len(points) >= 10
     assert candidate_images(points, n, 3).shape == (3, 20, 20) and candidate_images(points, n, 12).shape == (12, 20, 20)
     assert candidate_points(points, np.random.default_rng(0)).shape == (256, 3)
+
+
+def test_testing_candidates_near_their_axis_gives_the_whole_clouds_verdicts():
+    rng = np.random.default_rng(1)
+    box = box_cloud()
+    cloud = np.concatenate([box, box + [0.07, 0.02, 0.0], box + [-0.05, 0.1, 0.0],  # three boxes, one near
+                            np.c_[rng.uniform(-0.2, 0.2, (600, 2)), rng.uniform(0.01, 0.1, 600)]]).astype(np.float32)
+    normals = cloud_normals(cloud, 0.01, np.array([0.0, 0.0, 0.7]))
+    settings = SamplerSettings(points=40)
+    rotations, positions, picks = candidate_frames(cloud, normals, np.random.default_rng(2), settings)
+    check = check_frames(rotations, positions, cloud, None, GripperBoxes.of(BAXTER, settings.approach_distance),
+                         np.zeros((1, 3)), settings.table_clearance)
+    whole = ~check.collides & ~check.below_table & (check.closing_points >= settings.min_points)
+    assert 0 < whole.sum() < len(whole)
+    assert np.array_equal(feasible(cloud, rotations, positions, picks, settings), whole)
 
 
 def test_labels_resume_train_and_grasp(tmp_path):
