@@ -21,11 +21,11 @@ from selfsup_grasp.learners.gpd.candidates import (
     local_points,
     sample_candidates,
 )
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, load_classifier, make_net
 from selfsup_grasp.learners.gpd.policy import CandidatePolicy
 from selfsup_grasp.learners.gpd.train import CandidateTrainConfig, train
+from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames
 from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig, run_candidate_labels
 from selfsup_grasp.pipeline.trials import observe, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
