@@ -108,6 +108,13 @@ def test_testset_evaluate_and_grasp_commands(data, tmp_path):
     assert result.returncode == 0, result.stderr
     for name in (f"cnn:{model}?rerank=1", f"svm:{baselines}", f"knn:{baselines}?samples=100"):
         assert f"| {name} |" in result.stdout, name
+    from selfsup_grasp.learners.pinto_gupta.baselines import SvmPolicy
+
+    svm, features = SvmPolicy(baselines), np.random.default_rng(0).uniform(0, 0.4, (50, 900)).astype(np.float32)
+    one_by_one = np.array([[float(m) if isinstance(m := svm.models.svms.get(b, False), bool)
+                            else 1 / (1 + np.exp(-m.decision_function(features[i:i + 1])[0])) for b in range(18)]
+                           for i in range(50)])
+    assert np.allclose(svm.scores(features), one_by_one, rtol=0, atol=1e-12)  # stacked: the same scores
 
 
 def test_testset_refuses_training_objects(tmp_path):

@@ -295,10 +295,16 @@ class SvmPolicy(HogPolicy):
     method = "svm"
 
     def scores(self, features: np.ndarray) -> np.ndarray:
-        out = np.empty((len(features), ANGLE_BINS))
-        for b in range(ANGLE_BINS):
-            m = self.models.svms.get(b, False)
-            out[:, b] = float(m) if isinstance(m, bool) else 1 / (1 + np.exp(-m.decision_function(features)))
+        """All 18 margins in one product (the SVMs' weights stacked once), not 18 calls that
+        each copy the features: the same scores, a fraction of the time."""
+        if not hasattr(self, "_weights"):
+            svms = [self.models.svms.get(b, False) for b in range(ANGLE_BINS)]
+            self._constant = np.array([float(m) if isinstance(m, bool) else np.nan for m in svms])
+            self._weights = np.stack([np.zeros(features.shape[1]) if isinstance(m, bool) else m.coef_[0] for m in svms])
+            self._bias = np.array([0.0 if isinstance(m, bool) else m.intercept_[0] for m in svms])
+        out = 1 / (1 + np.exp(-(features.astype(np.float64) @ self._weights.T + self._bias)))
+        fixed = ~np.isnan(self._constant)
+        out[:, fixed] = self._constant[fixed]
         return out
 
 
