@@ -281,3 +281,75 @@ def _plot_data_size(points: list[tuple[int, TestMetrics]], path: Path) -> None:
         ax.set_xlabel("training points")
         ax.set_ylabel("test accuracy (%)")
         ax.set_title("accuracy against training data")
+
+
+HEAD_VARIANTS = (("18 heads (the paper)", "stage0", {}),
+                 ("shared head", "shared", {"heads": "shared"}),
+                 ("18 heads, no rotation augmentation", "stage0_noaug", {"augment": False}),
+                 ("shared head, no half-turn augmentation", "shared_noaug", {"heads": "shared", "augment": False}))
+"""(row, cell name, training options): the first is the paper's net, the cell the other tables share."""
+
+
+def oracle_correct(scores: np.ndarray, samples: GraspSamples, oracle: dict) -> np.ndarray:
+    """Per oracle point (in test-set order): did the net's best angle lift?"""
+    ids = np.array([int(k.rsplit(":", 1)[1]) for k in samples.trial_key])
+    rows = [k for k, i in enumerate(ids) if int(i) in oracle]
+    return np.array([bool(oracle[int(ids[k])][int(np.argmax(scores[k]))]) for k in rows])
+
+
+@table("heads")
+def heads_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
+    """The paper's 18 angle heads against one shared head on turned patches, with and without
+    their augmentation, paired on the same test points, oracle points and scenes; the data-size
+    curve of both."""
+    settings, stage0 = spec.need("heads"), stage0_campaign(cells)
+    _, _, oracle = testset_samples(testset_folder(cells))
+    header = ["net", "test accuracy", "vs 18 heads (paired)", "ROC AUC", "best angle lifts, oracle points",
+              "vs 18 heads (paired)", *(f"{Path(s).stem}: one grasp per scene" for s in settings.scenes),
+              f"{Path(settings.clutter_scene).stem}: tables cleared", "objects removed", "paper"]
+    rows, base = [], None
+    for k, (name, cell, options) in enumerate(HEAD_VARIANTS):
+        model = cnn_model(cells, cell, [stage0], **options)
+        report, scores, samples, _ = score_model(model, testset_folder(cells))
+        lifts = oracle_correct(scores, samples, oracle)
+        robot = k < 2  # the robot tests for the two nets the issue compares
+        grasps = [cnn_grasps(cells, model, s, settings.trials, settings.seed, settings.options) if robot else None
+                  for s in settings.scenes]
+        episodes = (cnn_clutter(cells, model, settings.options, settings.clutter_scene, settings.clutter_runs,
+                                settings.clutter_seed) if robot else None)
+        cleared = None if episodes is None else np.array([e.end == "cleared" for e in episodes])
+        if base is None:
+            base = (report.correct, lifts, grasps, cleared)
+
+        def versus(mine, theirs):
+            return "-" if k == 0 or mine is None else str(PairedComparison.of(theirs, mine))
+
+        row = [name, str(report.accuracy), versus(report.correct, base[0]), f"{report.auc:.3f}",
+               str(Rate(int(lifts.sum()), len(lifts))), versus(lifts, base[1])]
+        for g, b in zip(grasps, base[2]):
+            row.append("-" if g is None else rate_text(g) + ("" if k == 0 else f"; {versus(g, b)}"))
+        row.append("-" if cleared is None else rate_text(cleared) + ("" if k == 0 else f"; {versus(cleared, base[3])}"))
+        row.append("-" if episodes is None else clutter_figures(episodes)["objects removed (completion)"])
+        rows.append((*row, paper.get(name, "-")))
+    curves = {name: [(n, test_metrics(cells, cnn_model(cells, f"{cell}_n{n}" if options else f"n{n}", [stage0],
+                                                       max_train=n, **options))) for n in settings.sizes]
+              for name, cell, options in HEAD_VARIANTS[:2]}
+    for name, points in curves.items():
+        rows.append((f"{name}: data-size curve", *("-",) * (len(header) - 2), "; ".join(
+            f"{n}: {100 * m.accuracy:.1f}%" for n, m in points)))
+    return TableResult(header, rows, plot=lambda path: _plot_curves(curves, path))
+
+
+def _plot_curves(curves: dict[str, list[tuple[int, TestMetrics]]], path: Path) -> None:
+    with figure(path, figsize=(5.5, 3.8)) as (fig, ax):
+        for name, points in curves.items():
+            sizes = [n for n, _ in points]
+            values = np.array([100 * m.accuracy for _, m in points])
+            bounds = np.array([[100 * m.interval[0], 100 * m.interval[1]] for _, m in points])
+            ax.errorbar(sizes, values, yerr=[values - bounds[:, 0], bounds[:, 1] - values], fmt="o-", capsize=3,
+                        label=name)
+        ax.set_xscale("log")
+        ax.set_xlabel("training points (random stage-0 trials)")
+        ax.set_ylabel("test accuracy (%)")
+        ax.set_title("18 heads against one shared head")
+        ax.legend(fontsize=8)

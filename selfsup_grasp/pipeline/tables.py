@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from selfsup_grasp.core.config import ConfigError, load_toml
+from selfsup_grasp.core.config import ConfigError, added, load_toml
 from selfsup_grasp.core.files import write_json_atomic
 from selfsup_grasp.core.resources import load_experiment, resolve
 from selfsup_grasp.data.store import DB_NAME, TrialStore
@@ -32,7 +32,8 @@ from selfsup_grasp.learners.registry import learners
 from selfsup_grasp.pipeline.robot_tests import OracleBound
 from selfsup_grasp.pipeline.workers import Pool
 
-Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot", "s4g_robot", "s4g_ablations"]
+Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot", "s4g_robot", "s4g_ablations",
+                "heads"]
 
 
 CELL_FILE = "cell.json"
@@ -80,6 +81,23 @@ class DataSizeSettings:
 
     sizes: list[int]
     """Training-sample counts of the curve."""
+
+
+@dataclass(frozen=True)
+class HeadsSettings:
+    """Table heads' part of a table file (`[heads]`): the 18 heads against one shared head."""
+
+    sizes: list[int]
+    """Training-sample counts of the data-size curve of both."""
+    scenes: list[str]
+    """Single-object robot-test scenes (one grasp per scene draw)."""
+    seed: int
+    trials: int
+    clutter_scene: str
+    clutter_seed: int
+    clutter_runs: int
+    options: str = ""
+    """The CNN policy's options in the robot tests ('': the best patch and angle)."""
 
 
 @dataclass(frozen=True)
@@ -155,6 +173,8 @@ class AblationSpec:
     """Table stages (`[stage_tests]`): what each stage's net is tested on besides the test set."""
     s4g: S4GSettings | None = None
     """Tables s4g_robot and s4g_ablations (`[s4g]`)."""
+    heads: HeadsSettings | None = added(None)
+    """Table heads (`[heads]`)."""
 
     @classmethod
     def load(cls, path: str | Path) -> "AblationSpec":
