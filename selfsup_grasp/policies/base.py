@@ -120,6 +120,20 @@ class Policy(ABC):
         policy may use it, e.g. not to repeat a failure. Default: ignored."""
 
 
+class Laps:
+    """A decision's parts by name, timed back to back (ms, summed where a name repeats): what
+    a policy puts in `Decision.stages_ms` for the benchmarks."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def __call__(self, name: str) -> None:
+        now = time.perf_counter()
+        self.ms[name] = self.ms.get(name, 0.0) + 1000 * (now - self._last)
+        self._last = now
+
+
 def decide(policy: Policy, observation: Observation) -> Decision:
     """`policy.act`, timed: the decision's processing time is its total less its inference time."""
     start = time.perf_counter()

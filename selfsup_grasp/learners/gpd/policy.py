@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -12,15 +11,16 @@ from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
+    candidate_frames,
     candidate_images,
     candidate_points,
     cloud_normals,
+    feasible,
     local_points,
-    sample_candidates,
 )
 from selfsup_grasp.learners.gpd.model import OCCUPANCY_CHANNELS, load_classifier
 from selfsup_grasp.perception.depth import view_cloud
-from selfsup_grasp.policies.base import Decision, Observation, Policy
+from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 
 
 def candidate_inputs(kind: str, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray,
@@ -50,19 +50,26 @@ class CandidatePolicy(Policy):
         return cls(net.to(devices.current()), kind, **options)
 
     def act(self, observation: Observation) -> Decision:
+        lap = Laps()
         cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
         if len(cloud) < 32:
             return Decision(None, reason=f"{len(cloud)} points above the table in reach")
         normals = cloud_normals(cloud, self.settings.radius, observation.extrinsics[:3, 3])
-        rotations, positions = sample_candidates(cloud, normals, self.rng, self.settings)
+        lap("view cloud and normals")
+        frames, centres, picks = candidate_frames(cloud, normals, self.rng, self.settings)
+        lap("candidate frames")
+        keep = feasible(cloud, frames, centres, picks, self.settings)
+        rotations, positions = frames[keep], centres[keep]
+        lap("collision and occupancy tests")
         if len(rotations) == 0:
-            return Decision(None, reason="no collision-free candidate")
+            return Decision(None, reason="no collision-free candidate", stages_ms=lap.ms)
         inputs = candidate_inputs(self.classifier, rotations, positions, cloud, normals, self.rng)
-        start = time.perf_counter()
+        lap("classifier inputs")
         with torch.no_grad():
             device = next(self.net.parameters()).device
             scores = torch.sigmoid(self.net(torch.from_numpy(inputs).to(device))).cpu().numpy()
-        inference_ms = 1000 * (time.perf_counter() - start)
+        lap("inference")
         best = int(np.argmax(scores))
         return Decision(PoseGrasp(positions[best], rotations[best]), score=float(scores[best]),
-                        inference_ms=inference_ms, candidates=positions, candidate_scores=scores)
+                        inference_ms=lap.ms["inference"], candidates=positions, candidate_scores=scores,
+                        stages_ms=lap.ms)

@@ -26,7 +26,7 @@ from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
 from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span, patches
-from selfsup_grasp.policies.base import Decision, Observation, Policy
+from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 
 HOG_PX = 48
 
@@ -278,15 +278,19 @@ class HogPolicy(Policy):
         rows, cols = np.nonzero(observation.reachable(observation.roi_mask))
         if len(rows) == 0:
             return Decision(None, reason="no foreground region in reach")
+        lap = Laps()
         pick = self.rng.integers(len(rows), size=self.samples)
         centres = np.c_[cols[pick], rows[pick]].astype(np.float64)
-        features = hog_of_patches(patches(observation.rgb, centres, self.models.patch_px, HOG_PX))
-        start = time.perf_counter()
+        grey = patches(observation.rgb, centres, self.models.patch_px, HOG_PX)
+        lap("patches")
+        features = hog_of_patches(grey)
+        lap("HoG")
         scores = self.scores(features)
-        inference_ms = 1000 * (time.perf_counter() - start)
+        lap("inference")
         i, b = divmod(int(np.argmax(scores)), ANGLE_BINS)
         return Decision(observation.planar_grasp(*centres[i], float(bin_centre(b))), float(scores[i, b]),
-                        inference_ms=inference_ms, candidates=centres, candidate_scores=scores)
+                        inference_ms=lap.ms["inference"], candidates=centres, candidate_scores=scores,
+                        stages_ms=lap.ms)
 
 
 class SvmPolicy(HogPolicy):

@@ -29,7 +29,7 @@ from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.pinto_gupta.graspnet import SHARED, GraspNet
 from selfsup_grasp.perception.depth import net_image
 from selfsup_grasp.perception.patches import patches
-from selfsup_grasp.policies.base import Decision, Observation, Policy
+from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 from selfsup_grasp.policies.random_policy import random_region_grasp
 
 SCENE_CHANGE_PIXELS = 30
@@ -184,9 +184,13 @@ class CnnPolicy(Policy):
     def act(self, observation: Observation) -> Decision:
         """The best (patch, angle) in the reachable ROI."""
         self._inference_s = 0.0
+        lap = Laps()
         region = observation.reachable(observation.roi_mask)
         image = self.image(observation)
+        lap("reachable region and net image")
         centres, scores = self.candidates(region, image)
+        lap("patches and inference")
+        scored_ms = 1000 * self._inference_s
         if len(centres) == 0:
             return Decision(None, reason="no foreground region in reach")
         flat = self.choice_scores(observation, centres, scores).ravel()
@@ -205,8 +209,11 @@ class CnnPolicy(Policy):
             best = int(np.argmax(flat))
         i, b = divmod(best, ANGLE_BINS)
         grasp = observation.planar_grasp(*centres[i], float(bin_centre(b)))
+        lap("choice" + (" (re-ranking: patches and inference)" if self.rerank else ""))
+        cropping = lap.ms.pop("patches and inference") - scored_ms
+        stages = {**lap.ms, "patches (cropping)": cropping}
         return Decision(grasp, float(scores[i, b]), inference_ms=1000 * self._inference_s, candidates=centres,
-                        candidate_scores=scores)
+                        candidate_scores=scores, stages_ms=stages)
 
 
 class PriorSamplingPolicy(CnnPolicy):

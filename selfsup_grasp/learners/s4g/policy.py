@@ -13,7 +13,6 @@ unsure the net is.
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +33,7 @@ from selfsup_grasp.learners.s4g.net import (
     voxel_cloud,
 )
 from selfsup_grasp.perception.depth import view_cloud
-from selfsup_grasp.policies.base import Decision, Observation, Policy
+from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 
 MIN_POINTS = 32
 """Fewer viewed points above the table than this: nothing to grasp."""
@@ -79,12 +78,8 @@ class S4GPolicy(Policy):
         return cls(net.to(devices.current()), **options)
 
     def act(self, observation: Observation) -> Decision:
-        clock, stages = [time.perf_counter()], {}
-
-        def lap(name: str) -> None:
-            clock.append(time.perf_counter())
-            stages[name] = 1000 * (clock[-1] - clock[-2])
-
+        lap = Laps()
+        stages = lap.ms
         cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
         if len(cloud) < MIN_POINTS:
             return Decision(None, reason=f"{len(cloud)} points above the table in reach")
