@@ -16,6 +16,7 @@ from selfsup_grasp.sim.scene import SceneSpec
 
 def cmd_bench_sim(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.bench import bench_sim
+    from selfsup_grasp.sim.grasp import PHASES
 
     scene = SceneSpec.load(args.scene)
     figures = bench_sim(scene, args.scenes, args.per_scene, args.seed)
@@ -28,6 +29,12 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     print(f"  attempts/s rebuilding the scene each time:  {figures['attempts_per_s_no_reuse']:.1f}")
     print(f"  render {scene.camera.width}x{scene.camera.height} ({figures['renderer']}): "
           f"{figures['render_ms']:.1f} ms/frame")
+    print("  one attempt by phase (medians): " + ", ".join(
+        f"{name} {figures[f'{name}_steps']:.0f} steps {figures[f'{name}_ms']:.1f} ms" for name in PHASES
+        if f"{name}_ms" in figures))
+    print(f"  one attempt: {figures['attempt_steps']:.0f} steps in {figures['attempt_ms']:.1f} ms; PyBullet's raw "
+          f"stepping on the same scenes {figures['raw_step_ms']:.3f} ms/step, so {figures['limit_ratio']:.2f}x the "
+          f"limit of its steps")
     return 0
 
 

@@ -13,19 +13,38 @@ from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background, observe, random_attempts, settle_scene
 from selfsup_grasp.policies.base import Policy, decide
 from selfsup_grasp.policies.registry import make_policy
+from selfsup_grasp.sim.grasp import PHASES
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 
 def bench_sim(scene: SceneSpec, scenes: int, per_scene: int, seed: int = 0,
               renders: int = 20) -> dict[str, float | str]:
-    """Lift-labelled attempts/s with and without scene reuse, and render time per frame."""
+    """Lift-labelled attempts/s with and without scene reuse, render time per frame, one attempt
+    by phase (steps and ms, medians over the attempts), and PyBullet's raw stepping rate on the
+    same settled scenes: `limit_ratio` is an attempt's time over what its steps alone take."""
     world = World(scene)
     try:
         figures: dict[str, float | str] = {"objects_per_scene": float(np.mean(scene.objects.count))}
+        phases: dict[str, list[tuple[int, float]]] = {name: [] for name in PHASES}
+        totals = []
         for reuse in (True, False):
             start = time.perf_counter()
-            n = sum(1 for _ in random_attempts(world, seed, scenes, per_scene, reuse=reuse))
+            n = 0
+            for attempt in random_attempts(world, seed, scenes, per_scene, reuse=reuse):
+                n += 1
+                if reuse:
+                    for name, value in attempt.outcome.phases.items():
+                        phases[name].append(value)
+                    totals.append((attempt.outcome.steps, sum(v[1] for v in attempt.outcome.phases.values())))
             figures[f"attempts_per_s_{'reuse' if reuse else 'no_reuse'}"] = n / (time.perf_counter() - start)
+        for name, values in phases.items():
+            if values:
+                figures[f"{name}_steps"] = float(np.median([v[0] for v in values]))
+                figures[f"{name}_ms"] = 1000 * float(np.median([v[1] for v in values]))
+        steps, seconds = np.array(totals, float).T if totals else (np.zeros(1), np.zeros(1))
+        figures["attempt_steps"], figures["attempt_ms"] = float(np.median(steps)), 1000 * float(np.median(seconds))
+        figures["raw_step_ms"] = raw_step_ms(world, seed, scenes, int(figures["attempt_steps"]))
+        figures["limit_ratio"] = figures["attempt_ms"] / (figures["attempt_steps"] * figures["raw_step_ms"])
         world.sample_scene(seeding.SCENE.rng(seed, 0))
         times = []
         for _ in range(renders):
@@ -37,6 +56,20 @@ def bench_sim(scene: SceneSpec, scenes: int, per_scene: int, seed: int = 0,
         return figures
     finally:
         world.close()
+
+
+def raw_step_ms(world: World, seed: int, scenes: int, steps: int) -> float:
+    """PyBullet's own stepping (ms per step, median over the scenes) on the settled scenes with
+    the gripper parked: the limit of any attempt of that many steps."""
+    per_step = []
+    for k in range(scenes):
+        scene = settle_scene(world, seed, k)
+        world.restore(scene.state)
+        start = time.perf_counter()
+        world.step(max(1, steps))
+        per_step.append((time.perf_counter() - start) / max(1, steps))
+        world.discard(scene.state)
+    return 1000 * float(np.median(per_step))
 
 
 @dataclass

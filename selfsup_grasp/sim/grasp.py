@@ -9,6 +9,7 @@ SE(3) grasps run through `execute_grasp` too; a planar grasp is the top-down spe
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,6 +106,8 @@ class GraspOutcome:
     """The gripper hit something before reaching the grasp pose and stopped there."""
     steps: int = 0
     held_bodies: set[int] = field(default_factory=set)
+    phases: dict[str, tuple[int, float]] = field(default_factory=dict)
+    """Physics steps and wall seconds of each phase of the attempt (`PHASES`), for `bench sim`."""
     kind: str = ""
     """What happened, from the gripper's readings and the simulator's truth (`FAILURE_KINDS`,
     or 'lifted' / 'two objects grasped'): for failure taxonomies, never a label."""
@@ -127,6 +130,18 @@ class _Trace:
     moved: float = 0.0
     closed_holding: bool = False
     closed_touching: set[int] = field(default_factory=set)
+    phases: dict[str, tuple[int, float]] = field(default_factory=dict)
+    clock: float = 0.0
+
+    def phase(self, name: str, steps: int) -> None:
+        """Close phase `name`, which took `steps` physics steps, at this moment."""
+        now = time.perf_counter()
+        self.phases[name] = (steps, now - self.clock)
+        self.clock = now
+
+
+PHASES = ("pre-grasp", "descent", "close", "squeeze", "lift", "hold")
+"""The phases of an attempt, in order (`GraspOutcome.phases`)."""
 
 
 def surface_height(depth: np.ndarray, camera: CameraSpec, x: float, y: float,
@@ -208,13 +223,16 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
                 return k + 1, True
         return k + 1, False
 
+    clock = time.perf_counter()
     quat = pose.quaternion
     grasp_base, _ = gripper.base_pose_for_tcp(pose.position, quat)
     start_base = grasp_base - pose.approach * protocol.pregrasp_distance
     gripper.teleport(start_base, quat)
     gripper.open()
-    trace = _Trace(target=_nearest_object(world, pose.position))
-    if _in_collision(world):
+    trace = _Trace(target=_nearest_object(world, pose.position), clock=clock)
+    in_collision = _in_collision(world)
+    trace.phase("pre-grasp", 0)
+    if in_collision:
         return _outcome(world, pose, protocol, before, steps, reason="pregrasp in collision", trace=trace)
 
     dt = world.spec.physics.timestep
@@ -223,8 +241,9 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     slow_start = start_base + pose.approach * fast
     n, _ = drive(_segment(start_base, slow_start, protocol.approach_speed * dt), quat, guarded=False)
     steps += n
-    n, blocked = drive(_segment(slow_start, grasp_base, protocol.contact_speed * dt), quat, guarded=True)
-    steps += n
+    n2, blocked = drive(_segment(slow_start, grasp_base, protocol.contact_speed * dt), quat, guarded=True)
+    steps += n2
+    trace.phase("descent", n + n2)
     if blocked:
         trace.blocked_by = {c[2] for c in pb.getContactPoints(bodyA=gripper.body, physicsClientId=world.client)}
     if len(before):
@@ -238,16 +257,20 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
         if k >= 8 and gaps[-8] - gaps[-1] < 0.1 * spec.close_speed * 8 * world.spec.physics.timestep:
             break
     steps += k + 1
+    trace.phase("close", k + 1)
     gripper.hold()
     world.step(protocol.squeeze_steps)
     steps += protocol.squeeze_steps
+    trace.phase("squeeze", protocol.squeeze_steps)
     trace.closed_holding = gripper.read().holding(spec)
     trace.closed_touching = gripper.touching()
 
     here, _ = gripper.base_pose()
     n, _ = drive(_segment(here, here + np.array([0, 0, protocol.lift_height]), protocol.lift_speed * dt), quat,
                  guarded=False)
+    trace.phase("lift", n)
     world.step(protocol.hold_steps)
+    trace.phase("hold", protocol.hold_steps)
     steps += n + protocol.hold_steps
     return _outcome(world, pose, protocol, before, steps, blocked=blocked, trace=trace)
 
@@ -320,7 +343,7 @@ def _outcome(world: World, pose: GraspPose, protocol: GraspProtocol, before: np.
         object_index=world.objects[index].index if index >= 0 else -1,
         object_name=world.objects[index].spec.label if index >= 0 else "",
         reading=reading, pose=pose, reason=reason if not success else "", descent_blocked=blocked,
-        steps=steps, held_bodies=held,
+        steps=steps, held_bodies=held, phases=dict(trace.phases) if trace else {},
     )
     outcome.kind = _kind(outcome, trace or _Trace(), world)
     return outcome
