@@ -51,11 +51,11 @@ class PhysicalTrial:
 
 @dataclass
 class OverrideCounts:
-    """What the trials did to the labels."""
+    """What the trials did to the labels: trials applied, the voxel points whose labels they set,
+    analytic negatives made positive and positives made negative, and the hard negatives."""
 
     trials: int = 0
     points: int = 0
-    """Voxel points whose label a trial set."""
     flipped_to_positive: int = 0
     flipped_to_negative: int = 0
     hard_negatives: int = 0
