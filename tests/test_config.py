@@ -76,6 +76,10 @@ def test_every_experiment_file_loads(path):
     elif path.parent.name == "ablations":
         spec = AblationSpec.load(path)
         assert CampaignSpec.load(spec.stage0).trials >= 20000 and spec.variant in path.stem
+    elif path.stem.startswith("stages_") and path.parent.name == "s4g":
+        from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec
+        spec = S4GStagesSpec.load(path)
+        assert len(spec.trials) == 3 and sum(spec.trials) <= 15000  # the budget of physical attempts
     elif path.stem.startswith("stages_"):
         assert len(StagesSpec.load(path).trials) >= 2
     elif path.parent.name == "compare":
