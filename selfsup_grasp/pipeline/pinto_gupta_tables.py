@@ -14,7 +14,7 @@ from selfsup_grasp.core.config import to_dict
 from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.data.testsets import TESTSET_FILE
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
-from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples
+from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.evaluate import ScoreReport, score_model, testset_samples
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
@@ -285,9 +285,10 @@ def _plot_data_size(points: list[tuple[int, TestMetrics]], path: Path) -> None:
 
 HEAD_VARIANTS = (("18 heads (the paper)", "stage0", {}),
                  ("shared head", "shared", {"heads": "shared"}),
-                 ("18 heads, no rotation augmentation", "stage0_noaug", {"augment": False}),
-                 ("shared head, no half-turn augmentation", "shared_noaug", {"heads": "shared", "augment": False}))
-"""(row, cell name, training options): the first is the paper's net, the cell the other tables share."""
+                 ("18 heads, no rotation augmentation", "stage0_noaug", {"augment": False}))
+"""(row, cell name, training options): the first is the paper's net, the cell the other tables share.
+(The shared head without its half-turn augmentation is one more row here, left out of the small
+table for time.)"""
 
 
 def oracle_correct(scores: np.ndarray, samples: GraspSamples, oracle: dict) -> np.ndarray:
@@ -308,6 +309,8 @@ def heads_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
               "vs 18 heads (paired)", *(f"{Path(s).stem}: one grasp per scene" for s in settings.scenes),
               f"{Path(settings.clutter_scene).stem}: tables cleared", "objects removed", "paper"]
     rows, base = [], None
+    # the top of the curve: the rows' nets, on all the training data
+    full = len(split_by_scene(load_samples([stage0]), TrainConfig.val_fraction, spec.seed)[0])
     for k, (name, cell, options) in enumerate(HEAD_VARIANTS):
         model = cnn_model(cells, cell, [stage0], **options)
         report, scores, samples, _ = score_model(model, testset_folder(cells))
@@ -331,8 +334,9 @@ def heads_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
         row.append("-" if cleared is None else rate_text(cleared) + ("" if k == 0 else f"; {versus(cleared, base[3])}"))
         row.append("-" if episodes is None else clutter_figures(episodes)["objects removed (completion)"])
         rows.append((*row, paper.get(name, "-")))
-    curves = {name: [(n, test_metrics(cells, cnn_model(cells, f"{cell}_n{n}" if options else f"n{n}", [stage0],
-                                                       max_train=n, **options))) for n in settings.sizes]
+    curves = {name: [*((n, test_metrics(cells, cnn_model(cells, f"{cell}_n{n}" if options else f"n{n}", [stage0],
+                                                         max_train=n, **options))) for n in settings.sizes),
+                     (full, test_metrics(cells, cnn_model(cells, cell, [stage0], **options)))]
               for name, cell, options in HEAD_VARIANTS[:2]}
     for name, points in curves.items():
         rows.append((f"{name}: data-size curve", *("-",) * (len(header) - 2), "; ".join(
