@@ -113,8 +113,9 @@ def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]
         best = named[0] if named else max(mine, key=lambda r: (r.success if r.kind == "single" else r.completion).value)
         for r in mine:
             cost = costs.get(r.method, {})
+            paired = "reference" if named and r is best else paired_against(best, r)
             rows.append((table, r.method, str(r.success), str(r.completion) if r.kind == "clutter" else "-",
-                         paired_against(best, r), " / ".join(_ms(r.processing_ms)), " / ".join(_ms(r.inference_ms)),
+                         paired, " / ".join(_ms(r.processing_ms)), " / ".join(_ms(r.inference_ms)),
                          cost.get("data", "-"), cost.get("data_time", "-"), cost.get("train_time", "-")))
     return rows
 
