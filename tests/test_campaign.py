@@ -85,8 +85,9 @@ def test_resume_tops_up_without_duplicates(tmp_path, reference):
     assert run_campaign(campaign, tmp_path / "run", progress=False).added == 0
 
 
-def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path):
-    cfg = config(tmp_path, trials=200)
+@pytest.mark.parametrize("kind", ["planar", "se3"])
+def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind):
+    cfg = config(tmp_path, trials=200) if kind == "planar" else pose_config(tmp_path, 200)
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "collect", str(cfg), "--out", str(out),
@@ -116,6 +117,8 @@ def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path):
     run_campaign(CampaignSpec.load(cfg), fresh, progress=False)
     assert_same(resumed, stored(fresh))
     assert "resume" in (out / "log.txt").read_text()
+    if kind == "se3":  # the poses and the judge's verdicts too
+        assert stored_poses(out)[2] == stored_poses(fresh)[2]
 
 
 def snapshot(folder: Path) -> dict:
