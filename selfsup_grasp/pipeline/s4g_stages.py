@@ -110,7 +110,8 @@ def stage_campaign(spec: S4GStagesSpec, name: str, policy: str, trials: int, sta
 
 
 def run_s4g_stages(spec: S4GStagesSpec, out: str | Path, progress: bool = True) -> list[S4GStage]:
-    """Stage 0, the stages after it, and the physical-only contrast into `out/<name>/`."""
+    """Stage 0, the stages after it and the physical-only contrast, into `out/stage<k>/{campaign,model}`
+    and `out/physical_only/`; every step resumes where it stopped."""
     out = Path(out)
     _, _, scenes = label_scenes(spec)
     base = S4GTrainConfig(labels=(spec.labels,), out="", val=spec.val, preset=spec.preset,
