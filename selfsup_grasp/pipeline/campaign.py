@@ -29,7 +29,7 @@ from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.store import SceneRecord, TrialStore
 from selfsup_grasp.learners.registry import privileged_provider
 from selfsup_grasp.perception.roi import RoiSettings
-from selfsup_grasp.pipeline.trials import FALLBACK, learn_background, observe, scene_policy_attempts, settle_scene
+from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy, RandomPosePolicy
@@ -141,8 +141,8 @@ class SceneCollector:
         self.fallback.reset([*seeding.GRASPS.entropy(c.seed, scene_index), 1])  # a stream of its own
         trials = []
         attempts = scene_policy_attempts(world, scene, observation, self.policy, count, self.fallback, self.judge)
-        for j, (decision, o, seconds, verdict) in enumerate(attempts):
-            grasp, chooser = decision.action, (c.policy if decision.reason != FALLBACK else self.fallback.name)
+        for j, (chooser, decision, o, seconds, verdict) in enumerate(attempts):
+            grasp = decision.action
             u, v, theta, region, pose = grasp_fields(grasp, o.pose.rotation, world.spec.camera)
             trials.append(Trial(
                 trial_id=scene_index * c.trials_per_scene + j, scene_index=scene_index, trial_index=j,
@@ -152,7 +152,8 @@ class SceneCollector:
                 success=int(o.success), valid=int(o.valid), lifted_truth=int(o.lifted_truth),
                 truth_object=o.object_index, truth_object_name=o.object_name, gap=o.reading.gap,
                 pad_force_left=o.reading.pad_forces[0], pad_force_right=o.reading.pad_forces[1],
-                descent_blocked=int(o.descent_blocked), reason=o.reason, policy=chooser,
+                descent_blocked=int(o.descent_blocked), reason=o.reason,
+                policy=c.policy if chooser is self.policy else chooser.name,
                 model_version=self.model_version, prior_score=decision.score, seconds=seconds,
                 processing_ms=decision.processing_ms, inference_ms=decision.inference_ms, **pose,
                 failure_kind=o.kind, analytic_verdict=verdict[0] if verdict else "",

@@ -95,9 +95,6 @@ def random_attempts(world: World, seed: int, scenes: int, per_scene: int, first_
         world.discard(scene.state)
 
 
-FALLBACK = "the policy chose none: a random grasp"
-"""The reason of a campaign decision made by the fallback policy."""
-
 Verdict = tuple[str, float]
 """A privileged judge's verdict on a grasp ('feasible' or why not) and its score."""
 
@@ -105,20 +102,18 @@ Verdict = tuple[str, float]
 def scene_policy_attempts(world: World, scene: SettledScene, observation: Observation, policy: Policy,
                           count: int, fallback: Policy | None = None,
                           judge: Callable[[np.ndarray, np.ndarray], Verdict] | None = None,
-                          ) -> Iterator[tuple[Decision, GraspOutcome, float, Verdict | None]]:
-    """`count` decisions of `policy` on one settled scene, each executed from its snapshot:
-    (decision, outcome, seconds, the judge's verdict on the executed pose against the settled
-    scene). Where the policy chooses nothing, `fallback` does (its decision's reason says so).
-    The caller seeds the policies."""
+                          ) -> Iterator[tuple[Policy, Decision, GraspOutcome, float, Verdict | None]]:
+    """`count` decisions on one settled scene, each executed from its snapshot: (the policy that
+    chose - `policy`, or `fallback` where `policy` chose nothing - decision, outcome, seconds, the
+    judge's verdict on the executed pose against the settled scene). The caller seeds the policies."""
     for _ in range(count):
         start = time.perf_counter()
-        decision = decide(policy, observation)
+        chooser, decision = policy, decide(policy, observation)
         if decision.action is None and fallback is not None:
-            decision = decide(fallback, observation)
-            decision.reason = FALLBACK
+            chooser, decision = fallback, decide(fallback, observation)
         if decision.action is None:
             raise RuntimeError(f"policy {policy.name!r} chose no grasp ({decision.reason}); campaign policies "
                                f"must always grasp")
         outcome = attempt_from_state(world, scene, decision.action)
         verdict = None if judge is None else judge(outcome.pose.rotation, outcome.pose.position)  # restored scene
-        yield decision, outcome, time.perf_counter() - start, verdict
+        yield chooser, decision, outcome, time.perf_counter() - start, verdict
