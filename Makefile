@@ -23,12 +23,13 @@ setup-test: $(VENV)/.installed-test
 demo: setup
 	$(BIN)/selfsup-grasp demo --out runs/demo
 
+# Two test processes, one module to each at a time (module fixtures are made once).
 test: setup-test
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # The fast lane: everything but the physics-heavy, training and subprocess tests (marked slow).
 test-fast: setup-test
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
 
 bench: setup
 	$(BIN)/selfsup-grasp bench sim

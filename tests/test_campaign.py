@@ -86,8 +86,11 @@ def test_resume_tops_up_without_duplicates(tmp_path, reference):
 
 
 @pytest.mark.parametrize("kind", ["planar", "se3"])
-def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind):
-    cfg = config(tmp_path, trials=200) if kind == "planar" else pose_config(tmp_path, 200)
+def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind, request):
+    """Killed part-way through a scene, then rerun: the same trials as an uninterrupted campaign
+    (the module's reference of the same seed and length), none lost and none twice."""
+    trials = 40 if kind == "planar" else 30
+    cfg = config(tmp_path, trials) if kind == "planar" else pose_config(tmp_path, trials)
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "collect", str(cfg), "--out", str(out),
@@ -96,29 +99,33 @@ def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind):
     deadline = time.time() + 300
     count = 0
     while time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
+        time.sleep(0.05)
         try:
             with TrialStore.open(out / DB_NAME, readonly=True) as store:  # a reader beside the writer
                 count = store.count()
         except StoreError:
             continue
-        if count >= 60:
+        if count >= 5:
             break
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert 0 < count < 200, "the campaign was not caught part-way"
+    assert 0 < count < trials, "the campaign was not caught part-way"
     interrupted = stored(out)
-    assert 0 < len(interrupted["trial_id"]) < 200
+    assert 0 < len(interrupted["trial_id"]) < trials
     result = cli("collect", str(cfg), "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
     resumed = stored(out)
-    assert list(resumed["trial_id"]) == list(range(200))
-    fresh = tmp_path / "fresh"
-    run_campaign(CampaignSpec.load(cfg), fresh, progress=False)
-    assert_same(resumed, stored(fresh))
+    assert list(resumed["trial_id"]) == list(range(trials))
     assert "resume" in (out / "log.txt").read_text()
-    if kind == "se3":  # the poses and the judge's verdicts too
-        assert stored_poses(out)[2] == stored_poses(fresh)[2]
+    if kind == "planar":
+        assert_same(resumed, request.getfixturevalue("reference"))
+    else:  # the poses and the judge's verdicts too
+        planar, poses, fingerprint = request.getfixturevalue("pose_reference")
+        assert_same(resumed, planar)
+        _, resumed_poses, resumed_fingerprint = stored_poses(out)
+        for c in POSE_COMPARED:
+            assert np.array_equal(resumed_poses[c], poses[c]), c
+        assert resumed_fingerprint == fingerprint
 
 
 def snapshot(folder: Path) -> dict:

@@ -136,31 +136,41 @@ def test_clutter_scenes_reach_the_whole_table_the_camera_sees():
     assert SceneSpec.load("random_train5").reach_bounds == ((-0.2, 0.2), (-0.2, 0.2))  # campaigns: the drop area
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("pool", ["2 workers", "ray"])
-def test_robot_tests_give_the_same_episodes_on_any_pool(pool, request):
-    """Single grasps and clutter runs on 2 local processes or Ray actors equal those run here."""
+def plain(episodes):
+    """Episodes without their decision times (which differ run to run)."""
     from dataclasses import asdict
 
+    return [{**asdict(e), "attempts": [{**asdict(a), "processing_ms": 0, "inference_ms": 0} for a in e.attempts]}
+            for e in episodes]
+
+
+MISSES_RULE = EpisodeRule(max_attempts=4, max_consecutive_failures=2)
+
+
+@pytest.fixture(scope="module")
+def robot_tests_here():
+    """Single grasps and clutter runs in this process: what every pool must give."""
+    return (grasp_outcomes("random_test1", 4, 5000, "random", progress=False),
+            plain(clutter_removal(AlwaysMisses(), "exact_box_cylinder", runs=2, seed=0, rule=MISSES_RULE,
+                                  progress=False)),
+            clutter_removal("random", "clutter_test5", runs=3, seed=7000, progress=False))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pool", ["2 workers", "ray"])
+def test_robot_tests_give_the_same_episodes_on_any_pool(pool, request, robot_tests_here):
+    """Single grasps and clutter runs on 2 local processes or Ray actors equal those run here."""
     from selfsup_grasp.pipeline.workers import Pool
 
     if pool == "ray":
         request.getfixturevalue("ray_local")
     there = Pool(2, "ray" if pool == "ray" else "local")
-
-    def plain(episodes):  # decision times differ run to run
-        return [{**asdict(e), "attempts": [{**asdict(a), "processing_ms": 0, "inference_ms": 0} for a in e.attempts]}
-                for e in episodes]
-
-    here = grasp_outcomes("random_test1", 4, 5000, "random", progress=False)
-    assert np.array_equal(grasp_outcomes("random_test1", 4, 5000, "random", progress=False, pool=there), here)
+    singles, misses, random_here = robot_tests_here
+    assert np.array_equal(grasp_outcomes("random_test1", 4, 5000, "random", progress=False, pool=there), singles)
     if pool != "ray":  # a Policy object travels to local workers (Ray's would not find this test module)
-        rule = EpisodeRule(max_attempts=4, max_consecutive_failures=2)
-        mine = clutter_removal(AlwaysMisses(), "exact_box_cylinder", runs=2, seed=0, rule=rule, progress=False)
-        theirs = clutter_removal(AlwaysMisses(), "exact_box_cylinder", runs=2, seed=0, rule=rule, progress=False,
-                                 pool=there)
-        assert plain(theirs) == plain(mine)
-    random_here = clutter_removal("random", "clutter_test5", runs=3, seed=7000, progress=False)
+        theirs = clutter_removal(AlwaysMisses(), "exact_box_cylinder", runs=2, seed=0, rule=MISSES_RULE,
+                                 progress=False, pool=there)
+        assert plain(theirs) == misses
     random_there = clutter_removal("random", "clutter_test5", runs=3, seed=7000, progress=False, pool=there)
     assert plain(random_there) == plain(random_here) and sum(len(e.executed) for e in random_here) >= 3
 

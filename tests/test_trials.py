@@ -55,3 +55,46 @@ def test_mog_roi_matches_the_objects(world):
         truth = np.isin(frame.segmentation, [o.body for o in world.objects])
         assert mask_iou(mask, truth) > 0.9  # measured 0.97-0.99
         assert 1 <= len(regions) <= len(world.objects)
+
+
+def test_a_scene_names_one_of_the_grasp_protocols():
+    from typing import get_args, get_type_hints
+
+    from selfsup_grasp.core.config import ConfigError, from_dict
+    from selfsup_grasp.sim.grasp import FAST_PROTOCOL, PROTOCOL, PROTOCOLS
+    from selfsup_grasp.sim.scene import Physics
+
+    assert set(get_args(get_type_hints(Physics)["protocol"])) == set(PROTOCOLS)
+    assert PROTOCOLS["standard"] is PROTOCOL and FAST_PROTOCOL.lift_height == PROTOCOL.lift_height
+    assert FAST_PROTOCOL.hold_steps == PROTOCOL.hold_steps  # slips show in the hold: it is not shortened
+    with pytest.raises(ConfigError, match="protocol"):
+        from_dict(Physics, {"protocol": "quick"}, "scene.toml")
+
+
+def test_a_campaign_may_override_its_scenes_protocol(tmp_path):
+    from dataclasses import replace
+
+    from selfsup_grasp.pipeline.campaign import CampaignSpec
+
+    campaign = CampaignSpec(name="c", scene="random_train1", trials=10)
+    assert campaign.scene_spec().physics.protocol == "standard"
+    assert "protocol" not in campaign.identity()["scene"]["physics"]  # every store made before keeps its identity
+    fast = replace(campaign, protocol="fast")
+    assert fast.scene_spec().physics.protocol == "fast" and fast.identity() != campaign.identity()
+
+
+@pytest.mark.slow
+def test_two_protocols_run_the_same_grasps_from_the_same_snapshots():
+    from selfsup_grasp.pipeline.label_noise import compare_protocols, measure_label_noise
+    from selfsup_grasp.sim.scene import SceneSpec
+
+    scene = SceneSpec.load("random_train1")
+    pairs = compare_protocols(scene, "fast", attempts=4, per_scene=1, seed=2, progress=False)
+    alone = measure_label_noise(scene, 4, 1, 2, progress=False)
+    assert pairs.noise["standard"].confusion == alone.confusion  # the first protocol's attempts are its own
+    assert sum(pairs.pairs.values()) == 4 and pairs.agreement.n == 4
+    assert max(pairs.steps["fast"]) < max(pairs.steps["standard"])
+    rows = dict((r[0], r[1:]) for r in pairs.rows())
+    assert rows["attempts"] == ("4", "4")
+    again = compare_protocols(scene, "standard", attempts=2, per_scene=1, seed=2, progress=False)
+    assert again.protocols == ("standard", "standard again")

@@ -12,12 +12,11 @@ from pathlib import Path
 
 from selfsup_grasp.cli.common import (
     Commands,
-    add_backend,
     add_out,
+    add_pool,
     add_quiet,
     add_scene,
     add_seed,
-    add_workers,
     overrides,
     pool_of,
     positive,
@@ -26,6 +25,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.campaign_report import campaign_stats, stats_rows, write_report
 from selfsup_grasp.evaluation.tables import markdown_table, write_table
+from selfsup_grasp.sim.grasp import PROTOCOLS
 from selfsup_grasp.sim.scene import SceneSpec
 
 
@@ -96,11 +96,24 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_labels(args: argparse.Namespace) -> int:
-    """Label noise: random grasps at objects, gripper-sensed label against simulator truth."""
-    from selfsup_grasp.pipeline.label_noise import measure_label_noise
+    """Label noise: random grasps at objects, gripper-sensed label against simulator truth; with
+    --against, the same grasps by a second protocol from the same snapshots, paired."""
+    from selfsup_grasp.pipeline.label_noise import compare_protocols, measure_label_noise
 
-    scene = SceneSpec.load(args.scene)
-    noise = measure_label_noise(scene, args.attempts, args.per_scene, args.seed)
+    scene, pool = SceneSpec.load(args.scene), pool_of(args, args.workers)
+    if args.protocol:
+        scene = replace(scene, physics=replace(scene.physics, protocol=args.protocol))
+    if args.against:
+        pairs = compare_protocols(scene, args.against, args.attempts, args.per_scene, args.seed, not args.quiet, pool)
+        title = (f"Grasp protocols paired: {scene.name}, {pairs.noise[pairs.protocols[1]].attempts} random grasps, "
+                 f"seed {args.seed}, each by '{pairs.protocols[0]}' and '{args.against}'")
+        md, _ = write_table(args.out, "protocols", ["figure", *pairs.protocols], pairs.rows(), title=title)
+        write_table(args.out, "protocol_differences", ["scene", "attempt", *(f"{n} kind" for n in pairs.protocols)],
+                    pairs.differences)
+        print(md.read_text())
+        print(f"written: {md} (+ .csv, protocol_differences.md)")
+        return 0
+    noise = measure_label_noise(scene, args.attempts, args.per_scene, args.seed, not args.quiet, pool)
     title = f"Label noise: {scene.name}, {noise.attempts} random grasps, seed {args.seed}"
     md, _ = write_table(args.out, "label_noise", ["figure", "value"], noise.rows(), title=title)
     write_table(args.out, "label_noise_reasons", ["reason", "count"], noise.reasons.most_common())
@@ -135,9 +148,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("config", help="campaign TOML (experiments/...)")
     add_out(p, help="campaign folder; an existing one is resumed")
     p.add_argument("--trials", type=positive)
-    add_workers(p)
+    add_pool(p)
     add_seed(p, None, help="override the campaign's seed")
-    add_backend(p)
     add_quiet(p)
 
     p = commands.add("stats", cmd_stats, "counts and rates of a campaign store")
@@ -155,6 +167,11 @@ def add_commands(commands: Commands) -> None:
     add_seed(p)
     p.add_argument("--attempts", type=positive, default=1000)
     p.add_argument("--per-scene", type=positive, default=10, help="attempts per settled scene")
+    p.add_argument("--protocol", choices=sorted(PROTOCOLS), help="grasp protocol (default: the scene's)")
+    p.add_argument("--against", choices=sorted(PROTOCOLS),
+                   help="also run every grasp by this protocol from the same snapshot; the labels paired")
+    add_pool(p, 1)
+    add_quiet(p)
     add_out(p, "runs/label_noise")
 
     p = commands.add("picture", cmd_picture, "a scene image with random grasps drawn on it")
@@ -165,5 +182,4 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--policy", action="append",
                    help="draw this policy's first grasp instead (repeatable: side by side)")
     p.add_argument("--scenes", type=positive, default=3, help="with --policy: scene draws, one row each")
-    add_workers(p, 1)
-    add_backend(p)
+    add_pool(p, 1)

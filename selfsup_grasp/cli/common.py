@@ -89,6 +89,12 @@ def add_backend(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray-address", dest="ray_address", help="Ray cluster address (backend ray)")
 
 
+def add_pool(p: argparse.ArgumentParser, default: int | None = None) -> None:
+    """The options of a scene-parallel job: how many workers, and where they run."""
+    add_workers(p, default)
+    add_backend(p)
+
+
 def pool_of(args: argparse.Namespace, workers: int):
     """The worker pool the command line asks for (`--backend`, `--ray-address`), `workers` strong."""
     from selfsup_grasp.pipeline.workers import Pool

@@ -8,12 +8,11 @@ from dataclasses import replace
 
 from selfsup_grasp.cli.common import (
     Commands,
-    add_backend,
     add_device,
     add_out,
+    add_pool,
     add_quiet,
     add_seed,
-    add_workers,
     overrides,
     pool_of,
     positive,
@@ -46,8 +45,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("config", help="candidate-label TOML (experiments/gpd/...)")
     add_out(p)
     p.add_argument("--scenes", type=positive)
-    add_workers(p)
-    add_backend(p)
+    add_pool(p)
     add_quiet(p)
     p = gpd.add("train", cmd_gpd_train, "train a candidate classifier: gpd3, gpd12 (images) or pointnet (points); "
                 "resumes")

@@ -8,12 +8,11 @@ from pathlib import Path
 
 from selfsup_grasp.cli.common import (
     Commands,
-    add_backend,
     add_device,
     add_policies,
+    add_pool,
     add_quiet,
     add_seed,
-    add_workers,
     pool_of,
     positive,
 )
@@ -68,8 +67,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--scene", action="append", required=True, help="scene TOML or name (repeatable)")
     p.add_argument("--trials", type=positive, default=50)
     add_seed(p, 5000)
-    add_workers(p, 1)
-    add_backend(p)
+    add_pool(p, 1)
     add_quiet(p)
     p.add_argument("--out", help="also write the table here")
 
@@ -81,8 +79,7 @@ def add_commands(commands: Commands) -> None:
     add_seed(p, 7000)
     p.add_argument("--max-attempts", dest="max_attempts", type=positive, help="cap (default: the scene's)")
     p.add_argument("--max-failures", dest="max_failures", type=positive, help="end after K failures in a row")
-    add_workers(p, 1)
-    add_backend(p)
+    add_pool(p, 1)
     add_quiet(p)
     p.add_argument("--out", help="also write the episodes and pictures here")
 
@@ -90,6 +87,5 @@ def add_commands(commands: Commands) -> None:
     add_device(p)
     p.add_argument("config", help="comparison TOML (experiments/compare/...)")
     p.add_argument("--out", required=True, help="comparison folder; an existing one is resumed")
-    add_workers(p, 1)
-    add_backend(p)
+    add_pool(p, 1)
     add_quiet(p)

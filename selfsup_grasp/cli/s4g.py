@@ -11,10 +11,10 @@ from dataclasses import replace
 from selfsup_grasp.cli.common import (
     BENCH,
     Commands,
-    add_backend,
     add_device,
     add_out,
     add_policies,
+    add_pool,
     add_quiet,
     add_seed,
     add_workers,
@@ -179,8 +179,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("config", help="label-set TOML (experiments/s4g/...)")
     p.add_argument("--out", required=True, help="label-set folder; an existing one is resumed")
     p.add_argument("--scenes", type=positive)
-    add_workers(p)
-    add_backend(p)
+    add_pool(p)
     add_seed(p, None, help="override the label set's seed")
     add_quiet(p)
 
@@ -234,8 +233,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--seed", type=non_negative, default=777, help="scene seed (default %(default)s: not a label set's)")
     p.add_argument("--target", choices=["vertical", "best"], help="override the label rule")
     p.add_argument("--max-pairs", type=positive, help="override the pairs kept per object")
-    add_workers(p, 2)
-    add_backend(p)
+    add_pool(p, 2)
     add_quiet(p)
 
     p = s4g.add("agreement", cmd_s4g_agreement,

@@ -7,7 +7,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from selfsup_grasp.cli.common import Commands, add_backend, add_out, add_quiet, add_workers, pool_of
+from selfsup_grasp.cli.common import Commands, add_out, add_pool, add_quiet, pool_of
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.evaluation.tables import markdown_table
 
@@ -38,6 +38,5 @@ def add_commands(commands: Commands) -> None:
     add_out(p)
     p.add_argument("--reuse-stage0", dest="reuse_stage0", help="an existing stage-0 campaign folder")
     p.add_argument("--reuse-testset", dest="reuse_testset", help="an existing test-set folder")
-    add_workers(p, 1)  # robot-test episodes; campaigns and label sets keep their files' workers
-    add_backend(p)
+    add_pool(p, 1)  # robot-test episodes; campaigns and label sets keep their files' workers
     add_quiet(p)

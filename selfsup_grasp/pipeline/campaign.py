@@ -57,6 +57,8 @@ class CampaignSpec:
     stage: int = 0
     split: Literal["train", "test"] | None = None
     """Override the scene's random_urdfs split."""
+    protocol: Literal["standard", "fast"] | None = added(None)
+    """Override the scene's grasp protocol (`[physics] protocol`)."""
     policy: str = "random"
     """'random' (stage 0), 'prior' (importance sampling on `model`'s 800 x 18 prior: stage k), or
     any policy spec (`selfsup-grasp policies`), planar or SE(3), e.g. 's4g:runs/s4g/model.pt'.
@@ -98,6 +100,8 @@ class CampaignSpec:
         spec = SceneSpec.load(self.scene)
         if self.split is not None:
             spec = replace(spec, objects=replace(spec.objects, split=self.split))
+        if self.protocol is not None:
+            spec = replace(spec, physics=replace(spec.physics, protocol=self.protocol))
         return spec
 
     def identity(self) -> dict[str, Any]:

@@ -3,13 +3,18 @@ random grasps it counts."""
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from selfsup_grasp.evaluation.stats import Rate
-from selfsup_grasp.pipeline.trials import Attempt, random_attempts, settle_scene
+from selfsup_grasp.pipeline.trials import Attempt, attempt_from_state, random_attempts, random_scene_grasps, settle_scene
+from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.sim.grasp import PROTOCOLS
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.viz import GREEN, RED, draw_grasp, save_rgb
 
@@ -75,26 +80,108 @@ class LabelNoise:
         ]
 
 
-def measure_label_noise(scene: SceneSpec, attempts: int, per_scene: int, seed: int,
-                        progress: bool = True) -> LabelNoise:
-    """Random grasps at objects, each gripper-sensed label counted against the simulator's truth."""
+@dataclass
+class ProtocolPairs:
+    """The same random grasps executed from the same snapshots by two grasp protocols: each
+    one's label noise, and how often their labels agree (`sim.grasp.PROTOCOLS`)."""
+
+    protocols: tuple[str, str]
+    noise: dict[str, LabelNoise]
+    pairs: Counter = field(default_factory=Counter)
+    """(first's label, second's label) -> count, attempts valid under both."""
+    steps: dict[str, list[int]] = field(default_factory=dict)
+    differences: list[tuple[int, int, str, str]] = field(default_factory=list)
+    """(scene, attempt, first's kind, second's kind) wherever the labels differ."""
+
+    @property
+    def agreement(self) -> Rate:
+        return Rate(self.pairs[(True, True)] + self.pairs[(False, False)], sum(self.pairs.values()))
+
+    def rows(self) -> list[tuple[str, ...]]:
+        a, b = self.protocols
+        rows = [(name, va, vb) for (name, va), (_, vb) in zip(self.noise[a].rows(), self.noise[b].rows())]
+        rows.append(("physics steps per attempt (median)", *(f"{np.median(self.steps[n]):.0f}" for n in (a, b))))
+        rows.append((f"labels agree, {a} vs {b} (valid under both)", str(self.agreement), ""))
+        rows.append((f"success under {a} only / {b} only", str(self.pairs[(True, False)]),
+                     str(self.pairs[(False, True)])))
+        return rows
+
+
+@dataclass(frozen=True)
+class _NoiseJob:
+    scene: SceneSpec
+    seed: int
+    per_scene: int
+    protocols: tuple[str, ...]
+
+
+class _NoiseWorker:
+    """Scene k's random grasps, each executed once by each protocol from the same snapshot."""
+
+    def __init__(self, job: _NoiseJob):
+        self.job, self.world = job, World(job.scene)
+
+    def run(self, scene_index: int) -> tuple[int, list[list[Attempt]]]:
+        job, world = self.job, self.world
+        scene, grasps = random_scene_grasps(world, job.seed, scene_index, job.per_scene)
+        tried = []
+        for j, grasp in enumerate(grasps):
+            by_protocol = []
+            for name in job.protocols:
+                start = time.perf_counter()
+                outcome = attempt_from_state(world, scene, grasp, PROTOCOLS[name])
+                by_protocol.append(Attempt(scene_index, j, grasp, outcome, time.perf_counter() - start))
+            tried.append(by_protocol)
+        world.discard(scene.state)
+        return scene_index, tried
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def _noise_runs(scene: SceneSpec, attempts: int, per_scene: int, seed: int, protocols: tuple[str, ...],
+                pool: Pool | int, progress: bool) -> Iterable[list[Attempt]]:
+    """Each random grasp's attempts, one per protocol, in scene order whatever the pool."""
     from tqdm import tqdm
 
+    for name in protocols:
+        if name not in PROTOCOLS:
+            raise ValueError(f"protocol {name!r}: not one of {sorted(PROTOCOLS)}")
     scenes = -(-attempts // per_scene)
-    world = World(scene)
-    noise = LabelNoise()
-    bar = tqdm(total=scenes * per_scene, unit="try", desc="label noise", mininterval=1.0, disable=not progress)
-    try:
-        for attempt in random_attempts(world, seed, scenes, per_scene):
-            noise.add(attempt)
-            bar.update()
-            if attempt.attempt_index == per_scene - 1:
-                bar.set_postfix(success=f"{noise.success.value:.2f}", agree=f"{noise.agreement.value:.3f}",
-                                refresh=False)
-    finally:
-        bar.close()
-        world.close()
-    return noise
+    job = _NoiseJob(scene, seed, per_scene, protocols)
+    results: dict[int, list[list[Attempt]]] = {}
+    with tqdm(total=scenes * per_scene, unit="try", desc="label noise", mininterval=1.0, disable=not progress) as bar:
+        for k, tried in map_tasks(_NoiseWorker, job, list(range(scenes)), pool):
+            results[k] = tried
+            bar.update(len(tried))
+    for k in range(scenes):
+        yield from results[k]
+
+
+def measure_label_noise(scene: SceneSpec, attempts: int, per_scene: int, seed: int,
+                        progress: bool = True, pool: Pool | int = 1) -> LabelNoise:
+    """Random grasps at objects, each gripper-sensed label counted against the simulator's truth."""
+    name = scene.physics.protocol
+    return LabelNoise.of(tried[0] for tried in _noise_runs(scene, attempts, per_scene, seed, (name,), pool, progress))
+
+
+def compare_protocols(scene: SceneSpec, against: str, attempts: int, per_scene: int, seed: int,
+                      progress: bool = True, pool: Pool | int = 1) -> ProtocolPairs:
+    """The scene's protocol and `against` on the same grasps from the same snapshots (the same
+    protocol twice measures how far a replay from a snapshot repeats itself)."""
+    names = (scene.physics.protocol, against if against != scene.physics.protocol else f"{against} again")
+    result = ProtocolPairs(names, {n: LabelNoise() for n in names}, steps={n: [] for n in names})
+    runs = _noise_runs(scene, attempts, per_scene, seed, (scene.physics.protocol, against), pool, progress)
+    for first, second in runs:
+        for name, attempt in zip(names, (first, second)):
+            result.noise[name].add(attempt)
+            result.steps[name].append(attempt.outcome.steps)
+        if first.outcome.valid and second.outcome.valid:
+            result.pairs[(first.outcome.success, second.outcome.success)] += 1
+            if first.outcome.success != second.outcome.success:
+                result.differences.append((first.scene_index, first.attempt_index, first.outcome.kind,
+                                           second.outcome.kind))
+    return result
 
 
 def random_grasps_picture(scene: SceneSpec, seed: int, attempts: int, out: str | Path) -> tuple[Path, int, int]:

@@ -156,6 +156,9 @@ def methods_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Ta
             for name, r in zip(("heuristic", "HoG + kNN", "HoG + SVM"), results)]
     cnn0 = test_metrics(cells, cnn_model(cells, "stage0", [stage0]))
     rows.append(("CNN stage 0", cnn0.text, spec.preset, paper["CNN stage 0"]))
+    if spec.shared_head:
+        shared = test_metrics(cells, cnn_model(cells, "shared", [stage0], heads="shared"))
+        rows.append(("CNN stage 0, one shared head", shared.text, spec.preset, "-"))
     if spec.stages:
         last = staged_run(cells)[-1]
         rows.append((f"CNN after {last.stage} stage(s)", test_metrics(cells, last.model).text, spec.preset,
@@ -166,12 +169,15 @@ def methods_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Ta
 @table("data_size")
 def data_size_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
     """Test accuracy against the amount of random training data."""
-    stage0 = stage0_campaign(cells)
-    points = [(n, test_metrics(cells, cnn_model(cells, f"n{n}", [stage0], max_train=n)))
-              for n in spec.need("data_size").sizes]
-    rows = [(n, m.text, paper["every size"]) for n, m in points]
-    return TableResult(["training points", "test accuracy (ours)", "paper"], rows,
-                       plot=lambda path: _plot_data_size(points, path))
+    stage0, sizes = stage0_campaign(cells), spec.need("data_size").sizes
+    curves = {"18 heads": [(n, test_metrics(cells, cnn_model(cells, f"n{n}", [stage0], max_train=n))) for n in sizes]}
+    if spec.shared_head:
+        curves["shared head"] = [(n, test_metrics(cells, cnn_model(cells, f"shared_n{n}", [stage0], max_train=n,
+                                                                     heads="shared"))) for n in sizes]
+    columns = [f"test accuracy, {name}" if spec.shared_head else "test accuracy (ours)" for name in curves]
+    rows = [(n, *(points[i][1].text for points in curves.values()), paper["every size"])
+            for i, n in enumerate(sizes)]
+    return TableResult(["training points", *columns, "paper"], rows, plot=lambda path: _plot_curves(curves, path))
 
 
 @table("pretraining")
@@ -243,44 +249,51 @@ def aggregation_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -
 def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
     """The stage-0 net in the env: the paper's choice (re-ranked) against ours (its options in
     the file), paired on the same scenes, random beside, and what a dense oracle sweep can lift;
-    then clutter removal."""
-    model = cnn_model(cells, "stage0", [stage0_campaign(cells)])
+    then clutter removal. With `shared_head`, the shared-head net by our options beside."""
+    stage0 = stage0_campaign(cells)
+    models = [cnn_model(cells, "stage0", [stage0])] * 2
     robot = spec.need("robot")
-    options = (robot.paper, robot.ours)
+    options = [robot.paper, robot.ours]
+    header = ["robot test", f"paper's choice ({options[0]})", f"ours ({options[1]})", "ours vs paper's (paired)"]
+    if spec.shared_head:
+        models.append(cnn_model(cells, "shared", [stage0], heads="shared"))
+        options.append(robot.ours)
+        header += [f"shared head, ours ({robot.ours})", "shared vs 18 heads, ours (paired)"]
+    header += ["random", "oracle sweep: objects it lifts", "paper"]
     seed, trials = robot.seed, robot.trials
-    header = ["robot test", f"paper's choice ({options[0]})", f"ours ({options[1]})", "ours vs paper's (paired)",
-              "random", "oracle sweep: objects it lifts", "paper"]
+
+    def versus(outcomes: list[np.ndarray]) -> list[str]:
+        pairs = [PairedComparison.of(outcomes[0], outcomes[1])]
+        if len(outcomes) > 2:
+            pairs.append(PairedComparison.of(outcomes[1], outcomes[2]))
+        return [str(p) for p in pairs]
+
+    def beside(columns: list[str], paired: list[str]) -> list[str]:
+        """Columns in the header's order: the two 18-head ones, their pair, then the shared one and its pair."""
+        return [columns[0], columns[1], paired[0], *(c for pair in zip(columns[2:], paired[1:]) for c in pair)]
+
     rows = []
     for scene in robot.scenes:
-        a, b = (cnn_grasps(cells, model, scene, trials, seed, o) for o in options)
+        grasps = [cnn_grasps(cells, m, scene, trials, seed, o) for m, o in zip(models, options)]
         bound = cells.oracle_bound(scene, trials, seed)
-        rows.append((f"{scene}: one grasp per scene, {trials} scenes", rate_text(a), rate_text(b),
-                     str(PairedComparison.of(a, b)), rate_text(cells.random_grasps(scene, trials, seed)),
-                     str(Rate(bound.liftable, bound.objects)), paper.get(scene, "-")))
+        rows.append((f"{scene}: one grasp per scene, {trials} scenes", *beside([rate_text(g) for g in grasps],
+                                                                               versus(grasps)),
+                     rate_text(cells.random_grasps(scene, trials, seed)), str(Rate(bound.liftable, bound.objects)),
+                     paper.get(scene, "-")))
     clutter, clutter_seed, clutter_runs = robot.clutter_scene, robot.clutter_seed, robot.clutter_runs
-    runs = [cnn_clutter(cells, model, o, clutter, clutter_runs, clutter_seed) for o in options]
+    runs = [cnn_clutter(cells, m, o, clutter, clutter_runs, clutter_seed) for m, o in zip(models, options)]
     bound = cells.oracle_bound(clutter, clutter_runs, clutter_seed)
     cleared = [np.array([e.end == "cleared" for e in episodes]) for episodes in runs]
-    rows.append((f"{clutter}: tables cleared, {clutter_runs} runs", *(rate_text(c) for c in cleared),
-                 str(PairedComparison.of(*cleared)), "-", "-", paper["clutter"]))
+    rows.append((f"{clutter}: tables cleared, {clutter_runs} runs", *beside([rate_text(c) for c in cleared],
+                                                                            versus(cleared)), "-", "-",
+                 paper["clutter"]))
     figures = [clutter_figures(episodes) for episodes in runs]
     liftable = f"{Rate(bound.liftable, bound.objects)} at the start"
     for name in figures[0]:
         upper = liftable if name.startswith("objects removed") else "-"
-        rows.append((f"{clutter}: {name}", figures[0][name], figures[1][name], "-", "-", upper, "-"))
+        rows.append((f"{clutter}: {name}", *beside([f[name] for f in figures], ["-"] * len(figures)), "-", upper,
+                     "-"))
     return TableResult(header, rows)
-
-
-def _plot_data_size(points: list[tuple[int, TestMetrics]], path: Path) -> None:
-    sizes = [n for n, _ in points]
-    values = np.array([100 * m.accuracy for _, m in points])
-    bounds = np.array([[100 * m.interval[0], 100 * m.interval[1]] for _, m in points])
-    with figure(path, figsize=(5, 3.5)) as (fig, ax):
-        ax.errorbar(sizes, values, yerr=[values - bounds[:, 0], bounds[:, 1] - values], fmt="o-", capsize=3)
-        ax.set_xscale("log")
-        ax.set_xlabel("training points")
-        ax.set_ylabel("test accuracy (%)")
-        ax.set_title("accuracy against training data")
 
 
 HEAD_VARIANTS = (("18 heads (the paper)", "stage0", {}),
@@ -341,10 +354,11 @@ def heads_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
     for name, points in curves.items():
         rows.append((f"{name}: data-size curve", *("-",) * (len(header) - 2), "; ".join(
             f"{n}: {100 * m.accuracy:.1f}%" for n, m in points)))
-    return TableResult(header, rows, plot=lambda path: _plot_curves(curves, path))
+    return TableResult(header, rows, plot=lambda path: _plot_curves(curves, path, "18 heads against one shared head"))
 
 
-def _plot_curves(curves: dict[str, list[tuple[int, TestMetrics]]], path: Path) -> None:
+def _plot_curves(curves: dict[str, list[tuple[int, TestMetrics]]], path: Path,
+                 title: str = "accuracy against training data") -> None:
     with figure(path, figsize=(5.5, 3.8)) as (fig, ax):
         for name, points in curves.items():
             sizes = [n for n, _ in points]
@@ -355,5 +369,5 @@ def _plot_curves(curves: dict[str, list[tuple[int, TestMetrics]]], path: Path) -
         ax.set_xscale("log")
         ax.set_xlabel("training points (random stage-0 trials)")
         ax.set_ylabel("test accuracy (%)")
-        ax.set_title("18 heads against one shared head")
+        ax.set_title(title)
         ax.legend(fontsize=8)

@@ -175,6 +175,9 @@ class AblationSpec:
     """Tables s4g_robot and s4g_ablations (`[s4g]`)."""
     heads: HeadsSettings | None = added(None)
     """Table heads (`[heads]`)."""
+    shared_head: bool = added(False)
+    """Tables methods and data_size: the shared-head net (`train --heads shared`) beside the
+    paper's 18 heads, a row and a curve of its own."""
 
     @classmethod
     def load(cls, path: str | Path) -> "AblationSpec":

@@ -22,7 +22,7 @@ from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.policies.base import Bounds, Decision, Observation, Policy, decide
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
 from selfsup_grasp.sim.camera import RGBD
-from selfsup_grasp.sim.grasp import GraspOutcome, execute_action
+from selfsup_grasp.sim.grasp import GraspOutcome, GraspProtocol, execute_action
 from selfsup_grasp.sim.scene import World
 
 
@@ -62,12 +62,25 @@ def observe(frame: RGBD, camera: CameraSpec, reach: Bounds, regions: Sequence[np
     return Observation(frame.rgb, frame.depth, camera.intrinsics, camera.world_from_camera, reach, tuple(regions))
 
 
-def attempt_from_state(world: World, scene: SettledScene, action: GraspAction) -> GraspOutcome:
-    """One grasp from the scene's snapshot; the world is restored before and after."""
+def attempt_from_state(world: World, scene: SettledScene, action: GraspAction,
+                       protocol: GraspProtocol | None = None) -> GraspOutcome:
+    """One grasp from the scene's snapshot (by `protocol`, else the scene's); the world is
+    restored before and after."""
     world.restore(scene.state)
-    outcome = execute_action(world, action, scene.frame.depth)
+    outcome = execute_action(world, action, scene.frame.depth, protocol)
     world.restore(scene.state)
     return outcome
+
+
+def random_scene_grasps(world: World, seed: int, scene_index: int, count: int) -> tuple[SettledScene, list[PlanarGrasp]]:
+    """Scene `scene_index` settled and rendered, and `count` random grasps at its depth-foreground
+    points: stage 0's draws, the same whatever ran before."""
+    scene = settle_scene(world, seed, scene_index)
+    observation = observe(scene.frame, world.spec.camera, world.spec.reach_bounds,
+                          [depth_foreground(scene.frame.depth, world.spec.camera)])
+    policy = RandomPlanarPolicy(blind=True)
+    policy.reset(seeding.GRASPS.entropy(seed, scene_index))
+    return scene, [decide(policy, observation).action for _ in range(count)]
 
 
 def random_attempts(world: World, seed: int, scenes: int, per_scene: int, first_scene: int = 0,
@@ -77,21 +90,16 @@ def random_attempts(world: World, seed: int, scenes: int, per_scene: int, first_
     With `reuse=False` every attempt rebuilds, settles and renders its scene afresh (the
     slow baseline the benchmark compares against); it draws the same scenes and grasps.
     """
-    camera, reach = world.spec.camera, world.spec.reach_bounds
-    policy = RandomPlanarPolicy(blind=True)
     for k in range(first_scene, first_scene + scenes):
-        scene = settle_scene(world, seed, k)
-        observation = observe(scene.frame, camera, reach, [depth_foreground(scene.frame.depth, camera)])
-        policy.reset(seeding.GRASPS.entropy(seed, k))
-        for j in range(per_scene):
-            start = time.perf_counter()
+        start = time.perf_counter()
+        scene, grasps = random_scene_grasps(world, seed, k, per_scene)
+        for j, grasp in enumerate(grasps):
             if not reuse and j > 0:
                 world.discard(scene.state)
                 scene = settle_scene(world, seed, k)
-                observation = observe(scene.frame, camera, reach, [depth_foreground(scene.frame.depth, camera)])
-            grasp = decide(policy, observation).action
             outcome = attempt_from_state(world, scene, grasp)
             yield Attempt(k, j, grasp, outcome, time.perf_counter() - start)
+            start = time.perf_counter()
         world.discard(scene.state)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pybullet as pb
@@ -48,6 +48,8 @@ class GraspProtocol:
     """Steps for the base to catch up with the end of a motion (the constraint lags)."""
     close_steps: int = 150
     """Most steps to close; closing ends early once the fingers stop."""
+    close_window: int = 8
+    """Closing has stopped when the gap shrank by under a tenth of the closing speed over this many steps."""
     squeeze_steps: int = 24
     hold_steps: int = 36
     """Steps held at the top of the lift before sensing, so a slipping object can fall."""
@@ -59,6 +61,12 @@ class GraspProtocol:
 
 
 PROTOCOL = GraspProtocol()
+"""The standard protocol: every committed table was made with it."""
+FAST_PROTOCOL = replace(PROTOCOL, approach_speed=3.0, close_window=6, squeeze_steps=10)
+"""Opt-in (`[physics] protocol = "fast"`): a faster free descent, a shorter test for closed
+fingers and a shorter squeeze; the lift and the hold, where objects slip, stay as they are
+(experiments/results/fast_protocol)."""
+PROTOCOLS = {"standard": PROTOCOL, "fast": FAST_PROTOCOL}
 
 
 @dataclass(frozen=True)
@@ -195,10 +203,13 @@ def grasp_pose(action: GraspAction, depth: np.ndarray, camera: CameraSpec, spec:
     return GraspPose(np.asarray(action.position, float), np.asarray(action.rotation, float))
 
 
-def execute_action(world: World, action: GraspAction, depth: np.ndarray) -> GraspOutcome:
+def execute_action(world: World, action: GraspAction, depth: np.ndarray,
+                   protocol: GraspProtocol | None = None) -> GraspOutcome:
     """The one grasp path: every campaign trial, oracle replay and env step runs through here.
-    `depth` is the frame the action was chosen on (a planar grasp's height comes from it)."""
-    return execute_grasp(world, grasp_pose(action, depth, world.spec.camera, world.gripper.spec))
+    `depth` is the frame the action was chosen on (a planar grasp's height comes from it);
+    `protocol` defaults to the one the scene names (`[physics] protocol`)."""
+    protocol = PROTOCOLS[world.spec.physics.protocol] if protocol is None else protocol
+    return execute_grasp(world, grasp_pose(action, depth, world.spec.camera, world.gripper.spec), protocol)
 
 
 def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTOCOL) -> GraspOutcome:
@@ -254,7 +265,8 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     for k in range(protocol.close_steps):  # until the fingers stop: on the object or at the limit
         world.step()
         gaps.append(gripper.read_gap())
-        if k >= 8 and gaps[-8] - gaps[-1] < 0.1 * spec.close_speed * 8 * world.spec.physics.timestep:
+        w = protocol.close_window
+        if k >= w and gaps[-w] - gaps[-1] < 0.1 * spec.close_speed * w * world.spec.physics.timestep:
             break
     steps += k + 1
     trace.phase("close", k + 1)
