@@ -28,9 +28,10 @@ def spec(files: Path, table: str, **extra) -> AblationSpec:
 
 
 def test_methods_and_stages_tables_share_cells(files, tmp_path):
-    header, rows = run_table(spec(files, "methods"), tmp_path, progress=False)
+    header, rows = run_table(spec(files, "methods", shared_head=True), tmp_path, progress=False)
     names = [r[0] for r in rows]
-    assert names[:4] == ["heuristic", "HoG + kNN", "HoG + SVM", "CNN stage 0"] and names[4].startswith("CNN after")
+    assert names[:5] == ["heuristic", "HoG + kNN", "HoG + SVM", "CNN stage 0", "CNN stage 0, one shared head"]
+    assert names[5].startswith("CNN after")
     assert all("%" in r[1] for r in rows) and rows[3][3] == "76.9%"
     model = tmp_path / "cells" / "stages" / "stage1" / "model" / "model.pt"
     stamp = model.stat().st_mtime
@@ -55,6 +56,19 @@ def test_data_size_table_plots_the_curve(files, tmp_path):
     assert [r[0] for r in rows] == [10, 30]
     assert (tmp_path / "data_size" / "plot.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "data_size" / "table.csv").read_text().splitlines()[0] == "training points,test accuracy (ours),paper"
+
+
+def test_the_shared_head_is_a_curve_beside_the_18_heads_and_a_column_of_the_robot_table(files, tmp_path):
+    header, rows = run_table(spec(files, "data_size", data_size=DataSizeSettings([10, 30]), shared_head=True),
+                             tmp_path, progress=False)
+    assert header == ["training points", "test accuracy, 18 heads", "test accuracy, shared head", "paper"]
+    assert [r[0] for r in rows] == [10, 30] and all("%" in r[1] and "%" in r[2] for r in rows)
+    robot = RobotSettings(trials=2, clutter_runs=1, scenes=["random_test1"], seed=5000,
+                          clutter_scene="exact_box_cylinder", clutter_seed=7000, ours="rerank=1")
+    header, rows = run_table(spec(files, "robot", robot=robot, shared_head=True), tmp_path, progress=False)
+    assert header[4:6] == ["shared head, ours (rerank=1)", "shared vs 18 heads, ours (paired)"]
+    assert "/2)" in rows[0][4] and "McNemar" in rows[0][5] and "/1)" in rows[1][4]
+    assert all(len(r) == len(header) for r in rows)
 
 
 def test_robot_table(files, tmp_path):

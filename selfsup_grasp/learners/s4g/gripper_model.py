@@ -108,26 +108,52 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     grow = np.abs(offsets).max(axis=0)
     solids = [(np.r_[b.low[0] - boxes.approach_distance, b.low[1:]] - grow, b.high + grow) for b in boxes.solids]
     closing_any = (boxes.closing.low - grow, boxes.closing.high + grow)
+    # every box lies in their union's bounding box: only the (few) points inside it are tested box by box
+    outer = (np.minimum.reduce([low for low, _ in [*solids, closing_any]]),
+             np.maximum.reduce([high for _, high in [*solids, closing_any]]))
     pts = points.astype(np.float32)
     owners = np.full(len(points), -1) if owners is None else np.asarray(owners)
-    present = np.unique(owners)
     for start in range(0, m, chunk):
         sl = slice(start, min(m, start + chunk))
-        rot = rotations[sl].astype(np.float32)
-        local = np.einsum("pj,mjk->mpk", pts, rot) - np.einsum("mj,mjk->mk", positions[sl].astype(np.float32),
-                                                               rot)[:, None, :]
-        hit = np.zeros(local.shape[:2], bool)
+        n = sl.stop - sl.start
+        frame, point, near = _near(pts, rotations[sl], positions[sl], *outer)
+        hit = np.zeros(len(frame), bool)
         for low, high in solids:
-            hit |= _inside(local, low, high)
-        collides[sl] = hit.any(axis=1)
-        between = _inside(local, *closing_any)
-        counts = np.full(len(rot), np.iinfo(np.int64).max)
-        for off in offsets:
-            counts = np.minimum(counts, (_inside(local, boxes.closing.low + off, boxes.closing.high + off)
-                                         & between).sum(axis=1))
+            hit |= _inside(near, low, high)
+        collides[sl] = np.bincount(frame[hit], minlength=n) > 0
+        between = _inside(near, *closing_any)
+        frame, point, near = frame[between], point[between], near[between]
+        counts = np.full(n, np.iinfo(np.int64).max)
+        for off in offsets:  # each offset box lies inside `between`
+            counts = np.minimum(counts, np.bincount(frame, weights=_inside(near, boxes.closing.low + off,
+                                                                           boxes.closing.high + off), minlength=n))
         closing_points[sl] = counts
-        closing_owners[sl] = sum((between & (owners == k)).any(axis=1) for k in present if k >= 0)
+        owned = owners[point] >= 0
+        pairs = np.unique(np.c_[frame[owned], owners[point][owned]], axis=0)
+        closing_owners[sl] = np.bincount(pairs[:, 0], minlength=n) if len(pairs) else 0
     return FrameCheck(collides, closing_points, closing_owners, below)
+
+
+def _near(points: np.ndarray, rotations: np.ndarray, positions: np.ndarray, low: np.ndarray,
+          high: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(frame, point, the point in the frame's coordinates) wherever one of the points (P x 3,
+    float32) lies inside box (low, high) of one of the M frames. A coordinate at a time over all
+    pairs, each summed over the rotation's rows in order as `np.einsum("pj,mjk->mpk")` sums: the
+    same bits as that product, at half its time (a matrix product is faster still, but rounds
+    differently, and a grasp on a box's edge would change its label)."""
+    rot = rotations.astype(np.float32)
+    origin = np.einsum("mj,mjk->mk", positions.astype(np.float32), rot)
+    inside = np.ones((len(rot), len(points)), bool)
+    coords = []
+    for k in range(3):
+        c = points[None, :, 0] * rot[:, 0, k, None]
+        c += points[None, :, 1] * rot[:, 1, k, None]
+        c += points[None, :, 2] * rot[:, 2, k, None]
+        c -= origin[:, k, None]
+        inside &= (c > low[k]) & (c < high[k])
+        coords.append(c)
+    frame, point = np.nonzero(inside)
+    return frame, point, np.stack([c[frame, point] for c in coords], axis=1)
 
 
 def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, boxes: GripperBoxes,
@@ -137,13 +163,11 @@ def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.nda
     frames, members, where = [], [], []
     pts = points.astype(np.float32)
     for start in range(0, len(rotations), chunk):
-        rot = rotations[start:start + chunk].astype(np.float32)
-        local = np.einsum("pj,mjk->mpk", pts, rot) - np.einsum("mj,mjk->mk", positions[start:start + chunk].astype(
-            np.float32), rot)[:, None, :]
-        f, p = np.nonzero(_inside(local, boxes.closing.low, boxes.closing.high))
+        sl = slice(start, start + chunk)
+        f, p, local = _near(pts, rotations[sl], positions[sl], boxes.closing.low, boxes.closing.high)
         frames.append(f + start)
         members.append(p)
-        where.append(local[f, p])
+        where.append(local)
     if not frames:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float32)
     return np.concatenate(frames), np.concatenate(members), np.concatenate(where)
