@@ -71,6 +71,21 @@ def test_the_shared_head_is_a_curve_beside_the_18_heads_and_a_column_of_the_robo
     assert all(len(r) == len(header) for r in rows)
 
 
+def test_the_heads_table_pairs_each_net_with_the_18_heads(files, tmp_path):
+    from selfsup_grasp.pipeline.tables import HeadsSettings
+
+    heads = HeadsSettings(sizes=[10], scenes=["random_test1"], seed=5000, trials=2, clutter_scene="exact_box_cylinder",
+                          clutter_seed=7000, clutter_runs=1)
+    header, rows = run_table(spec(files, "heads", heads=heads), tmp_path, progress=False)
+    names = [r[0] for r in rows]
+    assert names == ["18 heads (the paper)", "shared head", "18 heads, no rotation augmentation",
+                     "shared head, no half-turn augmentation", "18 heads (the paper): data-size curve",
+                     "shared head: data-size curve"]
+    assert rows[0][2] == "-" and all("McNemar" in r[2] for r in rows[1:4])  # paired against the 18 heads
+    assert "/2)" in rows[1][6] and rows[2][6] == "-"  # the robot tests: the first two nets only
+    assert rows[4][-1].startswith("10: ") and all(len(r) == len(header) for r in rows)
+
+
 def test_robot_table(files, tmp_path):
     robot = RobotSettings(trials=2, clutter_runs=1, scenes=["random_test1"], seed=5000,
                           clutter_scene="exact_box_cylinder", clutter_seed=7000,

@@ -298,10 +298,10 @@ def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
 
 HEAD_VARIANTS = (("18 heads (the paper)", "stage0", {}),
                  ("shared head", "shared", {"heads": "shared"}),
-                 ("18 heads, no rotation augmentation", "stage0_noaug", {"augment": False}))
-"""(row, cell name, training options): the first is the paper's net, the cell the other tables share.
-(The shared head without its half-turn augmentation is one more row here, left out of the small
-table for time.)"""
+                 ("18 heads, no rotation augmentation", "stage0_noaug", {"augment": False}),
+                 ("shared head, no half-turn augmentation", "shared_noaug", {"heads": "shared", "augment": False}))
+"""(row, cell name, training options): the first is the paper's net, the cell the other tables share;
+the robot tests and the data-size curves are the first two's."""
 
 
 def oracle_correct(scores: np.ndarray, samples: GraspSamples, oracle: dict) -> np.ndarray:
