@@ -1,7 +1,8 @@
 """Per-round grasp success, paired: S4G + 3 stages against S4G on the same pile and packed rounds
-(GIGA protocol). Run from the repository root after
+(GIGA protocol), or any two methods' cells: `python paired_gsr.py [BASE MINE]` (cell folder names
+under runs/giga_small/cells). Run from the repository root after
 `selfsup-grasp compare experiments/compare/giga_small.toml --out runs/giga_small`; output in paired_gsr.txt."""
-import json, numpy as np
+import json, sys, numpy as np
 from pathlib import Path
 from scipy.stats import wilcoxon
 def rounds(cell):
@@ -13,8 +14,9 @@ def rounds(cell):
         out[int(f.stem)] = (wins, len(attempts))
     return out
 for table in ("pile_test_9000_clutter", "packed_test_9000_clutter"):
-    base = rounds(f"runs/giga_small/cells/s4g/{table}")
-    mine = rounds(f"runs/giga_small/cells/s4g_3_stages_of_physical_self_supervision/{table}")
+    first, second = sys.argv[1:3] if len(sys.argv) > 2 else ("s4g", "s4g_3_stages_of_physical_self_supervision")
+    base = rounds(f"runs/giga_small/cells/{first}/{table}")
+    mine = rounds(f"runs/giga_small/cells/{second}/{table}")
     keys = [k for k in sorted(set(base) & set(mine)) if base[k][1] and mine[k][1]]
     a = np.array([base[k][0] / base[k][1] for k in keys]); b = np.array([mine[k][0] / mine[k][1] for k in keys])
     print(table, len(keys), f"per-round grasp success {100*a.mean():.1f} -> {100*b.mean():.1f} ({100*(b-a).mean():+.1f}), Wilcoxon p = {wilcoxon(b, a, zero_method='zsplit').pvalue:.3g}",
