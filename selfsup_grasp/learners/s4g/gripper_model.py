@@ -113,10 +113,11 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
              np.maximum.reduce([high for _, high in [*solids, closing_any]]))
     pts = points.astype(np.float32)
     owners = np.full(len(points), -1) if owners is None else np.asarray(owners)
+    buffers = _Buffers(min(m, chunk), len(pts))
     for start in range(0, m, chunk):
         sl = slice(start, min(m, start + chunk))
         n = sl.stop - sl.start
-        frame, point, near = _near(pts, rotations[sl], positions[sl], *outer)
+        frame, point, near = _near(pts, rotations[sl], positions[sl], *outer, buffers)
         hit = np.zeros(len(frame), bool)
         for low, high in solids:
             hit |= _inside(near, low, high)
@@ -134,26 +135,40 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     return FrameCheck(collides, closing_points, closing_owners, below)
 
 
+class _Buffers:
+    """Scratch arrays for `_near`, made once per check and reused chunk by chunk: a worker that
+    forks for every scene would otherwise fault fresh pages in for every temporary."""
+
+    def __init__(self, frames: int, points: int):
+        self.coords = np.empty((3, frames, points), np.float32)
+        self.product = np.empty((frames, points), np.float32)
+        self.inside = np.empty((frames, points), bool)
+        self.test = np.empty((frames, points), bool)
+
+
 def _near(points: np.ndarray, rotations: np.ndarray, positions: np.ndarray, low: np.ndarray,
-          high: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+          high: np.ndarray, buffers: _Buffers | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(frame, point, the point in the frame's coordinates) wherever one of the points (P x 3,
     float32) lies inside box (low, high) of one of the M frames. A coordinate at a time over all
     pairs, each summed over the rotation's rows in order as `np.einsum("pj,mjk->mpk")` sums: the
     same bits as that product, at half its time (a matrix product is faster still, but rounds
     differently, and a grasp on a box's edge would change its label)."""
+    m = len(rotations)
+    buffers = buffers or _Buffers(m, len(points))
     rot = rotations.astype(np.float32)
     origin = np.einsum("mj,mjk->mk", positions.astype(np.float32), rot)
-    inside = np.ones((len(rot), len(points)), bool)
-    coords = []
+    product, inside, test = buffers.product[:m], buffers.inside[:m], buffers.test[:m]
+    inside[:] = True
     for k in range(3):
-        c = points[None, :, 0] * rot[:, 0, k, None]
-        c += points[None, :, 1] * rot[:, 1, k, None]
-        c += points[None, :, 2] * rot[:, 2, k, None]
+        c = buffers.coords[k, :m]
+        np.multiply(points[None, :, 0], rot[:, 0, k, None], out=c)
+        c += np.multiply(points[None, :, 1], rot[:, 1, k, None], out=product)
+        c += np.multiply(points[None, :, 2], rot[:, 2, k, None], out=product)
         c -= origin[:, k, None]
-        inside &= (c > low[k]) & (c < high[k])
-        coords.append(c)
+        inside &= np.greater(c, low[k], out=test)
+        inside &= np.less(c, high[k], out=test)
     frame, point = np.nonzero(inside)
-    return frame, point, np.stack([c[frame, point] for c in coords], axis=1)
+    return frame, point, buffers.coords[:, :m][:, frame, point].T.copy()
 
 
 def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, boxes: GripperBoxes,
@@ -162,9 +177,10 @@ def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.nda
     each frame's closing region."""
     frames, members, where = [], [], []
     pts = points.astype(np.float32)
+    buffers = _Buffers(min(len(rotations), chunk), len(pts))
     for start in range(0, len(rotations), chunk):
         sl = slice(start, start + chunk)
-        f, p, local = _near(pts, rotations[sl], positions[sl], boxes.closing.low, boxes.closing.high)
+        f, p, local = _near(pts, rotations[sl], positions[sl], boxes.closing.low, boxes.closing.high, buffers)
         frames.append(f + start)
         members.append(p)
         where.append(local)
