@@ -56,3 +56,19 @@ def test_no_pybullet_banner_from_any_process(tmp_path):
         result = run(*args)
         assert "pybullet build time" not in result.stdout + result.stderr, args
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_clutter_runs_a_policy_under_the_rule_asked_for(tmp_path):
+    result = run("clutter", "--policy", "heuristic", "--scene", "exact_box_cylinder", "--runs", "1",
+                 "--max-attempts", "2", "--max-failures", "1", "--quiet", "--out", str(tmp_path))
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| 0 |")]
+    assert len(rows) == 1 and int(rows[0].split("|")[4]) <= 2  # attempts: within the cap asked for
+    assert "cleared" in result.stdout.splitlines()[-1] and (tmp_path / "clutter_removal.md").exists()
+
+
+def test_labels_pair_two_protocols_on_the_same_grasps(tmp_path):
+    result = run("labels", "--scene", "random_train1", "--attempts", "2", "--per-scene", "1", "--against", "fast",
+                 "--quiet", "--out", str(tmp_path))
+    table = (tmp_path / "protocols.md").read_text()
+    assert "| figure | standard | fast |" in table and "labels agree, standard vs fast" in table
+    assert (tmp_path / "protocol_differences.md").exists() and "written:" in result.stdout

@@ -333,14 +333,21 @@ def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.r
 CLUTTER_HEADER = ["run", "objects", "removed", "attempts", "cleared", "ended by", "fell off", "out of reach"]
 
 
-def clutter_removal(policy: str | Policy, scene: str, runs: int, seed: int, rule: EpisodeRule | None = None,
-                    out: str | None = None, progress: bool = True, pool: Pool | int = 1) -> list[Episode]:
-    """Clear a cluttered table: attempts until the rule ends each run (default: the scene's
-    `max_attempts` cap and `max_consecutive_failures`); the paper: 26 attempts for 10 objects."""
+def episode_rule(scene: str, max_attempts: int | None = None, max_failures: int | None = None) -> EpisodeRule:
+    """The scene's clutter-removal rule (its `max_attempts` cap and `max_consecutive_failures`),
+    with either overridden where given."""
     from selfsup_grasp.sim.scene import SceneSpec
 
     spec = SceneSpec.load(scene)
-    rule = rule or EpisodeRule(spec.max_attempts, spec.max_consecutive_failures)
+    return EpisodeRule(max_attempts or spec.max_attempts,
+                       spec.max_consecutive_failures if max_failures is None else max_failures)
+
+
+def clutter_removal(policy: str | Policy, scene: str, runs: int, seed: int, rule: EpisodeRule | None = None,
+                    out: str | None = None, progress: bool = True, pool: Pool | int = 1) -> list[Episode]:
+    """Clear a cluttered table: attempts until the rule ends each run (default: the scene's
+    `episode_rule`); the paper: 26 attempts for 10 objects."""
+    rule = rule or episode_rule(scene)
     episodes = run_episodes(scene, policy, runs, seed, rule, progress, desc=f"clutter: {policy_name(policy)}",
                             pool=pool)
     if out:
