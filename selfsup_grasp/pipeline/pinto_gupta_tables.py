@@ -262,37 +262,31 @@ def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
     header += ["random", "oracle sweep: objects it lifts", "paper"]
     seed, trials = robot.seed, robot.trials
 
-    def versus(outcomes: list[np.ndarray]) -> list[str]:
-        pairs = [PairedComparison.of(outcomes[0], outcomes[1])]
-        if len(outcomes) > 2:
-            pairs.append(PairedComparison.of(outcomes[1], outcomes[2]))
-        return [str(p) for p in pairs]
-
-    def beside(columns: list[str], paired: list[str]) -> list[str]:
-        """Columns in the header's order: the two 18-head ones, their pair, then the shared one and its pair."""
-        return [columns[0], columns[1], paired[0], *(c for pair in zip(columns[2:], paired[1:]) for c in pair)]
+    def middle(texts: list[str], outcomes: list[np.ndarray] | None = None) -> list[str]:
+        """The 18 heads by the paper's and our options and their pair; then the shared head and its
+        pair against the 18 heads by ours ('-' for pairs without `outcomes`)."""
+        def pair(a: int, b: int) -> str:
+            return "-" if outcomes is None else str(PairedComparison.of(outcomes[a], outcomes[b]))
+        return [texts[0], texts[1], pair(0, 1), *([texts[2], pair(1, 2)] if len(texts) > 2 else [])]
 
     rows = []
     for scene in robot.scenes:
         grasps = [cnn_grasps(cells, m, scene, trials, seed, o) for m, o in zip(models, options)]
         bound = cells.oracle_bound(scene, trials, seed)
-        rows.append((f"{scene}: one grasp per scene, {trials} scenes", *beside([rate_text(g) for g in grasps],
-                                                                               versus(grasps)),
+        rows.append((f"{scene}: one grasp per scene, {trials} scenes", *middle([rate_text(g) for g in grasps], grasps),
                      rate_text(cells.random_grasps(scene, trials, seed)), str(Rate(bound.liftable, bound.objects)),
                      paper.get(scene, "-")))
     clutter, clutter_seed, clutter_runs = robot.clutter_scene, robot.clutter_seed, robot.clutter_runs
     runs = [cnn_clutter(cells, m, o, clutter, clutter_runs, clutter_seed) for m, o in zip(models, options)]
     bound = cells.oracle_bound(clutter, clutter_runs, clutter_seed)
     cleared = [np.array([e.end == "cleared" for e in episodes]) for episodes in runs]
-    rows.append((f"{clutter}: tables cleared, {clutter_runs} runs", *beside([rate_text(c) for c in cleared],
-                                                                            versus(cleared)), "-", "-",
-                 paper["clutter"]))
+    rows.append((f"{clutter}: tables cleared, {clutter_runs} runs", *middle([rate_text(c) for c in cleared], cleared),
+                 "-", "-", paper["clutter"]))
     figures = [clutter_figures(episodes) for episodes in runs]
     liftable = f"{Rate(bound.liftable, bound.objects)} at the start"
     for name in figures[0]:
         upper = liftable if name.startswith("objects removed") else "-"
-        rows.append((f"{clutter}: {name}", *beside([f[name] for f in figures], ["-"] * len(figures)), "-", upper,
-                     "-"))
+        rows.append((f"{clutter}: {name}", *middle([f[name] for f in figures]), "-", upper, "-"))
     return TableResult(header, rows)
 
 

@@ -108,7 +108,7 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     grow = np.abs(offsets).max(axis=0)
     solids = [(np.r_[b.low[0] - boxes.approach_distance, b.low[1:]] - grow, b.high + grow) for b in boxes.solids]
     closing_any = (boxes.closing.low - grow, boxes.closing.high + grow)
-    # every box lies in their union's bounding box: only the (few) points inside it are tested box by box
+    # every box lies in their union's bounding box: only the points inside it are tested box by box
     outer = (np.minimum.reduce([low for low, _ in [*solids, closing_any]]),
              np.maximum.reduce([high for _, high in [*solids, closing_any]]))
     pts = points.astype(np.float32)
@@ -147,14 +147,13 @@ class _Buffers:
 
 
 def _near(points: np.ndarray, rotations: np.ndarray, positions: np.ndarray, low: np.ndarray,
-          high: np.ndarray, buffers: _Buffers | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+          high: np.ndarray, buffers: _Buffers) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(frame, point, the point in the frame's coordinates) wherever one of the points (P x 3,
     float32) lies inside box (low, high) of one of the M frames. A coordinate at a time over all
     pairs, each summed over the rotation's rows in order as `np.einsum("pj,mjk->mpk")` sums: the
     same bits as that product, at half its time (a matrix product is faster still, but rounds
     differently, and a grasp on a box's edge would change its label)."""
     m = len(rotations)
-    buffers = buffers or _Buffers(m, len(points))
     rot = rotations.astype(np.float32)
     origin = np.einsum("mj,mjk->mk", positions.astype(np.float32), rot)
     product, inside, test = buffers.product[:m], buffers.inside[:m], buffers.test[:m]
