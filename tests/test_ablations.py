@@ -22,61 +22,68 @@ def files(tmp_path_factory):
     return tmp
 
 
+@pytest.fixture(scope="module")
+def out(tmp_path_factory):
+    """One output folder for the module's tables, as a user's: cells one table made (the stage-0
+    campaign, the test set, the stage-0 nets) are reused by the next, never recomputed."""
+    return tmp_path_factory.mktemp("tables")
+
+
 def spec(files: Path, table: str, **extra) -> AblationSpec:
     return AblationSpec(table=table, variant="tiny", stage0=str(files / "s0.toml"), testset=str(files / "novel.toml"),
                         stages=str(files / "stages.toml"), test_size=20, oracle_points=2, epochs=1, **extra)
 
 
-def test_methods_and_stages_tables_share_cells(files, tmp_path):
-    header, rows = run_table(spec(files, "methods", shared_head=True), tmp_path, progress=False)
+def test_methods_and_stages_tables_share_cells(files, out):
+    header, rows = run_table(spec(files, "methods", shared_head=True), out, progress=False)
     names = [r[0] for r in rows]
     assert names[:5] == ["heuristic", "HoG + kNN", "HoG + SVM", "CNN stage 0", "CNN stage 0, one shared head"]
     assert names[5].startswith("CNN after")
     assert all("%" in r[1] for r in rows) and rows[3][3] == "76.9%"
-    model = tmp_path / "cells" / "stages" / "stage1" / "model" / "model.pt"
+    model = out / "cells" / "stages" / "stage1" / "model" / "model.pt"
     stamp = model.stat().st_mtime
     tests = StageTests(policy_trials=20, grasps=3, grasps_scene="random_test1", grasps_seed=5000)
-    header, stage_rows = run_table(spec(files, "stages", stage_tests=tests), tmp_path, progress=False)
+    header, stage_rows = run_table(spec(files, "stages", stage_tests=tests), out, progress=False)
     assert [r[0] for r in stage_rows] == [0, 1] and model.stat().st_mtime == stamp  # reused, not retrained
     assert "McNemar" in stage_rows[1][2] and stage_rows[0][2] == "-"
     assert "its prior's grasp success, novel objects" in header and all("/20)" in r[6] for r in stage_rows)
     assert all("/3)" in r[7] for r in stage_rows) and "McNemar" in stage_rows[1][8]
     assert stage_rows[0][9] == "random" and "/20)" in stage_rows[1][9]  # stage 1's own 20 net-chosen trials
-    policy = [tmp_path / "cells" / "policy_test" / f"stage{k}" for k in (0, 1)]
+    policy = [out / "cells" / "policy_test" / f"stage{k}" for k in (0, 1)]
     with TrialStore.open(policy[0] / DB_NAME, readonly=True) as a, TrialStore.open(policy[1] / DB_NAME, readonly=True) as b:
         assert a.trials("1")["seed"].tolist() == b.trials("1")["seed"].tolist()  # the same scenes for every stage
         assert set(a.trials("1")["stage"]) == {0} and set(b.trials("1")["object_split"]) == {"test"}
-    assert (tmp_path / "stages" / "table.md").read_text().startswith("# stages (tiny)")
-    assert "paper" in (tmp_path / "stages" / "report.md").read_text()
-    assert (tmp_path / "methods" / "table.md").exists()
+    assert (out / "stages" / "table.md").read_text().startswith("# stages (tiny)")
+    assert "paper" in (out / "stages" / "report.md").read_text()
+    assert (out / "methods" / "table.md").exists()
 
 
-def test_data_size_table_plots_the_curve(files, tmp_path):
-    _, rows = run_table(spec(files, "data_size", data_size=DataSizeSettings([10, 30])), tmp_path, progress=False)
+def test_data_size_table_plots_the_curve(files, out):
+    _, rows = run_table(spec(files, "data_size", data_size=DataSizeSettings([10, 30])), out, progress=False)
     assert [r[0] for r in rows] == [10, 30]
-    assert (tmp_path / "data_size" / "plot.png").read_bytes()[:4] == b"\x89PNG"
-    assert (tmp_path / "data_size" / "table.csv").read_text().splitlines()[0] == "training points,test accuracy (ours),paper"
+    assert (out / "data_size" / "plot.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "data_size" / "table.csv").read_text().splitlines()[0] == "training points,test accuracy (ours),paper"
 
 
-def test_the_shared_head_is_a_curve_beside_the_18_heads_and_a_column_of_the_robot_table(files, tmp_path):
+def test_the_shared_head_is_a_curve_beside_the_18_heads_and_a_column_of_the_robot_table(files, out):
     header, rows = run_table(spec(files, "data_size", data_size=DataSizeSettings([10, 30]), shared_head=True),
-                             tmp_path, progress=False)
+                             out, progress=False)
     assert header == ["training points", "test accuracy, 18 heads", "test accuracy, shared head", "paper"]
     assert [r[0] for r in rows] == [10, 30] and all("%" in r[1] and "%" in r[2] for r in rows)
     robot = RobotSettings(trials=2, clutter_runs=1, scenes=["random_test1"], seed=5000,
                           clutter_scene="exact_box_cylinder", clutter_seed=7000, ours="rerank=1")
-    header, rows = run_table(spec(files, "robot", robot=robot, shared_head=True), tmp_path, progress=False)
+    header, rows = run_table(spec(files, "robot", robot=robot, shared_head=True), out, progress=False)
     assert header[4:6] == ["shared head, ours (rerank=1)", "shared vs 18 heads, ours (paired)"]
     assert "/2)" in rows[0][4] and "McNemar" in rows[0][5] and "/1)" in rows[1][4]
     assert all(len(r) == len(header) for r in rows)
 
 
-def test_the_heads_table_pairs_each_net_with_the_18_heads(files, tmp_path):
+def test_the_heads_table_pairs_each_net_with_the_18_heads(files, out):
     from selfsup_grasp.pipeline.tables import HeadsSettings
 
     heads = HeadsSettings(sizes=[10], scenes=["random_test1"], seed=5000, trials=2, clutter_scene="exact_box_cylinder",
                           clutter_seed=7000, clutter_runs=1)
-    header, rows = run_table(spec(files, "heads", heads=heads), tmp_path, progress=False)
+    header, rows = run_table(spec(files, "heads", heads=heads), out, progress=False)
     names = [r[0] for r in rows]
     assert names == ["18 heads (the paper)", "shared head", "18 heads, no rotation augmentation",
                      "shared head, no half-turn augmentation", "18 heads (the paper): data-size curve",
@@ -86,11 +93,11 @@ def test_the_heads_table_pairs_each_net_with_the_18_heads(files, tmp_path):
     assert rows[4][-1].startswith("10: ") and all(len(r) == len(header) for r in rows)
 
 
-def test_robot_table(files, tmp_path):
+def test_robot_table(files, out):
     robot = RobotSettings(trials=2, clutter_runs=1, scenes=["random_test1"], seed=5000,
                           clutter_scene="exact_box_cylinder", clutter_seed=7000,
                           ours="rerank=1&smooth=0.5&avoid_failures=1")
-    header, rows = run_table(spec(files, "robot", robot=robot), tmp_path, progress=False)
+    header, rows = run_table(spec(files, "robot", robot=robot), out, progress=False)
     assert header[1].startswith("paper's choice") and header[2] == "ours (rerank=1&smooth=0.5&avoid_failures=1)"
     assert rows[0][0].startswith("random_test1: one grasp per scene") and "/2)" in rows[0][1] and "/2)" in rows[0][4]
     assert "McNemar" in rows[0][3] and "/2)" in rows[0][5]  # the oracle sweep on the same two scenes
@@ -120,7 +127,7 @@ S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\nwor
              '[labels]\ngeometry = "{geometry}"\nmax_pairs = 24\n'
 
 
-def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path):
+def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path, out):
     from selfsup_grasp.pipeline.tables import S4GSettings
 
     for name, scene, seed, geometry in (("tr", "random_train1", 1, "amodal"), ("vis", "random_train1", 1, "visible"),
@@ -130,13 +137,13 @@ def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path):
                       robot_seed=5000, robot_scenes=["random_test1"], robot_trials=2, epochs=1,
                       visible_labels=str(tmp_path / "vis.toml"), ablation_scenes=2, ablation_scene="random_test1",
                       ablation_trials=2)
-    header, rows = run_table(spec(files, "s4g_robot", s4g=s4g), tmp_path / "out", progress=False)
+    header, rows = run_table(spec(files, "s4g_robot", s4g=s4g), out, progress=False)
     assert header[1:4] == ["S4G", "random SE(3)", "CNN stage 0"]
     assert all("/2)" in cell for cell in rows[0][1:4]) and "McNemar" in rows[0][4] and "McNemar" in rows[0][5]
     assert "rotation" in rows[1][1] and "translation" in rows[1][1]
-    main = tmp_path / "out" / "cells" / "s4g_amodal_3" / "model.pt"
+    main = out / "cells" / "s4g_amodal_3" / "model.pt"
     stamp = main.stat().st_mtime
-    _, rows = run_table(spec(files, "s4g_ablations", s4g=s4g), tmp_path / "out", progress=False)
+    _, rows = run_table(spec(files, "s4g_ablations", s4g=s4g), out, progress=False)
     assert main.stat().st_mtime == stamp  # the main net is reused, not retrained
     assert len(rows) == 5 and all("/2)" in r[1] for r in rows) and "McNemar" in rows[1][2]
-    assert (tmp_path / "out" / "cells" / "s4g_visible_2" / "model.pt").exists()
+    assert (out / "cells" / "s4g_visible_2" / "model.pt").exists()

@@ -137,10 +137,24 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
             finally:
                 worker.close()
         return
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(tasks)), initializer=_init,
+    with _start_method().Pool(min(workers, len(tasks)), initializer=_init,
                   initargs=(factory, config, pool.fork_each_task)) as processes:
         yield from processes.imap_unordered(_run, tasks, chunksize=1)
+
+
+PRELOADED = ("selfsup_grasp.sim", "torch", "cv2", "scipy.spatial", "sklearn.svm")
+"""What the fork server imports once, so that a pool's process starts in ~20 ms instead of ~1 s."""
+
+
+def _start_method() -> multiprocessing.context.BaseContext:
+    """Fresh processes, by forking a server that has imported the heavy libraries and never
+    simulated or run torch (so a worker starts as clean as a spawned one); spawn where the
+    platform has no fork server."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(list(PRELOADED))
+    return context
 
 
 class _RayWorker:
