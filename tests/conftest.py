@@ -1,3 +1,7 @@
+import contextlib
+import io
+from types import SimpleNamespace
+
 import pytest
 
 from selfsup_grasp.sim.scene import SceneSpec, World
@@ -24,3 +28,21 @@ def ray_local():
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": path}})
     yield ray
     ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def cli():
+    """Runs a command in this process, as `subprocess.run` would report it (returncode, stdout,
+    stderr): tests/test_cli.py and the SIGKILL tests run commands as processes of their own."""
+    from selfsup_grasp.cli import main
+
+    def run(*args: str) -> SimpleNamespace:
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exit:  # argparse refuses bad arguments by exiting, code 2
+                code = exit.code
+        return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+
+    return run

@@ -50,7 +50,8 @@ def test_methods_and_stages_tables_share_cells(files, out):
     assert all("/3)" in r[7] for r in stage_rows) and "McNemar" in stage_rows[1][8]
     assert stage_rows[0][9] == "random" and "/20)" in stage_rows[1][9]  # stage 1's own 20 net-chosen trials
     policy = [out / "cells" / "policy_test" / f"stage{k}" for k in (0, 1)]
-    with TrialStore.open(policy[0] / DB_NAME, readonly=True) as a, TrialStore.open(policy[1] / DB_NAME, readonly=True) as b:
+    with (TrialStore.open(policy[0] / DB_NAME, readonly=True) as a,
+          TrialStore.open(policy[1] / DB_NAME, readonly=True) as b):
         assert a.trials("1")["seed"].tolist() == b.trials("1")["seed"].tolist()  # the same scenes for every stage
         assert set(a.trials("1")["stage"]) == {0} and set(b.trials("1")["object_split"]) == {"test"}
     assert (out / "stages" / "table.md").read_text().startswith("# stages (tiny)")

@@ -49,11 +49,6 @@ def assert_same(a: dict, b: dict) -> None:
         assert np.array_equal(a[c], b[c]), c
 
 
-def cli(*args, **kwargs):
-    return subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], capture_output=True, text=True,
-                          timeout=600, **kwargs)
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """An uninterrupted 40-trial campaign with one worker."""
@@ -86,7 +81,7 @@ def test_resume_tops_up_without_duplicates(tmp_path, reference):
 
 
 @pytest.mark.parametrize("kind", ["planar", "se3"])
-def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind, request):
+def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind, request, cli):
     """Killed part-way through a scene, then rerun: the same trials as an uninterrupted campaign
     (the module's reference of the same seed and length), none lost and none twice."""
     trials = 40 if kind == "planar" else 30
@@ -132,7 +127,7 @@ def snapshot(folder: Path) -> dict:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
 
 
-def test_bad_config_key_and_trial_count(tmp_path):
+def test_bad_config_key_and_trial_count(tmp_path, cli):
     bad = tmp_path / "bad.toml"
     bad.write_text(CONFIG.format(trials=10) + "trails_per_scene = 3\n")
     with pytest.raises(ConfigError, match=r"bad\.toml: unknown key 'trails_per_scene'"):
@@ -147,7 +142,7 @@ def test_bad_config_key_and_trial_count(tmp_path):
     assert result.returncode == 2 and "positive integer" in result.stderr
 
 
-def test_a_folder_of_another_campaign_is_refused_untouched(tmp_path):
+def test_a_folder_of_another_campaign_is_refused_untouched(tmp_path, cli):
     campaign = replace(CampaignSpec.load(config(tmp_path)), trials=5)
     out = tmp_path / "run"
     run_campaign(campaign, out, progress=False)
@@ -166,7 +161,7 @@ def test_a_folder_that_is_not_a_campaign_is_refused(tmp_path):
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
-def test_other_schema_version_and_corrupt_db_are_refused_untouched(tmp_path):
+def test_other_schema_version_and_corrupt_db_are_refused_untouched(tmp_path, cli):
     campaign = replace(CampaignSpec.load(config(tmp_path)), trials=5)
     out = tmp_path / "run"
     run_campaign(campaign, out, progress=False)
@@ -222,7 +217,7 @@ def test_an_older_store_is_read_as_it_is_and_migrated_when_resumed(tmp_path, ver
         assert set(t["grasp_kind"]) == {"planar"} and np.all(np.isnan(t["analytic_score"]))
 
 
-def test_stats_export_and_report(tmp_path):
+def test_stats_export_and_report(tmp_path, cli):
     out = tmp_path / "run"
     result = cli("collect", str(config(tmp_path, trials=20)), "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr

@@ -33,8 +33,8 @@ def bar_image(theta: float, size: int = 200) -> np.ndarray:
     image = np.zeros((size, size, 3), np.uint8)
     c = (size - 1) / 2
     d = np.array([math.cos(theta), -math.sin(theta)]) * 60
-    cv2.line(image, tuple(np.round([c - d[0], c - d[1]]).astype(int)), tuple(np.round([c + d[0], c + d[1]]).astype(int)),
-             (255, 255, 255), 5)
+    ends = [tuple(np.round([c - d[0], c - d[1]]).astype(int)), tuple(np.round([c + d[0], c + d[1]]).astype(int))]
+    cv2.line(image, *ends, (255, 255, 255), 5)
     return image
 
 

@@ -128,7 +128,8 @@ def test_clutter_scenes_reach_the_whole_table_the_camera_sees():
     assert x0 < spec.workspace.x[0] - 0.1 and y1 > spec.workspace.y[1] + 0.1  # wider than the drop area
     env = TabletopGraspEnv("clutter_test5")
     try:
-        assert env.action_space.low[:2] == pytest.approx([x0, y0]) and env.action_space.high[:2] == pytest.approx([x1, y1])
+        assert env.action_space.low[:2] == pytest.approx([x0, y0])
+        assert env.action_space.high[:2] == pytest.approx([x1, y1])
         _, info = env.reset(seed=0)
         assert info["objects_out_of_reach"] == 0 and info["objects_fallen"] == 0
     finally:

@@ -52,7 +52,8 @@ def test_stage_k_samples_by_the_prior(tmp_path):
 def test_staged_run_aggregates_and_resumes(tmp_path):
     config = tmp_path / "stages.toml"
     config.write_text('name = "s"\nscene = "random_train1"\ntrials = [40, 20]\nepochs = [1, 1]\n'
-                      'trials_per_scene = 10\nworkers = 1\nseed = 2\nstage_scenes = ["random_train1", "random_train5"]\n')
+                      'trials_per_scene = 10\nworkers = 1\nseed = 2\n'
+                      'stage_scenes = ["random_train1", "random_train5"]\n')
     spec = StagesSpec.load(config)
     summaries = run_stages(spec, tmp_path / "run", progress=False)
     assert [s.stage for s in summaries] == [0, 1]

@@ -38,8 +38,8 @@ def test_score_report_tells_calibration_from_ranking():
     n = 200
     labels = np.r_[np.ones(n // 2), np.zeros(n // 2)].astype(np.float32)
     theta = np.full(n, np.deg2rad(45.0))  # bin 4
-    samples = GraspSamples([], [], [], np.zeros(n, int), np.zeros(n), np.zeros(n), theta, labels, np.ones(n, np.float32),
-                           np.array([f"f:{i}" for i in range(n)]), patch_px=64.0)
+    samples = GraspSamples([], [], [], np.zeros(n, int), np.zeros(n), np.zeros(n), theta, labels,
+                           np.ones(n, np.float32), np.array([f"f:{i}" for i in range(n)]), patch_px=64.0)
     ranking = np.r_[np.linspace(0.30, 0.45, n // 2), np.linspace(0.05, 0.29, n // 2)]  # perfect order, all below 0.5
     scores = np.zeros((n, 18))
     scores[:, 4] = ranking

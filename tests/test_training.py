@@ -1,8 +1,6 @@
 """Training, the test set and evaluation end to end on a tiny campaign (seconds, not minutes)."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -39,10 +37,6 @@ def data(tmp_path_factory):
     return tmp
 
 
-def cli(*args):
-    return subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], capture_output=True, text=True,
-                          timeout=600)
-
 
 def test_validation_split_is_by_scene(data):
     samples = load_samples([data / "train"])
@@ -73,7 +67,7 @@ def test_training_is_deterministic_and_resumes(data, tmp_path):
         assert (tmp_path / "straight" / name).exists()
 
 
-def test_testset_evaluate_and_grasp_commands(data, tmp_path):
+def test_testset_evaluate_and_grasp_commands(data, tmp_path, cli):
     novel = write(tmp_path, "novel", "random_test1", 60, 2)
     result = cli("testset", str(novel), "--out", str(tmp_path / "test"), "--size", "20", "--oracle-points", "3",
                  "--quiet")
@@ -117,12 +111,12 @@ def test_testset_evaluate_and_grasp_commands(data, tmp_path):
     assert np.allclose(svm.scores(features), one_by_one, rtol=0, atol=1e-12)  # stacked: the same scores
 
 
-def test_testset_refuses_training_objects(tmp_path):
+def test_testset_refuses_training_objects(tmp_path, cli):
     result = cli("testset", str(write(tmp_path, "seen", "random_train1", 10, 3)), "--out", str(tmp_path / "t"))
     assert result.returncode == 2 and "must be novel objects" in result.stderr
 
 
-def test_bad_model_file_is_a_clear_error(tmp_path):
+def test_bad_model_file_is_a_clear_error(tmp_path, cli):
     bad = tmp_path / "model.pt"
     bad.write_bytes(b"not a model")
     result = cli("evaluate", "--model", str(bad), "--test", str(tmp_path))

@@ -12,7 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.evaluation.stats import Rate
-from selfsup_grasp.pipeline.trials import Attempt, attempt_from_state, random_attempts, random_scene_grasps, settle_scene
+from selfsup_grasp.pipeline.trials import (
+    Attempt,
+    attempt_from_state,
+    random_attempts,
+    random_scene_grasps,
+    settle_scene,
+)
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.sim.grasp import PROTOCOLS
 from selfsup_grasp.sim.scene import SceneSpec, World

@@ -72,7 +72,8 @@ def attempt_from_state(world: World, scene: SettledScene, action: GraspAction,
     return outcome
 
 
-def random_scene_grasps(world: World, seed: int, scene_index: int, count: int) -> tuple[SettledScene, list[PlanarGrasp]]:
+def random_scene_grasps(world: World, seed: int, scene_index: int,
+                        count: int) -> tuple[SettledScene, list[PlanarGrasp]]:
     """Scene `scene_index` settled and rendered, and `count` random grasps at its depth-foreground
     points: stage 0's draws, the same whatever ran before."""
     scene = settle_scene(world, seed, scene_index)
