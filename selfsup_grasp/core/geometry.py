@@ -180,3 +180,18 @@ def rotvec_from_matrix(rot: np.ndarray) -> np.ndarray:
         return axis / np.linalg.norm(axis) * angle
     axis = np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]) / (2 * math.sin(angle))
     return axis * angle
+
+
+def voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One int64 per point naming its `voxel`-sized cell, ordered as the cells' (x, y, z) indices
+    are ordered lexicographically: `np.unique` of these keys gives the cells in the order that
+    `np.unique(cells, axis=0)` gives them, with the same inverse, counts and first indices, at
+    a fraction of its time (a 1-D sort instead of one over rows)."""
+    cells = np.floor(np.asarray(points) / voxel).astype(np.int64)  # in the points' own precision
+    if len(cells) == 0:
+        return np.zeros(0, np.int64)
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    if float(extent[0]) * float(extent[1]) * float(extent[2]) >= 2.0 ** 62:
+        raise ValueError(f"voxel {voxel} m is too fine for a cloud this wide ({extent.tolist()} cells)")
+    return (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]

@@ -10,6 +10,10 @@ turn on screen is a counter-clockwise turn of the world seen from above.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from functools import cache
 
 import cv2
 import numpy as np
@@ -34,21 +38,62 @@ def extract_patch(image: np.ndarray, u: float, v: float, size_px: float, out_px:
                   rotation: float = 0.0, out: np.ndarray | None = None) -> np.ndarray:
     """A square patch of side `size_px` centred on (u, v), turned counter-clockwise by
     `rotation` (rad), resampled to out_px x out_px (bilinear; borders replicated)."""
+    matrix = patch_matrices(np.array([[u, v]], float), size_px, out_px, np.array([rotation], float))[0]
+    return _warp(image, matrix, out_px, out)
+
+
+def patch_matrices(centres: np.ndarray, size_px: float, out_px: int, rotations: np.ndarray) -> np.ndarray:
+    """N x 2 x 3 inverse affine maps, output pixel -> input pixel, of the patches at centres
+    (N x 2, (u, v) px) turned by rotations (N,): output pixel (p, q) samples input (u, v) +
+    R(rotation) (p - centre, q - centre) / scale, which on screen (v down) shows the input
+    turned counter-clockwise by `rotation`."""
     scale = out_px / size_px
-    c, s = math.cos(rotation) / scale, math.sin(rotation) / scale
+    # math.cos / math.sin, not NumPy's (whose vectorised float64 kernels may differ by an ulp).
+    c = np.array([math.cos(r) for r in rotations], float) / scale
+    s = np.array([math.sin(r) for r in rotations], float) / scale
     centre_out = (out_px - 1) / 2
-    # Output pixel (p, q) samples input (u, v) + R(rotation) (p - centre, q - centre) / scale: on
-    # screen (v down) that shows the input turned counter-clockwise by `rotation`.
-    matrix = np.array([[c, -s, u - (c - s) * centre_out], [s, c, v - (s + c) * centre_out]])
+    matrices = np.empty((len(centres), 2, 3))
+    matrices[:, 0, 0], matrices[:, 0, 1], matrices[:, 0, 2] = c, -s, centres[:, 0] - (c - s) * centre_out
+    matrices[:, 1, 0], matrices[:, 1, 1], matrices[:, 1, 2] = s, c, centres[:, 1] - (s + c) * centre_out
+    return matrices
+
+
+def _warp(image: np.ndarray, matrix: np.ndarray, out_px: int, out: np.ndarray | None) -> np.ndarray:
     return cv2.warpAffine(image, matrix, (out_px, out_px), dst=out,
                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
 
 
 def patches(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int,
             rotations: np.ndarray | None = None) -> np.ndarray:
-    """N x out_px x out_px x C patches at centres (N x 2, (u, v) px)."""
-    rotations = np.zeros(len(centres)) if rotations is None else rotations
+    """N x out_px x out_px x C patches at centres (N x 2, (u, v) px): `extract_patch` of each, its
+    maps computed for all at once (a warp of a 48 px patch takes about as long as its Python)."""
+    centres = np.asarray(centres, float).reshape(-1, 2)
+    rotations = np.zeros(len(centres)) if rotations is None else np.asarray(rotations, float)
     batch = np.empty((len(centres), out_px, out_px, *image.shape[2:]), image.dtype)
-    for k, ((u, v), r) in enumerate(zip(centres, rotations)):
-        extract_patch(image, float(u), float(v), size_px, out_px, float(r), out=batch[k])
+    for matrix, out in zip(patch_matrices(centres, size_px, out_px, rotations), batch):
+        _warp(image, matrix, out_px, out)
     return batch
+
+
+def in_parallel(work: Callable[[int], None], count: int) -> None:
+    """`work(k)` for k in range(count), in contiguous runs on `cv2.getNumThreads()` threads: for
+    OpenCV calls that release the GIL and are each too small for OpenCV's own threads to help
+    (HoG of a 48 px patch). A pool's worker process sets one (`pipeline.workers.single_thread`)."""
+    threads = min(cv2.getNumThreads(), max(1, count // 64))
+    if threads <= 1:
+        for k in range(count):
+            work(k)
+        return
+    bounds = np.linspace(0, count, threads + 1).astype(int)
+
+    def run(run_index: int) -> None:
+        for k in range(bounds[run_index], bounds[run_index + 1]):
+            work(k)
+
+    list(_executor(threads, os.getpid()).map(run, range(threads)))
+
+
+@cache
+def _executor(threads: int, pid: int) -> ThreadPoolExecutor:
+    """One pool per process (a fork's copy of its parent's pool has no threads)."""
+    return ThreadPoolExecutor(threads, thread_name_prefix="patches")

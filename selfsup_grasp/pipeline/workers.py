@@ -72,9 +72,11 @@ class ForkEachTask:
 
 
 def single_thread() -> None:
-    """One BLAS / torch thread per worker: the workers are the parallelism."""
+    """One BLAS / torch / OpenCV thread per worker: the workers are the parallelism."""
+    import cv2
     from threadpoolctl import threadpool_limits
     threadpool_limits(1)
+    cv2.setNumThreads(1)
 
 
 def _prepared(factory: Callable[[Any], Worker], config: Any, fork_each_task: bool) -> Worker:

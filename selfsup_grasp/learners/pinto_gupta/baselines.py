@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
-from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span, patches
+from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span, in_parallel, patches
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 
 HOG_PX = 48
@@ -47,17 +48,33 @@ def _hog() -> cv2.HOGDescriptor:
 
 
 def hog_features(samples: GraspSamples, index: np.ndarray | None = None) -> np.ndarray:
-    """HoG of each sample's grey patch."""
+    """HoG of each sample's grey patch (cropped a thousand at a time, to bound the memory)."""
     index = np.arange(len(samples)) if index is None else index
-    return hog_of_patches(extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i],
-                                        samples.patch_px, HOG_PX) for i in index)
+    if len(index) == 0:
+        return np.zeros((0, _hog().getDescriptorSize()), np.float32)
+    return np.concatenate([
+        hog_of_patches(np.stack([extract_patch(samples.images[samples.image[i]], samples.u[i], samples.v[i],
+                                               samples.patch_px, HOG_PX) for i in chunk]))
+        for chunk in np.array_split(index, math.ceil(len(index) / 1024))])
 
 
-def hog_of_patches(rgb_patches) -> np.ndarray:
-    """HoG of HOG_PX x HOG_PX RGB patches (an array or any iterable of them), one row each."""
-    hog = _hog()
-    return np.array([hog.compute(cv2.cvtColor(p, cv2.COLOR_RGB2GRAY)).ravel() for p in rgb_patches],
-                    np.float32).reshape(-1, hog.getDescriptorSize())
+def hog_of_patches(rgb_patches: np.ndarray) -> np.ndarray:
+    """HoG of N x HOG_PX x HOG_PX x 3 RGB patches, one row each, on OpenCV's threads (one
+    descriptor per thread)."""
+    n = len(rgb_patches)
+    grey = cv2.cvtColor(np.ascontiguousarray(rgb_patches).reshape(n * HOG_PX, HOG_PX, 3), cv2.COLOR_RGB2GRAY)
+    grey = grey.reshape(n, HOG_PX, HOG_PX)
+    size = _hog().getDescriptorSize()
+    out = np.empty((n, size), np.float32)
+    local = threading.local()
+
+    def describe(k: int) -> None:
+        if not hasattr(local, "hog"):
+            local.hog = _hog()
+        out[k] = local.hog.compute(grey[k]).reshape(size)
+
+    in_parallel(describe, n)
+    return out
 
 
 HOG_MODELS = "hog_models.joblib"

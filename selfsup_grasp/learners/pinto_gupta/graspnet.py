@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -73,7 +75,7 @@ class GraspNet(nn.Module):
             layers.append(nn.Conv2d(channels, out, k, stride=p.conv1_stride if i == 0 else 1))
             layers.append(nn.ReLU(inplace=True))
             if pool:
-                layers.append(nn.MaxPool2d(3, 2))
+                layers.append(MaxPool3x3(3, 2))
             channels = out
         self.features = nn.Sequential(*layers)
         with torch.no_grad():
@@ -90,10 +92,22 @@ class GraspNet(nn.Module):
             nn.init.zeros_(fc.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.features(_normalise(x)).flatten(1)
+        return self.logits_of_normalised(_normalise(x))
+
+    def logits_of_normalised(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.features(x).flatten(1)
         h = self.dropout(F.relu(self.fc6(h)))
         h = self.dropout(F.relu(self.fc7(h)))
         return self.fc8(h)
+
+    def logits_of_pixels(self, pixels: np.ndarray) -> torch.Tensor:
+        """Logits of uint8 patches (N x S x S x C, as `perception.patches` crops them): bit for
+        bit `forward` of pixels / 255 laid out channels-last, with one table lookup in place of
+        four passes over the batch (conversion, scaling and `_normalise`'s two)."""
+        n, size, _, channels = pixels.shape
+        flat = np.ascontiguousarray(pixels).reshape(n * size, size * channels)
+        x = torch.from_numpy(cv2.LUT(flat, _NORMALISED_PIXELS)).view(n, size, size, channels).permute(0, 3, 1, 2)
+        return self.logits_of_normalised(x.to(self.fc8.weight.device))
 
     @property
     def stride(self) -> int:
@@ -116,6 +130,27 @@ class GraspNet(nn.Module):
 def _normalise(x: torch.Tensor) -> torch.Tensor:
     """Pixels in [0, 1] to roughly zero mean, unit spread (per pixel, so dense mode agrees)."""
     return (x - 0.5) * 4.0
+
+
+_NORMALISED_PIXELS = _normalise(torch.arange(256, dtype=torch.uint8).float().div_(255.0)).numpy()
+"""What `forward` makes of each uint8 value, as the same float32 operations make it."""
+
+
+class MaxPool3x3(nn.MaxPool2d):
+    """AlexNet's 3 x 3, stride 2 max-pool; without gradients, as the maxima of three strided
+    views across then three down: the same values (a maximum is exact) in a third of the time
+    of `max_pool2d`, which also finds indices nobody asks for. Training takes `max_pool2d`,
+    whose gradient goes to one of tied inputs, not shared among them."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.requires_grad or (self.kernel_size, self.stride, self.padding, self.dilation) != (3, 2, 0, 1) \
+                or self.ceil_mode:
+            return super().forward(x)
+        cols = (x.shape[-1] - 3) // 2 + 1
+        x = torch.maximum(torch.maximum(x[..., 0:2 * cols - 1:2], x[..., 1:2 * cols:2]), x[..., 2:2 * cols + 1:2])
+        rows = (x.shape[-2] - 3) // 2 + 1
+        return torch.maximum(torch.maximum(x[..., 0:2 * rows - 1:2, :], x[..., 1:2 * rows:2, :]),
+                             x[..., 2:2 * rows + 1:2, :])
 
 
 def executed_head_loss(logits: torch.Tensor, angle_bins: torch.Tensor, labels: torch.Tensor,

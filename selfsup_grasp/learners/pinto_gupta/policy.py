@@ -104,9 +104,8 @@ class CnnPolicy(Policy):
         turns = np.tile(-bin_centre(bins), len(centres)) if shared else None
         x = patches(image, np.repeat(centres, len(bins), axis=0) if shared else centres, self.patch_px,
                     self.net.preset.input_px, turns)
-        x = torch.from_numpy(x).permute(0, 3, 1, 2).float().div_(255.0).to(self.net.fc8.weight.device)
         start = time.perf_counter()
-        scores = torch.sigmoid(self.net(x)).cpu().numpy()
+        scores = torch.sigmoid(self.net.logits_of_pixels(x)).cpu().numpy()
         self._inference_s += time.perf_counter() - start
         return scores.reshape(len(centres), len(bins)) if shared else scores[:, bins]
 

@@ -113,6 +113,8 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
              np.maximum.reduce([high for _, high in [*solids, closing_any]]))
     pts = points.astype(np.float32)
     owners = np.full(len(points), -1) if owners is None else np.asarray(owners)
+    owner_count = int(owners.max()) + 1 if len(owners) else 0
+    closing_boxes = [(boxes.closing.low + off, boxes.closing.high + off) for off in offsets]
     buffers = _Buffers(min(m, chunk), len(pts))
     for start in range(0, m, chunk):
         sl = slice(start, min(m, start + chunk))
@@ -123,15 +125,19 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
             hit |= _inside(near, low, high)
         collides[sl] = np.bincount(frame[hit], minlength=n) > 0
         between = _inside(near, *closing_any)
-        frame, point, near = frame[between], point[between], near[between]
+        frame, point, near = frame[between], point[between], near[:, between]
+        # points in each offset box, per frame: `frame` is sorted, so counts are differences of
+        # running totals at the frames' first points (each offset box lies inside `between`)
+        starts = np.searchsorted(frame, np.arange(n + 1))
         counts = np.full(n, np.iinfo(np.int64).max)
-        for off in offsets:  # each offset box lies inside `between`
-            counts = np.minimum(counts, np.bincount(frame, weights=_inside(near, boxes.closing.low + off,
-                                                                           boxes.closing.high + off), minlength=n))
+        for low, high in closing_boxes:
+            total = np.r_[0, np.cumsum(_inside(near, low, high))]
+            counts = np.minimum(counts, np.diff(total[starts]))
         closing_points[sl] = counts
         owned = owners[point] >= 0
-        pairs = np.unique(np.c_[frame[owned], owners[point][owned]], axis=0)
-        closing_owners[sl] = np.bincount(pairs[:, 0], minlength=n) if len(pairs) else 0
+        present = np.zeros((n, owner_count), bool)  # frame x owner: some point of it between the pads
+        present[frame[owned], owners[point][owned]] = True
+        closing_owners[sl] = present.sum(axis=1)
     return FrameCheck(collides, closing_points, closing_owners, below)
 
 
@@ -148,11 +154,12 @@ class _Buffers:
 
 def _near(points: np.ndarray, rotations: np.ndarray, positions: np.ndarray, low: np.ndarray,
           high: np.ndarray, buffers: _Buffers) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(frame, point, the point in the frame's coordinates) wherever one of the points (P x 3,
-    float32) lies inside box (low, high) of one of the M frames. A coordinate at a time over all
-    pairs, each summed over the rotation's rows in order as `np.einsum("pj,mjk->mpk")` sums: the
-    same bits as that product, at half its time (a matrix product is faster still, but rounds
-    differently, and a grasp on a box's edge would change its label)."""
+    """(frame, point, the point in the frame's coordinates: 3 x pairs, a row per axis) wherever one
+    of the points (P x 3, float32) lies inside box (low, high) of one of the M frames. A coordinate
+    at a time over all pairs, each summed over the rotation's rows in order as
+    `np.einsum("pj,mjk->mpk")` sums: the same bits as that product, at half its time (a matrix
+    product is faster still, but rounds differently, and a grasp on a box's edge would change its
+    label)."""
     m = len(rotations)
     rot = rotations.astype(np.float32)
     origin = np.einsum("mj,mjk->mk", positions.astype(np.float32), rot)
@@ -166,8 +173,9 @@ def _near(points: np.ndarray, rotations: np.ndarray, positions: np.ndarray, low:
         c -= origin[:, k, None]
         inside &= np.greater(c, low[k], out=test)
         inside &= np.less(c, high[k], out=test)
-    frame, point = np.nonzero(inside)
-    return frame, point, buffers.coords[:, :m][:, frame, point].T.copy()
+    pairs = np.flatnonzero(inside)
+    frame, point = np.divmod(pairs, len(points))
+    return frame, point, buffers.coords[:, :m].reshape(3, -1)[:, pairs]
 
 
 def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, boxes: GripperBoxes,
@@ -182,15 +190,16 @@ def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.nda
         f, p, local = _near(pts, rotations[sl], positions[sl], boxes.closing.low, boxes.closing.high, buffers)
         frames.append(f + start)
         members.append(p)
-        where.append(local)
+        where.append(local.T)
     if not frames:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float32)
     return np.concatenate(frames), np.concatenate(members), np.concatenate(where)
 
 
 def _inside(local: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
-    return ((local[..., 0] > low[0]) & (local[..., 0] < high[0]) & (local[..., 1] > low[1]) & (local[..., 1] < high[1])
-            & (local[..., 2] > low[2]) & (local[..., 2] < high[2]))
+    """Which of the points (3 x N, a row per axis) lie strictly inside box (low, high)."""
+    x, y, z = local
+    return (x > low[0]) & (x < high[0]) & (y > low[1]) & (y < high[1]) & (z > low[2]) & (z < high[2])
 
 
 def flip(rotations: np.ndarray) -> np.ndarray:

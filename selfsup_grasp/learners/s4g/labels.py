@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from selfsup_grasp.core.geometry import voxel_keys
 from selfsup_grasp.core.gripper import GripperSpec
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, closing_members, perturbations
 
@@ -101,8 +102,7 @@ class Surface:
 
 def voxel_surface(points: np.ndarray, normals: np.ndarray, voxel: float) -> Surface:
     """One point per voxel (the first drawn), with its normal."""
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    _, first = np.unique(voxel_keys(points, voxel), return_index=True)
     first.sort()
     return Surface(points[first].astype(np.float32), normals[first].astype(np.float32))
 

@@ -16,6 +16,7 @@ import torch
 from scipy.spatial import cKDTree
 from torch import nn
 
+from selfsup_grasp.core.geometry import voxel_keys
 from selfsup_grasp.learners.s4g.labels import SCORE_CLASSES, farthest_points
 
 
@@ -93,11 +94,9 @@ def voxel_cloud(points: np.ndarray, voxel: float) -> VoxelCloud:
     points = np.asarray(points, np.float64)
     if len(points) == 0:
         return VoxelCloud(np.zeros((0, 3), np.float32), np.zeros(0, np.int64))
-    _, cell, counts = np.unique(np.floor(points / voxel).astype(np.int64), axis=0, return_inverse=True,
-                                return_counts=True)
-    cell = cell.ravel()
-    means = np.zeros((len(counts), 3))
-    np.add.at(means, cell, points)
+    _, cell, counts = np.unique(voxel_keys(points, voxel), return_inverse=True, return_counts=True)
+    # sums in point order, as np.add.at adds them
+    means = np.stack([np.bincount(cell, weights=points[:, k], minlength=len(counts)) for k in range(3)], axis=1)
     means /= counts[:, None]
     distance = np.linalg.norm(points - means[cell], axis=1)
     order = np.lexsort((distance, cell))
