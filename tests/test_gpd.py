@@ -22,7 +22,7 @@ from selfsup_grasp.learners.gpd.candidates import (
     sample_candidates,
 )
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
-from selfsup_grasp.learners.gpd.model import KINDS, load_classifier, make_net
+from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, load_classifier, make_net
 from selfsup_grasp.learners.gpd.policy import CandidatePolicy
 from selfsup_grasp.learners.gpd.train import CandidateTrainConfig, train
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames
@@ -53,6 +53,8 @@ def test_candidates_on_a_box_close_across_its_width():
     points, n = local_points(rotations[0], positions[0], cloud, normals)
     assert len(points) >= 10
     assert candidate_images(points, n, 3).shape == (3, 20, 20) and candidate_images(points, n, 12).shape == (12, 20, 20)
+    # gpd3's images are made alone, and are the twelve's occupancy channels to the bit
+    assert np.array_equal(candidate_images(points, n, 3), candidate_images(points, n, 12)[list(OCCUPANCY_CHANNELS)])
     assert candidate_points(points, np.random.default_rng(0)).shape == (256, 3)
 
 

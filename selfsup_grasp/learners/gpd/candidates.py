@@ -72,6 +72,9 @@ def candidate_frames(cloud: np.ndarray, normals: np.ndarray, rng: np.random.Gene
     candidates of a point consecutive."""
     picks = rng.choice(len(cloud), min(settings.points, len(cloud)), replace=False)
     tree = cKDTree(cloud)
+    phi = math.pi * np.arange(settings.orientations) / settings.orientations
+    turn = np.c_[[math.cos(a) for a in phi], [math.sin(a) for a in phi]]  # math's, as a loop over them had
+    shifts = (np.arange(settings.placements) - (settings.placements - 1) / 2) * settings.placement_step
     rotations, positions = [], []
     for i in picks:
         near = cloud[tree.query_ball_point(cloud[i], settings.radius)]
@@ -83,15 +86,16 @@ def candidate_frames(cloud: np.ndarray, normals: np.ndarray, rng: np.random.Gene
             major = np.cross(approach, [1.0, 0.0, 0.0])
         major /= np.linalg.norm(major)
         minor = np.cross(approach, major)
-        for k in range(settings.orientations):
-            phi = math.pi * k / settings.orientations
-            closing = math.cos(phi) * major + math.sin(phi) * minor
-            rotation = np.column_stack([approach, closing, np.cross(approach, closing)])
-            for j in range(settings.placements):
-                shift = (j - (settings.placements - 1) / 2) * settings.placement_step
-                rotations.append(rotation)
-                positions.append(cloud[i] + approach * settings.depth + closing * shift)
-    return np.array(rotations), np.array(positions), picks
+        # one row per orientation; the turn and shifts in the cloud's precision, as Python floats would be
+        t = turn.astype(major.dtype)
+        closing = t[:, :1] * major + t[:, 1:] * minor
+        rotation = np.stack([np.broadcast_to(approach, closing.shape), closing, np.cross(approach, closing)], axis=2)
+        rotations.append(np.repeat(rotation, settings.placements, axis=0))
+        shift = shifts.astype(closing.dtype)[None, :, None]
+        positions.append((cloud[i] + approach * settings.depth + closing[:, None, :] * shift).reshape(-1, 3))
+    if not rotations:
+        return np.zeros((0, 3, 3)), np.zeros((0, 3)), picks
+    return np.concatenate(rotations), np.concatenate(positions), picks
 
 
 def feasible(cloud: np.ndarray, rotations: np.ndarray, positions: np.ndarray, picks: np.ndarray,
@@ -156,7 +160,7 @@ def candidate_images(points: np.ndarray, normals: np.ndarray, channels: int) -> 
     per_plane = 1 if channels == 3 else 4
     for p, (a, b) in enumerate(((1, 0), (1, 2), (0, 2))):
         base = p * per_plane
-        np.add.at(out[base], (cells[:, a], cells[:, b]), 1.0)
+        out[base] = np.bincount(cells[:, a] * IMAGE_PX + cells[:, b], minlength=IMAGE_PX ** 2).reshape(IMAGE_PX, -1)
         count = np.maximum(out[base], 1.0)
         if per_plane == 4:
             for c in range(3):

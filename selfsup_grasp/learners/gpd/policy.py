@@ -18,7 +18,7 @@ from selfsup_grasp.learners.gpd.candidates import (
     feasible,
     local_points,
 )
-from selfsup_grasp.learners.gpd.model import OCCUPANCY_CHANNELS, load_classifier
+from selfsup_grasp.learners.gpd.model import load_classifier
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 
@@ -29,8 +29,8 @@ def candidate_inputs(kind: str, rotations: np.ndarray, positions: np.ndarray, cl
     regions = [local_points(r, p, cloud, normals) for r, p in zip(rotations, positions)]
     if kind == "pointnet":
         return np.stack([candidate_points(points, rng) for points, _ in regions])
-    images = np.stack([candidate_images(points, n, 12) for points, n in regions])
-    return images[:, list(OCCUPANCY_CHANNELS)] if kind == "gpd3" else images
+    # gpd3's three channels are the occupancy channels of the twelve (OCCUPANCY_CHANNELS), made alone
+    return np.stack([candidate_images(points, n, 3 if kind == "gpd3" else 12) for points, n in regions])
 
 
 class CandidatePolicy(Policy):
