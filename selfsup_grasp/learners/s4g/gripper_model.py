@@ -8,7 +8,7 @@ both call `check_frames`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -31,6 +31,19 @@ class GripperBoxes:
     solids: tuple[Box, ...]
     closing: Box
     approach_distance: float
+    _corners: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        corners = []
+        for box in self.solids:
+            for back in (0.0, self.approach_distance):
+                for x in (box.low[0], box.high[0]):
+                    for y in (box.low[1], box.high[1]):
+                        for z in (box.low[2], box.high[2]):
+                            corners.append((x - back, y, z))
+        corners = np.array(corners)
+        corners.flags.writeable = False
+        object.__setattr__(self, "_corners", corners)  # made once: a check may run 30 times a decision
 
     @classmethod
     def of(cls, spec: GripperSpec, approach_distance: float) -> "GripperBoxes":
@@ -53,16 +66,9 @@ class GripperBoxes:
         return cls(tuple(solids), closing, approach_distance)
 
     def corners(self) -> np.ndarray:
-        """Corners of every solid box, at the grasp pose and at the pre-grasp pose (K x 3):
-        all above a plane means the whole swept gripper is above it (the boxes are convex)."""
-        out = []
-        for box in self.solids:
-            for back in (0.0, self.approach_distance):
-                for x in (box.low[0], box.high[0]):
-                    for y in (box.low[1], box.high[1]):
-                        for z in (box.low[2], box.high[2]):
-                            out.append((x - back, y, z))
-        return np.array(out)
+        """Corners of every solid box, at the grasp pose and at the pre-grasp pose (K x 3, read
+        only): all above a plane means the whole swept gripper is above it (the boxes are convex)."""
+        return self._corners
 
 
 @dataclass
@@ -106,7 +112,8 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     if m == 0 or len(points) == 0:
         return FrameCheck(collides, closing_points, closing_owners, below)
     grow = np.abs(offsets).max(axis=0)
-    solids = [(np.r_[b.low[0] - boxes.approach_distance, b.low[1:]] - grow, b.high + grow) for b in boxes.solids]
+    back = np.array([boxes.approach_distance, 0.0, 0.0])  # the solids swept back along the approach
+    solids = [(b.low - back - grow, b.high + grow) for b in boxes.solids]
     closing_any = (boxes.closing.low - grow, boxes.closing.high + grow)
     # every box lies in their union's bounding box: only the points inside it are tested box by box
     outer = (np.minimum.reduce([low for low, _ in [*solids, closing_any]]),
