@@ -10,7 +10,7 @@ import torch
 from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
-from selfsup_grasp.perception.patches import extract_patch
+from selfsup_grasp.perception.patches import extract_patch, patches
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -74,6 +74,25 @@ def test_dense_mode_matches_patch_mode(preset):
     patch_scores = policy.score_patches(rgb, centres[pick])
     assert dense.std() > 1e-3
     assert np.abs(patch_scores - dense[pick]).max() < 2e-3
+
+
+@pytest.mark.parametrize("preset", ["small", "medium"])
+def test_the_fast_inference_path_gives_forwards_bits(preset):
+    """uint8 patches by the table lookup and the strided max-pools give exactly `forward` of
+    pixels / 255 in the layout the policy had (channels last); `patches` gives `extract_patch`'s."""
+    torch.manual_seed(2)
+    net = GraspNet(preset).eval()
+    rng = np.random.default_rng(3)
+    image = cv2.GaussianBlur(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8), (5, 5), 0)
+    centres, turns = rng.uniform(-5, 165, (40, 2)), rng.uniform(-3.2, 3.2, 40)
+    batch = patches(image, centres, 57.3, net.preset.input_px, turns)
+    one_by_one = [extract_patch(image, u, v, 57.3, net.preset.input_px, r) for (u, v), r in zip(centres, turns)]
+    assert np.array_equal(batch, np.stack(one_by_one))
+    with torch.inference_mode():
+        slow = net(torch.from_numpy(batch).permute(0, 3, 1, 2).float().div_(255.0))
+        assert torch.equal(net.logits_of_pixels(batch), slow)
+        pool, x = net.features[2], torch.randn(5, 12, 23, 22)
+        assert isinstance(pool, torch.nn.MaxPool2d) and torch.equal(pool(x), torch.nn.functional.max_pool2d(x, 3, 2))
 
 
 def test_alexnet_state_dict_loads_from_a_local_file(tmp_path):
