@@ -38,7 +38,12 @@ def extract_patch(image: np.ndarray, u: float, v: float, size_px: float, out_px:
                   rotation: float = 0.0, out: np.ndarray | None = None) -> np.ndarray:
     """A square patch of side `size_px` centred on (u, v), turned counter-clockwise by
     `rotation` (rad), resampled to out_px x out_px (bilinear; borders replicated)."""
-    matrix = patch_matrices(np.array([[u, v]], float), size_px, out_px, np.array([rotation], float))[0]
+    # `patch_matrices` for one patch, in scalars: at N = 1 its arrays cost as much as the warp, and
+    # training crops patch by patch; tests/test_learning.py holds the two to the same bits.
+    scale = out_px / size_px
+    c, s = math.cos(rotation) / scale, math.sin(rotation) / scale
+    centre_out = (out_px - 1) / 2
+    matrix = np.array([[c, -s, u - (c - s) * centre_out], [s, c, v - (s + c) * centre_out]])
     return _warp(image, matrix, out_px, out)
 
 
