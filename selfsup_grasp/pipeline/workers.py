@@ -140,7 +140,7 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
                 worker.close()
         return
     with _start_method().Pool(min(workers, len(tasks)), initializer=_init,
-                  initargs=(factory, config, pool.fork_each_task)) as processes:
+                              initargs=(factory, config, pool.fork_each_task)) as processes:
         yield from processes.imap_unordered(_run, tasks, chunksize=1)
 
 
