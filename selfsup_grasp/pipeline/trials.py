@@ -21,7 +21,7 @@ from selfsup_grasp.perception.depth import depth_foreground
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.policies.base import Bounds, Decision, Observation, Policy, decide
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
-from selfsup_grasp.sim.camera import RGBD
+from selfsup_grasp.sim.camera import RGBD, with_sensor_noise
 from selfsup_grasp.sim.grasp import GraspOutcome, GraspProtocol, execute_action
 from selfsup_grasp.sim.scene import World
 
@@ -44,9 +44,12 @@ class SettledScene:
 
 
 def learn_background(world: World, settings: RoiSettings, rng: np.random.Generator) -> BackgroundModel:
-    """A MOG2 model of the empty table, from noisy frames of the world's own camera and renderer."""
+    """A MOG2 model of the empty table, from noisy frames of the world's own camera and renderer
+    (the table is still, so one render with fresh noise each time gives every frame)."""
     world.load_objects([])
-    return BackgroundModel(settings, [world.render(rng).rgb for _ in range(settings.background_frames)])
+    table = world.render()
+    frames = [with_sensor_noise(table, world.spec.camera, rng).rgb for _ in range(settings.background_frames)]
+    return BackgroundModel(settings, frames)
 
 
 def settle_scene(world: World, seed: int, scene_index: int) -> SettledScene:

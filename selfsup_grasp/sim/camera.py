@@ -60,11 +60,18 @@ class Renderer:
         depth = depth_from_buffer(np.asarray(buffer, np.float32).reshape(spec.height, spec.width),
                                   spec.near, spec.far)
         seg = np.asarray(seg, np.int32).reshape(spec.height, spec.width)
-        if rng is not None:
-            if spec.rgb_noise > 0:
-                noisy = rgb + rng.normal(0.0, spec.rgb_noise, rgb.shape)
-                rgb = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
-            if spec.depth_noise > 0:
-                depth = (depth * (1 + rng.normal(0.0, spec.depth_noise, depth.shape))).astype(np.float32)
-            depth = np.clip(depth, spec.near, spec.far)
-        return RGBD(rgb=np.ascontiguousarray(rgb), depth=depth, segmentation=seg)
+        frame = RGBD(rgb=np.ascontiguousarray(rgb), depth=depth, segmentation=seg)
+        return frame if rng is None else with_sensor_noise(frame, spec, rng)
+
+
+def with_sensor_noise(frame: RGBD, spec: CameraSpec, rng: np.random.Generator) -> RGBD:
+    """`frame` as the sensor of `spec` sees it: seeded RGB and depth noise (a render with `rng`
+    is this of the clean render, so many noisy views of one still scene need one render)."""
+    rgb, depth = frame.rgb, frame.depth
+    if spec.rgb_noise > 0:
+        noisy = rgb + rng.normal(0.0, spec.rgb_noise, rgb.shape)
+        rgb = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    if spec.depth_noise > 0:
+        depth = (depth * (1 + rng.normal(0.0, spec.depth_noise, depth.shape))).astype(np.float32)
+    depth = np.clip(depth, spec.near, spec.far)
+    return RGBD(rgb=np.ascontiguousarray(rgb), depth=depth, segmentation=frame.segmentation)
