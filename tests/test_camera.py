@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from selfsup_grasp.core.geometry import CameraSpec, backproject, depth_from_buffer, project
+from selfsup_grasp.sim.camera import with_sensor_noise
 from selfsup_grasp.sim.objects import ObjectSpec
 
 
@@ -53,6 +54,19 @@ def test_noise_is_seeded(world):
     clean = world.render()
     assert np.array_equal(a.depth, b.depth) and np.array_equal(a.rgb, b.rgb)
     assert not np.array_equal(a.depth, clean.depth)
+
+
+def test_noise_on_one_render_is_the_noisy_render(world):
+    """Why the MOG background renders the empty table once: a noisy render is the clean render
+    with the sensor noise added, and the next draw of the same rng gives the next frame."""
+    world.load_objects([ObjectSpec("box", size=(0.05, 0.05, 0.05), position=(0.0, 0.0))])
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    rendered = [world.render(rng_a) for _ in range(3)]
+    clean = world.render()
+    added = [with_sensor_noise(clean, world.spec.camera, rng_b) for _ in range(3)]
+    for a, b in zip(rendered, added):
+        assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+    assert not np.array_equal(rendered[0].rgb, rendered[1].rgb) and not np.array_equal(clean.rgb, added[0].rgb)
 
 
 def test_bad_camera_is_rejected():
