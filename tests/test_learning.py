@@ -125,3 +125,31 @@ def test_heuristic_finds_the_smallest_width_axis():
     assert axis == pytest.approx(math.radians(120), abs=0.05)  # across the bar
     assert width == pytest.approx(0.011, abs=0.003)
     assert heuristic_axis(mask, 5, 5, 0.001) is None
+
+
+KEPT_MEMORY_SCORES = """
+import hashlib, sys
+import numpy as np, torch
+from selfsup_grasp.core.memory import keep_freed_memory
+from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
+print(keep_freed_memory() if sys.argv[1] == "kept" else "default")
+torch.manual_seed(2)
+net = GraspNet("small").eval()
+pixels = np.random.default_rng(3).integers(0, 256, (400, 48, 48, 3), dtype=np.uint8)
+with torch.inference_mode():
+    digests = {hashlib.sha256(net.logits_of_pixels(pixels).numpy().tobytes()).hexdigest() for _ in range(2)}
+print(*digests)
+"""
+
+
+def test_kept_freed_memory_changes_no_score():
+    """The command's process and its workers keep freed memory for reuse (`core.memory`): the
+    net's pass over 400 patches, repeated as a policy repeats it, gives the bits of a process
+    that does not."""
+    import subprocess
+    import sys
+
+    kept, default = (subprocess.run([sys.executable, "-c", KEPT_MEMORY_SCORES, mode], capture_output=True, text=True,
+                                    check=True).stdout.split() for mode in ("kept", "default"))
+    assert kept[0] == "True" and default[0] == "default"
+    assert len(kept) == 2 and kept[1:] == default[1:]

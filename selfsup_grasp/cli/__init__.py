@@ -16,6 +16,7 @@ from types import ModuleType
 
 from selfsup_grasp.cli.common import Commands
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.memory import keep_freed_memory
 from selfsup_grasp.data.store import StoreError
 
 
@@ -36,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    keep_freed_memory()
     try:
         if getattr(args, "device", None):
             from selfsup_grasp.learners import devices

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.memory import keep_freed_memory
 
 
 class Worker(Protocol):
@@ -72,11 +73,13 @@ class ForkEachTask:
 
 
 def single_thread() -> None:
-    """One BLAS / torch / OpenCV thread per worker: the workers are the parallelism."""
+    """A worker process's set-up: one BLAS / torch / OpenCV thread (the workers are the
+    parallelism), and freed memory kept for reuse as in the command's own process."""
     import cv2
     from threadpoolctl import threadpool_limits
     threadpool_limits(1)
     cv2.setNumThreads(1)
+    keep_freed_memory()
 
 
 def _prepared(factory: Callable[[Any], Worker], config: Any, fork_each_task: bool) -> Worker:

@@ -1,0 +1,28 @@
+"""How this process's C heap treats large freed blocks: kept for reuse, not handed back."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+
+HEAP_BLOCKS_UP_TO = 128 << 20
+"""Blocks up to this size (bytes) come from the heap instead of a fresh mapping of their own."""
+KEEP_FREED_UP_TO = 512 << 20
+"""Freed heap at the top, up to this size (bytes), stays with the process."""
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters
+
+
+def keep_freed_memory() -> bool:
+    """Let freed large blocks be reused. By default glibc gives each block over its mapping
+    threshold (128 KB, rising to at most 32 MB as blocks are freed) a mapping of its own, unmaps
+    it when freed and trims the heap's free top, so every pass of a net over 800 patches (10-20 MB
+    activations) pays the page faults of its memory again; kept, the CNN's 800-patch pass takes
+    about half the time (`bench policies`). It changes where memory comes from, never a number
+    computed in it; the cost is a process that keeps the memory of its largest step. Returns
+    False (and does nothing) where the C library has no `mallopt`."""
+    name = ctypes.util.find_library("c")
+    try:
+        mallopt = ctypes.CDLL(name).mallopt
+    except (OSError, AttributeError, TypeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, HEAP_BLOCKS_UP_TO)) and bool(mallopt(_M_TRIM_THRESHOLD, KEEP_FREED_UP_TO))
