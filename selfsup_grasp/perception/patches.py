@@ -71,9 +71,18 @@ def _warp(image: np.ndarray, matrix: np.ndarray, out_px: int, out: np.ndarray | 
 def patches(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int,
             rotations: np.ndarray | None = None) -> np.ndarray:
     """N x out_px x out_px x C patches at centres (N x 2, (u, v) px): `extract_patch` of each, its
-    maps computed for all at once (a warp of a 48 px patch takes about as long as its Python)."""
+    maps computed for all at once (a warp of a 48 px patch takes about as long as its Python).
+    A (centre, rotation) asked for twice is cropped once: policies draw centres with replacement
+    (a fifth of 800 in a clutter's regions, half on one object)."""
     centres = np.asarray(centres, float).reshape(-1, 2)
     rotations = np.zeros(len(centres)) if rotations is None else np.asarray(rotations, float)
+    _, first, inverse = np.unique(np.c_[centres, rotations], axis=0, return_index=True, return_inverse=True)
+    if len(first) == len(centres):
+        return _warped(image, centres, size_px, out_px, rotations)
+    return _warped(image, centres[first], size_px, out_px, rotations[first])[inverse.ravel()]
+
+
+def _warped(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int, rotations: np.ndarray) -> np.ndarray:
     batch = np.empty((len(centres), out_px, out_px, *image.shape[2:]), image.dtype)
     for matrix, out in zip(patch_matrices(centres, size_px, out_px, rotations), batch):
         _warp(image, matrix, out_px, out)

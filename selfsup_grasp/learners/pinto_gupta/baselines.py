@@ -298,9 +298,10 @@ class HogPolicy(Policy):
         lap = Laps()
         pick = self.rng.integers(len(rows), size=self.samples)
         centres = np.c_[cols[pick], rows[pick]].astype(np.float64)
-        grey = patches(observation.rgb, centres, self.models.patch_px, HOG_PX)
+        _, first, inverse = np.unique(pick, return_index=True, return_inverse=True)  # drawn with replacement
+        grey = patches(observation.rgb, centres[first], self.models.patch_px, HOG_PX)
         lap("patches")
-        features = hog_of_patches(grey)
+        features = hog_of_patches(grey)[inverse]
         lap("HoG")
         scores = self.scores(features)
         lap("inference")
