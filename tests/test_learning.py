@@ -79,12 +79,14 @@ def test_dense_mode_matches_patch_mode(preset):
 @pytest.mark.parametrize("preset", ["small", "medium"])
 def test_the_fast_inference_path_gives_forwards_bits(preset):
     """uint8 patches by the table lookup and the strided max-pools give exactly `forward` of
-    pixels / 255 in the layout the policy had (channels last); `patches` gives `extract_patch`'s."""
+    pixels / 255 in the layout the policy had (channels last); `patches` gives `extract_patch`'s,
+    repeated (centre, turn) pairs among them."""
     torch.manual_seed(2)
     net = GraspNet(preset).eval()
     rng = np.random.default_rng(3)
     image = cv2.GaussianBlur(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8), (5, 5), 0)
     centres, turns = rng.uniform(-5, 165, (40, 2)), rng.uniform(-3.2, 3.2, 40)
+    centres, turns = np.r_[centres, centres[:9]], np.r_[turns, turns[:5], -turns[5:9]]  # a repeat is cropped once
     batch = patches(image, centres, 57.3, net.preset.input_px, turns)
     one_by_one = [extract_patch(image, u, v, 57.3, net.preset.input_px, r) for (u, v), r in zip(centres, turns)]
     assert np.array_equal(batch, np.stack(one_by_one))

@@ -63,9 +63,12 @@ def patch_matrices(centres: np.ndarray, size_px: float, out_px: int, rotations: 
     return matrices
 
 
+_WARP = (cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, cv2.BORDER_REPLICATE)
+"""warpAffine's flags and border, passed by position (keywords cost ~2 us of a ~10 us warp)."""
+
+
 def _warp(image: np.ndarray, matrix: np.ndarray, out_px: int, out: np.ndarray | None) -> np.ndarray:
-    return cv2.warpAffine(image, matrix, (out_px, out_px), dst=out,
-                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    return cv2.warpAffine(image, matrix, (out_px, out_px), out, *_WARP)
 
 
 def patches(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int,
@@ -76,17 +79,27 @@ def patches(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int,
     (a fifth of 800 in a clutter's regions, half on one object)."""
     centres = np.asarray(centres, float).reshape(-1, 2)
     rotations = np.zeros(len(centres)) if rotations is None else np.asarray(rotations, float)
-    _, first, inverse = np.unique(np.c_[centres, rotations], axis=0, return_index=True, return_inverse=True)
-    if len(first) == len(centres):
-        return _warped(image, centres, size_px, out_px, rotations)
-    return _warped(image, centres[first], size_px, out_px, rotations[first])[inverse.ravel()]
-
-
-def _warped(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int, rotations: np.ndarray) -> np.ndarray:
+    first, inverse = _distinct_rows(np.c_[centres, rotations])
     batch = np.empty((len(centres), out_px, out_px, *image.shape[2:]), image.dtype)
-    for matrix, out in zip(patch_matrices(centres, size_px, out_px, rotations), batch):
-        _warp(image, matrix, out_px, out)
+    warp, size = cv2.warpAffine, (out_px, out_px)
+    for i, matrix in zip(first, patch_matrices(centres[first], size_px, out_px, rotations[first])):
+        warp(image, matrix, size, batch[i], *_WARP)  # `_warp`, without its call
+    source = first[inverse]
+    repeats = np.flatnonzero(source != np.arange(len(centres)))
+    batch[repeats] = batch[source[repeats]]
     return batch
+
+
+def _distinct_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first, inverse): keys[first] are the distinct rows, each at its first occurrence, and
+    keys[first][inverse] == keys; by one stable lexicographic sort (`np.unique(axis=0)` takes
+    longer than the crops it would save)."""
+    order = np.lexsort(keys.T[::-1])
+    ordered = keys[order]
+    starts = np.r_[True, (ordered[1:] != ordered[:-1]).any(axis=1)]
+    inverse = np.empty(len(keys), np.intp)
+    inverse[order] = np.cumsum(starts) - 1
+    return order[starts], inverse
 
 
 def in_parallel(work: Callable[[int], None], count: int) -> None:
