@@ -96,7 +96,7 @@ def _distinct_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     longer than the crops it would save)."""
     order = np.lexsort(keys.T[::-1])
     ordered = keys[order]
-    starts = np.r_[True, (ordered[1:] != ordered[:-1]).any(axis=1)]
+    starts = np.r_[len(keys) > 0, (ordered[1:] != ordered[:-1]).any(axis=1)][:len(keys)]
     inverse = np.empty(len(keys), np.intp)
     inverse[order] = np.cumsum(starts) - 1
     return order[starts], inverse
