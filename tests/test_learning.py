@@ -90,7 +90,8 @@ def test_the_fast_inference_path_gives_forwards_bits(preset):
     batch = patches(image, centres, 57.3, net.preset.input_px, turns)
     one_by_one = [extract_patch(image, u, v, 57.3, net.preset.input_px, r) for (u, v), r in zip(centres, turns)]
     assert np.array_equal(batch, np.stack(one_by_one))
-    assert patches(image, np.zeros((0, 2)), 57.3, net.preset.input_px).shape == (0, net.preset.input_px, net.preset.input_px, 3)
+    px = net.preset.input_px
+    assert patches(image, np.zeros((0, 2)), 57.3, px).shape == (0, px, px, 3)  # none asked, none made
     with torch.inference_mode():
         slow = net(torch.from_numpy(batch).permute(0, 3, 1, 2).float().div_(255.0))
         assert torch.equal(net.logits_of_pixels(batch), slow)
