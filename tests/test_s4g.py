@@ -263,3 +263,15 @@ def test_presets_are_the_papers_and_ours():
     paper = PRESETS["paper"]
     assert (paper.points, paper.centroids, paper.radii, paper.neighbours) == (25600, (5120, 1024, 256),
                                                                               (0.02, 0.08, 0.32), 64)
+
+
+def test_pile_labels_do_not_depend_on_which_worker_labelled_what(tmp_path):
+    """A pile scene settled after another in the same process rests differently (so the second
+    of two did, before each scene ran in a fork of its prepared worker): one worker and two agree."""
+    config = replace(LabelConfig.load("s4g/labels_pile"), scenes=2)
+    for workers in (1, 2):
+        run_labels(replace(config, workers=workers), tmp_path / f"w{workers}", progress=False)
+    with (LabelStore.open(tmp_path / "w1", readonly=True) as one,
+          LabelStore.open(tmp_path / "w2", readonly=True) as two):
+        assert one.scene_indices() == two.scene_indices() == [0, 1]
+        assert one.fingerprint() == two.fingerprint()

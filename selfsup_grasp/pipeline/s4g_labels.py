@@ -255,7 +255,10 @@ class LabelRun:
 
 def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool: Pool | None = None) -> LabelRun:
     """Label (or resume) `config.scenes` scenes into folder `out`, with scenes/s and an ETA, on
-    `pool` (default: `config.workers` local processes)."""
+    `pool` (default: `config.workers` local processes). Every scene runs in a fork of its prepared
+    worker: a pile scene settled after another in the same process rests differently (seen for
+    every such scene of `labels_pile`), so without the fork a label set would depend on which
+    worker ran which scene; the fork costs ~16 ms a scene."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -266,7 +269,8 @@ def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool
         bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                    disable=not progress, mininterval=1.0, smoothing=0.1)
         start, added, points = time.perf_counter(), 0, 0
-        for scene in map_tasks(SceneLabeller, config, tasks, pool or Pool(config.workers)):
+        pool = replace(pool or Pool(config.workers), fork_each_task=True)
+        for scene in map_tasks(SceneLabeller, config, tasks, pool):
             if store.add_scene(scene):
                 added += 1
                 points += len(scene.arrays["view_points"])
