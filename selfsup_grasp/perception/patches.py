@@ -81,9 +81,8 @@ def patches(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int,
     rotations = np.zeros(len(centres)) if rotations is None else np.asarray(rotations, float)
     first, inverse = _distinct_rows(np.c_[centres, rotations])
     batch = np.empty((len(centres), out_px, out_px, *image.shape[2:]), image.dtype)
-    warp, size = cv2.warpAffine, (out_px, out_px)
     for i, matrix in zip(first, patch_matrices(centres[first], size_px, out_px, rotations[first])):
-        warp(image, matrix, size, batch[i], *_WARP)  # `_warp`, without its call
+        _warp(image, matrix, out_px, batch[i])
     source = first[inverse]
     repeats = np.flatnonzero(source != np.arange(len(centres)))
     batch[repeats] = batch[source[repeats]]
