@@ -94,15 +94,37 @@ def test_a_layout_needs_a_known_family(tmp_path):
         SceneSpec.load(tmp_path / "bad.toml")
 
 
-def test_a_mesh_without_a_size_is_never_drawn_for_a_family():
-    """random_urdfs/168 has only NaN vertices: a family that fits meshes to the gripper draws
-    another object instead, and every object it draws can be sized and stood."""
+def test_a_mesh_without_vertices_is_never_drawn():
+    """random_urdfs/168 has only NaN vertices: Bullet gives it a bounding box read from memory
+    before its vertex array, so a scene holding it settled by what the process did before (scene
+    115 of random_train5, seed 0, drew it). Every scene kind draws another object instead."""
     from dataclasses import replace
 
     from selfsup_grasp.sim.objects import mesh_vertices, random_urdf_path, sample_objects
 
     assert len(mesh_vertices(str(random_urdf_path(168)))) == 0
-    source = replace(SceneSpec.load("pile_train").objects, primitives=0.0)
-    names = {o.name for seed in range(300) for o in sample_objects(source, np.random.default_rng(seed),
-                                                                   ((-0.1, 0.1), (-0.1, 0.1)), 0.1)}
-    assert len(names) > 300 and "random_urdfs/168" not in names
+    for scene in ("pile_train", "random_train5"):
+        source = replace(SceneSpec.load(scene).objects, primitives=0.0)
+        names = {o.name for seed in range(300) for o in sample_objects(source, np.random.default_rng(seed),
+                                                                       ((-0.1, 0.1), (-0.1, 0.1)), 0.1)}
+        assert len(names) > 300 and "random_urdfs/168" not in names, scene
+    spec = SceneSpec.load("random_train5")
+    drawn = sample_objects(spec.objects, seeding.SCENE.rng(0, 115), (spec.workspace.x, spec.workspace.y), 0.1)
+    assert all(len(mesh_vertices(o.urdf)) >= 4 for o in drawn)
+
+
+def test_a_scene_rests_alike_whatever_the_process_settled_before():
+    """Scene 115 settled after scene 13 in the same world, and first in a new one: the same
+    poses to the bit (before 168 was redrawn, 8 of the 40 scenes before it moved it)."""
+    spec = SceneSpec.load("random_train5")
+
+    def poses(order: list[int]) -> np.ndarray:
+        world = World(spec)
+        try:
+            for index in order:
+                world.sample_scene(seeding.SCENE.rng(0, index))
+            return world.object_poses()
+        finally:
+            world.close()
+
+    assert np.array_equal(poses([13, 115]), poses([115]))

@@ -28,7 +28,7 @@ from selfsup_grasp.learners.s4g.policy import S4GPolicy
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_clouds, load_model, save_model, train
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.s4g_agreement import run_agreement
-from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
+from selfsup_grasp.pipeline.s4g_labels import LabelConfig, SceneLabeller, object_identity, run_labels
 from selfsup_grasp.policies.base import Observation
 from selfsup_grasp.sim.grasp import PROTOCOL
 from selfsup_grasp.sim.objects import ObjectSpec, random_urdf_path
@@ -266,8 +266,8 @@ def test_presets_are_the_papers_and_ours():
 
 
 def test_pile_labels_do_not_depend_on_which_worker_labelled_what(tmp_path):
-    """A pile scene settled after another in the same process rests differently (so the second
-    of two did, before each scene ran in a fork of its prepared worker): one worker and two agree."""
+    """Pile scene 1's capsule, labelled after scene 0's in the same worker, once got that capsule's
+    grasps (the labeller's cache knew objects by name and scale alone): one worker and two agree."""
     config = replace(LabelConfig.load("s4g/labels_pile"), scenes=2)
     for workers in (1, 2):
         run_labels(replace(config, workers=workers), tmp_path / f"w{workers}", progress=False)
@@ -275,3 +275,20 @@ def test_pile_labels_do_not_depend_on_which_worker_labelled_what(tmp_path):
           LabelStore.open(tmp_path / "w2", readonly=True) as two):
         assert one.scene_indices() == two.scene_indices() == [0, 1]
         assert one.fingerprint() == two.fingerprint()
+
+
+def test_primitives_of_one_shape_and_other_sizes_get_grasps_of_their_own():
+    """Primitives of one name come in many sizes (pile scene 2 holds three cylinders): each gets
+    its own surface, while a mesh is still known by name and scale (drop label sets unchanged)."""
+    small = ObjectSpec(shape="box", size=(0.03, 0.03, 0.06))
+    large = replace(small, size=(0.05, 0.04, 0.1))
+    mesh = ObjectSpec(shape="urdf", urdf=str(random_urdf_path(1)), scale=0.7, name="random_urdfs/001")
+    assert object_identity(mesh) == "random_urdfs/001@0.7"
+    labeller = SceneLabeller(LabelConfig(scene="random_train1"))
+    try:
+        for spec in (small, large):
+            surface = labeller.grasps_of(labeller.world.add_object(spec)).surface
+            assert np.allclose(np.ptp(surface.points, axis=0), spec.size, atol=0.006)
+        assert len(labeller.cache) == 2
+    finally:
+        labeller.world.close()

@@ -1,8 +1,9 @@
 """S4G label sets: settle a scene, label it analytically from its complete geometry, store it.
 
 A scene's draws come from (seed, scene index) alone (`pipeline.trials.settle_scene`, the
-campaigns' own scene stream), and an object's surface sample from its name and scale alone,
-so a label set is the same for any worker count and however often it was killed and resumed.
+campaigns' own scene stream), and an object's surface sample from its identity alone (name,
+scale, a primitive's size), so a label set is the same for any worker count and however often
+it was killed and resumed.
 Workers compute; the driver alone writes the store.
 """
 
@@ -41,6 +42,7 @@ from selfsup_grasp.learners.s4g.labels import (
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.trials import settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.sim.objects import ObjectSpec
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.sim.shapes import collision_parts
 
@@ -89,31 +91,39 @@ class LabelConfig:
         return out
 
 
-def object_key(name: str, scale: float) -> int:
-    """An object's index in the `S4G_OBJECT` stream: from its name and scale alone, so every
-    scene and worker samples an object alike."""
-    return zlib.crc32(f"{name}@{scale!r}".encode()) & 0x7FFFFFFF
+def object_identity(spec: ObjectSpec) -> str:
+    """What an object's grasps depend on: its name and scale, and a primitive's size too (the
+    boxes, cylinders and capsules of one name come in many sizes)."""
+    size = "" if spec.shape == "urdf" else repr(tuple(spec.size))
+    return f"{spec.label}{size}@{spec.scale!r}"
+
+
+def object_key(identity: str) -> int:
+    """An object's index in the `S4G_OBJECT` stream: from its identity alone, so every scene
+    and worker samples an object alike."""
+    return zlib.crc32(identity.encode()) & 0x7FFFFFFF
 
 
 class SceneLabeller:
-    """Labels scenes in one process: its own world, and a cache of object grasps by (name, scale)."""
+    """Labels scenes in one process: its own world, and a cache of object grasps by identity."""
 
     def __init__(self, config: LabelConfig, world: World | None = None):
         self.config = config
         self.owns_world = world is None
         self.world = World(config.scene_spec()) if world is None else world
-        self.cache: dict[tuple[str, float, int], ObjectGrasps] = {}
+        self.cache: dict[tuple[str, int], ObjectGrasps] = {}
 
     def grasps_of(self, obj, settings: LabelSettings | None = None) -> ObjectGrasps:
-        """The object's candidate frames (cached): its surface from its name and scale alone,
-        its contact pairs from the same stream, or from `settings.sampler_seed`'s."""
+        """The object's candidate frames (cached): its surface from its identity alone, its
+        contact pairs from the same stream, or from `settings.sampler_seed`'s."""
         settings = settings or self.config.labels
-        key = (obj.spec.label, obj.spec.scale, settings.sampler_seed)
+        identity = object_identity(obj.spec)
+        key = (identity, settings.sampler_seed)
         if key not in self.cache:
-            rng = seeding.S4G_OBJECT.rng(0, object_key(*key[:2]))
+            rng = seeding.S4G_OBJECT.rng(0, object_key(identity))
             surface = sample_surface(collision_parts(self.world, obj), settings, rng)
             if settings.sampler_seed:
-                rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, object_key(*key[:2]))
+                rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, object_key(identity))
             self.cache[key] = object_grasps(surface, self.world.gripper.spec, settings, rng)
         return self.cache[key]
 
@@ -255,10 +265,7 @@ class LabelRun:
 
 def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool: Pool | None = None) -> LabelRun:
     """Label (or resume) `config.scenes` scenes into folder `out`, with scenes/s and an ETA, on
-    `pool` (default: `config.workers` local processes). Every scene runs in a fork of its prepared
-    worker: a pile scene settled after another in the same process rests differently (seen for
-    every such scene of `labels_pile`), so without the fork a label set would depend on which
-    worker ran which scene; the fork costs ~16 ms a scene."""
+    `pool` (default: `config.workers` local processes)."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -269,8 +276,7 @@ def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool
         bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                    disable=not progress, mininterval=1.0, smoothing=0.1)
         start, added, points = time.perf_counter(), 0, 0
-        pool = replace(pool or Pool(config.workers), fork_each_task=True)
-        for scene in map_tasks(SceneLabeller, config, tasks, pool):
+        for scene in map_tasks(SceneLabeller, config, tasks, pool or Pool(config.workers)):
             if store.add_scene(scene):
                 added += 1
                 points += len(scene.arrays["view_points"])

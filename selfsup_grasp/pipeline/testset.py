@@ -97,7 +97,7 @@ def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int], 
             (int(t["trial_id"][i]), float(t["u"][i]), float(t["v"][i]), float(t["x"][i]), float(t["y"][i])))
     tasks = sorted(by_scene.items())
     results: dict[int, list[int]] = {}
-    pool = Pool(campaign.workers, campaign.backend, campaign.ray_address, one_here=False)
+    pool = Pool(campaign.workers, campaign.backend, campaign.ray_address)
     bar = tqdm(total=len(trial_ids) * ANGLE_BINS, unit="try", desc="oracle", mininterval=1.0, disable=not progress)
     for rows in map_tasks(OracleReplayer, campaign, tasks, pool):
         results.update(rows)

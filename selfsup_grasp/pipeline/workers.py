@@ -6,19 +6,15 @@ A worker is built once per process from a picklable config (`factory(config)`) a
 `run(task)`; results come back in completion order, and the driver alone writes them, so a
 task's result may depend only on the task (never on which worker ran it, where, or when).
 
-PyBullet keeps state across scenes and clients within a process that moves a settled scene by
-up to 0.6 mm (experiments/results/refactor_17, "The state that carries over"). `Pool(
-fork_each_task=True)` runs each task in a fork of its worker, made after the worker was built
-and before it ran anything (~16 ms a task), so every scene starts from the worker's prepared
-state (measured: 30 of 30 settles alike, against 1 of 16 moved without). It is off by default:
-a fork of a worker whose torch has started its thread pool can hang (a CNN policy's fork did).
+A scene settles the same in any process, whatever it simulated before: the one object that
+did not (random_urdfs/168, all NaN vertices, whose bounding box Bullet read from the memory
+before its vertex array) is never drawn (experiments/results/refactor_17, "The state that
+carried over").
 """
 
 from __future__ import annotations
 
 import multiprocessing
-import os
-import pickle
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
@@ -36,42 +32,6 @@ class Worker(Protocol):
 _worker: Worker | None = None
 
 
-class ForkEachTask:
-    """A worker whose every task runs in a fork of this process: the worker itself never runs a
-    task, so each starts from the state the worker was built in."""
-
-    def __init__(self, worker: Worker):
-        self.worker = worker
-
-    def run(self, task: Any) -> Any:
-        read, write = os.pipe()
-        pid = os.fork()
-        if pid == 0:  # the child: run, send the outcome, leave without cleanup handlers
-            os.close(read)
-            try:
-                try:
-                    payload = pickle.dumps((True, self.worker.run(task)))
-                except BaseException as exc:  # noqa: BLE001 - the parent raises it
-                    payload = pickle.dumps((False, exc))
-                with os.fdopen(write, "wb") as out:
-                    out.write(payload)
-            finally:
-                os._exit(0)
-        os.close(write)
-        with os.fdopen(read, "rb") as source:
-            data = source.read()
-        os.waitpid(pid, 0)
-        if not data:
-            raise RuntimeError(f"the worker's fork for task {task!r} died without an answer")
-        ok, value = pickle.loads(data)
-        if not ok:
-            raise value
-        return value
-
-    def close(self) -> None:
-        self.worker.close()
-
-
 def single_thread() -> None:
     """A worker process's set-up: one BLAS / torch / OpenCV thread (the workers are the
     parallelism), and freed memory kept for reuse as in the command's own process."""
@@ -82,15 +42,10 @@ def single_thread() -> None:
     keep_freed_memory()
 
 
-def _prepared(factory: Callable[[Any], Worker], config: Any, fork_each_task: bool) -> Worker:
-    worker = factory(config)
-    return ForkEachTask(worker) if fork_each_task else worker
-
-
-def _init(factory: Callable[[Any], Worker], config: Any, fork_each_task: bool) -> None:
+def _init(factory: Callable[[Any], Worker], config: Any) -> None:
     global _worker
     single_thread()
-    _worker = _prepared(factory, config, fork_each_task)
+    _worker = factory(config)
 
 
 def _run(task: Any) -> Any:
@@ -105,14 +60,6 @@ class Pool:
     workers: int = 2
     backend: Literal["local", "ray"] = "local"
     ray_address: str | None = None
-    one_here: bool = True
-    """One local worker runs in this process (False: in a fresh process of its own). A fork of
-    this process starts from what it simulated before; a fresh process from nothing."""
-    fork_each_task: bool = False
-    """Run each task in a fork of its prepared worker (the same start for every task; ~16 ms a
-    task; for simulation-only workers: a fork of a worker whose torch started its threads can
-    hang). False: tasks run one after another in the worker, whose physics may then carry
-    state from the scenes before."""
 
     def __post_init__(self) -> None:
         if self.workers <= 0:
@@ -131,11 +78,11 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
         yield from _map_ray(factory, config, tasks, pool)
         return
     workers = pool.workers
-    if workers == 1 and pool.one_here:
+    if workers == 1:
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(1):  # as a worker would run; restored afterwards
-            worker = _prepared(factory, config, pool.fork_each_task)
+            worker = factory(config)
             try:
                 for task in tasks:
                     yield worker.run(task)
@@ -143,7 +90,7 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
                 worker.close()
         return
     with _start_method().Pool(min(workers, len(tasks)), initializer=_init,
-                              initargs=(factory, config, pool.fork_each_task)) as processes:
+                              initargs=(factory, config)) as processes:
         yield from processes.imap_unordered(_run, tasks, chunksize=1)
 
 
@@ -165,9 +112,9 @@ def _start_method() -> multiprocessing.context.BaseContext:
 class _RayWorker:
     """A worker in a Ray actor: one BLAS thread, built once from the config like a process's."""
 
-    def __init__(self, factory: Callable[[Any], Worker], config: Any, fork_each_task: bool):
+    def __init__(self, factory: Callable[[Any], Worker], config: Any):
         single_thread()
-        self.worker = _prepared(factory, config, fork_each_task)
+        self.worker = factory(config)
 
     def run(self, task: Any) -> Any:
         return self.worker.run(task)
@@ -185,7 +132,7 @@ def _map_ray(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any]
                  num_cpus=None if pool.ray_address else pool.workers)
     try:
         actor = ray.remote(num_cpus=1)(_RayWorker)
-        actors = [actor.remote(factory, config, pool.fork_each_task) for _ in range(min(pool.workers, len(tasks)))]
+        actors = [actor.remote(factory, config) for _ in range(min(pool.workers, len(tasks)))]
         yield from ActorPool(actors).map_unordered(lambda a, task: a.run.remote(task), tasks)
     finally:
         if started:

@@ -165,8 +165,8 @@ def sample_objects(source: ObjectSource, rng: np.random.Generator,
         if source.source == "random_urdfs":
             ids = random_urdf_ids(source.split)
             object_id = ids[int(rng.integers(len(ids)))]
-            while source.fit_width is not None and len(mesh_vertices(str(random_urdf_path(object_id)))) < 4:
-                object_id = ids[int(rng.integers(len(ids)))]  # no size to fit (168: every vertex NaN): another
+            while len(mesh_vertices(str(random_urdf_path(object_id)))) < 4:  # 168: every vertex NaN
+                object_id = ids[int(rng.integers(len(ids)))]
             urdf, name, split = str(random_urdf_path(object_id)), f"random_urdfs/{object_id:03d}", source.split
             scale = _uniform(rng, source.scale)
             if source.fit_width is not None:
