@@ -292,3 +292,14 @@ def test_primitives_of_one_shape_and_other_sizes_get_grasps_of_their_own():
         assert len(labeller.cache) == 2
     finally:
         labeller.world.close()
+
+
+def test_a_primitive_label_set_made_before_they_were_known_by_size_is_not_resumed(tmp_path):
+    from selfsup_grasp.pipeline.s4g_labels import open_label_store
+
+    pile, drop = LabelConfig.load("s4g/labels_pile"), LabelConfig.load("s4g/labels_small")
+    assert pile.identity()["primitives_known_by_size"] and "primitives_known_by_size" not in drop.identity()
+    old = {k: v for k, v in pile.identity().items() if k != "primitives_known_by_size"}
+    LabelStore.resume_or_create(tmp_path / "old", old, {}).close()
+    with pytest.raises(StoreError, match="primitives_known_by_size"):
+        open_label_store(pile, tmp_path / "old")

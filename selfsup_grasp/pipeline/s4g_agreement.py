@@ -27,11 +27,10 @@ from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 POSE_TOLERANCE = 0.002
-"""A rebuilt scene is used only if its objects rest within this (m) of the stored poses.
-PyBullet settles are not bit-identical across a process's history: measured here, scene 115
-of the training label set settled after each one of scenes 0..114 in the same process (even
-in a new client) moved by up to 0.6 mm in 31 of the 115 cases; chaotic scenes may move more,
-and those are skipped (`skipped` counts them)."""
+"""A rebuilt scene is used only if its objects rest within this (m) of the stored poses. A scene
+rebuilds to the bit now; a label set made before random_urdfs/168 was redrawn holds scenes that
+drew it, whose rest depended on the process's history (up to 0.6 mm for scene 115) or which now
+hold another object: those are skipped (`skipped` counts them)."""
 
 
 @dataclass(frozen=True)

@@ -84,10 +84,17 @@ class LabelConfig:
         return SceneSpec.load(self.scene)
 
     def identity(self) -> dict[str, Any]:
-        """What makes the labels: everything but the scene count and the workers."""
+        """What makes the labels: everything but the scene count and the workers. A scene with
+        primitives says that they are known by their size, so that a label set made before
+        (every box labelled as its worker's first box) is not resumed by this labeller."""
         out = to_dict(self)
         out.pop("scenes"), out.pop("workers")
-        out["scene"] = to_dict(self.scene_spec())
+        spec = self.scene_spec()
+        out["scene"] = to_dict(spec)
+        objects = spec.objects
+        if objects.source == "primitives" or objects.primitives > 0 or any(o.shape != "urdf"
+                                                                           for o in spec.exact_objects):
+            out["primitives_known_by_size"] = True
         return out
 
 
