@@ -86,13 +86,14 @@ def test_every_experiment_file_loads(path):
         from selfsup_grasp.pipeline.compare import CompareSpec
         spec = CompareSpec.load(path)
         full = path.stem in ("quick", "small", "paper")  # s4g_small: the S4G rows and their ceilings only
+        least = 9 if full else 1 if path.stem.endswith("_remade") else 4  # *_remade: rows of another, remade
         if spec.rule == "giga":  # GIGA's protocol: 5 seeds of rounds on the pile and packed families, novel objects
             assert {t.scene for t in spec.tables} == {"pile_test", "packed_test"} and all(
                 t.seeds == 5 and t.kind == "clutter" for t in spec.tables)
             assert {t.runs for t in spec.tables} == {100 if "paper" in path.stem else 20}
         else:
             assert {t.kind for t in spec.tables} == {"clutter", "single"}
-        assert len(spec.policies) >= (9 if full else 4)
+        assert len(spec.policies) >= least
         assert all(spec.fill(p.spec) for p in spec.policies)  # every {path} is given
     elif path.parent.name == "s4g":
         from selfsup_grasp.pipeline.s4g_labels import LabelConfig
