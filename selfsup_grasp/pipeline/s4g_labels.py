@@ -91,9 +91,7 @@ class LabelConfig:
         out.pop("scenes"), out.pop("workers")
         spec = self.scene_spec()
         out["scene"] = to_dict(spec)
-        objects = spec.objects
-        if objects.source == "primitives" or objects.primitives > 0 or any(o.shape != "urdf"
-                                                                           for o in spec.exact_objects):
+        if spec.holds_primitives:
             out["primitives_known_by_size"] = True
         return out
 
@@ -127,10 +125,11 @@ class SceneLabeller:
         identity = object_identity(obj.spec)
         key = (identity, settings.sampler_seed)
         if key not in self.cache:
-            rng = seeding.S4G_OBJECT.rng(0, object_key(identity))
+            index = object_key(identity)
+            rng = seeding.S4G_OBJECT.rng(0, index)
             surface = sample_surface(collision_parts(self.world, obj), settings, rng)
             if settings.sampler_seed:
-                rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, object_key(identity))
+                rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, index)
             self.cache[key] = object_grasps(surface, self.world.gripper.spec, settings, rng)
         return self.cache[key]
 

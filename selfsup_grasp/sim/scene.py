@@ -138,6 +138,14 @@ class SceneSpec:
             raise ValueError(f"renderer must be 'egl' or 'tiny', got {self.renderer!r}")
 
     @property
+    def holds_primitives(self) -> bool:
+        """Whether a scene of this spec can hold a box, cylinder, capsule or sphere."""
+        if self.exact_objects:
+            return any(o.shape != "urdf" for o in self.exact_objects)
+        objects = self.objects
+        return objects.source == "primitives" or (objects.source == "random_urdfs" and objects.primitives > 0)
+
+    @property
     def reach_bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Where grasps may be aimed ((x0, x1), (y0, y1), world, m): the policies' bounds."""
         if self.reach.camera_view:
