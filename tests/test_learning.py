@@ -10,7 +10,7 @@ import torch
 from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
-from selfsup_grasp.perception.patches import extract_patch, patches
+from selfsup_grasp.perception.patches import distinct_patches, extract_patch, patches
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -95,6 +95,15 @@ def test_the_fast_inference_path_gives_forwards_bits(preset):
     with torch.inference_mode():
         slow = net(torch.from_numpy(batch).permute(0, 3, 1, 2).float().div_(255.0))
         assert torch.equal(net.logits_of_pixels(batch), slow)
+        distinct, inverse = distinct_patches(image, centres, 57.3, net.preset.input_px, turns)
+        assert len(distinct) == 44 and np.array_equal(distinct[inverse], batch)
+        assert torch.equal(net.logits_of_pixels(distinct, inverse), slow)  # convolved once, the fc on all 49
+        each_seven = torch.cat([net(torch.from_numpy(part).permute(0, 3, 1, 2).float().div_(255.0))
+                                for part in np.split(batch, 7)])
+        assert torch.equal(net.logits_of_pixels(distinct, inverse, batch=7), each_seven)
+        one_patch = distinct[:1]
+        alone = net(torch.from_numpy(np.repeat(one_patch, 3, axis=0)).permute(0, 3, 1, 2).float().div_(255.0))
+        assert torch.equal(net.logits_of_pixels(one_patch, np.zeros(3, np.intp)), alone)
         pool, x = net.features[2], torch.randn(5, 12, 23, 22)
         assert isinstance(pool, torch.nn.MaxPool2d) and torch.equal(pool(x), torch.nn.functional.max_pool2d(x, 3, 2))
 

@@ -74,19 +74,24 @@ def _warp(image: np.ndarray, matrix: np.ndarray, out_px: int, out: np.ndarray | 
 def patches(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int,
             rotations: np.ndarray | None = None) -> np.ndarray:
     """N x out_px x out_px x C patches at centres (N x 2, (u, v) px): `extract_patch` of each, its
-    maps computed for all at once (a warp of a 48 px patch takes about as long as its Python).
-    A (centre, rotation) asked for twice is cropped once: policies draw centres with replacement
-    (a fifth of 800 in a clutter's regions, half on one object)."""
+    maps computed for all at once (a warp of a 48 px patch takes about as long as its Python)."""
+    batch, inverse = distinct_patches(image, centres, size_px, out_px, rotations)
+    return batch[inverse]
+
+
+def distinct_patches(image: np.ndarray, centres: np.ndarray, size_px: float, out_px: int,
+                     rotations: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(batch, inverse): one patch per distinct (centre, rotation) pair, and `batch[inverse]` the
+    N patches asked for. Policies draw centres with
+    replacement (a fifth of 800 repeat in a clutter's regions, half on one object), and what
+    reads a patch (HoG, the net's convolutions) need read each once."""
     centres = np.asarray(centres, float).reshape(-1, 2)
     rotations = np.zeros(len(centres)) if rotations is None else np.asarray(rotations, float)
     first, inverse = _distinct_rows(np.c_[centres, rotations])
-    batch = np.empty((len(centres), out_px, out_px, *image.shape[2:]), image.dtype)
-    for i, matrix in zip(first, patch_matrices(centres[first], size_px, out_px, rotations[first])):
+    batch = np.empty((len(first), out_px, out_px, *image.shape[2:]), image.dtype)
+    for i, matrix in enumerate(patch_matrices(centres[first], size_px, out_px, rotations[first])):
         _warp(image, matrix, out_px, batch[i])
-    source = first[inverse]
-    repeats = np.flatnonzero(source != np.arange(len(centres)))
-    batch[repeats] = batch[source[repeats]]
-    return batch
+    return batch, inverse
 
 
 def _distinct_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

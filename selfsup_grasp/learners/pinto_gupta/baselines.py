@@ -26,7 +26,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
-from selfsup_grasp.perception.patches import PATCH_CONTEXT, extract_patch, fingertip_span, in_parallel, patches
+from selfsup_grasp.perception.patches import PATCH_CONTEXT, distinct_patches, extract_patch, fingertip_span, in_parallel
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 
 HOG_PX = 48
@@ -298,8 +298,7 @@ class HogPolicy(Policy):
         lap = Laps()
         pick = self.rng.integers(len(rows), size=self.samples)
         centres = np.c_[cols[pick], rows[pick]].astype(np.float64)
-        _, first, inverse = np.unique(pick, return_index=True, return_inverse=True)  # drawn with replacement
-        grey = patches(observation.rgb, centres[first], self.models.patch_px, HOG_PX)
+        grey, inverse = distinct_patches(observation.rgb, centres, self.models.patch_px, HOG_PX)
         lap("patches")
         features = hog_of_patches(grey)[inverse]
         lap("HoG")

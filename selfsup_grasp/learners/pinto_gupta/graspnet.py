@@ -95,19 +95,40 @@ class GraspNet(nn.Module):
         return self.logits_of_normalised(_normalise(x))
 
     def logits_of_normalised(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.features(x).flatten(1)
+        return self.logits_of_features(self.features(x).flatten(1))
+
+    def logits_of_features(self, h: torch.Tensor) -> torch.Tensor:
+        """The fc layers on flattened conv features (N x C*H*W)."""
         h = self.dropout(F.relu(self.fc6(h)))
         h = self.dropout(F.relu(self.fc7(h)))
         return self.fc8(h)
 
-    def logits_of_pixels(self, pixels: np.ndarray) -> torch.Tensor:
-        """Logits of uint8 patches (N x S x S x C, as `perception.patches` crops them): bit for
-        bit `forward` of pixels / 255 laid out channels-last, with one table lookup in place of
-        four passes over the batch (conversion, scaling and `_normalise`'s two)."""
+    def logits_of_pixels(self, pixels: np.ndarray, inverse: np.ndarray | None = None,
+                         batch: int | None = None) -> torch.Tensor:
+        """Logits of uint8 patches (N x S x S x C, as `perception.patches` crops them), or of
+        `pixels[inverse]` (`perception.distinct_patches`' pair): bit for bit `forward` of those
+        pixels / 255 laid out channels-last. A patch's conv features do not depend on the batch
+        it is in (measured: oneDNN gives the same bits for any batch of two or more; a batch of
+        one takes another path), its fc outputs do (the GEMM's blocking), so the convolutions run
+        on the distinct patches and the fc layers, ~1 % of the time, on the batch asked for: all of
+        it, or each `batch` rows of it in turn (several batches' patches cropped and convolved once)."""
+        if inverse is None:
+            return self.logits_of_features(self.features_of_pixels(pixels))
+        rows_per_pass = batch or len(inverse)
+        if rows_per_pass == 1:
+            features = torch.cat([self.features_of_pixels(patch[None]) for patch in pixels])
+        else:
+            features = self.features_of_pixels(pixels if len(pixels) > 1 else np.concatenate([pixels, pixels]))
+        rows = torch.from_numpy(inverse).split(rows_per_pass)
+        return torch.cat([self.logits_of_features(features[part]) for part in rows])
+
+    def features_of_pixels(self, pixels: np.ndarray) -> torch.Tensor:
+        """Flattened conv features of uint8 patches (N x S x S x C), with one table lookup in place
+        of four passes over the batch (conversion, scaling and `_normalise`'s two)."""
         n, size, _, channels = pixels.shape
         flat = np.ascontiguousarray(pixels).reshape(n * size, size * channels)
         x = torch.from_numpy(cv2.LUT(flat, _NORMALISED_PIXELS)).view(n, size, size, channels).permute(0, 3, 1, 2)
-        return self.logits_of_normalised(x.to(self.fc8.weight.device))
+        return self.features(x.to(self.fc8.weight.device)).flatten(1)
 
     @property
     def stride(self) -> int:

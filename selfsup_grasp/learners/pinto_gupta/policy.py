@@ -28,7 +28,7 @@ from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.pinto_gupta.graspnet import SHARED, GraspNet
 from selfsup_grasp.perception.depth import net_image
-from selfsup_grasp.perception.patches import patches
+from selfsup_grasp.perception.patches import distinct_patches
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 from selfsup_grasp.policies.random_policy import random_region_grasp
 
@@ -93,19 +93,22 @@ class CnnPolicy(Policy):
 
     # --- scoring ----------------------------------------------------------------------------
     @torch.inference_mode()
-    def score_patches(self, image: np.ndarray, centres: np.ndarray, bins: np.ndarray | None = None) -> np.ndarray:
+    def score_patches(self, image: np.ndarray, centres: np.ndarray, bins: np.ndarray | None = None,
+                      batch: int | None = None) -> np.ndarray:
         """Success probabilities (N x 18, or N x len(bins)) of grasps at centres (N x 2, (u, v)
         px) of `image` (the net's input: `net_image`): the 18 heads on one patch per centre, or
-        the shared head on each centre's patch turned to each bin."""
+        the shared head on each centre's patch turned to each bin; the scores of each `batch`
+        centres as a pass of their own would give them."""
         bins = np.arange(ANGLE_BINS) if bins is None else np.asarray(bins)
         if len(centres) == 0:
             return np.zeros((0, len(bins)), np.float32)
         shared = self.net.heads == SHARED
         turns = np.tile(-bin_centre(bins), len(centres)) if shared else None
-        x = patches(image, np.repeat(centres, len(bins), axis=0) if shared else centres, self.patch_px,
-                    self.net.preset.input_px, turns)
+        x, inverse = distinct_patches(image, np.repeat(centres, len(bins), axis=0) if shared else centres,
+                                      self.patch_px, self.net.preset.input_px, turns)
         start = time.perf_counter()
-        scores = torch.sigmoid(self.net.logits_of_pixels(x)).cpu().numpy()
+        rows = batch and batch * (len(bins) if shared else 1)
+        scores = torch.sigmoid(self.net.logits_of_pixels(x, inverse, rows)).cpu().numpy()
         self._inference_s += time.perf_counter() - start
         return scores.reshape(len(centres), len(bins)) if shared else scores[:, bins]
 
@@ -195,14 +198,15 @@ class CnnPolicy(Policy):
         flat = self.choice_scores(observation, centres, scores).ravel()
         if self.rerank:
             order = np.argsort(-flat)[: self.top]
-            refined = []
+            around = []
             radius = self.patch_px / 8
             for k in order:
                 i = k // ANGLE_BINS
                 angle = self.rng.uniform(0, 2 * math.pi, self.neighbours)
                 r = radius * np.sqrt(self.rng.uniform(0, 1, self.neighbours))
-                around = centres[i] + np.c_[r * np.cos(angle), r * np.sin(angle)]
-                refined.append(self.score_patches(image, around).max(axis=1).mean())
+                around.append(centres[i] + np.c_[r * np.cos(angle), r * np.sin(angle)])
+            best_angles = self.score_patches(image, np.concatenate(around), batch=self.neighbours).max(axis=1)
+            refined = [group.mean() for group in best_angles.reshape(len(order), self.neighbours)]
             best = int(order[int(np.argmax(refined))])
         else:
             best = int(np.argmax(flat))
