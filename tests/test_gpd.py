@@ -58,7 +58,7 @@ def test_candidates_on_a_box_close_across_its_width():
     assert candidate_points(points, np.random.default_rng(0)).shape == (256, 3)
 
 
-def test_testing_candidates_near_their_axis_gives_the_whole_clouds_verdicts():
+def test_testing_candidates_above_the_table_near_their_axis_gives_the_whole_clouds_verdicts():
     rng = np.random.default_rng(1)
     box = box_cloud()
     cloud = np.concatenate([box, box + [0.07, 0.02, 0.0], box + [-0.05, 0.1, 0.0],  # three boxes, one near
@@ -69,7 +69,8 @@ def test_testing_candidates_near_their_axis_gives_the_whole_clouds_verdicts():
     check = check_frames(rotations, positions, cloud, None, GripperBoxes.of(BAXTER, settings.approach_distance),
                          np.zeros((1, 3)), settings.table_clearance)
     whole = ~check.collides & ~check.below_table & (check.closing_points >= settings.min_points)
-    assert 0 < whole.sum() < len(whole)
+    assert 0 < whole.sum() < len(whole) and 0 < check.below_table.sum() < len(whole)
+    assert (check.collides & ~check.below_table).any()  # the points test decides some of those above
     assert np.array_equal(feasible(cloud, rotations, positions, picks, settings), whole)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames
+from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, below_table, check_frames
 
 
 @dataclass(frozen=True)
@@ -100,20 +100,25 @@ def candidate_frames(cloud: np.ndarray, normals: np.ndarray, rng: np.random.Gene
 
 def feasible(cloud: np.ndarray, rotations: np.ndarray, positions: np.ndarray, picks: np.ndarray,
              settings: SamplerSettings, spec: GripperSpec = BAXTER) -> np.ndarray:
-    """Which candidates pass `check_frames` against the cloud: a sampled point's candidates share
-    its approach axis, so they are tested on the points near that axis only (the same verdicts
-    as against the whole cloud, tested; 2-3x faster)."""
-    boxes = GripperBoxes.of(spec, settings.approach_distance)
-    per_pick = settings.orientations * settings.placements
-    keep = np.zeros(len(rotations), bool)
-    for g, i in enumerate(picks):
-        sl = slice(g * per_pick, (g + 1) * per_pick)
-        approach = rotations[sl.start][:, 0]
-        near = points_near_axis(cloud, cloud[i] + approach * settings.depth, approach, boxes,
+    """Which candidates pass `check_frames` against the cloud. Most of them (~84 % in a clutter
+    of five) reach below the table, which needs no point to tell; the others are tested, a
+    sampled point's against the points near its approach axis only (the same verdicts as
+    against the whole cloud, tested)."""
+    boxes, no_offset = GripperBoxes.of(spec, settings.approach_distance), np.zeros((1, 3))
+    live = np.flatnonzero(~below_table(rotations, positions, boxes, no_offset, settings.table_clearance))
+    pick_of_frame = live // (settings.orientations * settings.placements)
+    bounds = np.searchsorted(pick_of_frame, np.arange(len(picks) + 1))
+    groups = []
+    for g in np.flatnonzero(np.diff(bounds)):
+        approach = rotations[live[bounds[g]]][:, 0]
+        near = points_near_axis(cloud, cloud[picks[g]] + approach * settings.depth, approach, boxes,
                                 settings.placement_step * (settings.placements - 1) / 2)
-        check = check_frames(rotations[sl], positions[sl], cloud[near], None, boxes, np.zeros((1, 3)),
-                             settings.table_clearance)
-        keep[sl] = ~check.collides & ~check.below_table & (check.closing_points >= settings.min_points)
+        groups.append((slice(bounds[g], bounds[g + 1]), near))
+    keep = np.zeros(len(rotations), bool)
+    r, p = rotations[live], positions[live]
+    for sl, near in groups:
+        check = check_frames(r[sl], p[sl], cloud[near], None, boxes, no_offset, None)
+        keep[live[sl]] = ~check.collides & (check.closing_points >= settings.min_points)
     return keep
 
 

@@ -103,12 +103,7 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     collides = np.zeros(m, bool)
     closing_points = np.zeros(m, np.int64)
     closing_owners = np.zeros(m, np.int64)
-    below = np.zeros(m, bool)
-    if table_clearance is not None and m:
-        corners = boxes.corners()
-        for off in offsets:
-            z = positions[:, 2:3] + np.einsum("mk,ck->mc", rotations[:, 2, :], corners + off)
-            below |= (z < table_clearance).any(axis=1)
+    below = below_table(rotations, positions, boxes, offsets, table_clearance)
     if m == 0 or len(points) == 0:
         return FrameCheck(collides, closing_points, closing_owners, below)
     grow = np.abs(offsets).max(axis=0)
@@ -146,6 +141,19 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
         present[frame[owned], owners[point][owned]] = True
         closing_owners[sl] = present.sum(axis=1)
     return FrameCheck(collides, closing_points, closing_owners, below)
+
+
+def below_table(rotations: np.ndarray, positions: np.ndarray, boxes: GripperBoxes, offsets: np.ndarray,
+                table_clearance: float | None) -> np.ndarray:
+    """Per frame: does a corner of the swept gripper, under some TCP offset, come within
+    `table_clearance` of z = 0 (never, where it is None)."""
+    below = np.zeros(len(rotations), bool)
+    if table_clearance is not None and len(rotations):
+        corners = boxes.corners()
+        for off in offsets:
+            z = positions[:, 2:3] + np.einsum("mk,ck->mc", rotations[:, 2, :], corners + off)
+            below |= (z < table_clearance).any(axis=1)
+    return below
 
 
 class _Buffers:
