@@ -74,6 +74,24 @@ def test_testing_candidates_above_the_table_near_their_axis_gives_the_whole_clou
     assert np.array_equal(feasible(cloud, rotations, positions, picks, settings), whole)
 
 
+def test_pointnet_scores_each_distinct_point_once_with_the_whole_batchs_bits():
+    """At inference a candidate's repeated points (a small region drawn with replacement) go
+    through the point MLP once; the scores are those of the plain batch, to the bit."""
+    torch.manual_seed(0)
+    net = make_net("pointnet").eval()
+    rng = np.random.default_rng(4)
+    regions = [rng.normal(size=(size, 3)).astype(np.float32) for size in (3, 40, 256, 300, 12)]
+    x = torch.from_numpy(np.stack([candidate_points(r, rng) for r in regions]))
+    two = x[:1, :2].repeat(1, 128, 1)  # two distinct rows: the plain path
+    plain, plain_two = net(x), net(two)  # gradients on: the plain batch
+    rows = []
+    net.points.register_forward_hook(lambda module, args, out: rows.append(args[0].reshape(-1, 3).shape[0]))
+    with torch.no_grad():
+        once, few = net(x), net(two)
+    assert rows == [3 + 40 + 256 + 256 + 12, 256]  # each region's distinct points, once
+    assert torch.equal(once, plain) and torch.equal(few, plain_two)
+
+
 def test_labels_resume_train_and_grasp(tmp_path):
     config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=2, per_scene=3, seed=0, workers=1)
     run_candidate_labels(config, tmp_path / "whole", progress=False)

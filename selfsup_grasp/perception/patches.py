@@ -18,6 +18,7 @@ from functools import cache
 import cv2
 import numpy as np
 
+from selfsup_grasp.core.arrays import distinct_rows
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 
 PATCH_CONTEXT = 1.5
@@ -87,23 +88,11 @@ def distinct_patches(image: np.ndarray, centres: np.ndarray, size_px: float, out
     reads a patch (HoG, the net's convolutions) need read each once."""
     centres = np.asarray(centres, float).reshape(-1, 2)
     rotations = np.zeros(len(centres)) if rotations is None else np.asarray(rotations, float)
-    first, inverse = _distinct_rows(np.c_[centres, rotations])
+    first, inverse = distinct_rows(np.c_[centres, rotations])
     batch = np.empty((len(first), out_px, out_px, *image.shape[2:]), image.dtype)
     for i, matrix in enumerate(patch_matrices(centres[first], size_px, out_px, rotations[first])):
         _warp(image, matrix, out_px, batch[i])
     return batch, inverse
-
-
-def _distinct_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(first, inverse): keys[first] are the distinct rows, each at its first occurrence, and
-    keys[first][inverse] == keys; by one stable lexicographic sort (`np.unique(axis=0)` takes
-    longer than the crops it would save)."""
-    order = np.lexsort(keys.T[::-1])
-    ordered = keys[order]
-    starts = np.r_[len(keys) > 0, (ordered[1:] != ordered[:-1]).any(axis=1)][:len(keys)]
-    inverse = np.empty(len(keys), np.intp)
-    inverse[order] = np.cumsum(starts) - 1
-    return order[starts], inverse
 
 
 def in_parallel(work: Callable[[int], None], count: int) -> None:

@@ -6,9 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 import torch
 from torch import nn
 
+from selfsup_grasp.core.arrays import distinct_rows
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.learners.gpd.candidates import IMAGE_PX
@@ -42,7 +44,25 @@ class PointNet(nn.Module):
         self.head = nn.Sequential(nn.Linear(256, 128), nn.ReLU(), nn.Linear(128, 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.points(x).max(dim=1).values).squeeze(-1)
+        if torch.is_grad_enabled() or x.device.type != "cpu":
+            return self.head(self.points(x).max(dim=1).values).squeeze(-1)
+        return self.head(self._pooled_once_per_point(x)).squeeze(-1)
+
+    def _pooled_once_per_point(self, x: torch.Tensor) -> torch.Tensor:
+        """The max-pooled point features (N x 256 points -> N x 256), each distinct point of a
+        candidate through the MLP once: a region of fewer than 256 points is drawn with
+        replacement, and 61 % of the rows repeat in a clutter of five. The same bits as the
+        whole batch: a row's outputs do not depend on the others in a batch of more than a few
+        (measured), and a maximum is exact."""
+        n, k, _ = x.shape
+        rows = x.reshape(-1, 3).numpy()
+        candidate = np.repeat(np.arange(n), k)
+        first, _ = distinct_rows(np.c_[candidate, rows.view(np.int32)])
+        if len(first) < 8:  # a handful of rows takes the GEMM's other path
+            return self.points(x).max(dim=1).values
+        features = self.points(torch.from_numpy(rows[first]))
+        owner = torch.from_numpy(candidate[first])[:, None].expand_as(features)
+        return torch.full((n, features.shape[1]), -torch.inf).scatter_reduce(0, owner, features, "amax")
 
 
 def make_net(kind: str) -> nn.Module:
