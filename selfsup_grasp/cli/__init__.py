@@ -14,6 +14,8 @@ import pkgutil
 import sys
 from types import ModuleType
 
+from threadpoolctl import threadpool_limits
+
 from selfsup_grasp.cli.common import Commands
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.memory import keep_freed_memory
@@ -38,6 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     keep_freed_memory()
+    # NumPy's BLAS on one thread: its calls here are small (a camera transform of every pixel,
+    # N x 3 by 3 x 3 products), and its idle threads spin on after each call, taking both cores
+    # from the torch pass that follows (an S4G pass after `view_cloud`: 86-100 ms against 11).
+    threadpool_limits(1, user_api="blas")
     try:
         if getattr(args, "device", None):
             from selfsup_grasp.learners import devices

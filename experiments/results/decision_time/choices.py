@@ -43,6 +43,9 @@ def digest(policy_spec: str, frames, decisions: int = 100, seed: int = 7) -> dic
 
 
 if __name__ == "__main__":
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1, user_api="blas")  # as the command line runs them
     frames = bench_frames("clutter_test5", 20, 7)
     json.dump({spec: digest(spec, frames) for spec in sys.argv[1:]}, sys.stdout, indent=1)
     print()
