@@ -55,6 +55,23 @@ def labels_with_pair_seed(surface, settings: LabelSettings, seed: int):
     return view_labels(frames, complete, top, BAXTER, settings)
 
 
+def test_frames_below_the_table_get_their_exact_codes_when_asked(box_surface):
+    """The labeller leaves the points test out for frames that reach below the table (their
+    score is 0 either way); asked, it tells those that also collide ('collision' ranks first)."""
+    grasps = object_grasps(box_surface, BAXTER, LabelSettings(), np.random.default_rng(1))
+    poses = [pose_matrix((x, 0.0, BOX[2] / 2), (0.0, 0.0, 0.0, 1.0)) for x in (0.0, 0.1)]  # two boxes side by side
+    placed = [(i, grasps, pose) for i, pose in enumerate(poses)]
+    view = np.zeros((0, 3))
+    full, _ = scene_frames(placed, view, np.zeros(0, int), BAXTER, LabelSettings())
+    quick, _ = scene_frames(placed, view, np.zeros(0, int), BAXTER, LabelSettings(), test_below_table=False)
+    assert np.array_equal(quick.score, full.score) and (full.score > 0).any()
+    below = quick.untested
+    assert (full.reject[below] == 2).any() and (full.reject[below] == 3).any()  # both codes among them
+    assert np.all(quick.reject[below] == 3)
+    assert np.array_equal(quick.rejects(np.arange(len(full.score))), full.reject)
+    assert np.array_equal(full.rejects(np.arange(5)), full.reject[:5])
+
+
 def disagreement(a, b) -> tuple[float, float, float]:
     """Share of points whose feasibility differs; median rotation (deg) and centre (mm) change."""
     both = (a.classes > 0) & (b.classes > 0)

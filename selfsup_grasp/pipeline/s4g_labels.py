@@ -151,7 +151,8 @@ class SceneLabeller:
         """The settled scene's frames, complete cloud and view labels under `settings`."""
         settings = settings or self.config.labels
         placed = [(o.index, self.grasps_of(o, settings), pose) for o, pose in zip(self.world.objects, poses)]
-        frames, complete = scene_frames(placed, points, owners, self.world.gripper.spec, settings)
+        frames, complete = scene_frames(placed, points, owners, self.world.gripper.spec, settings,
+                                        test_below_table=False)
         return placed, frames, complete, view_labels(frames, complete, points, self.world.gripper.spec, settings)
 
     def run(self, scene_index: int) -> LabelledScene:
@@ -184,7 +185,7 @@ class SceneLabeller:
             frame_rotations=frames.rotations[keep].astype(np.float32),
             frame_scores=frames.score[keep].astype(np.float32),
             frame_objects=frames.object_index[keep].astype(np.int16),
-            frame_rejects=frames.reject[keep].astype(np.int8))
+            frame_rejects=frames.rejects(keep).astype(np.int8))
         return LabelledScene(scene_index, objects, dict(intrinsics=camera.intrinsics.tolist(),
                                                         extrinsics=camera.world_from_camera.tolist()),
                              arrays, frames=len(frames.score), feasible=len(feasible),

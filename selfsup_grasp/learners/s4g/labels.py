@@ -14,14 +14,21 @@ only (the ablation of S4G's central claim).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from selfsup_grasp.core.geometry import voxel_keys
 from selfsup_grasp.core.gripper import GripperSpec
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, closing_members, perturbations
+from selfsup_grasp.learners.s4g.gripper_model import (
+    GripperBoxes,
+    below_table,
+    check_frames,
+    closing_members,
+    perturbations,
+)
 
 SCORE_CLASSES = 4
 """0: no feasible grasp; 1, 2, 3: score in (0, 1/3], (1/3, 2/3], (2/3, 1] (S4G's three levels)."""
@@ -198,9 +205,24 @@ class SceneFrames:
     object_index: np.ndarray
     """Scene index of the object the frame was generated on."""
     reject: np.ndarray
-    """Why rejected, as an index into `REJECTS` (0: feasible)."""
+    """Why rejected, as an index into `REJECTS` (0: feasible); 'table' for every frame that
+    reaches below it, also where it would collide too ('collision' ranks first), unless the
+    frames were tested in full: `rejects` tells those apart."""
     width: np.ndarray
     """The contact pair's width (m)."""
+    untested: np.ndarray | None = None
+    """Frames below the table whose points test was left out (None: none was)."""
+    judge: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False, compare=False)
+    """The reject codes of the frames at some indices, by the scene's full check."""
+
+    def rejects(self, indices: np.ndarray) -> np.ndarray:
+        """The reject codes of the frames at `indices`, each as the full check gives it."""
+        codes = self.reject[indices].copy()
+        if self.untested is not None and self.judge is not None:
+            pending = np.flatnonzero(self.untested[indices])
+            if len(pending):
+                codes[pending] = self.judge(np.asarray(indices)[pending])
+        return codes
 
 
 REJECTS = ("feasible", "self collision or empty", "collision", "table", "two objects", "too few points",
@@ -226,11 +248,15 @@ def score_class(score: np.ndarray) -> np.ndarray:
 
 
 def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_points: np.ndarray,
-                 view_owners: np.ndarray, spec: GripperSpec, settings: LabelSettings) -> tuple[SceneFrames, np.ndarray]:
+                 view_owners: np.ndarray, spec: GripperSpec, settings: LabelSettings,
+                 test_below_table: bool = True) -> tuple[SceneFrames, np.ndarray]:
     """Move each object's frames to its settled pose (4 x 4) and check them in the scene.
 
     `objects`: (scene index, grasps, world_from_object). Returns the frames and the complete
-    cloud (its points' owners are the scene indices), which `view_labels` assigns from."""
+    cloud (its points' owners are the scene indices), which `view_labels` assigns from. Without
+    `test_below_table`, a frame that reaches below the table (~96 % of a five-object scene's)
+    is rejected for it without the points test, which would only tell whether it also collides:
+    the same scores, and `SceneFrames.rejects` gives any frame's exact code."""
     cloud, owners, rots, poss, anti, obj, self_free, widths = [], [], [], [], [], [], [], []
     for index, grasps, pose in objects:
         r, t = pose[:3, :3], pose[:3, 3]
@@ -254,12 +280,23 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
         points, point_owners = complete, complete_owners
     else:
         points, point_owners = view_points, view_owners
-    reject[todo], occupancy_todo = judge_frames(rotations[todo], positions[todo], points, point_owners, spec, settings)
+    untested = np.zeros(len(rotations), bool)
+    if not test_below_table:
+        boxes = GripperBoxes.of(spec, settings.approach_distance)
+        untested[todo] = below_table(rotations[todo], positions[todo], boxes, perturbations(settings.perturbation),
+                                     settings.table_clearance)
+        reject[untested] = REJECTS.index("table")
+        todo = todo[~untested[todo]]
     occupancy = np.zeros(len(rotations))
-    occupancy[todo] = occupancy_todo
+    reject[todo], occupancy[todo] = judge_frames(rotations[todo], positions[todo], points, point_owners, spec, settings)
     score = np.where(reject == 0, antipodal * occupancy, 0.0)
+
+    def judge(indices: np.ndarray) -> np.ndarray:
+        return judge_frames(rotations[indices], positions[indices], points, point_owners, spec, settings)[0]
+
     frames = SceneFrames(rotations, positions, score, np.concatenate(obj) if obj else np.zeros(0, int), reject,
-                         np.concatenate(widths) if widths else np.zeros(0))
+                         np.concatenate(widths) if widths else np.zeros(0), None if test_below_table else untested,
+                         judge)
     return frames, complete
 
 
