@@ -22,9 +22,10 @@ from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.data.store import StoreError
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, flip, rotation_distance
-from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps, sample_surface
+from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps
 from selfsup_grasp.learners.s4g.net import LOSS_WEIGHTS, PRESETS, S4GNet, gram_schmidt, s4g_loss
 from selfsup_grasp.learners.s4g.policy import S4GPolicy
+from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_clouds, load_model, save_model, train
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.s4g_agreement import run_agreement
@@ -74,7 +75,7 @@ def test_collision_meshes_are_what_pybullet_collides_with():
                                   position=(0.05, -0.02, 0.2), roll=0.4, pitch=-0.3, yaw=1.1)
                        for object_id in (1, 42, 310)), capsule]:
         obj = world.add_object(obj_spec)
-        surface = sample_surface(collision_parts(world, obj), LabelSettings(), rng)
+        surface = sample_surface(collision_parts(world, obj), LabelSettings().voxel, rng)
         pos, quat = pb.getBasePositionAndOrientation(obj.body, physicsClientId=world.client)
         pose = pose_matrix(pos, quat)
         points, normals = surface.points @ pose[:3, :3].T + pose[:3, 3], surface.normals @ pose[:3, :3].T
@@ -112,7 +113,7 @@ def test_a_box_is_grasped_across_its_graspable_width():
     world = World(SceneSpec.load("random_train1"))
     obj = world.add_object(ObjectSpec(shape="box", size=(0.05, 0.12, 0.03), position=(0.0, 0.0, 0.2)))
     settings = LabelSettings()
-    surface = sample_surface(collision_parts(world, obj), settings, np.random.default_rng(0))
+    surface = sample_surface(collision_parts(world, obj), settings.voxel, np.random.default_rng(0))
     world.close()
     grasps = object_grasps(surface, BAXTER, settings, np.random.default_rng(0))
     assert grasps.self_free.sum() > 10

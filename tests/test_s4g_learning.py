@@ -17,13 +17,13 @@ from selfsup_grasp.learners.s4g.labels import (
     LabelSettings,
     judge_frames,
     object_grasps,
-    sample_surface,
     scene_frames,
     view_labels,
 )
 from selfsup_grasp.learners.s4g.net import PRESETS, S4GNet, batch_indices, cloud_indices, input_rows, voxel_cloud
 from selfsup_grasp.learners.s4g.offline import settings_of, top_grasp_feasibility
 from selfsup_grasp.learners.s4g.policy import AnalyticViewPolicy, OraclePolicy, S4GPolicy
+from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.pipeline.robot_tests import RobotTest
 from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
 from selfsup_grasp.policies.base import Policy
@@ -41,7 +41,7 @@ BOX = (0.05, 0.09, 0.04)
 def box_surface():
     world = World(SceneSpec.load("random_train1"))
     obj = world.add_object(ObjectSpec(shape="box", size=BOX, position=(0.0, 0.0, 0.2)))
-    surface = sample_surface(collision_parts(world, obj), LabelSettings(), np.random.default_rng(0))
+    surface = sample_surface(collision_parts(world, obj), LabelSettings().voxel, np.random.default_rng(0))
     world.close()
     return surface
 

@@ -35,10 +35,10 @@ from selfsup_grasp.learners.s4g.labels import (
     ViewLabels,
     judge_grasp,
     object_grasps,
-    sample_surface,
     scene_frames,
     view_labels,
 )
+from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.trials import settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
@@ -127,7 +127,7 @@ class SceneLabeller:
         if key not in self.cache:
             index = object_key(identity)
             rng = seeding.S4G_OBJECT.rng(0, index)
-            surface = sample_surface(collision_parts(self.world, obj), settings, rng)
+            surface = sample_surface(collision_parts(self.world, obj), settings.voxel, rng)
             if settings.sampler_seed:
                 rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, index)
             self.cache[key] = object_grasps(surface, self.world.gripper.spec, settings, rng)

@@ -20,7 +20,6 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from selfsup_grasp.core.geometry import voxel_keys
 from selfsup_grasp.core.gripper import GripperSpec
 from selfsup_grasp.learners.s4g.gripper_model import (
     GripperBoxes,
@@ -29,6 +28,7 @@ from selfsup_grasp.learners.s4g.gripper_model import (
     closing_members,
     perturbations,
 )
+from selfsup_grasp.learners.s4g.surface import Surface
 
 SCORE_CLASSES = 4
 """0: no feasible grasp; 1, 2, 3: score in (0, 1/3], (1/3, 2/3], (2/3, 1] (S4G's three levels)."""
@@ -97,21 +97,6 @@ class LabelSettings:
 
     def as_dict(self) -> dict:
         return asdict(self)
-
-
-@dataclass
-class Surface:
-    """Points (P x 3) and outward unit normals (P x 3) of an object's collision geometry."""
-
-    points: np.ndarray
-    normals: np.ndarray
-
-
-def voxel_surface(points: np.ndarray, normals: np.ndarray, voxel: float) -> Surface:
-    """One point per voxel (the first drawn), with its normal."""
-    _, first = np.unique(voxel_keys(points, voxel), return_index=True)
-    first.sort()
-    return Surface(points[first].astype(np.float32), normals[first].astype(np.float32))
 
 
 @dataclass
@@ -376,41 +361,3 @@ def view_labels(frames: SceneFrames, complete: np.ndarray, view_points: np.ndarr
         rotations[has] = frames.rotations[f]
         offsets[has] = frames.positions[f] - view_points[has]
     return ViewLabels(view_points.astype(np.float32), classes, scores, rotations, offsets)
-
-
-def sample_surface(parts: list, settings: LabelSettings, rng: np.random.Generator, density: float = 4.0) -> Surface:
-    """Points on the union of convex parts (trimesh meshes), about `settings.voxel` apart, with
-    outward normals; points of one part that lie inside another (the faces where parts meet)
-    are not surface and are dropped."""
-    points, normals = [], []
-    for k, part in enumerate(parts):
-        count = max(16, int(density * part.area / settings.voxel**2))
-        p, face = _sample(part, count, rng)
-        inside = np.zeros(len(p), bool)
-        for j, other in enumerate(parts):
-            if j != k:
-                inside |= _inside_convex(other, p)
-        points.append(p[~inside])
-        normals.append(part.face_normals[face][~inside])
-    return voxel_surface(np.concatenate(points), np.concatenate(normals), settings.voxel)
-
-
-def _sample(mesh, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
-
-    points, face = trimesh.sample.sample_surface(mesh, count, seed=rng)
-    return np.asarray(points), np.asarray(face)
-
-
-def _inside_convex(mesh, points: np.ndarray, margin: float = 1e-4) -> np.ndarray:
-    """Strictly inside a convex mesh: behind every face plane by more than `margin`. Only the
-    points inside the mesh's bounding box can be (a part's samples rarely lie in another part's
-    box), so only they meet the face planes: the same verdicts, a ninth of the time."""
-    low, high = mesh.bounds
-    inside = np.zeros(len(points), bool)
-    near = np.flatnonzero(np.all((points > low) & (points < high), axis=1))
-    if len(near):
-        normals, origins = mesh.face_normals, mesh.triangles[:, 0]
-        offsets = points[near, None, :] - origins[None]
-        inside[near] = np.all(np.einsum("pfk,fk->pf", offsets, normals) < -margin, axis=1)
-    return inside
