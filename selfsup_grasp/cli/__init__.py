@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     keep_freed_memory()
     # NumPy's BLAS on one thread: its calls here are small (a camera transform of every pixel,
     # N x 3 by 3 x 3 products), and its idle threads spin on after each call, taking both cores
-    # from the torch pass that follows (an S4G pass after `view_cloud`: 86-100 ms against 11).
+    # from the torch pass that follows (an S4G pass after `view_cloud`: 39-107 ms against 12).
     threadpool_limits(1, user_api="blas")
     try:
         if getattr(args, "device", None):

@@ -106,19 +106,15 @@ def feasible(cloud: np.ndarray, rotations: np.ndarray, positions: np.ndarray, pi
     against the whole cloud, tested)."""
     boxes, no_offset = GripperBoxes.of(spec, settings.approach_distance), np.zeros((1, 3))
     live = np.flatnonzero(~below_table(rotations, positions, boxes, no_offset, settings.table_clearance))
-    pick_of_frame = live // (settings.orientations * settings.placements)
-    bounds = np.searchsorted(pick_of_frame, np.arange(len(picks) + 1))
-    groups = []
-    for g in np.flatnonzero(np.diff(bounds)):
-        approach = rotations[live[bounds[g]]][:, 0]
+    bounds = np.searchsorted(live // (settings.orientations * settings.placements), np.arange(len(picks) + 1))
+    keep = np.zeros(len(rotations), bool)
+    for g in np.flatnonzero(np.diff(bounds)):  # each sampled point with a candidate above the table
+        frames = live[bounds[g]:bounds[g + 1]]
+        approach = rotations[frames[0]][:, 0]
         near = points_near_axis(cloud, cloud[picks[g]] + approach * settings.depth, approach, boxes,
                                 settings.placement_step * (settings.placements - 1) / 2)
-        groups.append((slice(bounds[g], bounds[g + 1]), near))
-    keep = np.zeros(len(rotations), bool)
-    r, p = rotations[live], positions[live]
-    for sl, near in groups:
-        check = check_frames(r[sl], p[sl], cloud[near], None, boxes, no_offset, None)
-        keep[live[sl]] = ~check.collides & (check.closing_points >= settings.min_points)
+        check = check_frames(rotations[frames], positions[frames], cloud[near], None, boxes, no_offset, None)
+        keep[frames] = ~check.collides & (check.closing_points >= settings.min_points)
     return keep
 
 

@@ -195,18 +195,18 @@ class SceneFrames:
     frames were tested in full: `rejects` tells those apart."""
     width: np.ndarray
     """The contact pair's width (m)."""
-    untested: np.ndarray | None = None
-    """Frames below the table whose points test was left out (None: none was)."""
-    judge: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False, compare=False)
+    untested: np.ndarray
+    """Frames below the table whose points test was left out."""
+    judge: Callable[[np.ndarray], np.ndarray] = field(repr=False, compare=False)
     """The reject codes of the frames at some indices, by the scene's full check."""
 
     def rejects(self, indices: np.ndarray) -> np.ndarray:
         """The reject codes of the frames at `indices`, each as the full check gives it."""
+        indices = np.asarray(indices)
         codes = self.reject[indices].copy()
-        if self.untested is not None and self.judge is not None:
-            pending = np.flatnonzero(self.untested[indices])
-            if len(pending):
-                codes[pending] = self.judge(np.asarray(indices)[pending])
+        pending = np.flatnonzero(self.untested[indices])
+        if len(pending):
+            codes[pending] = self.judge(indices[pending])
         return codes
 
 
@@ -280,8 +280,7 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
         return judge_frames(rotations[indices], positions[indices], points, point_owners, spec, settings)[0]
 
     frames = SceneFrames(rotations, positions, score, np.concatenate(obj) if obj else np.zeros(0, int), reject,
-                         np.concatenate(widths) if widths else np.zeros(0), None if test_below_table else untested,
-                         judge)
+                         np.concatenate(widths) if widths else np.zeros(0), untested, judge)
     return frames, complete
 
 

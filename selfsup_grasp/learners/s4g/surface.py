@@ -25,7 +25,6 @@ def voxel_surface(points: np.ndarray, normals: np.ndarray, voxel: float) -> Surf
     return Surface(points[first].astype(np.float32), normals[first].astype(np.float32))
 
 
-
 def sample_surface(parts: list, voxel: float, rng: np.random.Generator, density: float = 4.0) -> Surface:
     """Points on the union of convex parts (trimesh meshes), about `voxel` (m) apart, with
     outward normals; points of one part that lie inside another (the faces where parts meet)
