@@ -98,3 +98,28 @@ def test_two_protocols_run_the_same_grasps_from_the_same_snapshots():
     assert rows["attempts"] == ("4", "4")
     again = compare_protocols(scene, "standard", attempts=2, per_scene=1, seed=2, progress=False)
     assert again.protocols == ("standard", "standard again")
+
+
+@pytest.mark.slow
+def test_fresh_contacts_make_an_attempt_a_function_of_its_snapshot(world):
+    from selfsup_grasp.pipeline.trials import attempt_from_state, random_scene_grasps
+
+    def readings(order, fresh):
+        return {j: attempt_from_state(world, scene, grasps[j], fresh_contacts=fresh).reading.finger_positions
+                for j in order}
+
+    scene, grasps = random_scene_grasps(world, 0, 3, 6)
+
+    def repeats(fresh):  # the same six attempts in two orders: how many give the same readings
+        forward, backward = readings(range(6), fresh), readings(reversed(range(6)), fresh)
+        return sum(forward[j] == backward[j] for j in range(6))
+
+    fresh, warm = repeats(True), repeats(False)
+    print("repeat bit for bit, in either order: fresh", fresh, "warm", warm, "of 6")
+    assert fresh >= 5 and warm < fresh  # measured: 5 and 1
+    heights = world.object_poses()[:, 2]
+    world.restore(scene.state, fresh_contacts=True)
+    world.gripper.park()  # (a restore leaves the gripper's target where the last attempt set it)
+    world.step(240)  # the table and the objects still meet: nothing falls through
+    assert np.allclose(world.object_poses()[:, 2], heights, atol=2e-3)
+    world.discard(scene.state)

@@ -104,9 +104,11 @@ def cmd_labels(args: argparse.Namespace) -> int:
     if args.protocol:
         scene = replace(scene, physics=replace(scene.physics, protocol=args.protocol))
     if args.against:
-        pairs = compare_protocols(scene, args.against, args.attempts, args.per_scene, args.seed, not args.quiet, pool)
+        pairs = compare_protocols(scene, args.against, args.attempts, args.per_scene, args.seed, not args.quiet, pool,
+                                  fresh_contacts=not args.warm_contacts)
+        start = "contacts warm from the attempt before" if args.warm_contacts else "each from its snapshot alone"
         title = (f"Grasp protocols paired: {scene.name}, {pairs.noise[pairs.protocols[1]].attempts} random grasps, "
-                 f"seed {args.seed}, each by '{pairs.protocols[0]}' and '{args.against}'")
+                 f"seed {args.seed}, each by '{pairs.protocols[0]}' and '{args.against}' ({start})")
         md, _ = write_table(args.out, "protocols", ["figure", *pairs.protocols], pairs.rows(), title=title)
         write_table(args.out, "protocol_differences", ["scene", "attempt", *(f"{n} kind" for n in pairs.protocols)],
                     pairs.differences)
@@ -170,6 +172,9 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--protocol", choices=sorted(PROTOCOLS), help="grasp protocol (default: the scene's)")
     p.add_argument("--against", choices=sorted(PROTOCOLS),
                    help="also run every grasp by this protocol from the same snapshot; the labels paired")
+    p.add_argument("--warm-contacts", action="store_true",
+                   help="with --against: each attempt starts from the contacts the one before it left, as a "
+                        "campaign's do (the replay noise of the 2026-12-17 table), not from its snapshot alone")
     add_pool(p, 1)
     add_quiet(p)
     add_out(p, "runs/label_noise")

@@ -119,6 +119,7 @@ class _NoiseJob:
     seed: int
     per_scene: int
     protocols: tuple[str, ...]
+    fresh_contacts: bool = False
 
 
 class _NoiseWorker:
@@ -135,7 +136,7 @@ class _NoiseWorker:
             by_protocol = []
             for name in job.protocols:
                 start = time.perf_counter()
-                outcome = attempt_from_state(world, scene, grasp, PROTOCOLS[name])
+                outcome = attempt_from_state(world, scene, grasp, PROTOCOLS[name], job.fresh_contacts)
                 by_protocol.append(Attempt(scene_index, j, grasp, outcome, time.perf_counter() - start))
             tried.append(by_protocol)
         world.discard(scene.state)
@@ -146,7 +147,7 @@ class _NoiseWorker:
 
 
 def _noise_runs(scene: SceneSpec, attempts: int, per_scene: int, seed: int, protocols: tuple[str, ...],
-                pool: Pool | int, progress: bool) -> Iterable[list[Attempt]]:
+                pool: Pool | int, progress: bool, fresh_contacts: bool = False) -> Iterable[list[Attempt]]:
     """Each random grasp's attempts, one per protocol, in scene order whatever the pool."""
     from tqdm import tqdm
 
@@ -154,7 +155,7 @@ def _noise_runs(scene: SceneSpec, attempts: int, per_scene: int, seed: int, prot
         if name not in PROTOCOLS:
             raise ValueError(f"protocol {name!r}: not one of {sorted(PROTOCOLS)}")
     scenes = -(-attempts // per_scene)
-    job = _NoiseJob(scene, seed, per_scene, protocols)
+    job = _NoiseJob(scene, seed, per_scene, protocols, fresh_contacts)
     results: dict[int, list[list[Attempt]]] = {}
     with tqdm(total=scenes * per_scene, unit="try", desc="label noise", mininterval=1.0, disable=not progress) as bar:
         for k, tried in map_tasks(_NoiseWorker, job, list(range(scenes)), pool):
@@ -172,12 +173,15 @@ def measure_label_noise(scene: SceneSpec, attempts: int, per_scene: int, seed: i
 
 
 def compare_protocols(scene: SceneSpec, against: str, attempts: int, per_scene: int, seed: int,
-                      progress: bool = True, pool: Pool | int = 1) -> ProtocolPairs:
+                      progress: bool = True, pool: Pool | int = 1, fresh_contacts: bool = True) -> ProtocolPairs:
     """The scene's protocol and `against` on the same grasps from the same snapshots (the same
-    protocol twice measures how far a replay from a snapshot repeats itself)."""
+    protocol twice measures how far a replay from a snapshot repeats itself). With
+    `fresh_contacts` (the default) every attempt starts from its snapshot alone, not from the
+    contacts the attempt before it left (`World.restore`), so a difference is the protocols'."""
     names = (scene.physics.protocol, against if against != scene.physics.protocol else f"{against} again")
     result = ProtocolPairs(names, {n: LabelNoise() for n in names}, steps={n: [] for n in names})
-    runs = _noise_runs(scene, attempts, per_scene, seed, (scene.physics.protocol, against), pool, progress)
+    runs = _noise_runs(scene, attempts, per_scene, seed, (scene.physics.protocol, against), pool, progress,
+                       fresh_contacts)
     for first, second in runs:
         for name, attempt in zip(names, (first, second)):
             result.noise[name].add(attempt)

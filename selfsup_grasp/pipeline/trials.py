@@ -66,10 +66,10 @@ def observe(frame: RGBD, camera: CameraSpec, reach: Bounds, regions: Sequence[np
 
 
 def attempt_from_state(world: World, scene: SettledScene, action: GraspAction,
-                       protocol: GraspProtocol | None = None) -> GraspOutcome:
+                       protocol: GraspProtocol | None = None, fresh_contacts: bool = False) -> GraspOutcome:
     """One grasp from the scene's snapshot (by `protocol`, else the scene's); the world is
-    restored before and after."""
-    world.restore(scene.state)
+    restored before and after (`World.restore` says what `fresh_contacts` does)."""
+    world.restore(scene.state, fresh_contacts)
     outcome = execute_action(world, action, scene.frame.depth, protocol)
     world.restore(scene.state)
     return outcome

@@ -358,8 +358,20 @@ class World:
         """Snapshot the whole simulation (~6 ms) for many grasps from one settled scene."""
         return pb.saveState(physicsClientId=self.client)
 
-    def restore(self, state: int) -> None:
+    def restore(self, state: int, fresh_contacts: bool = False) -> None:
+        """Back to a snapshot. `restoreState` keeps the contact manifolds the last steps left,
+        whose cached impulses warm-start the solver, so an attempt from a snapshot depends on
+        the attempt before it; `fresh_contacts` drops them (every collision object out of the
+        broadphase and back), making what follows a function of the snapshot alone."""
         pb.restoreState(stateId=state, physicsClientId=self.client)
+        if fresh_contacts:
+            c = self.client
+            for body in (self.table, self.floor, self.gripper.body, *(o.body for o in self.objects)):
+                for link in range(-1, pb.getNumJoints(body, physicsClientId=c)):
+                    static = pb.getDynamicsInfo(body, link, physicsClientId=c)[0] == 0
+                    # Bullet's own defaults: static links (group 2) do not meet each other.
+                    group, mask = (2, -1 ^ 2) if static else (1, -1)
+                    pb.setCollisionFilterGroupMask(body, link, group, mask, physicsClientId=c)
 
     def discard(self, state: int) -> None:
         pb.removeState(state, physicsClientId=self.client)

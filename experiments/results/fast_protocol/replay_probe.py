@@ -1,23 +1,26 @@
-import sys, numpy as np, pybullet as pb
+"""How far a replay from a snapshot repeats itself: 120 random grasps on the tuning scenes, each run
+twice in a row from its scene's snapshot, counted where the finger readings repeat to the bit.
+
+    python replay_probe.py warm    # restoreState alone: the contacts the attempt before left
+    python replay_probe.py fresh   # World.restore(fresh_contacts=True): the snapshot alone
+"""
+import sys
+
+import numpy as np
+
+from selfsup_grasp.pipeline.trials import attempt_from_state, random_scene_grasps
 from selfsup_grasp.sim.scene import SceneSpec, World
-from selfsup_grasp.pipeline.trials import random_scene_grasps, attempt_from_state
-mode = sys.argv[1]
+
+fresh = sys.argv[1] == "fresh"
 world = World(SceneSpec.load("random_train5"))
-orig_restore = world.restore
-def restore(state):
-    orig_restore(state)
-    if mode == "refilter":
-        for body in [world.table, world.floor, world.gripper.body, *(o.body for o in world.objects)]:
-            for link in range(-1, pb.getNumJoints(body, physicsClientId=world.client)):
-                pb.setCollisionFilterGroupMask(body, link, 1, -1, physicsClientId=world.client)
-world.restore = restore
 same = total = 0
 for k in range(12):
     scene, grasps = random_scene_grasps(world, 0, k, 10)
-    for j, g in enumerate(grasps):
-        a = attempt_from_state(world, scene, g)
-        b = attempt_from_state(world, scene, g)
+    for grasp in grasps:
+        a = attempt_from_state(world, scene, grasp, fresh_contacts=fresh)
+        b = attempt_from_state(world, scene, grasp, fresh_contacts=fresh)
         total += 1
-        same += (a.success == b.success) and np.allclose(a.reading.finger_positions, b.reading.finger_positions, atol=1e-9)
+        readings = a.reading.finger_positions, b.reading.finger_positions
+        same += a.success == b.success and np.allclose(*readings, atol=1e-9)
     world.discard(scene.state)
-print(mode, "replays identical", same, "/", total)
+print(sys.argv[1], "replays identical", same, "/", total)
