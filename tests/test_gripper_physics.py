@@ -5,16 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from selfsup_grasp.sim.grasp import execute_grasp, planar_grasp_pose
+from selfsup_grasp.sim.grasp import FAST_PROTOCOL, PROTOCOL, execute_grasp, planar_grasp_pose
 from selfsup_grasp.sim.gripper import BAXTER, gripper_urdf
 from selfsup_grasp.sim.objects import ObjectSpec
 
 
-def grasp(world, objects, x, y, theta):
+def grasp(world, objects, x, y, theta, protocol=PROTOCOL):
     world.load_objects(objects)
     frame = world.render()
     pose = planar_grasp_pose(frame.depth, world.spec.camera, x, y, theta, world.gripper.spec)
-    outcome = execute_grasp(world, pose)
+    outcome = execute_grasp(world, pose, protocol)
     world.gripper.park()
     assert outcome.valid, outcome.reason
     return outcome
@@ -59,6 +59,15 @@ def test_empty_spot_fails(world):
     o = grasp(world, [BOX], -0.15, 0.15, 0.3)
     assert not o.success and not o.lifted_truth
     assert o.reading.gap <= BAXTER.closed_width + BAXTER.sense_gap_margin
+
+
+def test_the_fast_protocol_stops_where_the_fingers_closed_on_nothing(world):
+    empty = grasp(world, [BOX], -0.15, 0.15, 0.3, FAST_PROTOCOL)
+    assert not empty.success and empty.reading.closed(BAXTER) and "lift" not in empty.phases
+    standard = grasp(world, [BOX], -0.15, 0.15, 0.3)
+    assert standard.steps - empty.steps == sum(standard.phases[p][0] for p in ("lift", "hold"))
+    held = grasp(world, [BOX], 0.02, -0.03, 0.0, FAST_PROTOCOL)  # something between the pads: lifted
+    assert held.success and held.lifted_truth and "hold" in held.phases
 
 
 def test_grasp_on_an_empty_table_fails(world):

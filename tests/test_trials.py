@@ -58,6 +58,7 @@ def test_mog_roi_matches_the_objects(world):
 
 
 def test_a_scene_names_one_of_the_grasp_protocols():
+    from dataclasses import replace
     from typing import get_args, get_type_hints
 
     from selfsup_grasp.core.config import ConfigError, from_dict
@@ -65,8 +66,8 @@ def test_a_scene_names_one_of_the_grasp_protocols():
     from selfsup_grasp.sim.scene import Physics
 
     assert set(get_args(get_type_hints(Physics)["protocol"])) == set(PROTOCOLS)
-    assert PROTOCOLS["standard"] is PROTOCOL and FAST_PROTOCOL.lift_height == PROTOCOL.lift_height
-    assert FAST_PROTOCOL.hold_steps == PROTOCOL.hold_steps  # slips show in the hold: it is not shortened
+    assert PROTOCOLS["standard"] is PROTOCOL and not PROTOCOL.stop_when_closed
+    assert FAST_PROTOCOL == replace(PROTOCOL, stop_when_closed=True)  # every motion as the standard's
     with pytest.raises(ConfigError, match="protocol"):
         from_dict(Physics, {"protocol": "quick"}, "scene.toml")
 
@@ -81,6 +82,8 @@ def test_a_campaign_may_override_its_scenes_protocol(tmp_path):
     assert "protocol" not in campaign.identity()["scene"]["physics"]  # every store made before keeps its identity
     fast = replace(campaign, protocol="fast")
     assert fast.scene_spec().physics.protocol == "fast" and fast.identity() != campaign.identity()
+    constants = fast.identity()["scene"]["physics"]["protocol_constants"]
+    assert constants["stop_when_closed"] is True  # a store made under other 'fast' constants is not resumed
 
 
 @pytest.mark.slow
@@ -93,7 +96,8 @@ def test_two_protocols_run_the_same_grasps_from_the_same_snapshots():
     alone = measure_label_noise(scene, 4, 1, 2, progress=False)
     assert pairs.noise["standard"].confusion == alone.confusion  # the first protocol's attempts are its own
     assert sum(pairs.pairs.values()) == 4 and pairs.agreement.n == 4
-    assert max(pairs.steps["fast"]) < max(pairs.steps["standard"])
+    stopped = [f < s for f, s in zip(pairs.steps["fast"], pairs.steps["standard"])]
+    assert all(f <= s for f, s in zip(pairs.steps["fast"], pairs.steps["standard"])) and any(stopped)
     rows = dict((r[0], r[1:]) for r in pairs.rows())
     assert rows["attempts"] == ("4", "4")
     again = compare_protocols(scene, "standard", attempts=2, per_scene=1, seed=2, progress=False)

@@ -34,6 +34,7 @@ from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy, RandomPosePolicy
 from selfsup_grasp.policies.registry import make_policy, parse_spec
+from selfsup_grasp.sim.grasp import PROTOCOLS
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 PRIOR_POLICY = "cnn-prior"
@@ -109,7 +110,10 @@ class CampaignSpec:
         mine = to_dict(self)
         for key in ("trials", "workers", "backend", "ray_address"):
             mine.pop(key)
-        mine["scene"] = to_dict(self.scene_spec())
+        spec = self.scene_spec()
+        mine["scene"] = to_dict(spec)
+        if spec.physics.protocol != "standard":  # its constants, so a store made under others is not resumed
+            mine["scene"]["physics"]["protocol_constants"] = to_dict(PROTOCOLS[spec.physics.protocol])
         return mine
 
     def scene_counts(self) -> list[int]:

@@ -51,6 +51,10 @@ class GraspProtocol:
     close_window: int = 8
     """Closing has stopped when the gap shrank by under a tenth of the closing speed over this many steps."""
     squeeze_steps: int = 24
+    stop_when_closed: bool = False
+    """End the attempt after the squeeze where the gripper senses its fingers closed on nothing
+    (the gap at the closed width): no lift makes that a success. Nothing is lifted, so the
+    truth beside the label is 'nothing rose'."""
     hold_steps: int = 36
     """Steps held at the top of the lift before sensing, so a slipping object can fall."""
     lifted_fraction: float = 0.5
@@ -62,10 +66,11 @@ class GraspProtocol:
 
 PROTOCOL = GraspProtocol()
 """The standard protocol: every committed table was made with it."""
-FAST_PROTOCOL = replace(PROTOCOL, approach_speed=3.0, close_window=6, squeeze_steps=10)
-"""Opt-in (`[physics] protocol = "fast"`): a faster free descent, a shorter test for closed
-fingers and a shorter squeeze; the lift and the hold, where objects slip, stay as they are
-(experiments/results/fast_protocol)."""
+FAST_PROTOCOL = replace(PROTOCOL, stop_when_closed=True)
+"""Opt-in (`[physics] protocol = "fast"`): the standard protocol, but an attempt whose fingers
+closed on nothing ends there, without the lift and the hold (a quarter fewer steps). Shortening
+any motion instead moved labels: the grasps that stop on an object's top edge settle one way or
+the other by how they arrive (experiments/results/fast_protocol)."""
 PROTOCOLS = {"standard": PROTOCOL, "fast": FAST_PROTOCOL}
 
 
@@ -274,8 +279,11 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     world.step(protocol.squeeze_steps)
     steps += protocol.squeeze_steps
     trace.phase("squeeze", protocol.squeeze_steps)
-    trace.closed_holding = gripper.read().holding(spec)
+    closed = gripper.read()
+    trace.closed_holding = closed.holding(spec)
     trace.closed_touching = gripper.touching()
+    if protocol.stop_when_closed and closed.closed(spec) and not physics_failure(world, protocol, closed):
+        return _outcome(world, pose, protocol, before, steps, blocked=blocked, trace=trace)
 
     here, _ = gripper.base_pose()
     n, _ = drive(_segment(here, here + np.array([0, 0, protocol.lift_height]), protocol.lift_speed * dt), quat,
@@ -311,7 +319,7 @@ def _kind(outcome: "GraspOutcome", trace: _Trace, world: World) -> str:
         return "hit the table on descent"
     if trace.closed_holding:
         return "slipped during lift"
-    if outcome.reading.gap <= spec.closed_width + spec.sense_gap_margin:
+    if outcome.reading.closed(spec):
         if trace.closed_touching - {world.table}:
             return "too thin (closed to the limit)"
         if trace.moved > MOVED:
@@ -346,7 +354,7 @@ def _outcome(world: World, pose: GraspPose, protocol: GraspProtocol, before: np.
     if not valid:
         reason = why_invalid
     elif not success and not reason:
-        if reading.gap <= gripper.spec.closed_width + gripper.spec.sense_gap_margin:
+        if reading.closed(gripper.spec):
             reason = "fingers closed on nothing"
         else:
             reason = "no force on the pads"

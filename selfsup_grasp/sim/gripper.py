@@ -102,9 +102,13 @@ class GripperReading:
     """Total contact normal force on the left and right pads (N)."""
     finger_positions: tuple[float, float]
 
+    def closed(self, spec: GripperSpec) -> bool:
+        """The fingers closed on nothing: the gap at the closed width (within the sensing margin)."""
+        return self.gap <= spec.closed_width + spec.sense_gap_margin
+
     def holding(self, spec: GripperSpec) -> bool:
         """Gripper-sensed grasp: fingers stopped short of closed, with force on both pads."""
-        return self.gap > spec.closed_width + spec.sense_gap_margin and min(self.pad_forces) > spec.sense_pad_force
+        return not self.closed(spec) and min(self.pad_forces) > spec.sense_pad_force
 
 
 class Gripper:

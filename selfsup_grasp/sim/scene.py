@@ -72,9 +72,9 @@ class Physics:
     settle_speed: float = 0.005
     """Objects moving slower than this (m/s, rad/s) count as settled."""
     protocol: Literal["standard", "fast"] = added("standard")
-    """The grasp protocol (`sim.grasp.PROTOCOLS`): 'fast' waits less after each motion, squeeze
-    and hold; its labels agree with the standard one's on 99 %+ of paired attempts
-    (experiments/results/fast_protocol). Opt-in: every committed table uses 'standard'."""
+    """The grasp protocol (`sim.grasp.PROTOCOLS`): 'fast' ends an attempt whose fingers closed
+    on nothing before the lift (experiments/results/fast_protocol). Opt-in: every committed
+    table uses 'standard'."""
 
     def __post_init__(self) -> None:
         if self.timestep <= 0 or self.solver_iterations <= 0 or self.settle_steps < 0:
