@@ -103,7 +103,8 @@ class GripperReading:
     finger_positions: tuple[float, float]
 
     def closed(self, spec: GripperSpec) -> bool:
-        """The fingers closed on nothing: the gap at the closed width (within the sensing margin)."""
+        """The gap at the closed width (within the sensing margin): nothing as wide as the closed
+        gripper is between the pads."""
         return self.gap <= spec.closed_width + spec.sense_gap_margin
 
     def holding(self, spec: GripperSpec) -> bool:

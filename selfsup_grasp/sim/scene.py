@@ -362,7 +362,8 @@ class World:
         """Back to a snapshot. `restoreState` keeps the contact manifolds the last steps left,
         whose cached impulses warm-start the solver, so an attempt from a snapshot depends on
         the attempt before it; `fresh_contacts` drops them (every collision object out of the
-        broadphase and back), making what follows a function of the snapshot alone."""
+        broadphase and back), making what follows a function of the snapshot alone, or nearly:
+        119 of 120 replays repeat to the bit, against 64 without (experiments/results/fast_protocol)."""
         pb.restoreState(stateId=state, physicsClientId=self.client)
         if fresh_contacts:
             c = self.client
