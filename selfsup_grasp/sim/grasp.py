@@ -221,7 +221,8 @@ def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTO
     """Run one attempt in `world` from its current state and label it by the gripper's sensing.
 
     The gripper is left at the top of the lift, still closed, so a caller can remove what it
-    holds; call `world.gripper.park()` before the next render.
+    holds (where `protocol.stop_when_closed` ended it, where it closed, holding nothing); call
+    `world.gripper.park()` before the next render.
     """
     gripper = world.gripper
     spec = gripper.spec
