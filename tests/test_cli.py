@@ -72,3 +72,7 @@ def test_labels_pair_two_protocols_on_the_same_grasps(tmp_path):
     table = (tmp_path / "protocols.md").read_text()
     assert "| figure | standard | fast |" in table and "labels agree, standard vs fast" in table
     assert (tmp_path / "protocol_differences.md").exists() and "written:" in result.stdout
+    assert "(each from its snapshot alone)" in table.splitlines()[0]
+    run("labels", "--scene", "random_train1", "--attempts", "1", "--per-scene", "1", "--against", "fast",
+        "--warm-contacts", "--quiet", "--out", str(tmp_path / "warm"))
+    assert "(contacts warm from the attempt before)" in (tmp_path / "warm" / "protocols.md").read_text()
