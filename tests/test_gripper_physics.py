@@ -43,7 +43,7 @@ def test_thin_plate_is_never_a_success(world, theta):
     assert 0.02 < BAXTER.closed_width
     o = grasp(world, [plate], 0.0, 0.0, theta)
     assert not o.success and not o.lifted_truth
-    assert o.reading.gap <= BAXTER.closed_width + BAXTER.sense_gap_margin
+    assert o.reading.closed(BAXTER)
     assert o.descent_blocked == (theta > 1.0)
 
 
@@ -58,7 +58,7 @@ def test_cylinder_lifted_from_any_angle(world, theta):
 def test_empty_spot_fails(world):
     o = grasp(world, [BOX], -0.15, 0.15, 0.3)
     assert not o.success and not o.lifted_truth
-    assert o.reading.gap <= BAXTER.closed_width + BAXTER.sense_gap_margin
+    assert o.reading.closed(BAXTER)
 
 
 def test_the_fast_protocol_stops_where_the_fingers_closed_on_nothing(world):

@@ -96,8 +96,8 @@ def test_two_protocols_run_the_same_grasps_from_the_same_snapshots():
     alone = measure_label_noise(scene, 4, 1, 2, progress=False)
     assert pairs.noise["standard"].confusion == alone.confusion  # the first protocol's attempts are its own
     assert sum(pairs.pairs.values()) == 4 and pairs.agreement.n == 4
-    stopped = [f < s for f, s in zip(pairs.steps["fast"], pairs.steps["standard"])]
-    assert all(f <= s for f, s in zip(pairs.steps["fast"], pairs.steps["standard"])) and any(stopped)
+    steps = list(zip(pairs.steps["fast"], pairs.steps["standard"]))
+    assert all(f <= s for f, s in steps) and any(f < s for f, s in steps)  # some closed on nothing and stopped
     rows = dict((r[0], r[1:]) for r in pairs.rows())
     assert rows["attempts"] == ("4", "4")
     again = compare_protocols(scene, "standard", attempts=2, per_scene=1, seed=2, progress=False)
@@ -119,7 +119,6 @@ def test_fresh_contacts_make_an_attempt_a_function_of_its_snapshot(world):
         return sum(forward[j] == backward[j] for j in range(6))
 
     fresh, warm = repeats(True), repeats(False)
-    print("repeat bit for bit, in either order: fresh", fresh, "warm", warm, "of 6")
     assert fresh >= 5 and warm < fresh  # measured: 5 and 1
     heights = world.object_poses()[:, 2]
     world.restore(scene.state, fresh_contacts=True)
