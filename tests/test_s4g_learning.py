@@ -58,12 +58,13 @@ def labels_with_pair_seed(surface, settings: LabelSettings, seed: int):
 def test_frames_below_the_table_get_their_exact_codes_when_asked(box_surface):
     """The labeller leaves the points test out for frames that reach below the table (their
     score is 0 either way); asked, it tells those that also collide ('collision' ranks first)."""
-    grasps = object_grasps(box_surface, BAXTER, LabelSettings(), np.random.default_rng(1))
+    s4g = LabelSettings(rules="s4g")
+    grasps = object_grasps(box_surface, BAXTER, s4g, np.random.default_rng(1))
     poses = [pose_matrix((x, 0.0, BOX[2] / 2), (0.0, 0.0, 0.0, 1.0)) for x in (0.0, 0.1)]  # two boxes side by side
     placed = [(i, grasps, pose) for i, pose in enumerate(poses)]
     view = np.zeros((0, 3))
-    full, _ = scene_frames(placed, view, np.zeros(0, int), BAXTER, LabelSettings())
-    quick, _ = scene_frames(placed, view, np.zeros(0, int), BAXTER, LabelSettings(), test_below_table=False)
+    full, _ = scene_frames(placed, view, np.zeros(0, int), BAXTER, s4g)
+    quick, _ = scene_frames(placed, view, np.zeros(0, int), BAXTER, s4g, test_below_table=False)
     assert np.array_equal(quick.score, full.score) and (full.score > 0).any()
     below = quick.untested
     assert (full.reject[below] == 2).any() and (full.reject[below] == 3).any()  # both codes among them
@@ -80,14 +81,15 @@ def disagreement(a, b) -> tuple[float, float, float]:
     return float(np.mean((a.classes > 0) != (b.classes > 0))), float(np.median(turn)), float(np.median(moved))
 
 
-def test_the_label_target_is_the_geometrys_not_the_samplers(box_surface):
-    labels = [labels_with_pair_seed(box_surface, LabelSettings(), seed) for seed in (1, 2, 3)]
+@pytest.mark.parametrize("rules", ["s4g", "executor"])
+def test_the_label_target_is_the_geometrys_not_the_samplers(box_surface, rules):
+    labels = [labels_with_pair_seed(box_surface, LabelSettings(rules=rules), seed) for seed in (1, 2, 3)]
     assert np.mean(labels[0].classes > 0) > 0.5  # the top of a 5 cm wide box is graspable
     for other in labels[1:]:
         flipped, turn, moved = disagreement(labels[0], other)
         # what is left: pairs up to 13 degrees off the faces' normals pass the antipodal test
         assert flipped < 0.05 and turn < 12.0 and moved < 6.0, (flipped, turn, moved)
-    best = [labels_with_pair_seed(box_surface, LabelSettings(target="best"), seed) for seed in (1, 2)]
+    best = [labels_with_pair_seed(box_surface, LabelSettings(rules=rules, target="best"), seed) for seed in (1, 2)]
     assert disagreement(*best)[1] > 20.0  # S4G's rule: a coin toss between the box's two grasps
     # the kept grasp closes across the 5 cm side (the narrowest), from straight above
     kept = labels[0].rotations[labels[0].classes > 0]
@@ -172,7 +174,7 @@ def test_the_offline_metric_judges_as_the_labeller(tmp_path):
         bad = top_grasp_feasibility(StoredFrames(store, False), str(tmp_path / "labels"))
         a = store.scene(0).arrays
         verdict, _ = judge_frames(a["frame_rotations"].astype(float), a["frame_positions"].astype(float),
-                                  a["complete"], a["complete_owners"], BAXTER, config.labels)
+                                  a["complete"], a["complete_owners"], BAXTER, config.labels, a["complete_normals"])
         assert np.array_equal(verdict == 0, a["frame_scores"] > 0)
     assert good.top.n > 0 and good.top.k == good.top.n
     assert bad.top.n > 0 and bad.top.k == 0 and sum(bad.rejects.values()) == bad.top.n
@@ -185,7 +187,7 @@ def test_bad_options_are_clear_errors():
         S4GPolicy(S4GNet("small"), min_closing=-1)
     with pytest.raises(ValueError, match="max_candidates >= top"):
         S4GPolicy(S4GNet("small"), top=10, max_candidates=5)
-    with pytest.raises(ValueError, match="target must be 'vertical' or 'best'"):
+    with pytest.raises(ValueError, match="target must be one of normal, vertical, best"):
         LabelSettings(target="nearest")
     with pytest.raises(ValueError, match="tilt_bin"):
         LabelSettings(tilt_bin=0)

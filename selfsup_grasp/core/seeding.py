@@ -96,10 +96,12 @@ CANDIDATES = _new("candidates", 11, "scene")
 """The GPD-style candidates a training scene samples, and which of them it executes."""
 CANDIDATE_TRAIN = _new("candidate_train", 12, "epoch")
 """The candidate classifiers' epoch shuffles."""
+S4G_CALIBRATION = _new("s4g_calibration", 13, "scene")
+"""The uniformly sampled frames of a labeller-calibration scene (`s4g agreement --scene`)."""
 
 STREAMS: tuple[Stream, ...] = (SCENE, GRASPS, BACKGROUND, SPLIT, EPOCH, TESTSET_DRAW, CHOSEN_TESTSET, PRETRAIN,
                                MAX_TRAIN, EPISODE_POLICY, TRAIN_SUBSAMPLE, S4G_POINTS, S4G_EPOCH, S4G_REJECTS,
-                               S4G_OBJECT, CANDIDATES, CANDIDATE_TRAIN)
+                               S4G_OBJECT, CANDIDATES, CANDIDATE_TRAIN, S4G_CALIBRATION)
 
 LEGACY_OVERLAPS: frozenset[frozenset[str]] = frozenset({
     frozenset({"scene", "split"}),       # [seed, 7, 0] == [seed, 7]: scene 7 of a campaign with the run's seed

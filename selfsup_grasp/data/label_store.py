@@ -45,7 +45,7 @@ class LabelledScene:
     camera: dict[str, Any]
     arrays: dict[str, np.ndarray]
     """view_points, view_owners, classes, scores, rotations (V x 3 x 3), offsets; complete
-    (C x 3), complete_owners; frame_positions, frame_rotations, frame_scores, frame_objects,
+    (C x 3), complete_normals, complete_owners; frame_positions, frame_rotations, frame_scores, frame_objects,
     frame_rejects (a sample of all candidates)."""
     frames: int
     feasible: int

@@ -116,14 +116,15 @@ class SceneLabeller:
         self.config = config
         self.owns_world = world is None
         self.world = World(config.scene_spec()) if world is None else world
-        self.cache: dict[tuple[str, int], ObjectGrasps] = {}
+        self.cache: dict[tuple[str, LabelSettings], ObjectGrasps] = {}
 
     def grasps_of(self, obj, settings: LabelSettings | None = None) -> ObjectGrasps:
-        """The object's candidate frames (cached): its surface from its identity alone, its
-        contact pairs from the same stream, or from `settings.sampler_seed`'s."""
+        """The object's candidate frames (cached by its identity and every labeller setting):
+        its surface from its identity alone, its contact pairs from the same stream, or from
+        `settings.sampler_seed`'s."""
         settings = settings or self.config.labels
         identity = object_identity(obj.spec)
-        key = (identity, settings.sampler_seed)
+        key = (identity, settings)
         if key not in self.cache:
             index = object_key(identity)
             rng = seeding.S4G_OBJECT.rng(0, index)
@@ -147,7 +148,7 @@ class SceneLabeller:
         return points, owners, [pose_matrix(p[:3], p[3:]) for p in world.object_poses()]
 
     def label(self, points: np.ndarray, owners: np.ndarray, poses: list[np.ndarray],
-              settings: LabelSettings | None = None) -> tuple[list, SceneFrames, np.ndarray, ViewLabels]:
+              settings: LabelSettings | None = None) -> tuple[list, SceneFrames, Surface, ViewLabels]:
         """The settled scene's frames, complete cloud and view labels under `settings`."""
         settings = settings or self.config.labels
         placed = [(o.index, self.grasps_of(o, settings), pose) for o, pose in zip(self.world.objects, poses)]
@@ -179,7 +180,8 @@ class SceneLabeller:
         arrays = dict(
             view_points=labels.points, view_owners=owners.astype(np.int16), classes=labels.classes.astype(np.int8),
             scores=labels.scores.astype(np.float16), rotations=labels.rotations.astype(np.float32),
-            offsets=labels.offsets.astype(np.float32), complete=complete.astype(np.float32),
+            offsets=labels.offsets.astype(np.float32), complete=complete.points.astype(np.float32),
+            complete_normals=complete.normals.astype(np.float16),
             complete_owners=complete_owners.astype(np.int16),
             frame_positions=frames.positions[keep].astype(np.float32),
             frame_rotations=frames.rotations[keep].astype(np.float32),

@@ -117,11 +117,11 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     owners = np.full(len(points), -1) if owners is None else np.asarray(owners)
     owner_count = int(owners.max()) + 1 if len(owners) else 0
     closing_boxes = [(boxes.closing.low + off, boxes.closing.high + off) for off in offsets]
-    buffers = _Buffers(min(m, chunk), len(pts))
+    buffers = ScratchBuffers(min(m, chunk), len(pts))
     for start in range(0, m, chunk):
         sl = slice(start, min(m, start + chunk))
         n = sl.stop - sl.start
-        frame, point, near = _near(pts, rotations[sl], positions[sl], *outer, buffers)
+        frame, point, near = near_points(pts, rotations[sl], positions[sl], *outer, buffers)
         hit = np.zeros(len(frame), bool)
         for low, high in solids:
             hit |= _inside(near, low, high)
@@ -156,8 +156,8 @@ def below_table(rotations: np.ndarray, positions: np.ndarray, boxes: GripperBoxe
     return below
 
 
-class _Buffers:
-    """Scratch arrays for `_near`, made once per check and reused chunk by chunk: a worker that
+class ScratchBuffers:
+    """Scratch arrays for `near_points`, made once per check and reused chunk by chunk: a worker that
     forks for every scene would otherwise fault fresh pages in for every temporary."""
 
     def __init__(self, frames: int, points: int):
@@ -167,8 +167,8 @@ class _Buffers:
         self.test = np.empty((frames, points), bool)
 
 
-def _near(points: np.ndarray, rotations: np.ndarray, positions: np.ndarray, low: np.ndarray,
-          high: np.ndarray, buffers: _Buffers) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def near_points(points: np.ndarray, rotations: np.ndarray, positions: np.ndarray, low: np.ndarray,
+                high: np.ndarray, buffers: ScratchBuffers) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(frame, point, the point in the frame's coordinates: 3 x pairs, a row per axis) wherever one
     of the points (P x 3, float32) lies inside box (low, high) of one of the M frames. A coordinate
     at a time over all pairs, each summed over the rotation's rows in order as
@@ -199,10 +199,10 @@ def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.nda
     each frame's closing region."""
     frames, members, where = [], [], []
     pts = points.astype(np.float32)
-    buffers = _Buffers(min(len(rotations), chunk), len(pts))
+    buffers = ScratchBuffers(min(len(rotations), chunk), len(pts))
     for start in range(0, len(rotations), chunk):
         sl = slice(start, start + chunk)
-        f, p, local = _near(pts, rotations[sl], positions[sl], boxes.closing.low, boxes.closing.high, buffers)
+        f, p, local = near_points(pts, rotations[sl], positions[sl], boxes.closing.low, boxes.closing.high, buffers)
         frames.append(f + start)
         members.append(p)
         where.append(local.T)

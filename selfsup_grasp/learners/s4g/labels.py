@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from selfsup_grasp.core.gripper import GripperSpec
+from selfsup_grasp.learners.s4g.executor_model import ExecutorSettings, execute_frames
 from selfsup_grasp.learners.s4g.gripper_model import (
     GripperBoxes,
     below_table,
@@ -28,75 +29,13 @@ from selfsup_grasp.learners.s4g.gripper_model import (
     closing_members,
     perturbations,
 )
+from selfsup_grasp.learners.s4g.settings import LabelSettings
 from selfsup_grasp.learners.s4g.surface import Surface
 
 SCORE_CLASSES = 4
 """0: no feasible grasp; 1, 2, 3: score in (0, 1/3], (1/3, 2/3], (2/3, 1] (S4G's three levels)."""
 CLASS_VALUES = np.array([0.0, 1 / 3, 2 / 3, 1.0], np.float32)
 """The score each class stands for (the policy's expected score)."""
-
-
-@dataclass(frozen=True)
-class LabelSettings:
-    """Constants of the labeller (metres, radians); S4G's released values where it has them."""
-
-    voxel: float = 0.004
-    """Surface point spacing (S4G: 4 mm voxels)."""
-    antipodal_threshold: float = 0.95
-    """Minimum |cos a1 cos a2| of a contact pair (S4G: 0.95)."""
-    width_margin: float = 0.004
-    """A pair must be this much narrower than the open gripper and wider than the closed one."""
-    max_pairs: int = 96
-    """Contact pairs kept per object (drawn evenly by farthest point sampling of their centres);
-    twice the 48 of the first label sets, which left the kept frame to the sampler's luck
-    (`s4g consistency`)."""
-    approaches: int = 12
-    """Approach directions about each contact line (S4G: 12, 30 degrees apart)."""
-    depths: tuple[float, ...] = (0.0, 0.01)
-    """TCP positions back along the approach from the contact line (m): the contacts may lie
-    anywhere on the 25 mm pads, and backing off 1 cm is what holds a flat object above the
-    table (S4G's shipped model classifies four back-off depths)."""
-    approach_distance: float = 0.25
-    """Length of the approach sweep: the grasp protocol's pre-grasp distance."""
-    min_closing_points: int = 8
-    """Fewer surface points than this between the pads: not a grasp."""
-    perturbation: float = 0.005
-    """TCP offsets along closing and normal (S4G: +-5 mm, 3 x 3)."""
-    table_clearance: float = 0.005
-    """The swept gripper's corners stay this far above the table (S4G: 5 mm)."""
-    assign_radius: float = 0.01
-    """A viewed point takes the frame of its nearest complete-scene point within this (S4G: 1 cm)."""
-    occupancy_log: float = 6.0
-    """Occupancy score min(ln |P_close|, this) / this."""
-    geometry: str = "amodal"
-    """'amodal': check frames against the complete scene; 'visible': against the view cloud only."""
-    target: str = "vertical"
-    """Which feasible frame a point keeps among those whose closing region holds it. 'vertical':
-    a function of the geometry, not of which pairs were sampled - the most vertical approach
-    (in `tilt_bin` steps), then the narrowest grasp (`width_bin`), then the closing line nearest
-    the point (`line_bin`), then the score. 'best': the highest score (S4G's rule; near ties
-    make it a coin toss between valid grasps, which an L2 loss averages into no grasp)."""
-    tilt_bin: float = 15.0
-    """Degrees from vertical that count as one step of the 'vertical' rule."""
-    width_bin: float = 0.005
-    line_bin: float = 0.003
-    sampler_seed: int = 0
-    """Seed of the contact-pair sampler (0: the surface sampler's stream goes on, as before);
-    another value relabels the same surfaces with other pairs (the label-consistency check)."""
-
-    def __post_init__(self) -> None:
-        if self.geometry not in ("amodal", "visible"):
-            raise ValueError(f"geometry must be 'amodal' or 'visible', got {self.geometry!r}")
-        if self.target not in ("vertical", "best"):
-            raise ValueError(f"target must be 'vertical' or 'best', got {self.target!r}")
-        if self.tilt_bin <= 0 or self.width_bin <= 0 or self.line_bin <= 0:
-            raise ValueError(f"tilt_bin, width_bin and line_bin must be > 0, got {self.tilt_bin}, {self.width_bin}, "
-                             f"{self.line_bin}")
-        if self.voxel <= 0 or self.max_pairs <= 0 or self.approaches <= 0:
-            raise ValueError("voxel, max_pairs and approaches must be > 0")
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass
@@ -118,8 +57,11 @@ class ObjectGrasps:
 
 def object_grasps(surface: Surface, spec: GripperSpec, settings: LabelSettings,
                   rng: np.random.Generator) -> ObjectGrasps:
-    """Antipodal pairs on the surface, frames about each contact line, the self-collision check."""
+    """Antipodal pairs on the surface, frames about each contact line, the self-collision check.
+    Under the `executor` rules a pair need only lie in the friction cone and fit the gripper, and
+    the self check is the crash test alone: where the descent stops depends on the scene."""
     pts, nrm = surface.points.astype(np.float64), surface.normals.astype(np.float64)
+    executor = settings.rules == "executor"
     tree = cKDTree(pts)
     pairs = tree.query_pairs(spec.open_width - settings.width_margin, output_type="ndarray")
     if len(pairs):
@@ -129,8 +71,12 @@ def object_grasps(surface: Surface, spec: GripperSpec, settings: LabelSettings,
         cos_i = -np.einsum("ij,ij->i", nrm[pairs[:, 0]], d)  # outward normal at i points away from j
         cos_j = np.einsum("ij,ij->i", nrm[pairs[:, 1]], d)
         score = cos_i * cos_j
-        keep = (width > spec.closed_width + settings.width_margin) & (cos_i > 0) & (cos_j > 0)
-        keep &= score > settings.antipodal_threshold
+        if executor:
+            cone = math.cos(math.radians(settings.normal_cone)) if settings.normal_cone else 0.0
+            keep = (width > spec.closed_width + settings.thin_margin) & (cos_i > cone) & (cos_j > cone)
+        else:
+            keep = (width > spec.closed_width + settings.width_margin) & (cos_i > 0) & (cos_j > 0)
+            keep &= score > settings.antipodal_threshold
         pairs, d, score, width = pairs[keep], d[keep], score[keep], width[keep]
     if len(pairs) > settings.max_pairs:
         centres = (pts[pairs[:, 0]] + pts[pairs[:, 1]]) / 2
@@ -146,10 +92,21 @@ def object_grasps(surface: Surface, spec: GripperSpec, settings: LabelSettings,
     positions = (np.repeat(np.repeat(centres, n, axis=0), len(depths), axis=0)
                  - rotations[:, :, 0] * np.tile(depths, len(about))[:, None])
     antipodal = np.repeat(score, n * len(depths))
-    boxes = GripperBoxes.of(spec, settings.approach_distance)
-    check = check_frames(rotations, positions, pts, None, boxes, np.zeros((1, 3)), table_clearance=None)
-    self_free = ~check.collides & (check.closing_points >= settings.min_closing_points)
+    if executor:
+        crash = execute_frames(rotations, positions, pts, None, None, spec, executor_settings(settings), table=False)
+        self_free = crash.reject != REJECTS.index("collision")
+    else:
+        boxes = GripperBoxes.of(spec, settings.approach_distance)
+        check = check_frames(rotations, positions, pts, None, boxes, np.zeros((1, 3)), table_clearance=None)
+        self_free = ~check.collides & (check.closing_points >= settings.min_closing_points)
     return ObjectGrasps(surface, rotations, positions, antipodal, np.repeat(width, n * len(depths)), self_free)
+
+
+def executor_settings(settings: LabelSettings) -> ExecutorSettings:
+    """The executor model's constants from the labeller's."""
+    return ExecutorSettings(settings.approach_distance, settings.guarded_distance, settings.friction,
+                            settings.contact_patch, settings.thin_margin, settings.min_closing_points,
+                            settings.normal_cone)
 
 
 def farthest_points(points: np.ndarray, count: int, start: int = 0) -> np.ndarray:
@@ -211,9 +168,12 @@ class SceneFrames:
 
 
 REJECTS = ("feasible", "self collision or empty", "collision", "table", "two objects", "too few points",
-           "not antipodal", "too thin or too wide")
-"""Why a frame is not a positive; the last two only for another's grasp (`judge_grasp`): the
-labeller's own frames come from antipodal contact pairs of a graspable width."""
+           "not antipodal", "too thin or too wide", "finger plate before its pad", "fingers blocked on descent")
+"""Why a frame is not a positive. Under the `s4g` rules 'not antipodal' and 'too thin or too
+wide' come only for another's grasp (`judge_grasp`): its own frames come from antipodal pairs
+of a graspable width. Under the `executor` rules 'collision' and 'table' are met before the
+guarded descent, 'not antipodal' is a contact outside the friction cone, and the last two come
+only from them (executor_model.py)."""
 
 
 @dataclass
@@ -234,18 +194,21 @@ def score_class(score: np.ndarray) -> np.ndarray:
 
 def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_points: np.ndarray,
                  view_owners: np.ndarray, spec: GripperSpec, settings: LabelSettings,
-                 test_below_table: bool = True) -> tuple[SceneFrames, np.ndarray]:
+                 test_below_table: bool = True) -> tuple[SceneFrames, Surface]:
     """Move each object's frames to its settled pose (4 x 4) and check them in the scene.
 
     `objects`: (scene index, grasps, world_from_object). Returns the frames and the complete
-    cloud (its points' owners are the scene indices), which `view_labels` assigns from. Without
-    `test_below_table`, a frame that reaches below the table (~96 % of a five-object scene's)
-    is rejected for it without the points test, which would only tell whether it also collides:
-    the same scores, and `SceneFrames.rejects` gives any frame's exact code."""
-    cloud, owners, rots, poss, anti, obj, self_free, widths = [], [], [], [], [], [], [], []
+    scene's surface (its points' owners are the scene indices), which `view_labels` assigns
+    from. Under the `executor` rules a feasible frame's TCP is where the guarded descent stops.
+    Under the `s4g` rules without `test_below_table`, a frame that reaches below the table
+    (~96 % of a five-object scene's) is rejected for it without the points test, which would
+    only tell whether it also collides: the same scores, and `SceneFrames.rejects` gives any
+    frame's exact code."""
+    cloud, normals, owners, rots, poss, anti, obj, self_free, widths = [], [], [], [], [], [], [], [], []
     for index, grasps, pose in objects:
         r, t = pose[:3, :3], pose[:3, 3]
         cloud.append(grasps.surface.points @ r.T + t)
+        normals.append(grasps.surface.normals @ r.T)
         owners.append(np.full(len(grasps.surface.points), index))
         rots.append(np.einsum("ij,mjk->mik", r, grasps.rotations))
         poss.append(grasps.positions @ r.T + t)
@@ -253,7 +216,7 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
         widths.append(grasps.width)
         obj.append(np.full(len(grasps.antipodal), index))
         self_free.append(grasps.self_free)
-    complete = np.concatenate(cloud) if cloud else np.zeros((0, 3))
+    complete = Surface(*(np.concatenate(c) if c else np.zeros((0, 3)) for c in (cloud, normals)))
     complete_owners = np.concatenate(owners) if owners else np.zeros(0, int)
     rotations = np.concatenate(rots) if rots else np.zeros((0, 3, 3))
     positions = np.concatenate(poss) if poss else np.zeros((0, 3))
@@ -262,33 +225,54 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
     reject = np.where(self_ok, 0, 1)
     todo = np.flatnonzero(reject == 0) if settings.geometry == "amodal" else np.arange(len(rotations))
     if settings.geometry == "amodal":
-        points, point_owners = complete, complete_owners
+        points, point_normals, point_owners = complete.points, complete.normals, complete_owners
     else:
-        points, point_owners = view_points, view_owners
+        points, point_normals, point_owners = view_points, None, view_owners
     untested = np.zeros(len(rotations), bool)
-    if not test_below_table:
-        boxes = GripperBoxes.of(spec, settings.approach_distance)
-        untested[todo] = below_table(rotations[todo], positions[todo], boxes, perturbations(settings.perturbation),
-                                     settings.table_clearance)
-        reject[untested] = REJECTS.index("table")
-        todo = todo[~untested[todo]]
+    widths = np.concatenate(widths) if widths else np.zeros(0)
     occupancy = np.zeros(len(rotations))
-    reject[todo], occupancy[todo] = judge_frames(rotations[todo], positions[todo], points, point_owners, spec, settings)
+    if settings.rules == "executor":
+        verdict = execute_frames(rotations[todo], positions[todo], points, point_normals, point_owners, spec,
+                                 executor_settings(settings))
+        reject[todo], occupancy[todo] = verdict.reject, _occupancy(verdict.closing_points, settings)
+        positions[todo] = verdict.positions
+        widths[todo] = np.where(verdict.reject == 0, verdict.width, widths[todo])
+        antipodal[todo] = verdict.quality
+    else:
+        if not test_below_table:
+            boxes = GripperBoxes.of(spec, settings.approach_distance)
+            untested[todo] = below_table(rotations[todo], positions[todo], boxes,
+                                         perturbations(settings.perturbation), settings.table_clearance)
+            reject[untested] = REJECTS.index("table")
+            todo = todo[~untested[todo]]
+        reject[todo], occupancy[todo] = judge_frames(rotations[todo], positions[todo], points, point_owners, spec,
+                                                     settings)
     score = np.where(reject == 0, antipodal * occupancy, 0.0)
 
     def judge(indices: np.ndarray) -> np.ndarray:
         return judge_frames(rotations[indices], positions[indices], points, point_owners, spec, settings)[0]
 
     frames = SceneFrames(rotations, positions, score, np.concatenate(obj) if obj else np.zeros(0, int), reject,
-                         np.concatenate(widths) if widths else np.zeros(0), untested, judge)
+                         widths, untested, judge)
     return frames, complete
 
 
+def _occupancy(closing_points: np.ndarray, settings: LabelSettings) -> np.ndarray:
+    """S4G's occupancy score min(ln |P_close|, L) / L."""
+    return np.minimum(np.log(np.maximum(closing_points, 1)), settings.occupancy_log) / settings.occupancy_log
+
+
 def judge_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, owners: np.ndarray | None,
-                 spec: GripperSpec, settings: LabelSettings) -> tuple[np.ndarray, np.ndarray]:
+                 spec: GripperSpec, settings: LabelSettings,
+                 normals: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The labeller's verdict on frames (any frames: its own candidates, a policy's grasps)
-    against a cloud with point owners: the reject code per frame (an index into `REJECTS`, 0:
-    feasible) under S4G's perturbations, and the occupancy score min(ln |P_close|, L) / L."""
+    against a cloud with point owners (and outward normals, which the `executor` rules test
+    where given): the reject code per frame (an index into `REJECTS`, 0: feasible) and the
+    occupancy score. Under the `s4g` rules: S4G's perturbations; under the `executor` rules,
+    the executor model from each frame as commanded."""
+    if settings.rules == "executor":
+        verdict = execute_frames(rotations, positions, points, normals, owners, spec, executor_settings(settings))
+        return verdict.reject, _occupancy(verdict.closing_points, settings)
     boxes = GripperBoxes.of(spec, settings.approach_distance)
     check = check_frames(rotations, positions, points, owners, boxes, perturbations(settings.perturbation),
                          settings.table_clearance)
@@ -297,17 +281,21 @@ def judge_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     verdict[check.closing_owners > 1] = 4
     verdict[check.below_table] = 3
     verdict[check.collides] = 2
-    log_points = np.log(np.maximum(check.closing_points, 1))
-    return verdict, np.minimum(log_points, settings.occupancy_log) / settings.occupancy_log
+    return verdict, _occupancy(check.closing_points, settings)
 
 
 def judge_grasp(rotation: np.ndarray, position: np.ndarray, surface: Surface, owners: np.ndarray,
                 spec: GripperSpec, settings: LabelSettings) -> tuple[int, float]:
-    """The labeller's verdict on any grasp (a policy's) against a complete cloud with normals:
-    its checks (`judge_frames`), then the contact pair its own frames are built from - the first
-    surface points each pad meets along the closing axis - which must be antipodal and of a
-    width the gripper holds. Returns (reject code, score = antipodality x occupancy; 0 if rejected)."""
+    """The labeller's verdict on any grasp (a policy's) against a complete cloud with normals.
+    Under the `executor` rules: the executor model, score = contact quality x occupancy. Under
+    the `s4g` rules: its checks (`judge_frames`), then the contact pair its own frames are built
+    from - the first surface points each pad meets along the closing axis - which must be
+    antipodal and of a width the gripper holds. Returns (reject code, score; 0 if rejected)."""
     rotation, position = np.asarray(rotation, float), np.asarray(position, float)
+    if settings.rules == "executor":
+        verdict = execute_frames(rotation[None], position[None], surface.points, surface.normals, owners, spec,
+                                 executor_settings(settings))
+        return int(verdict.reject[0]), float(verdict.quality[0] * _occupancy(verdict.closing_points, settings)[0])
     reject, occupancy = judge_frames(rotation[None], position[None], surface.points, owners, spec, settings)
     if reject[0] != 0:
         return int(reject[0]), 0.0
@@ -324,32 +312,37 @@ def judge_grasp(rotation: np.ndarray, position: np.ndarray, surface: Surface, ow
     return 0, antipodal * float(occupancy[0])
 
 
-def view_labels(frames: SceneFrames, complete: np.ndarray, view_points: np.ndarray, spec: GripperSpec,
+def view_labels(frames: SceneFrames, complete: Surface, view_points: np.ndarray, spec: GripperSpec,
                 settings: LabelSettings) -> ViewLabels:
-    """Each complete-scene point keeps the best feasible frame whose closing region holds it;
-    each viewed point takes the frame of its nearest complete-scene point within
-    `assign_radius`. Points without one are negatives."""
+    """Each complete-scene point keeps one feasible frame whose closing region holds it (by
+    `settings.target`); each viewed point takes the frame of its nearest complete-scene point
+    within `assign_radius`. Points without one are negatives."""
     n = len(view_points)
     classes, scores = np.zeros(n, np.int64), np.zeros(n, np.float32)
     rotations = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
     offsets = np.zeros((n, 3), np.float32)
     good = np.flatnonzero(frames.score > 0)
-    if len(good) and len(complete) and n:
+    if len(good) and len(complete.points) and n:
         boxes = GripperBoxes.of(spec, settings.approach_distance)
-        frame, member, local = closing_members(frames.rotations[good], frames.positions[good], complete, boxes)
+        frame, member, local = closing_members(frames.rotations[good], frames.positions[good], complete.points, boxes)
         frame = good[frame]
-        best = np.full(len(complete), -1)
+        best = np.full(len(complete.points), -1)
         if settings.target == "best":
             by_score = np.argsort(frames.score[frame], kind="stable")  # ascending: the best frame writes last
             best[member[by_score]] = frame[by_score]
         else:
-            tilt = np.degrees(np.arccos(np.clip(-frames.rotations[frame, 2, 0], -1.0, 1.0)))
-            keys = (-frames.score[frame], np.floor(np.hypot(local[:, 0], local[:, 2]) / settings.line_bin),
-                    np.floor(frames.width[frame] / settings.width_bin), np.floor(tilt / settings.tilt_bin))
+            approach = frames.rotations[frame, :, 0]
+            tilt = np.floor(np.degrees(np.arccos(np.clip(-approach[:, 2], -1.0, 1.0))) / settings.tilt_bin)
+            keys = [-frames.score[frame], np.floor(np.hypot(local[:, 0], local[:, 2]) / settings.line_bin),
+                    np.floor(frames.width[frame] / settings.width_bin), tilt]
+            if settings.target == "normal":  # the approach along the point's inward normal first, tilt last
+                inward = -np.einsum("ij,ij->i", approach, complete.normals[member])
+                along = np.floor(np.degrees(np.arccos(np.clip(inward, -1.0, 1.0))) / settings.tilt_bin)
+                keys = [keys[0], tilt, keys[1], keys[2], along]
             order = np.lexsort(keys)  # the last key is the first rule
             point, first = np.unique(member[order], return_index=True)
             best[point] = frame[order][first]
-        distance, nearest = cKDTree(complete).query(view_points, distance_upper_bound=settings.assign_radius)
+        distance, nearest = cKDTree(complete.points).query(view_points, distance_upper_bound=settings.assign_radius)
         hit = np.isfinite(distance)
         chosen = np.full(n, -1)
         chosen[hit] = best[nearest[hit]]

@@ -32,8 +32,9 @@ class OfflineResult:
 
 
 def settings_of(identity: dict) -> LabelSettings:
-    """The labeller settings a label store was made with (fields it predates take defaults)."""
-    stored = identity.get("labels", {})
+    """The labeller settings a label store was made with (fields it predates take defaults; a
+    store from before the executor rules was made under S4G's)."""
+    stored = {"rules": "s4g", **identity.get("labels", {})}
     known = {f.name for f in fields(LabelSettings)}
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in known}
     return LabelSettings(**values)
@@ -61,7 +62,7 @@ def top_grasp_feasibility(policy, folder: str, top: int = 10, limit: int | None 
                 empty += 1
                 continue
             verdict, _ = judge_frames(rotations[kept], positions[kept], a["complete"], a["complete_owners"], BAXTER,
-                                      settings)
+                                      settings, a.get("complete_normals"))
             feasible += int(np.sum(verdict == 0))
             judged += len(kept)
             first += int(verdict[0] == 0)

@@ -67,7 +67,7 @@ class S4GPolicy(Policy):
         self.epsilon_t, self.epsilon_r = epsilon_mm / 1000, math.radians(epsilon_deg)
         self.nms, self.collision, self.max_tilt = bool(nms), bool(collision), math.radians(max_tilt)
         self.min_closing = int(min_closing)
-        settings = LabelSettings()
+        settings = LabelSettings(rules="s4g")  # S4G's clearance above the table
         self.boxes = GripperBoxes.of(spec, settings.approach_distance)
         self.table_clearance = settings.table_clearance
 
@@ -198,7 +198,7 @@ class AnalyticViewPolicy(Policy):
         super().__init__()
         if normal_radius_mm <= 0:
             raise ValueError(f"need normal_radius_mm > 0, got {normal_radius_mm}")
-        self.settings, self.spec, self.normal_radius = LabelSettings(), spec, normal_radius_mm / 1000
+        self.settings, self.spec, self.normal_radius = LabelSettings(rules="s4g"), spec, normal_radius_mm / 1000
 
     def act(self, observation: Observation) -> Decision:
         cloud, _ = view_cloud(observation.depth, observation.intrinsics, observation.extrinsics, observation.reach)
@@ -211,7 +211,7 @@ class AnalyticViewPolicy(Policy):
         if len(todo) == 0:
             return Decision(None, reason="no antipodal pair in the view")
         verdict, occupancy = judge_frames(grasps.rotations[todo], grasps.positions[todo], surface.points, None,
-                                          self.spec, self.settings)
+                                          self.spec, self.settings, surface.normals)
         score = np.where(verdict == 0, grasps.antipodal[todo] * occupancy, 0.0)
         if not (score > 0).any():
             return Decision(None, reason="no antipodal frame in the view passes the gripper check")
