@@ -16,6 +16,7 @@ from selfsup_grasp.cli.common import (
     add_policies,
     add_pool,
     add_quiet,
+    add_scene,
     add_seed,
     add_workers,
     non_negative,
@@ -137,6 +138,21 @@ def cmd_s4g_consistency(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_s4g_calibrate(args: argparse.Namespace) -> int:
+    """The labeller's rule sets against physics on uniformly sampled frames of settled scenes."""
+    from selfsup_grasp.learners.s4g.labels import LabelSettings
+    from selfsup_grasp.pipeline.s4g_calibration import CalibrationConfig, calibration_tables, run_calibration
+
+    names = ["executor (default)", "executor, no normal test", "s4g (released)"]
+    rules = (LabelSettings(), LabelSettings(normal_cone=0), LabelSettings(rules="s4g"))
+    config = CalibrationConfig(scene=args.scene, seed=args.seed, per_scene=args.per_scene, rules=rules)
+    rows = run_calibration(config, args.scenes, pool_of(args, args.workers or 2), progress=not args.quiet)
+    md = calibration_tables(rows, names, args.out, f"The S4G labeller against physics: {len(rows)} uniformly sampled "
+                                                   f"frames on {args.scenes} scenes of {args.scene} (seed {args.seed})")
+    print(md.read_text())
+    return 0
+
+
 def cmd_s4g_agreement(args: argparse.Namespace) -> int:
     """Analytic labels against the gripper's own: execute stored candidate frames in physics."""
     from selfsup_grasp.pipeline.s4g_agreement import agreement_tables, run_agreement
@@ -243,6 +259,16 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--per-scene", type=positive, default=8)
     add_seed(p)
     add_out(p)
+    add_quiet(p)
+
+    p = s4g.add("calibrate", cmd_s4g_calibrate,
+                "execute uniformly sampled frames: each rule set's precision, recall and AUC against physics")
+    add_scene(p, "random_test5")
+    p.add_argument("--scenes", type=positive, default=40)
+    p.add_argument("--per-scene", type=positive, default=20)
+    add_seed(p, 5000)
+    add_out(p)
+    add_pool(p, 2)
     add_quiet(p)
 
     p = s4g.add("stage", cmd_s4g_stage,

@@ -15,7 +15,7 @@ from __future__ import annotations
 import csv
 import math
 from collections import Counter
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -74,7 +74,7 @@ class CalibrationWorker(SceneLabeller):
             owners.append(np.full(len(surface.points), o.index))
         rows = []
         if complete:
-            surface = Surface(np.concatenate([s.points for s in complete]), np.concatenate([s.normals for s in complete]))
+            surface = Surface(*(np.concatenate([getattr(s, k) for s in complete]) for k in ("points", "normals")))
             owner = np.concatenate(owners)
             for rotation, position in sample_frames(complete, world.gripper.spec.open_width, c.per_scene, rng):
                 verdicts = []
@@ -165,9 +165,9 @@ def calibration_tables(rows: list[CalibrationRow], names: list[str], out: str | 
     write_table(out, "calibration_outcomes", ["physical outcome", "frames"], kinds, title="What physics did")
     with (out / "calibration_attempts.csv").open("w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow([*(x.name for x in fields(CalibrationRow) if x.name not in ("verdicts", "rotation", "position")),
+        writer.writerow(["scene_index", "tilt_deg", "success", "kind",
                          *(f"{n}_{part}" for n in names for part in ("verdict", "score"))])
-        for r in rows:
+        for r in rows:  # the frames themselves: rebuilt from the scene's seed (`sample_frames`)
             writer.writerow([r.scene_index, f"{r.tilt_deg:.1f}", r.success, r.kind,
                              *(v for verdict in r.verdicts for v in (verdict[0], f"{verdict[1]:.4f}"))])
     return md

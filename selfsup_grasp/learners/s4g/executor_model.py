@@ -52,6 +52,10 @@ class ExecutorSettings:
     """A span within this above the closed width reads as closed (the gripper's sense margin)."""
     min_points: int
     """Fewer surface points between the pads than this: not a grasp."""
+    min_contact_depth: float = 0.0
+    """Contacts nearer the fingertips than this (along the approach, m) are too shallow to hold."""
+    table_touch: float = 0.001
+    """Both fingers within this of the table where the gripper stops: both pressed on it (m)."""
     normal_cone: float = 0.0
     """Largest angle (degrees) of each patch's mean surface normal to the closing axis (0: not tested)."""
 
@@ -70,6 +74,8 @@ class ExecutorVerdict:
     quality: np.ndarray
     """cos of the larger angle of the contact line and the patch normals to the closing axis (0: rejected)."""
     closing_points: np.ndarray
+    contact_depth: np.ndarray
+    """How far the contacts lie from the fingertips along the approach (m; mean of the two patches)."""
     owner: np.ndarray
     """The object held (-1: none)."""
 
@@ -83,10 +89,14 @@ def execute_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndar
     m = len(rotations)
     boxes = GripperBoxes.of(spec, settings.approach_distance)
     out = ExecutorVerdict(np.zeros(m, np.int64), np.asarray(positions, float).copy(), np.zeros(m), np.zeros(m),
-                          np.zeros(m), np.zeros(m, np.int64), np.full(m, -1, np.int64))
+                          np.zeros(m), np.zeros(m, np.int64), np.zeros(m), np.full(m, -1, np.int64))
     if m == 0:
         return out
-    finger_table, palm_table = _table_stop(rotations, positions, boxes) if table else (np.zeros(m), np.zeros(m))
+    left_table, right_table, palm_table = _table_stop(rotations, positions, boxes) if table else (np.zeros(m),) * 3
+    finger_table = np.minimum(left_table, right_table)
+    # both fingers on the table where the gripper stops: pressed on it, neither can close
+    with np.errstate(invalid="ignore"):  # -inf - -inf: those start in the table, rejected below
+        both_on_table = np.maximum(left_table, right_table) - np.minimum(finger_table, palm_table) < settings.table_touch
     table_advance = np.minimum(finger_table, palm_table)
     table_reject = table_advance < -settings.guarded_distance
     out.reject[table_reject] = TABLE
@@ -111,8 +121,8 @@ def execute_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndar
             stop = np.maximum(x[hit] - high[0], -settings.approach_distance)
             np.minimum.at(palm if k == len(geometry.solids) - 1 else fingers, frame[hit], stop)
             np.minimum.at(object_stop, frame[hit], stop)
-        _close(out, idx, fingers, finger_table[idx], palm, frame, point, local, object_stop, rotations, owners,
-               normals, geometry, settings, spec)
+        _close(out, idx, fingers, finger_table[idx], palm, both_on_table[idx], frame, point, local, object_stop,
+               rotations, owners, normals, geometry, settings, spec)
     return out
 
 
@@ -140,9 +150,9 @@ class _Geometry:
                    spec.finger_width / 2)
 
 
-def _table_stop(rotations: np.ndarray, positions: np.ndarray, boxes: GripperBoxes) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame: how far before the commanded TCP the fingers, and the palm, meet the table
-    (<= 0; 0: never; -inf where the gripper would start in it or drag through it)."""
+def _table_stop(rotations: np.ndarray, positions: np.ndarray, boxes: GripperBoxes) -> tuple[np.ndarray, ...]:
+    """Per frame: how far before the commanded TCP the left finger, the right finger and the
+    palm meet the table (<= 0; 0: never; -inf where one would start in it or drag through it)."""
     def stop_of(solids) -> np.ndarray:
         corners = np.array([(x, y, z) for b in solids for x in (b.low[0], b.high[0])
                             for y in (b.low[1], b.high[1]) for z in (b.low[2], b.high[2])])
@@ -155,13 +165,15 @@ def _table_stop(rotations: np.ndarray, positions: np.ndarray, boxes: GripperBoxe
         stop[start_low | (~descending & (lowest < 0))] = -np.inf
         return stop
 
-    return stop_of(boxes.solids[:-1]), stop_of(boxes.solids[-1:])
+    left, right = [[b for b in boxes.solids if b.name.startswith(side)] for side in ("left", "right")]
+    palm = [b for b in boxes.solids if b.name == "palm"]
+    return stop_of(left), stop_of(right), stop_of(palm)
 
 
 def _close(out: ExecutorVerdict, idx: np.ndarray, fingers: np.ndarray, finger_table: np.ndarray, palm: np.ndarray,
-           frame: np.ndarray, point: np.ndarray, local: np.ndarray, object_stop: np.ndarray, rotations: np.ndarray,
-           owners: np.ndarray, normals: np.ndarray | None, g: _Geometry, settings: ExecutorSettings,
-           spec: GripperSpec) -> None:
+           both_on_table: np.ndarray, frame: np.ndarray, point: np.ndarray, local: np.ndarray,
+           object_stop: np.ndarray, rotations: np.ndarray, owners: np.ndarray, normals: np.ndarray | None,
+           g: _Geometry, settings: ExecutorSettings, spec: GripperSpec) -> None:
     """Fill `out` at frames `idx` (where the fingers would stop on points and on the table, and
     the palm on either): the crash and blocking tests, then the closing."""
     n = len(idx)
@@ -170,6 +182,7 @@ def _close(out: ExecutorVerdict, idx: np.ndarray, fingers: np.ndarray, finger_ta
     crashed = stop < -settings.guarded_distance
     reject[crashed] = np.where(object_stop[crashed] <= stop[crashed], COLLISION, TABLE)
     reject[(reject == 0) & (fingers < 0) & (fingers <= np.minimum(palm, finger_table))] = BLOCKED
+    reject[(reject == 0) & (finger_table < 0) & (finger_table <= np.minimum(palm, fingers)) & both_on_table] = BLOCKED
     x = local[0] - stop[frame]  # each point's depth in the stopped gripper's frame
     y, z = local[1], local[2]
     across = (z > -g.half_width) & (z < g.half_width)
@@ -197,6 +210,8 @@ def _close(out: ExecutorVerdict, idx: np.ndarray, fingers: np.ndarray, finger_ta
     right = y[pad] <= (y_min + settings.contact_patch)[f]
     coords = np.stack([x[pad], y[pad], z[pad]], axis=1)
     centre_l, centre_r = _mean_by(f[left], coords[left], n), _mean_by(f[right], coords[right], n)
+    depth = g.pad_x[1] - (centre_l[:, 0] + centre_r[:, 0]) / 2  # contacts at the fingertips slip
+    reject[(reject == 0) & (depth < settings.min_contact_depth)] = TOO_FEW
     line = centre_l - centre_r
     cos_line = line[:, 1] / np.maximum(np.linalg.norm(line, axis=1), 1e-12)
     cos_normals = np.ones(n)
@@ -217,6 +232,7 @@ def _close(out: ExecutorVerdict, idx: np.ndarray, fingers: np.ndarray, finger_ta
     out.width[idx] = width
     out.quality[idx] = np.where(held, np.minimum(cos_line, cos_normals), 0.0)
     out.closing_points[idx] = count
+    out.contact_depth[idx] = depth
     out.owner[idx] = np.where(held, owner_lo, -1)
 
 

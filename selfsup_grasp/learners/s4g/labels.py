@@ -106,7 +106,8 @@ def executor_settings(settings: LabelSettings) -> ExecutorSettings:
     """The executor model's constants from the labeller's."""
     return ExecutorSettings(settings.approach_distance, settings.guarded_distance, settings.friction,
                             settings.contact_patch, settings.thin_margin, settings.min_closing_points,
-                            settings.normal_cone)
+                            min_contact_depth=settings.min_contact_depth, table_touch=settings.table_touch,
+                            normal_cone=settings.normal_cone)
 
 
 def farthest_points(points: np.ndarray, count: int, start: int = 0) -> np.ndarray:

@@ -63,6 +63,11 @@ class LabelSettings:
     closing axis (0: not tested; a flat pad holds a slanted face at its edge)."""
     min_closing_points: int = 8
     """Fewer surface points than this between the pads: not a grasp."""
+    min_contact_depth: float = 0.0
+    """`executor` rules: contacts nearer the fingertips than this (m, along the approach) are too shallow."""
+    table_touch: float = 0.001
+    """`executor` rules: where the descent stops on the table, a finger this near it is on it too
+    (m); both fingers on it are pressed there, and neither closes."""
     perturbation: float | None = None
     """`s4g` rules: TCP offsets along closing and normal (S4G: +-5 mm, 3 x 3)."""
     table_clearance: float | None = None
