@@ -22,7 +22,7 @@ from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.data.store import StoreError
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, flip, rotation_distance
-from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps
+from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps, scene_frames
 from selfsup_grasp.learners.s4g.net import LOSS_WEIGHTS, PRESETS, S4GNet, gram_schmidt, s4g_loss
 from selfsup_grasp.learners.s4g.policy import S4GPolicy
 from selfsup_grasp.learners.s4g.surface import sample_surface
@@ -112,7 +112,7 @@ def test_gripper_boxes_come_from_the_spec():
 def test_a_box_is_grasped_across_its_graspable_width():
     world = World(SceneSpec.load("random_train1"))
     obj = world.add_object(ObjectSpec(shape="box", size=(0.05, 0.12, 0.03), position=(0.0, 0.0, 0.2)))
-    settings = LabelSettings()
+    settings = LabelSettings(rules="s4g")
     surface = sample_surface(collision_parts(world, obj), settings.voxel, np.random.default_rng(0))
     world.close()
     grasps = object_grasps(surface, BAXTER, settings, np.random.default_rng(0))
@@ -121,6 +121,15 @@ def test_a_box_is_grasped_across_its_graspable_width():
     # 50 mm is the only extent inside the opening (the 30 mm side is thinner than the closed gripper).
     assert np.all(np.abs(closing[:, 0]) > 0.95)
     assert np.allclose(np.einsum("mij,mik->mjk", grasps.rotations, grasps.rotations), np.eye(3), atol=1e-6)
+    # the executor model on the box lying on the table: most feasible frames close across the
+    # 50 mm too, from above; the rest meet its corners, which the 60 degree normal cone admits
+    executor = LabelSettings()
+    lying = [(0, object_grasps(surface, BAXTER, executor, np.random.default_rng(0)), pose_matrix((0, 0, 0.015),
+                                                                                                (0, 0, 0, 1)))]
+    frames, _ = scene_frames(lying, np.zeros((0, 3)), np.zeros(0, int), BAXTER, executor)
+    feasible = frames.rotations[frames.score > 0]
+    assert len(feasible) > 50
+    assert np.median(np.abs(feasible[:, 0, 1])) > 0.9 and np.median(-feasible[:, 2, 0]) > 0.8
 
 
 def test_labels_are_identical_after_kill_9_and_for_any_worker_count(labels, tmp_path):

@@ -60,14 +60,27 @@ def test_the_models_lengths_are_the_protocols():
     assert settings.guarded_distance == PROTOCOL.contact_zone
 
 
+def tilted(degrees: float) -> np.ndarray:
+    """Approach tilted in the closing plane: the right finger lower than the left."""
+    t = math.radians(degrees)
+    approach, closing = np.array([math.sin(t), 0.0, -math.cos(t)]), np.array([math.cos(t), 0.0, math.sin(t)])
+    return np.stack([approach, closing, np.cross(approach, closing)], axis=1)
+
+
 def test_the_guarded_descent_stops_on_the_table_and_the_grasp_is_the_stopped_pose():
-    reason, out = verdict(top_down(0.0), (0.0, 0.0, 0.0))  # commanded with the pad tips 12.5 mm in the table
-    assert reason == "feasible"
-    assert out.positions[0, 2] == pytest.approx(BAXTER.pad_height, abs=1e-6)
-    assert out.advance[0] == pytest.approx(BAXTER.pad_height, abs=1e-6)
-    assert out.width[0] == pytest.approx(BOX[0], abs=1e-6) and out.quality[0] == pytest.approx(1.0)
+    # straight down with the pad tips 12.5 mm in the table: both fingers pressed on it, neither closes
+    assert verdict(top_down(0.0), (0.0, 0.0, 0.0))[0] == "fingers blocked on descent"
+    # tilted 15 degrees: the lower finger meets the table first, the gripper stops there and closes
+    rotation, commanded = tilted(15), np.array([0.0, 0.0, 0.005])
+    reason, out = verdict(rotation, commanded)
+    assert reason == "feasible" and 0.0 < out.advance[0] < LabelSettings().guarded_distance
+    assert np.allclose(out.positions[0], commanded - rotation[:, 0] * out.advance[0])
+    assert BOX[0] < out.width[0] < BAXTER.open_width  # the box section's extreme points along the tilted axis
     # met before the guarded stretch: the fast descent crashes into the table
     assert verdict(top_down(0.0), (0.0, 0.0, -0.04))[0] == "table"
+    # commanded with the fingertips just above the table: nothing met, the grasp as commanded
+    reason, out = verdict(top_down(0.0), (0.0, 0.0, BAXTER.pad_height + 0.002))
+    assert reason == "feasible" and out.advance[0] == 0.0 and out.quality[0] == pytest.approx(1.0)
 
 
 def test_fingers_that_land_on_the_object_are_blocked_and_a_crash_is_a_collision():

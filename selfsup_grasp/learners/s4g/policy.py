@@ -21,7 +21,7 @@ import torch
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.learners import devices
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, rotation_distance
+from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, closing_members, rotation_distance
 from selfsup_grasp.learners.s4g.labels import LabelSettings, judge_frames, object_grasps
 from selfsup_grasp.learners.s4g.net import (
     S4GNet,
@@ -46,7 +46,11 @@ class S4GPolicy(Policy):
     `nms` (0: keep the top collision-free grasps, however close), `max_tilt` (degrees from
     straight down an approach may be; 180: full SE(3)), `collision` (0: skip the check),
     `min_closing` (observed points the pads must hold; 0, as S4G: none, which passes grasps
-    that close on air beside or above an object), `max_candidates` (grasps considered at most)."""
+    that close on air beside or above an object), `max_candidates` (grasps considered at most),
+    `min_width_mm` (the observed points between the pads must span more than this along the
+    closing axis: the closed gripper's width, else it closes on nothing; 0: no test),
+    `surface_mm` (the TCP moved along its approach to this far past the first observed surface
+    the fingertips meet, as a planar grasp's height comes from the depth image; 0: as predicted)."""
 
     kind = "pose"
     name = "s4g"
@@ -54,19 +58,21 @@ class S4GPolicy(Policy):
     def __init__(self, net: S4GNet, top: int = 10, min_score: float = 0.2, epsilon_mm: float = 20.0,
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
                  collision: bool = True, min_closing: int = 10, max_candidates: int = 64,
-                 spec: GripperSpec = BAXTER):
+                 min_width_mm: float = 0.0, surface_mm: float = 0.0, spec: GripperSpec = BAXTER):
         super().__init__()
         if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
             raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
                              f"epsilon_mm={epsilon_mm} epsilon_deg={epsilon_deg} max_tilt={max_tilt}")
-        if min_closing < 0 or max_candidates < top:
-            raise ValueError(f"need min_closing >= 0 and max_candidates >= top, got min_closing={min_closing} "
-                             f"max_candidates={max_candidates} top={top}")
+        if min_closing < 0 or max_candidates < top or min_width_mm < 0 or surface_mm < 0:
+            raise ValueError(f"need min_closing >= 0, max_candidates >= top, min_width_mm >= 0 and surface_mm >= 0, "
+                             f"got min_closing={min_closing} max_candidates={max_candidates} top={top} "
+                             f"min_width_mm={min_width_mm} surface_mm={surface_mm}")
         self.max_candidates = int(max_candidates)
         self.net, self.top, self.min_score, self.beta = net, int(top), float(min_score), float(beta)
         self.epsilon_t, self.epsilon_r = epsilon_mm / 1000, math.radians(epsilon_deg)
         self.nms, self.collision, self.max_tilt = bool(nms), bool(collision), math.radians(max_tilt)
         self.min_closing = int(min_closing)
+        self.min_width, self.surface_depth = min_width_mm / 1000, surface_mm / 1000
         settings = LabelSettings(rules="s4g")  # S4G's clearance above the table
         self.boxes = GripperBoxes.of(spec, settings.approach_distance)
         self.table_clearance = settings.table_clearance
@@ -116,6 +122,8 @@ class S4GPolicy(Policy):
         scores = expected_score(out["logits"])[0, :distinct].numpy()
         rotations = out["rotations"][0, :distinct].numpy().astype(np.float64)
         positions = points[:distinct] + out["offsets"][0, :distinct].numpy()
+        if self.surface_depth:
+            positions = self.to_surface(rotations, positions, cloud)
         kept = self.choose(scores, rotations, positions, cloud)
         lap("choice (collision, NMS, sampling)")
         return scores, rotations, positions, kept
@@ -139,6 +147,8 @@ class S4GPolicy(Policy):
                 check = check_frames(rotations[batch], positions[batch], cloud, None, self.boxes, np.zeros((1, 3)),
                                      self.table_clearance)
                 batch = batch[~check.collides & ~check.below_table & (check.closing_points >= self.min_closing)]
+                if self.min_width and len(batch):
+                    batch = batch[self.observed_width(rotations[batch], positions[batch], cloud) > self.min_width]
             for k in batch:
                 if self.nms and kept and self._near(kept, int(k), rotations, positions):
                     continue  # near one kept from the same batch
@@ -146,6 +156,26 @@ class S4GPolicy(Policy):
                 if len(kept) == self.top:
                     break
         return kept
+
+    def observed_width(self, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray) -> np.ndarray:
+        """Per grasp: the span of the observed points between its pads along the closing axis."""
+        frame, _, local = closing_members(rotations, positions, cloud, self.boxes)
+        high, low = np.full(len(rotations), -np.inf), np.full(len(rotations), np.inf)
+        np.maximum.at(high, frame, local[:, 1])
+        np.minimum.at(low, frame, local[:, 1])
+        return np.where(np.isfinite(high), high - low, 0.0)
+
+    def to_surface(self, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray) -> np.ndarray:
+        """Each TCP moved along its approach so that the fingertips reach `surface_depth` past the
+        first observed point in front of the pads' footprint (unchanged where none is)."""
+        far = np.array([0.3, 0.0, 0.0])
+        reach = GripperBoxes(self.boxes.solids, type(self.boxes.closing)("footprint", self.boxes.closing.low - far,
+                                                                         self.boxes.closing.high + far), 0.0)
+        frame, _, local = closing_members(rotations, positions, cloud, reach)
+        first = np.full(len(rotations), np.inf)
+        np.minimum.at(first, frame, local[:, 0])
+        shift = np.where(np.isfinite(first), first + self.surface_depth - self.boxes.closing.high[0], 0.0)
+        return positions + rotations[:, :, 0] * shift[:, None]
 
     def _near(self, kept: list[int], k: int, rotations: np.ndarray, positions: np.ndarray) -> bool:
         close = np.linalg.norm(positions[kept] - positions[k], axis=1) < self.epsilon_t
