@@ -95,9 +95,9 @@ def execute_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndar
     left_table, right_table, palm_table = _table_stop(rotations, positions, boxes) if table else (np.zeros(m),) * 3
     finger_table = np.minimum(left_table, right_table)
     # both fingers on the table where the gripper stops: pressed on it, neither can close
-    with np.errstate(invalid="ignore"):  # -inf - -inf: those start in the table, rejected below
-        both_on_table = np.maximum(left_table, right_table) - np.minimum(finger_table, palm_table) < settings.table_touch
     table_advance = np.minimum(finger_table, palm_table)
+    with np.errstate(invalid="ignore"):  # -inf - -inf: those start in the table, rejected below
+        both_on_table = np.maximum(left_table, right_table) - table_advance < settings.table_touch
     table_reject = table_advance < -settings.guarded_distance
     out.reject[table_reject] = TABLE
     todo = np.flatnonzero(~table_reject)
