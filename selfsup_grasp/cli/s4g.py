@@ -145,10 +145,12 @@ def cmd_s4g_calibrate(args: argparse.Namespace) -> int:
 
     names = ["executor (default)", "executor, no normal test", "s4g (released)"]
     rules = (LabelSettings(), LabelSettings(normal_cone=0), LabelSettings(rules="s4g"))
-    config = CalibrationConfig(scene=args.scene, seed=args.seed, per_scene=args.per_scene, rules=rules)
+    config = CalibrationConfig(scene=args.scene, seed=args.seed, per_scene=args.per_scene, rules=rules,
+                               policy=args.policy)
     rows = run_calibration(config, args.scenes, pool_of(args, args.workers or 2), progress=not args.quiet)
-    md = calibration_tables(rows, names, args.out, f"The S4G labeller against physics: {len(rows)} uniformly sampled "
-                                                   f"frames on {args.scenes} scenes of {args.scene} (seed {args.seed})")
+    what = f"the grasps {args.policy} keeps" if args.policy else "uniformly sampled frames"
+    md = calibration_tables(rows, names, args.out, f"The S4G labeller against physics: {len(rows)} of {what} on "
+                                                   f"{args.scenes} scenes of {args.scene} (seed {args.seed})")
     print(md.read_text())
     return 0
 
@@ -266,6 +268,7 @@ def add_commands(commands: Commands) -> None:
     add_scene(p, "random_test5")
     p.add_argument("--scenes", type=positive, default=40)
     p.add_argument("--per-scene", type=positive, default=20)
+    p.add_argument("--policy", help="an S4G policy spec: execute the grasps it keeps instead of uniform frames")
     add_seed(p, 5000)
     add_out(p)
     add_pool(p, 2)

@@ -1,6 +1,9 @@
 """The labeller against physics on frames it did not pick: uniformly sampled candidate frames
 on settled scenes, each judged by every rule set and executed from the scene's snapshot.
 
+Or the frames are a policy's: the grasps an S4G policy keeps on the scene's view, best first
+(`policy`, a spec): how far the verdict can be trusted on what the net asks for.
+
 A frame is drawn on an object of the scene: two of its surface points less than the open
 gripper apart (no normal test), the closing axis through them, an approach about that axis at
 a uniform angle (those from below the horizontal are redrawn: the table answers them), the TCP
@@ -27,6 +30,7 @@ from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g.labels import REJECTS, LabelSettings, judge_grasp
 from selfsup_grasp.learners.s4g.surface import Surface
+from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.s4g_labels import LabelConfig, SceneLabeller
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
@@ -41,6 +45,8 @@ class CalibrationConfig:
     seed: int = 5000
     per_scene: int = 24
     rules: tuple[LabelSettings, ...] = (LabelSettings(), LabelSettings(rules="s4g"))
+    policy: str | None = None
+    """An S4G policy spec whose kept grasps are the frames (None: uniformly sampled frames)."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,11 @@ class CalibrationWorker(SceneLabeller):
     def __init__(self, config: CalibrationConfig):
         super().__init__(LabelConfig(scene=config.scene, seed=config.seed, labels=config.rules[0]))
         self.calibration = config
+        self.policy = None
+        if config.policy:
+            from selfsup_grasp.policies.registry import make_policy
+
+            self.policy = make_policy(config.policy)
 
     def run(self, scene_index: int) -> list[CalibrationRow]:
         c, world = self.calibration, self.world
@@ -76,7 +87,7 @@ class CalibrationWorker(SceneLabeller):
         if complete:
             surface = Surface(*(np.concatenate([getattr(s, k) for s in complete]) for k in ("points", "normals")))
             owner = np.concatenate(owners)
-            for rotation, position in sample_frames(complete, world.gripper.spec.open_width, c.per_scene, rng):
+            for rotation, position in self.frames(settled, complete, rng):
                 verdicts = []
                 for settings in c.rules:
                     reject, score = judge_grasp(rotation, position, surface, owner, world.gripper.spec, settings)
@@ -87,6 +98,23 @@ class CalibrationWorker(SceneLabeller):
                                            position))
         world.discard(settled.state)
         return rows
+
+
+    def frames_of_policy(self, settled) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The first `per_scene` grasps the policy keeps on the scene's view."""
+        camera = self.world.spec.camera
+        cloud, _ = view_cloud(settled.frame.depth, camera.intrinsics, camera.world_from_camera,
+                              self.world.spec.reach_bounds)
+        self.policy.reset(settled.index)
+        if len(cloud) < 32:
+            return []
+        _, rotations, positions, kept = self.policy.grasps(cloud)
+        return [(rotations[k], positions[k].astype(float)) for k in kept[:self.calibration.per_scene]]
+
+    def frames(self, settled, complete: list[Surface], rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+        if self.policy is not None:
+            return self.frames_of_policy(settled)
+        return sample_frames(complete, self.world.gripper.spec.open_width, self.calibration.per_scene, rng)
 
 
 def sample_frames(objects: list[Surface], open_width: float, count: int,
@@ -149,8 +177,9 @@ def calibration_tables(rows: list[CalibrationRow], names: list[str], out: str | 
         feasible = np.array([r.verdicts[k][0] == "feasible" for r in rows])
         scores = np.array([r.verdicts[k][1] for r in rows])
         tp = int((feasible & lifted).sum())
-        table.append((name, len(rows), str(Rate(tp, int(feasible.sum()))), str(Rate(tp, int(lifted.sum()))),
-                      str(Rate(int((feasible == lifted).sum()), len(rows))), f"{roc_auc(scores, lifted):.3f}"))
+        auc = roc_auc(scores, lifted)
+        table.append((name, len(rows), _rate(tp, int(feasible.sum())), _rate(tp, int(lifted.sum())),
+                      _rate(int((feasible == lifted).sum()), len(rows)), "-" if math.isnan(auc) else f"{auc:.3f}"))
     md, _ = write_table(out, "calibration", ["rules", "frames", "precision (feasible that lift)",
                                              "recall (lifting judged feasible)", "verdict = gripper's label",
                                              "score ROC AUC"], table, title=title)
@@ -158,7 +187,7 @@ def calibration_tables(rows: list[CalibrationRow], names: list[str], out: str | 
     for k, name in enumerate(names):
         for reason, n in Counter(r.verdicts[k][0] for r in rows).most_common():
             mine = [r for r in rows if r.verdicts[k][0] == reason]
-            by_reason.append((name, reason, n, str(Rate(sum(r.success for r in mine), n))))
+            by_reason.append((name, reason, n, _rate(sum(r.success for r in mine), n)))
     write_table(out, "calibration_by_reason", ["rules", "verdict", "frames", "lifted (gripper-sensed)"], by_reason,
                 title="What the gripper sensed, by each rule set's verdict")
     kinds = [(kind, n) for kind, n in Counter(r.kind for r in rows).most_common()]
@@ -172,3 +201,7 @@ def calibration_tables(rows: list[CalibrationRow], names: list[str], out: str | 
                              *(v for verdict in r.verdicts for v in (verdict[0], f"{verdict[1]:.4f}"))])
     return md
 
+
+
+def _rate(k: int, n: int) -> str:
+    return str(Rate(k, n)) if n else "- (none)"
