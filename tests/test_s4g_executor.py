@@ -159,3 +159,21 @@ def test_a_label_set_made_under_one_rule_set_is_refused_under_another(tmp_path):
     with pytest.raises(StoreError, match=r"different config \(labels\.depths: \[0.0, 0.006, 0.012\] here"):
         open_label_store(LabelConfig(scene="random_train1"), tmp_path / "old")
     assert LabelConfig().identity()["labels"]["depths"] == [0.0, 0.006, 0.012]  # the resolved values, stored
+
+
+def test_the_policy_moves_a_grasp_to_the_observed_surface_and_measures_what_its_pads_hold():
+    from selfsup_grasp.learners.s4g.net import S4GNet
+    from selfsup_grasp.learners.s4g.policy import S4GPolicy
+
+    policy = S4GPolicy(S4GNet("small"), surface_mm=10, min_width_mm=38)
+    top = 0.04  # the observed top of a 40 mm wide object, 20 mm deep
+    cloud = np.array([[x, y, top] for x in np.linspace(-0.02, 0.02, 11) for y in np.linspace(-0.01, 0.01, 5)])
+    rotation = top_down(0.0)[None]
+    moved = policy.to_surface(rotation, np.array([[0.0, 0.0, 0.2]]), cloud)
+    assert moved[0, 2] == pytest.approx(top - 0.01 + BAXTER.pad_height)  # the fingertips 10 mm past the top
+    assert policy.to_surface(rotation, np.array([[0.3, 0.0, 0.2]]), cloud)[0, 2] == 0.2  # nothing ahead: unchanged
+    assert policy.observed_width(rotation, moved, cloud)[0] == pytest.approx(0.04)
+    across = top_down(math.pi / 2)[None]  # closing along the 20 mm side: thinner than the closed gripper
+    assert policy.observed_width(across, moved, cloud)[0] == pytest.approx(0.02)
+    with pytest.raises(ValueError, match="surface_mm >= 0"):
+        S4GPolicy(S4GNet("small"), surface_mm=-1)

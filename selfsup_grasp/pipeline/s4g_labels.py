@@ -305,6 +305,7 @@ def label_stats(folder: str | Path, out: str | Path | None = None) -> list[tuple
     with LabelStore.open(folder, readonly=True) as store:
         rows = store.summary_rows()
         seconds = store.wall_seconds
+        tilted = positive_tilts(store)
     scenes = len(rows)
     view = sum(r[2] for r in rows)
     positives = sum(r[3] for r in rows)
@@ -325,6 +326,7 @@ def label_stats(folder: str | Path, out: str | Path | None = None) -> list[tuple
         ("objects with no feasible grasp", f"{none} ({100 * none / n:.1f}%)"),
         ("objects graspable near-vertically (<= 15 deg)", f"{vertical} ({100 * vertical / n:.1f}%; S4G: 63.38%)"),
         ("objects graspable only > 15 deg from vertical", f"{only_tilted} ({100 * only_tilted / n:.1f}%)"),
+        ("positive targets tilted > 30 deg from vertical", f"{100 * np.mean(tilted > 30) if len(tilted) else 0:.1f}%"),
         ("labelling CPU time per scene (one worker)", f"{label_seconds / max(1, scenes):.2f} s"),
         ("wall time (all runs)", f"{seconds:.0f} s ({60 * scenes / max(seconds, 1e-9):.1f} scenes/min, "
                                  f"{view / max(seconds, 1e-9):.0f} points/s)"),
@@ -332,6 +334,13 @@ def label_stats(folder: str | Path, out: str | Path | None = None) -> list[tuple
     if out:
         write_table(Path(out), "label_stats", ["", "value"], table, title=f"S4G labels in {folder}")
     return table
+
+
+def positive_tilts(store: LabelStore) -> np.ndarray:
+    """The approach's angle from straight down (degrees) of every positive view point's target."""
+    tilts = [np.degrees(np.arccos(np.clip(-a["rotations"][a["classes"] > 0][:, 2, 0], -1.0, 1.0)))
+             for a in (store.scene(k).arrays for k in store.scene_indices())]
+    return np.concatenate(tilts) if tilts else np.zeros(0)
 
 
 def reject_counts(folder: str | Path) -> dict[str, int]:
