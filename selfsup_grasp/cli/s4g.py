@@ -25,6 +25,7 @@ from selfsup_grasp.cli.common import (
     positive,
 )
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.learners.s4g.settings import TARGETS
 
 
 def cmd_s4g_labels(args: argparse.Namespace) -> int:
@@ -249,7 +250,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("config", help="label-set TOML (its scene and labeller)")
     p.add_argument("--scenes", type=positive, default=20)
     p.add_argument("--seed", type=non_negative, default=777, help="scene seed (default %(default)s: not a label set's)")
-    p.add_argument("--target", choices=["vertical", "best"], help="override the label rule")
+    p.add_argument("--target", choices=list(TARGETS), help="override the label rule")
     p.add_argument("--max-pairs", type=positive, help="override the pairs kept per object")
     add_pool(p, 2)
     add_quiet(p)
