@@ -76,6 +76,8 @@ def test_the_guarded_descent_stops_on_the_table_and_the_grasp_is_the_stopped_pos
     assert reason == "feasible" and 0.0 < out.advance[0] < LabelSettings().guarded_distance
     assert np.allclose(out.positions[0], commanded - rotation[:, 0] * out.advance[0])
     assert BOX[0] < out.width[0] < BAXTER.open_width  # the box section's extreme points along the tilted axis
+    again, replay = verdict(rotation, out.positions[0])  # a label re-executed stops where it starts closing
+    assert again == "feasible" and replay.advance[0] == pytest.approx(0.0, abs=1e-9)
     # met before the guarded stretch: the fast descent crashes into the table
     assert verdict(top_down(0.0), (0.0, 0.0, -0.04))[0] == "table"
     # commanded with the fingertips just above the table: nothing met, the grasp as commanded

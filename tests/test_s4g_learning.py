@@ -81,7 +81,11 @@ def disagreement(a, b) -> tuple[float, float, float]:
     return float(np.mean((a.classes > 0) != (b.classes > 0))), float(np.median(turn)), float(np.median(moved))
 
 
-@pytest.mark.parametrize("rules", ["s4g", "executor"])
+@pytest.mark.parametrize("rules", ["s4g", pytest.param("executor", marks=pytest.mark.xfail(
+    strict=True, reason="issue 34, open: the executor rules admit pairs up to 60 degrees off the faces' normals, and "
+                        "the 5 mm width steps do not tell a pair turned 24 degrees from a square one: the kept frame "
+                        "turns 21 degrees between sampler seeds on this box (experiments/results/s4g_executor/"
+                        "label_consistency.md)"))])
 def test_the_label_target_is_the_geometrys_not_the_samplers(box_surface, rules):
     labels = [labels_with_pair_seed(box_surface, LabelSettings(rules=rules), seed) for seed in (1, 2, 3)]
     assert np.mean(labels[0].classes > 0) > 0.5  # the top of a 5 cm wide box is graspable

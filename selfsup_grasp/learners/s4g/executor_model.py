@@ -92,12 +92,14 @@ def execute_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndar
                           np.zeros(m), np.zeros(m, np.int64), np.zeros(m), np.full(m, -1, np.int64))
     if m == 0:
         return out
-    left_table, right_table, palm_table = _table_stop(rotations, positions, boxes) if table else (np.zeros(m),) * 3
-    finger_table = np.minimum(left_table, right_table)
+    never = (np.full(m, np.inf),) * 3
+    left_table, right_table, palm_table = _table_stop(rotations, positions, boxes) if table else never
     # both fingers on the table where the gripper stops: pressed on it, neither can close
-    table_advance = np.minimum(finger_table, palm_table)
     with np.errstate(invalid="ignore"):  # -inf - -inf: those start in the table, rejected below
-        both_on_table = np.maximum(left_table, right_table) - table_advance < settings.table_touch
+        both_on_table = (np.maximum(left_table, right_table)
+                         - np.minimum.reduce([left_table, right_table, palm_table]) < settings.table_touch)
+    finger_table, palm_table = np.minimum(np.minimum(left_table, right_table), 0.0), np.minimum(palm_table, 0.0)
+    table_advance = np.minimum(finger_table, palm_table)
     table_reject = table_advance < -settings.guarded_distance
     out.reject[table_reject] = TABLE
     todo = np.flatnonzero(~table_reject)
@@ -152,15 +154,16 @@ class _Geometry:
 
 def _table_stop(rotations: np.ndarray, positions: np.ndarray, boxes: GripperBoxes) -> tuple[np.ndarray, ...]:
     """Per frame: how far before the commanded TCP the left finger, the right finger and the
-    palm meet the table (<= 0; 0: never; -inf where one would start in it or drag through it)."""
+    palm would meet the table, were the approach to go on (< 0: before it; > 0: past it, inf:
+    never; -inf where one would start in it or drag through it)."""
     def stop_of(solids) -> np.ndarray:
         corners = np.array([(x, y, z) for b in solids for x in (b.low[0], b.high[0])
                             for y in (b.low[1], b.high[1]) for z in (b.low[2], b.high[2])])
         lowest = (positions[:, 2:3] + np.einsum("mk,ck->mc", rotations[:, 2, :], corners)).min(axis=1)
         down = -rotations[:, 2, 0]  # how fast the TCP descends per metre advanced
-        stop = np.zeros(len(rotations))
+        stop = np.full(len(rotations), np.inf)
         descending = down > 1e-6
-        stop[descending] = np.minimum(0.0, lowest[descending] / down[descending])
+        stop[descending] = lowest[descending] / down[descending]
         start_low = lowest + boxes.approach_distance * down < 0  # the pre-grasp in the table
         stop[start_low | (~descending & (lowest < 0))] = -np.inf
         return stop
