@@ -48,7 +48,8 @@ class S4GPolicy(Policy):
     `min_closing` (observed points the pads must hold; 0, as S4G: none, which passes grasps
     that close on air beside or above an object), `max_candidates` (grasps considered at most),
     `min_width_mm` (the observed points between the pads must span more than this along the
-    closing axis: the closed gripper's width, else it closes on nothing; 0: no test),
+    closing axis, else it closes on nothing; default the closed gripper's width + 1 mm, 0: no
+    test; it lifted 9.0 / 4.5 points more of one / five novel objects, paired),
     `surface_mm` (the TCP moved along its approach to this far past the first observed surface
     the fingertips meet, as a planar grasp's height comes from the depth image; 0: as predicted)."""
 
@@ -58,11 +59,13 @@ class S4GPolicy(Policy):
     def __init__(self, net: S4GNet, top: int = 10, min_score: float = 0.2, epsilon_mm: float = 20.0,
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
                  collision: bool = True, min_closing: int = 10, max_candidates: int = 64,
-                 min_width_mm: float = 0.0, surface_mm: float = 0.0, spec: GripperSpec = BAXTER):
+                 min_width_mm: float | None = None, surface_mm: float = 0.0, spec: GripperSpec = BAXTER):
         super().__init__()
         if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
             raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
                              f"epsilon_mm={epsilon_mm} epsilon_deg={epsilon_deg} max_tilt={max_tilt}")
+        if min_width_mm is None:
+            min_width_mm = 1000 * spec.closed_width + 1.0
         if min_closing < 0 or max_candidates < top or min_width_mm < 0 or surface_mm < 0:
             raise ValueError(f"need min_closing >= 0, max_candidates >= top, min_width_mm >= 0 and surface_mm >= 0, "
                              f"got min_closing={min_closing} max_candidates={max_candidates} top={top} "
