@@ -164,6 +164,7 @@ def test_a_label_set_made_under_one_rule_set_is_refused_under_another(tmp_path):
 
 
 def test_the_policy_moves_a_grasp_to_the_observed_surface_and_measures_what_its_pads_hold():
+    from selfsup_grasp.learners.s4g.gripper_model import check_frames
     from selfsup_grasp.learners.s4g.net import S4GNet
     from selfsup_grasp.learners.s4g.policy import S4GPolicy
 
@@ -174,8 +175,10 @@ def test_the_policy_moves_a_grasp_to_the_observed_surface_and_measures_what_its_
     moved = policy.to_surface(rotation, np.array([[0.0, 0.0, 0.2]]), cloud)
     assert moved[0, 2] == pytest.approx(top - 0.01 + BAXTER.pad_height)  # the fingertips 10 mm past the top
     assert policy.to_surface(rotation, np.array([[0.3, 0.0, 0.2]]), cloud)[0, 2] == 0.2  # nothing ahead: unchanged
-    assert policy.observed_width(rotation, moved, cloud)[0] == pytest.approx(0.04)
-    across = top_down(math.pi / 2)[None]  # closing along the 20 mm side: thinner than the closed gripper
-    assert policy.observed_width(across, moved, cloud)[0] == pytest.approx(0.02)
+    def span(rotation):
+        return check_frames(rotation, moved, cloud, None, policy.boxes, np.zeros((1, 3)), None, span=True).closing_span
+
+    assert span(rotation)[0] == pytest.approx(0.04)
+    assert span(top_down(math.pi / 2)[None])[0] == pytest.approx(0.02)  # the 20 mm side: thinner than closed
     with pytest.raises(ValueError, match="surface_mm >= 0"):
         S4GPolicy(S4GNet("small"), surface_mm=-1)

@@ -80,6 +80,8 @@ class FrameCheck:
     closing_points: np.ndarray
     closing_owners: np.ndarray
     below_table: np.ndarray
+    closing_span: np.ndarray | None = None
+    """Where asked (`span`): the extent along the closing axis of the points between the pads (0: none)."""
 
 
 def perturbations(step: float, count: int = 3) -> np.ndarray:
@@ -90,7 +92,7 @@ def perturbations(step: float, count: int = 3) -> np.ndarray:
 
 def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, owners: np.ndarray | None,
                  boxes: GripperBoxes, offsets: np.ndarray, table_clearance: float | None,
-                 chunk: int = 64) -> FrameCheck:
+                 chunk: int = 64, span: bool = False) -> FrameCheck:
     """Test M frames (rotations M x 3 x 3 with columns approach, closing, normal; TCP positions
     M x 3) against points (P x 3, same frame) under every TCP offset (K x 3, gripper frame).
 
@@ -98,14 +100,16 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     the offsets' extent (the union of the offset boxes, so: under any offset); its closing
     count is the fewest points between the pads under any offset; its owners are the distinct
     `owners` (P,: object of each point, -1 none) between the pads under any offset.
-    `table_clearance` (m) checks the swept gripper's corners stay above z = 0 (None: no table)."""
+    `table_clearance` (m) checks the swept gripper's corners stay above z = 0 (None: no table);
+    `span` also measures how wide what lies between the pads is (under any offset)."""
     m = len(rotations)
     collides = np.zeros(m, bool)
     closing_points = np.zeros(m, np.int64)
     closing_owners = np.zeros(m, np.int64)
     below = below_table(rotations, positions, boxes, offsets, table_clearance)
+    span_high, span_low = (np.full(m, -np.inf), np.full(m, np.inf)) if span else (None, None)
     if m == 0 or len(points) == 0:
-        return FrameCheck(collides, closing_points, closing_owners, below)
+        return FrameCheck(collides, closing_points, closing_owners, below, _span(span_high, span_low))
     grow = np.abs(offsets).max(axis=0)
     back = np.array([boxes.approach_distance, 0.0, 0.0])  # the solids swept back along the approach
     solids = [(b.low - back - grow, b.high + grow) for b in boxes.solids]
@@ -128,6 +132,9 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
         collides[sl] = np.bincount(frame[hit], minlength=n) > 0
         between = _inside(near, *closing_any)
         frame, point, near = frame[between], point[between], near[:, between]
+        if span:
+            np.maximum.at(span_high[sl], frame, near[1])
+            np.minimum.at(span_low[sl], frame, near[1])
         # points in each offset box, per frame: `frame` is sorted, so counts are differences of
         # running totals at the frames' first points (each offset box lies inside `between`)
         starts = np.searchsorted(frame, np.arange(n + 1))
@@ -140,7 +147,11 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
         present = np.zeros((n, owner_count), bool)  # frame x owner: some point of it between the pads
         present[frame[owned], owners[point][owned]] = True
         closing_owners[sl] = present.sum(axis=1)
-    return FrameCheck(collides, closing_points, closing_owners, below)
+    return FrameCheck(collides, closing_points, closing_owners, below, _span(span_high, span_low))
+
+
+def _span(high: np.ndarray | None, low: np.ndarray | None) -> np.ndarray | None:
+    return None if high is None else np.where(np.isfinite(high), high - low, 0.0)
 
 
 def below_table(rotations: np.ndarray, positions: np.ndarray, boxes: GripperBoxes, offsets: np.ndarray,

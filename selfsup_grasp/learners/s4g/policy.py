@@ -148,10 +148,9 @@ class S4GPolicy(Policy):
             batch = np.array(batch, int)
             if self.collision and len(batch):
                 check = check_frames(rotations[batch], positions[batch], cloud, None, self.boxes, np.zeros((1, 3)),
-                                     self.table_clearance)
-                batch = batch[~check.collides & ~check.below_table & (check.closing_points >= self.min_closing)]
-                if self.min_width and len(batch):
-                    batch = batch[self.observed_width(rotations[batch], positions[batch], cloud) > self.min_width]
+                                     self.table_clearance, span=bool(self.min_width))
+                ok = ~check.collides & ~check.below_table & (check.closing_points >= self.min_closing)
+                batch = batch[ok & (check.closing_span > self.min_width) if self.min_width else ok]
             for k in batch:
                 if self.nms and kept and self._near(kept, int(k), rotations, positions):
                     continue  # near one kept from the same batch
@@ -159,14 +158,6 @@ class S4GPolicy(Policy):
                 if len(kept) == self.top:
                     break
         return kept
-
-    def observed_width(self, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray) -> np.ndarray:
-        """Per grasp: the span of the observed points between its pads along the closing axis."""
-        frame, _, local = closing_members(rotations, positions, cloud, self.boxes)
-        high, low = np.full(len(rotations), -np.inf), np.full(len(rotations), np.inf)
-        np.maximum.at(high, frame, local[:, 1])
-        np.minimum.at(low, frame, local[:, 1])
-        return np.where(np.isfinite(high), high - low, 0.0)
 
     def to_surface(self, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray) -> np.ndarray:
         """Each TCP moved along its approach so that the fingertips reach `surface_depth` past the
