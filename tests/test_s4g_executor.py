@@ -11,7 +11,7 @@ import pytest
 
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.s4g.executor_model import execute_frames
-from selfsup_grasp.learners.s4g.labels import REJECTS, LabelSettings, executor_settings, judge_grasp
+from selfsup_grasp.learners.s4g.labels import REJECTS, LabelSettings, judge_grasp
 from selfsup_grasp.learners.s4g.surface import Surface
 from selfsup_grasp.sim.grasp import PROTOCOL
 
@@ -50,7 +50,7 @@ def top_down(theta: float) -> np.ndarray:
 def verdict(rotation, position, surface=None, settings=LabelSettings()):
     surface = surface or box_surface()
     out = execute_frames(rotation[None], np.asarray(position, float)[None], surface.points, surface.normals,
-                         np.zeros(len(surface.points), int), BAXTER, executor_settings(settings))
+                         np.zeros(len(surface.points), int), BAXTER, settings)
     return REJECTS[int(out.reject[0])], out
 
 

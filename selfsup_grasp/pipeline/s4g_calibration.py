@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
@@ -77,17 +76,10 @@ class CalibrationWorker(SceneLabeller):
         c, world = self.calibration, self.world
         settled = settle_scene(world, c.seed, scene_index)
         rng = seeding.S4G_CALIBRATION.rng(c.seed, scene_index)
-        complete, owners = [], []
-        for o, p in zip(world.objects, world.object_poses()):
-            pose = pose_matrix(p[:3], p[3:])
-            surface = self.grasps_of(o).surface
-            complete.append(Surface(surface.points @ pose[:3, :3].T + pose[:3, 3], surface.normals @ pose[:3, :3].T))
-            owners.append(np.full(len(surface.points), o.index))
+        surface, owner = self.complete_surface()
         rows = []
-        if complete:
-            surface = Surface(*(np.concatenate([getattr(s, k) for s in complete]) for k in ("points", "normals")))
-            owner = np.concatenate(owners)
-            for rotation, position in self.frames(settled, complete, rng):
+        if len(surface.points):
+            for rotation, position in self.frames(settled, surface, owner, rng):
                 verdicts = []
                 for settings in c.rules:
                     reject, score = judge_grasp(rotation, position, surface, owner, world.gripper.spec, settings)
@@ -111,10 +103,14 @@ class CalibrationWorker(SceneLabeller):
         _, rotations, positions, kept = self.policy.grasps(cloud)
         return [(rotations[k], positions[k].astype(float)) for k in kept[:self.calibration.per_scene]]
 
-    def frames(self, settled, complete: list[Surface], rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+    def frames(self, settled, complete: Surface, owners: np.ndarray,
+               rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
         if self.policy is not None:
             return self.frames_of_policy(settled)
-        return sample_frames(complete, self.world.gripper.spec.open_width, self.calibration.per_scene, rng)
+        _, first = np.unique(owners, return_index=True)  # each object's points, in the scene's order
+        objects = [Surface(p, n) for p, n in zip(*(np.split(a, np.sort(first)[1:]) for a in
+                                                   (complete.points, complete.normals)))]
+        return sample_frames(objects, self.world.gripper.spec.open_width, self.calibration.per_scene, rng)
 
 
 def sample_frames(objects: list[Surface], open_width: float, count: int,

@@ -9,6 +9,7 @@ Workers compute; the driver alone writes the store.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -117,6 +118,7 @@ class SceneLabeller:
         self.owns_world = world is None
         self.world = World(config.scene_spec()) if world is None else world
         self.cache: dict[tuple[str, LabelSettings], ObjectGrasps] = {}
+        self.surfaces: dict[tuple[str, float], tuple[Surface, np.random.Generator]] = {}
 
     def grasps_of(self, obj, settings: LabelSettings | None = None) -> ObjectGrasps:
         """The object's candidate frames (cached by its identity and every labeller setting):
@@ -126,13 +128,36 @@ class SceneLabeller:
         identity = object_identity(obj.spec)
         key = (identity, settings)
         if key not in self.cache:
-            index = object_key(identity)
-            rng = seeding.S4G_OBJECT.rng(0, index)
-            surface = sample_surface(collision_parts(self.world, obj), settings.voxel, rng)
+            surface, rng = self.surface_of(obj, settings.voxel)
             if settings.sampler_seed:
-                rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, index)
+                rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, object_key(identity))
             self.cache[key] = object_grasps(surface, self.world.gripper.spec, settings, rng)
         return self.cache[key]
+
+    def surface_of(self, obj, voxel: float) -> tuple[Surface, np.random.Generator]:
+        """The object's surface sample (cached by its identity and the spacing), and the stream
+        it was drawn from as it stands after it (the contact pairs' stream goes on from there)."""
+        identity = object_identity(obj.spec)
+        if (identity, voxel) not in self.surfaces:
+            rng = seeding.S4G_OBJECT.rng(0, object_key(identity))
+            surface = sample_surface(collision_parts(self.world, obj), voxel, rng)
+            self.surfaces[identity, voxel] = surface, rng
+        surface, rng = self.surfaces[identity, voxel]
+        return surface, copy.deepcopy(rng)
+
+    def complete_surface(self) -> tuple[Surface, np.ndarray]:
+        """The complete scene as the world stands now: every object's surface at its pose, and
+        the scene index owning each point."""
+        points, normals, owners = [], [], []
+        for o, p in zip(self.world.objects, self.world.object_poses()):
+            pose = pose_matrix(p[:3], p[3:])
+            surface, _ = self.surface_of(o, self.config.labels.voxel)
+            points.append(surface.points @ pose[:3, :3].T + pose[:3, 3])
+            normals.append(surface.normals @ pose[:3, :3].T)
+            owners.append(np.full(len(surface.points), o.index))
+        if not points:
+            return Surface(np.zeros((0, 3)), np.zeros((0, 3))), np.zeros(0, np.int64)
+        return Surface(np.concatenate(points), np.concatenate(normals)), np.concatenate(owners)
 
     def settle(self, scene_index: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """Settle scene `scene_index`: its view cloud, the object owning each viewed point, and
@@ -204,17 +229,10 @@ class SceneLabeller:
     def verdict(self, rotation: np.ndarray, position: np.ndarray) -> tuple[str, float]:
         """The labeller's verdict on one grasp (`judge_grasp`) against the complete scene as the
         world stands now: 'feasible' or why not (`REJECTS`), and its score."""
-        points, normals, owners = [], [], []
-        for o, p in zip(self.world.objects, self.world.object_poses()):
-            pose = pose_matrix(p[:3], p[3:])
-            surface = self.grasps_of(o).surface
-            points.append(surface.points @ pose[:3, :3].T + pose[:3, 3])
-            normals.append(surface.normals @ pose[:3, :3].T)
-            owners.append(np.full(len(surface.points), o.index))
-        if not points:
+        complete, owners = self.complete_surface()
+        if not len(complete.points):
             return "too few points", 0.0
-        complete = Surface(np.concatenate(points), np.concatenate(normals))
-        reject, score = judge_grasp(rotation, position, complete, np.concatenate(owners), self.world.gripper.spec,
+        reject, score = judge_grasp(rotation, position, complete, owners, self.world.gripper.spec,
                                     self.config.labels)
         return REJECTS[reject], score
 

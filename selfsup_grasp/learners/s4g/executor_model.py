@@ -19,7 +19,8 @@ perturbations instead; that grasp is not the one performed (issue 34). Here:
    (a flat pad meets a slanted face at its edge, so the face's normal is a weaker test).
 
 Every size comes from `GripperSpec` through `GripperBoxes`; the motion's lengths are the
-protocol's, mirrored in `LabelSettings` (a test holds them equal).
+protocol's, mirrored in `LabelSettings` (a test holds them equal), which holds every constant
+the model reads (its `executor` rules' fields).
 """
 
 from __future__ import annotations
@@ -31,33 +32,10 @@ import numpy as np
 
 from selfsup_grasp.core.gripper import GripperSpec
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, ScratchBuffers, near_points
+from selfsup_grasp.learners.s4g.settings import LabelSettings
 
 FEASIBLE, COLLISION, TABLE, TWO_OBJECTS, TOO_FEW, NOT_HELD, TOO_THIN, FINGER_FIRST, BLOCKED = 0, 2, 3, 4, 5, 6, 7, 8, 9
 """Reject codes, indices into `labels.REJECTS`."""
-
-
-@dataclass(frozen=True)
-class ExecutorSettings:
-    """The executor model's constants (metres)."""
-
-    approach_distance: float
-    """The pre-grasp distance along the approach (`GraspProtocol.pregrasp_distance`)."""
-    guarded_distance: float
-    """The last stretch taken slowly with the force guard (`GraspProtocol.contact_zone`)."""
-    friction: float
-    """Friction coefficient the contacts are tested against."""
-    contact_patch: float
-    """Points within this of a pad's extreme point along the closing axis are its contact patch."""
-    thin_margin: float
-    """A span within this above the closed width reads as closed (the gripper's sense margin)."""
-    min_points: int
-    """Fewer surface points between the pads than this: not a grasp."""
-    min_contact_depth: float = 0.0
-    """Contacts nearer the fingertips than this (along the approach, m) are too shallow to hold."""
-    table_touch: float = 0.001
-    """Both fingers within this of the table where the gripper stops: both pressed on it (m)."""
-    normal_cone: float = 0.0
-    """Largest angle (degrees) of each patch's mean surface normal to the closing axis (0: not tested)."""
 
 
 @dataclass
@@ -81,7 +59,7 @@ class ExecutorVerdict:
 
 
 def execute_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarray, normals: np.ndarray | None,
-                   owners: np.ndarray | None, spec: GripperSpec, settings: ExecutorSettings, table: bool = True,
+                   owners: np.ndarray | None, spec: GripperSpec, settings: LabelSettings, table: bool = True,
                    chunk: int = 64) -> ExecutorVerdict:
     """The executor model on M frames (rotations M x 3 x 3, columns approach, closing, normal;
     TCP positions M x 3) against points (P x 3) with outward normals and owners (P,: the
@@ -176,7 +154,7 @@ def _table_stop(rotations: np.ndarray, positions: np.ndarray, boxes: GripperBoxe
 def _close(out: ExecutorVerdict, idx: np.ndarray, fingers: np.ndarray, finger_table: np.ndarray, palm: np.ndarray,
            both_on_table: np.ndarray, frame: np.ndarray, point: np.ndarray, local: np.ndarray,
            object_stop: np.ndarray, rotations: np.ndarray, owners: np.ndarray, normals: np.ndarray | None,
-           g: _Geometry, settings: ExecutorSettings, spec: GripperSpec) -> None:
+           g: _Geometry, settings: LabelSettings, spec: GripperSpec) -> None:
     """Fill `out` at frames `idx` (where the fingers would stop on points and on the table, and
     the palm on either): the crash and blocking tests, then the closing."""
     n = len(idx)
@@ -203,7 +181,7 @@ def _close(out: ExecutorVerdict, idx: np.ndarray, fingers: np.ndarray, finger_ta
     np.maximum.at(owner_hi, frame[pad], owners[point[pad]])
     width = np.where(count > 0, y_max - y_min, 0.0)
     open_ = reject == 0
-    reject[open_ & (count < settings.min_points)] = TOO_FEW
+    reject[open_ & (count < settings.min_closing_points)] = TOO_FEW
     reject[(reject == 0) & (owner_lo != owner_hi)] = TWO_OBJECTS
     reject[(reject == 0) & ((plate_max > y_max) | (plate_min < y_min))] = FINGER_FIRST
     reject[(reject == 0) & (width <= spec.closed_width + settings.thin_margin)] = TOO_THIN

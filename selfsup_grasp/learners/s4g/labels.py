@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from selfsup_grasp.core.gripper import GripperSpec
-from selfsup_grasp.learners.s4g.executor_model import ExecutorSettings, execute_frames
+from selfsup_grasp.learners.s4g.executor_model import execute_frames
 from selfsup_grasp.learners.s4g.gripper_model import (
     GripperBoxes,
     below_table,
@@ -93,21 +93,13 @@ def object_grasps(surface: Surface, spec: GripperSpec, settings: LabelSettings,
                  - rotations[:, :, 0] * np.tile(depths, len(about))[:, None])
     antipodal = np.repeat(score, n * len(depths))
     if executor:
-        crash = execute_frames(rotations, positions, pts, None, None, spec, executor_settings(settings), table=False)
+        crash = execute_frames(rotations, positions, pts, None, None, spec, settings, table=False)
         self_free = crash.reject != REJECTS.index("collision")
     else:
         boxes = GripperBoxes.of(spec, settings.approach_distance)
         check = check_frames(rotations, positions, pts, None, boxes, np.zeros((1, 3)), table_clearance=None)
         self_free = ~check.collides & (check.closing_points >= settings.min_closing_points)
     return ObjectGrasps(surface, rotations, positions, antipodal, np.repeat(width, n * len(depths)), self_free)
-
-
-def executor_settings(settings: LabelSettings) -> ExecutorSettings:
-    """The executor model's constants from the labeller's."""
-    return ExecutorSettings(settings.approach_distance, settings.guarded_distance, settings.friction,
-                            settings.contact_patch, settings.thin_margin, settings.min_closing_points,
-                            min_contact_depth=settings.min_contact_depth, table_touch=settings.table_touch,
-                            normal_cone=settings.normal_cone)
 
 
 def farthest_points(points: np.ndarray, count: int, start: int = 0) -> np.ndarray:
@@ -234,7 +226,7 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
     occupancy = np.zeros(len(rotations))
     if settings.rules == "executor":
         verdict = execute_frames(rotations[todo], positions[todo], points, point_normals, point_owners, spec,
-                                 executor_settings(settings))
+                                 settings)
         reject[todo], occupancy[todo] = verdict.reject, _occupancy(verdict.closing_points, settings)
         positions[todo] = verdict.positions
         widths[todo] = np.where(verdict.reject == 0, verdict.width, widths[todo])
@@ -272,7 +264,7 @@ def judge_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
     occupancy score. Under the `s4g` rules: S4G's perturbations; under the `executor` rules,
     the executor model from each frame as commanded."""
     if settings.rules == "executor":
-        verdict = execute_frames(rotations, positions, points, normals, owners, spec, executor_settings(settings))
+        verdict = execute_frames(rotations, positions, points, normals, owners, spec, settings)
         return verdict.reject, _occupancy(verdict.closing_points, settings)
     boxes = GripperBoxes.of(spec, settings.approach_distance)
     check = check_frames(rotations, positions, points, owners, boxes, perturbations(settings.perturbation),
@@ -295,7 +287,7 @@ def judge_grasp(rotation: np.ndarray, position: np.ndarray, surface: Surface, ow
     rotation, position = np.asarray(rotation, float), np.asarray(position, float)
     if settings.rules == "executor":
         verdict = execute_frames(rotation[None], position[None], surface.points, surface.normals, owners, spec,
-                                 executor_settings(settings))
+                                 settings)
         return int(verdict.reject[0]), float(verdict.quality[0] * _occupancy(verdict.closing_points, settings)[0])
     reject, occupancy = judge_frames(rotation[None], position[None], surface.points, owners, spec, settings)
     if reject[0] != 0:

@@ -21,7 +21,7 @@ import torch
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.learners import devices
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, closing_members, rotation_distance
+from selfsup_grasp.learners.s4g.gripper_model import Box, GripperBoxes, check_frames, closing_members, rotation_distance
 from selfsup_grasp.learners.s4g.labels import LabelSettings, judge_frames, object_grasps
 from selfsup_grasp.learners.s4g.net import (
     S4GNet,
@@ -163,8 +163,8 @@ class S4GPolicy(Policy):
         """Each TCP moved along its approach so that the fingertips reach `surface_depth` past the
         first observed point in front of the pads' footprint (unchanged where none is)."""
         far = np.array([0.3, 0.0, 0.0])
-        reach = GripperBoxes(self.boxes.solids, type(self.boxes.closing)("footprint", self.boxes.closing.low - far,
-                                                                         self.boxes.closing.high + far), 0.0)
+        closing = self.boxes.closing
+        reach = GripperBoxes(self.boxes.solids, Box("footprint", closing.low - far, closing.high + far), 0.0)
         frame, _, local = closing_members(rotations, positions, cloud, reach)
         first = np.full(len(rotations), np.inf)
         np.minimum.at(first, frame, local[:, 0])
