@@ -69,7 +69,7 @@ def cmd_s4g_train(args: argparse.Namespace) -> int:
 
     config = S4GTrainConfig(labels=tuple(args.labels), out=args.out, val=args.val, preset=args.preset,
                             epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, step_epochs=args.step_epochs,
-                            seed=args.seed, augment=not args.no_augment)
+                            seed=args.seed, augment=not args.no_augment, scenes=args.scenes)
     final = train(config, progress=not args.quiet, keep_epochs=tuple(args.keep_epochs))
     print(f"model: {args.out}/model.pt, log: {args.out}/log.csv, curve: {args.out}/curve.png")
     print(json.dumps(final))
@@ -128,9 +128,10 @@ def cmd_s4g_consistency(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_consistency
 
     config = LabelConfig.load(args.config)
-    if args.target or args.max_pairs:
-        labels = replace(config.labels, **{k: v for k, v in (("target", args.target), ("max_pairs", args.max_pairs))
-                                          if v})
+    overrides = {k: v for k, v in (("target", args.target), ("max_pairs", args.max_pairs), ("choices", args.choices))
+                 if v}
+    if overrides:
+        labels = replace(config.labels, **overrides)
         config = replace(config, labels=labels)
     config = replace(config, seed=args.seed, workers=args.workers)
     for name, value in label_consistency(config, args.scenes, progress=not args.quiet,
@@ -224,6 +225,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--batch-size", type=positive, default=2)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--step-epochs", type=positive, default=25)
+    p.add_argument("--scenes", type=positive, help="train on the first this many scenes of each label set")
     add_seed(p)
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--keep-epochs", type=positive, nargs="*", default=[], help="also keep these epochs' models")
@@ -252,6 +254,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--seed", type=non_negative, default=777, help="scene seed (default %(default)s: not a label set's)")
     p.add_argument("--target", choices=list(TARGETS), help="override the label rule")
     p.add_argument("--max-pairs", type=positive, help="override the pairs kept per object")
+    p.add_argument("--choices", type=positive, help="override the frames kept per point (the first seed's target "
+                                                      "is then also compared with the nearest of the second's)")
     add_pool(p, 2)
     add_quiet(p)
 

@@ -213,6 +213,9 @@ class SceneLabeller:
             frame_scores=frames.score[keep].astype(np.float32),
             frame_objects=frames.object_index[keep].astype(np.int16),
             frame_rejects=frames.rejects(keep).astype(np.int8))
+        if labels.rotation_choices is not None:
+            arrays.update(rotation_choices=labels.rotation_choices.astype(np.float16),
+                          offset_choices=labels.offset_choices.astype(np.float16))
         return LabelledScene(scene_index, objects, dict(intrinsics=camera.intrinsics.tolist(),
                                                         extrinsics=camera.world_from_camera.tolist()),
                              arrays, frames=len(frames.score), feasible=len(feasible),
@@ -253,10 +256,14 @@ class ReseedLabeller(SceneLabeller):
         other = replace(self.config.labels, sampler_seed=self.config.labels.sampler_seed + 1)
         second = self.label(points, owners, poses, other)[3]
         both = (first.classes > 0) & (second.classes > 0)
-        return dict(flipped=(first.classes > 0) != (second.classes > 0),
-                    rotation_deg=np.degrees(rotation_distance(first.rotations[both].astype(np.float64),
-                                                              second.rotations[both].astype(np.float64))),
-                    centre_mm=1000 * np.linalg.norm(first.offsets[both] - second.offsets[both], axis=1))
+        target = first.rotations[both].astype(np.float64)
+        out = dict(flipped=(first.classes > 0) != (second.classes > 0),
+                   rotation_deg=np.degrees(rotation_distance(target, second.rotations[both].astype(np.float64))),
+                   centre_mm=1000 * np.linalg.norm(first.offsets[both] - second.offsets[both], axis=1))
+        if second.rotation_choices is not None:  # the first target against the nearest of the second's choices
+            choices = second.rotation_choices[both].astype(np.float64)
+            out["nearest_choice_deg"] = np.degrees(rotation_distance(target[:, None], choices).min(axis=1))
+        return out
 
 
 def label_consistency(config: LabelConfig, scenes: int, progress: bool = True,
@@ -273,7 +280,9 @@ def label_consistency(config: LabelConfig, scenes: int, progress: bool = True,
             "median rotation change (deg)": float(np.median(cat["rotation_deg"])),
             "median centre change (mm)": float(np.median(cat["centre_mm"])),
             "kept frame turned > 30 deg": float(np.mean(cat["rotation_deg"] > 30)),
-            "kept centre moved > 10 mm": float(np.mean(cat["centre_mm"] > 10))}
+            "kept centre moved > 10 mm": float(np.mean(cat["centre_mm"] > 10)),
+            **({"nearest of the other's choices > 30 deg": float(np.mean(cat["nearest_choice_deg"] > 30))}
+               if "nearest_choice_deg" in cat else {})}
 
 
 def open_label_store(config: LabelConfig, out: Path) -> LabelStore:

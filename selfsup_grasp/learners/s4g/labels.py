@@ -171,13 +171,18 @@ only from them (executor_model.py)."""
 
 @dataclass
 class ViewLabels:
-    """Per viewed point: class, score, the grasp's rotation and its TCP offset from the point."""
+    """Per viewed point: class, score, the grasp's rotation and its TCP offset from the point;
+    with `settings.choices` > 1, the point's first `choices` feasible frames by the target rule
+    too (the first is the target; a point short of them repeats its last)."""
 
     points: np.ndarray
     classes: np.ndarray
     scores: np.ndarray
     rotations: np.ndarray
     offsets: np.ndarray
+    rotation_choices: np.ndarray | None = None
+    """V x K x 3 x 3 (K = `settings.choices` > 1), else None."""
+    offset_choices: np.ndarray | None = None
 
 
 def score_class(score: np.ndarray) -> np.ndarray:
@@ -308,21 +313,21 @@ def judge_grasp(rotation: np.ndarray, position: np.ndarray, surface: Surface, ow
 def view_labels(frames: SceneFrames, complete: Surface, view_points: np.ndarray, spec: GripperSpec,
                 settings: LabelSettings) -> ViewLabels:
     """Each complete-scene point keeps one feasible frame whose closing region holds it (by
-    `settings.target`); each viewed point takes the frame of its nearest complete-scene point
-    within `assign_radius`. Points without one are negatives."""
-    n = len(view_points)
+    `settings.target`), and its next best up to `settings.choices`; each viewed point takes the
+    frames of its nearest complete-scene point within `assign_radius`. Points without one are
+    negatives."""
+    n, k = len(view_points), settings.choices
     classes, scores = np.zeros(n, np.int64), np.zeros(n, np.float32)
-    rotations = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
-    offsets = np.zeros((n, 3), np.float32)
+    chosen = np.full((n, k), -1)
     good = np.flatnonzero(frames.score > 0)
     if len(good) and len(complete.points) and n:
         boxes = GripperBoxes.of(spec, settings.approach_distance)
         frame, member, local = closing_members(frames.rotations[good], frames.positions[good], complete.points, boxes)
         frame = good[frame]
-        best = np.full(len(complete.points), -1)
+        best = np.full((len(complete.points), k), -1)
         if settings.target == "best":
             by_score = np.argsort(frames.score[frame], kind="stable")  # ascending: the best frame writes last
-            best[member[by_score]] = frame[by_score]
+            best[member[by_score], 0] = frame[by_score]
         else:
             approach = frames.rotations[frame, :, 0]
             tilt = np.floor(np.degrees(np.arccos(np.clip(-approach[:, 2], -1.0, 1.0))) / settings.tilt_bin)
@@ -332,17 +337,22 @@ def view_labels(frames: SceneFrames, complete: Surface, view_points: np.ndarray,
                 inward = -np.einsum("ij,ij->i", approach, complete.normals[member])
                 along = np.floor(np.degrees(np.arccos(np.clip(inward, -1.0, 1.0))) / settings.tilt_bin)
                 keys = [keys[0], tilt, keys[1], keys[2], along]
-            order = np.lexsort(keys)  # the last key is the first rule
-            point, first = np.unique(member[order], return_index=True)
-            best[point] = frame[order][first]
+            order = np.lexsort(keys + [member])  # the last key is the first rule: by point, then the target rule
+            point, first, count = np.unique(member[order], return_index=True, return_counts=True)
+            for rank in range(k):  # the rank-th frame of each point, or its last where it has fewer
+                best[point, rank] = frame[order][first + np.minimum(rank, count - 1)]
         distance, nearest = cKDTree(complete.points).query(view_points, distance_upper_bound=settings.assign_radius)
         hit = np.isfinite(distance)
-        chosen = np.full(n, -1)
         chosen[hit] = best[nearest[hit]]
-        has = chosen >= 0
-        f = chosen[has]
-        scores[has] = frames.score[f]
-        classes[has] = score_class(frames.score[f])
-        rotations[has] = frames.rotations[f]
-        offsets[has] = frames.positions[f] - view_points[has]
-    return ViewLabels(view_points.astype(np.float32), classes, scores, rotations, offsets)
+    has = chosen[:, 0] >= 0
+    f = chosen[has]
+    scores[has] = frames.score[f[:, 0]]
+    classes[has] = score_class(frames.score[f[:, 0]])
+    rotations = np.tile(np.eye(3, dtype=np.float32), (n, k, 1, 1))
+    offsets = np.zeros((n, k, 3), np.float32)
+    rotations[has] = frames.rotations[f]
+    offsets[has] = frames.positions[f] - view_points[has][:, None]
+    if k == 1:
+        return ViewLabels(view_points.astype(np.float32), classes, scores, rotations[:, 0], offsets[:, 0])
+    return ViewLabels(view_points.astype(np.float32), classes, scores, rotations[:, 0], offsets[:, 0],
+                      rotations, offsets)

@@ -256,6 +256,8 @@ def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.
     positives and the negatives weigh half each), the score class's cross-entropy on positives,
     and on positives the rotation (squared Frobenius, the smaller over the gripper's two
     symmetric flips, weighted by the label score, as S4G) and the translation (squared error, cm).
+    `rotations` B x N x 3 x 3 and `offsets` B x N x 3, or B x N x K x ... with each point's K
+    choices: the rotation and translation terms then take the choice nearest the prediction.
     `weights` (per point, optional) scale each point's feasibility term (Gamma for a hard
     negative); a point of weight 0 is one no label speaks for and is left out of every term."""
     real = torch.ones_like(classes, dtype=torch.bool) if real is None else real
@@ -276,13 +278,18 @@ def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.
     positive = classes > 0
     if positive.any():
         parts["class"] = nn.functional.cross_entropy(logits[positive][:, 1:], classes[positive] - 1)
-        pred, truth = out["rotations"][real][positive], rotations[real][positive]
+        truth, shift = rotations[real][positive], offsets[real][positive]
+        if truth.dim() == 3:  # one choice per point
+            truth, shift = truth.unsqueeze(1), shift.unsqueeze(1)
+        pred = out["rotations"][real][positive].unsqueeze(1)
         flipped = truth * truth.new_tensor([1.0, -1.0, -1.0])
         error = torch.minimum(((pred - truth) ** 2).sum((-1, -2)), ((pred - flipped) ** 2).sum((-1, -2)))
+        moved = (((out["offsets"][real][positive].unsqueeze(1) - shift) / OFFSET_UNIT) ** 2).sum(-1)
+        nearest = (LOSS_WEIGHTS["rotation"] * error + LOSS_WEIGHTS["translation"] * moved).argmin(1, keepdim=True)
+        error, moved = error.gather(1, nearest)[:, 0], moved.gather(1, nearest)[:, 0]
         w = scores[real][positive]
         parts["rotation"] = (error * w).sum() / w.sum().clamp_min(1e-6)
-        parts["translation"] = (((out["offsets"][real][positive] - offsets[real][positive]) / OFFSET_UNIT) ** 2
-                                ).sum(-1).mean()
+        parts["translation"] = moved.mean()
     else:
         parts.update({k: logits.sum() * 0 for k in ("class", "rotation", "translation")})
     total = sum(LOSS_WEIGHTS[k] * v for k, v in parts.items())

@@ -81,9 +81,12 @@ def apply_trials(points: np.ndarray, classes: np.ndarray, scores: np.ndarray, ro
                  offsets: np.ndarray, weights: np.ndarray, trials: list[PhysicalTrial], gamma: float,
                  hard_score: float, counts: OverrideCounts, spec: GripperSpec = BAXTER,
                  settings: LabelSettings = LabelSettings()) -> None:
-    """Write one scene's trials into its labels and weights (in place)."""
+    """Write one scene's trials into its labels and weights (in place). `rotations` V x 3 x 3 and
+    `offsets` V x 3, or V x K x ... with a point's K choices: a trial replaces all of them."""
     if not trials or not len(points):
         return
+    if rotations.ndim == 3:  # views with one choice: writes go through to the caller's arrays
+        rotations, offsets = rotations[:, None], offsets[:, None]
     boxes = GripperBoxes.of(spec, settings.approach_distance)
     tree = cKDTree(points)
     for trial in trials:
@@ -92,8 +95,8 @@ def apply_trials(points: np.ndarray, classes: np.ndarray, scores: np.ndarray, ro
         near = np.unique(np.concatenate([np.asarray(n, int) for n in tree.query_ball_point(
             seeds, settings.assign_radius)] + [member]))
         counts.trials += 1
-        centre_mm = 1000 * np.linalg.norm(points[near] + offsets[near] - trial.position, axis=1)
-        turn = np.degrees(rotation_distance(rotations[near].astype(np.float64),
+        centre_mm = 1000 * np.linalg.norm(points[near] + offsets[near, 0] - trial.position, axis=1)
+        turn = np.degrees(rotation_distance(rotations[near, 0].astype(np.float64),
                                             np.broadcast_to(trial.rotation, (len(near), 3, 3))))
         near = near[(classes[near] == 0) | ((centre_mm < SAME_GRASP_MM) & (turn < SAME_GRASP_DEG))]
         if not len(near):
@@ -103,7 +106,7 @@ def apply_trials(points: np.ndarray, classes: np.ndarray, scores: np.ndarray, ro
             counts.flipped_to_positive += int(np.sum(classes[near] == 0))
             classes[near], scores[near] = TOP_CLASS, CLASS_VALUES[TOP_CLASS]
             rotations[near] = trial.rotation
-            offsets[near] = trial.position - points[near]
+            offsets[near] = (trial.position - points[near])[:, None]
             weights[near] = 1.0
         else:
             counts.flipped_to_negative += int(np.sum(classes[near] > 0))

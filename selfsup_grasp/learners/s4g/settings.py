@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from selfsup_grasp.core.config import added
+
 RULES = ("executor", "s4g")
 TARGETS = ("normal", "vertical", "best")
 S4G_DEFAULTS = dict(depths=(0.0, 0.01), perturbation=0.005, table_clearance=0.005, width_margin=0.004,
@@ -86,6 +88,10 @@ class LabelSettings:
     (`width_bin`), then the closing line nearest the point (`line_bin`), then the score.
     'vertical': the same with the approach's angle to straight down first. 'best': the
     highest score (S4G's rule; near ties make it a coin toss between valid grasps)."""
+    choices: int = added(1)
+    """Feasible frames kept per point, the target first and then the next by the target rule:
+    a point that several grasps hold has several right answers, and the net is taught the one
+    nearest its own guess (`s4g_loss`), not the mean of them."""
     tilt_bin: float = 15.0
     """Degrees that count as one step of the 'normal' and 'vertical' rules."""
     width_bin: float = 0.005
@@ -108,6 +114,9 @@ class LabelSettings:
         if self.tilt_bin <= 0 or self.width_bin <= 0 or self.line_bin <= 0:
             raise ValueError(f"tilt_bin, width_bin and line_bin must be > 0, got {self.tilt_bin}, {self.width_bin}, "
                              f"{self.line_bin}")
+        if self.choices < 1 or (self.choices > 1 and self.target == "best"):
+            raise ValueError(f"choices must be >= 1, and 1 under the 'best' target (no order beyond the first), "
+                             f"got choices={self.choices} target={self.target!r}")
         if self.voxel <= 0 or self.max_pairs <= 0 or self.approaches <= 0 or not self.depths:
             raise ValueError("voxel, max_pairs and approaches must be > 0 and depths not empty")
         if self.friction <= 0 or self.guarded_distance < 0 or self.contact_patch <= 0 or not 0 <= self.normal_cone < 90:

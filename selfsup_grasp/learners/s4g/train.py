@@ -92,7 +92,10 @@ class SceneLabels:
     classes: np.ndarray
     scores: np.ndarray
     rotations: np.ndarray
+    """V x K x 3 x 3: each point's K choices of frame (the target first; K = 1 for label sets
+    made with one)."""
     offsets: np.ndarray
+    """V x K x 3."""
     normals: np.ndarray
     """The view's surface normals at the points (`view_normals`)."""
     weights: np.ndarray | None = None
@@ -146,9 +149,13 @@ def scene_labels(arrays: dict[str, np.ndarray], voxel: float) -> SceneLabels:
     viewed point nearest the voxel's mean, the grasp centre kept where the label put it."""
     cloud = voxel_cloud(arrays["view_points"], voxel)
     src = cloud.source
-    centres = arrays["view_points"][src] + arrays["offsets"][src]
+    if "rotation_choices" in arrays:
+        rotations, offsets = arrays["rotation_choices"][src], arrays["offset_choices"][src]
+    else:
+        rotations, offsets = arrays["rotations"][src][:, None], arrays["offsets"][src][:, None]
+    centres = arrays["view_points"][src][:, None] + offsets.astype(np.float32)
     return SceneLabels(cloud.points, arrays["classes"][src].astype(np.int64), arrays["scores"][src].astype(np.float32),
-                       arrays["rotations"][src].astype(np.float32), (centres - cloud.points).astype(np.float32),
+                       rotations.astype(np.float32), (centres - cloud.points[:, None]).astype(np.float32),
                        view_normals(cloud.points))
 
 
@@ -201,8 +208,8 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
     if rng is not None:
         turn = rotate_about_z(rng.uniform(-math.pi, math.pi, len(pick)))
         xyz = np.einsum("bij,bnj->bni", turn, xyz)
-        offsets = np.einsum("bij,bnj->bni", turn, offsets)
-        rotations = np.einsum("bij,bnjk->bnik", turn, rotations)
+        offsets = np.einsum("bij,bnqj->bnqi", turn, offsets)
+        rotations = np.einsum("bij,bnqjk->bnqik", turn, rotations)
         normals = np.einsum("bij,bnj->bni", turn, normals)
     t = torch.from_numpy
     return (t(np.ascontiguousarray(xyz, np.float32)), batch_indices([samples.indices[i] for i in pick]),
@@ -215,7 +222,8 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
 def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[str, float]:
     """On every real point: score-class accuracy, feasible-vs-not accuracy, and the ranking of
     P(feasible) (ROC AUC, average precision) beside the base rate; on labelled positives the
-    median rotation error (degrees, flip-symmetric) and grasp-centre error (mm)."""
+    median rotation error (degrees, flip-symmetric) and grasp-centre error (mm), to the nearest
+    of the point's choices (the target where a label set keeps one)."""
     from sklearn.metrics import average_precision_score, roc_auc_score
 
     net.eval()
@@ -234,8 +242,11 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
         positive = classes > 0
         if positive.any():
             truth_r, truth_t = rotations.numpy()[real][positive], offsets.numpy()[real][positive]
-            rot_err.append(np.degrees(rotation_distance(out["rotations"].numpy()[real][positive], truth_r)))
-            trans_err.append(1000 * np.linalg.norm(out["offsets"].numpy()[real][positive] - truth_t, axis=-1))
+            turn = np.degrees(rotation_distance(out["rotations"].numpy()[real][positive][:, None], truth_r))
+            shift = 1000 * np.linalg.norm(out["offsets"].numpy()[real][positive][:, None] - truth_t, axis=-1)
+            nearest = np.argmin(turn, axis=1)[:, None]  # the choice the net's rotation is nearest
+            rot_err.append(np.take_along_axis(turn, nearest, 1)[:, 0])
+            trans_err.append(np.take_along_axis(shift, nearest, 1)[:, 0])
     truth, predicted, feasible = np.concatenate(truth), np.concatenate(predicted), np.concatenate(feasible)
     rot = np.concatenate(rot_err) if rot_err else np.zeros(0)
     trans = np.concatenate(trans_err) if trans_err else np.zeros(0)
