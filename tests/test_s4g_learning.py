@@ -20,7 +20,16 @@ from selfsup_grasp.learners.s4g.labels import (
     scene_frames,
     view_labels,
 )
-from selfsup_grasp.learners.s4g.net import PRESETS, S4GNet, batch_indices, cloud_indices, input_rows, voxel_cloud
+from selfsup_grasp.learners.s4g.net import (
+    PRESETS,
+    S4GNet,
+    batch_indices,
+    cloud_indices,
+    gram_schmidt,
+    input_rows,
+    s4g_loss,
+    voxel_cloud,
+)
 from selfsup_grasp.learners.s4g.offline import settings_of, top_grasp_feasibility
 from selfsup_grasp.learners.s4g.policy import AnalyticViewPolicy, OraclePolicy, S4GPolicy
 from selfsup_grasp.learners.s4g.surface import sample_surface
@@ -98,6 +107,43 @@ def test_the_label_target_is_the_geometrys_not_the_samplers(box_surface, rules):
     # the kept grasp closes across the 5 cm side (the narrowest), from straight above
     kept = labels[0].rotations[labels[0].classes > 0]
     assert np.median(np.abs(kept[:, 0, 1])) > 0.95 and np.median(-kept[:, 2, 0]) > 0.95
+
+
+def test_a_points_choices_hold_the_other_samplers_target(box_surface):
+    """Where the target itself is the sampler's (the executor rules, above), the grasps a point
+    keeps are not: the first seed's target lies near one of the second seed's choices, which
+    is what the loss asks of the net (the nearest choice)."""
+    settings = LabelSettings(choices=8)
+    labels = [labels_with_pair_seed(box_surface, settings, seed) for seed in (1, 2)]
+    plain = labels_with_pair_seed(box_surface, LabelSettings(), 1)
+    assert np.array_equal(labels[0].rotations, plain.rotations) and np.array_equal(labels[0].classes, plain.classes)
+    assert labels[0].rotation_choices.shape == (len(plain.points), 8, 3, 3) and plain.rotation_choices is None
+    assert np.array_equal(labels[0].rotation_choices[:, 0], plain.rotations)
+    both = (labels[0].classes > 0) & (labels[1].classes > 0)
+    target = labels[0].rotations[both].astype(float)[:, None]
+    nearest = np.degrees(rotation_distance(target, labels[1].rotation_choices[both].astype(float)).min(axis=1))
+    turned = np.degrees(rotation_distance(target[:, 0], labels[1].rotations[both].astype(float)))
+    assert np.median(nearest) < 0.75 * np.median(turned), (np.median(nearest), np.median(turned))
+
+
+def test_the_loss_takes_the_choice_nearest_the_prediction():
+    """A prediction equal to any of a point's choices costs no rotation or translation; with one
+    choice the loss is the single-target loss exactly."""
+    torch.manual_seed(0)
+    n, k = 5, 3
+    out = {"logits": torch.randn(1, n, 4), "rotations": gram_schmidt(torch.randn(1, n, 6)),
+           "offsets": 0.01 * torch.randn(1, n, 3)}
+    classes, scores = torch.full((1, n), 3), torch.ones(1, n)
+    others = gram_schmidt(torch.randn(1, n, k, 6))
+    rotations = torch.cat([others[:, :, :1], out["rotations"].unsqueeze(2), others[:, :, 2:]], dim=2)
+    offsets = torch.cat([torch.zeros(1, n, 1, 3), out["offsets"].unsqueeze(2), torch.ones(1, n, 1, 3)], dim=2)
+    _, parts = s4g_loss(out, classes, scores, rotations, offsets)
+    assert parts["rotation"] < 1e-10 and parts["translation"] < 1e-10
+    single = s4g_loss(out, classes, scores, others[:, :, 0], offsets[:, :, 0])
+    assert torch.equal(single[0], s4g_loss(out, classes, scores, others[:, :, :1], offsets[:, :, :1])[0])
+    assert single[1]["rotation"] > 0.1
+    with pytest.raises(ValueError, match="choices"):
+        LabelSettings(choices=2, target="best")
 
 
 def test_grouping_reaches_its_radius_whatever_the_density():

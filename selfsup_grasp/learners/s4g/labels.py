@@ -338,6 +338,13 @@ def view_labels(frames: SceneFrames, complete: Surface, view_points: np.ndarray,
                 along = np.floor(np.degrees(np.arccos(np.clip(inward, -1.0, 1.0))) / settings.tilt_bin)
                 keys = [keys[0], tilt, keys[1], keys[2], along]
             order = np.lexsort(keys + [member])  # the last key is the first rule: by point, then the target rule
+            if k > 1:  # a point's choices turn: of its frames of one rotation (the back-off depths) the first
+                turn = np.unique(np.round(frames.rotations[good].reshape(len(good), 9), 6), axis=0,
+                                 return_inverse=True)[1].ravel()
+                turn_of = np.zeros(len(frames.score), np.int64)
+                turn_of[good] = turn
+                combined = member[order] * (turn.max() + 1) + turn_of[frame[order]]
+                order = order[np.sort(np.unique(combined, return_index=True)[1])]
             point, first, count = np.unique(member[order], return_index=True, return_counts=True)
             for rank in range(k):  # the rank-th frame of each point, or its last where it has fewer
                 best[point, rank] = frame[order][first + np.minimum(rank, count - 1)]
