@@ -14,7 +14,7 @@ import pytest
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.evaluation.stats import Rate
-from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison, slug
+from selfsup_grasp.pipeline.compare import CompareSpec, cell_key, run_comparison, slug
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -157,6 +157,23 @@ def test_a_rerun_reuses_every_episode(comparison):
     stamps = [c.stat().st_mtime_ns for c in cells]
     run_comparison(spec, out, progress=False)
     assert [c.stat().st_mtime_ns for c in cells] == stamps
+
+
+def test_a_model_refit_in_the_same_place_is_a_new_cell(comparison, tmp_path):
+    """A cell's key holds the content of the files and folders its policy loads: a model file
+    or a folder of fitted baselines rewritten in place makes its cells stale."""
+    spec, _ = comparison
+    table = spec.tables[0]
+    folder, model = tmp_path / "baselines", tmp_path / "model.pt"
+    folder.mkdir()
+    (folder / "svm.pkl").write_bytes(b"first fit")
+    model.write_bytes(b"first net")
+    keys = [cell_key(spec, f"svm:{folder}", table), cell_key(spec, f"cnn:{model}", table)]
+    assert None not in keys[0]["files"] + keys[1]["files"]
+    (folder / "svm.pkl").write_bytes(b"second fit")
+    model.write_bytes(b"second net")
+    assert cell_key(spec, f"svm:{folder}", table) != keys[0] and cell_key(spec, f"cnn:{model}", table) != keys[1]
+    assert cell_key(spec, "random", table)["files"] == []
 
 
 def test_a_missing_path_is_named(tmp_path):

@@ -33,3 +33,23 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 
 def write_json_atomic(path: str | Path, value: Any, indent: int | None = None) -> Path:
     return write_text_atomic(path, json.dumps(value, indent=indent))
+
+
+def content_hash(path: str | Path | None) -> str | None:
+    """What a cache keys an input file or folder by: the SHA-256 (16 hex digits) of a file's
+    bytes, or of a folder's files (their relative names and bytes, in name order), so a model
+    refit in the same place is a new input; None where nothing is there."""
+    import hashlib
+
+    if path is None:
+        return None
+    path = Path(path)
+    if path.is_file():
+        return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    if not path.is_dir():
+        return None
+    digest = hashlib.sha256()
+    for file in sorted(p for p in path.rglob("*") if p.is_file()):
+        digest.update(str(file.relative_to(path)).encode() + b"\0")
+        digest.update(hashlib.sha256(file.read_bytes()).digest())
+    return digest.hexdigest()[:16]

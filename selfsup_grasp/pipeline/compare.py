@@ -10,7 +10,6 @@ it) is made from the stored episodes alone.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import time
@@ -20,7 +19,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from selfsup_grasp.core.config import ConfigError, added
-from selfsup_grasp.core.files import write_json_atomic
+from selfsup_grasp.core.files import content_hash, write_json_atomic
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
 from selfsup_grasp.learners.registry import data_cost
@@ -114,12 +113,6 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_").lower()
 
 
-def _hash_file(path: str | None) -> str | None:
-    if path is None or not Path(path).is_file():
-        return None
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-
-
 def _model_files(spec: str) -> list[str]:
     """Files a policy spec loads (its target), whose content is part of a cell's key."""
     target = spec.partition("?")[0].partition(":")[2]
@@ -164,6 +157,16 @@ def table_rule(spec: CompareSpec, table: CompareTable) -> EpisodeRule:
     return EpisodeRule(max(1, int(round(spec.attempts_per_object * n))), spec.max_consecutive_failures)
 
 
+def cell_key(spec: CompareSpec, policy_spec: str, table: CompareTable) -> dict[str, Any]:
+    """What a (policy, table) cell's episodes depend on: the policy, the content of the files or
+    folders it loads, the table and the stopping rule."""
+    key = {"policy": policy_spec, "files": [content_hash(f) for f in _model_files(policy_spec)], "scene": table.scene,
+           "kind": table.kind, "per_object": spec.attempts_per_object, "k": spec.max_consecutive_failures}
+    if spec.rule != "cap":  # keys made before the rule existed stay as they were
+        key["rule"] = spec.rule
+    return key
+
+
 def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: CompareTable,
                   progress: bool = True, pool: Pool | int = 1) -> Run:
     """Every episode of a (policy, table): from its cell, or run now on the pool and stored."""
@@ -173,10 +176,7 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
 
     policy_spec = spec.fill(policy.spec)
     folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
-    key = {"policy": policy_spec, "files": [_hash_file(f) for f in _model_files(policy_spec)], "scene": table.scene,
-           "kind": table.kind, "per_object": spec.attempts_per_object, "k": spec.max_consecutive_failures}
-    if spec.rule != "cap":  # keys made before the rule existed stay as they were
-        key["rule"] = spec.rule
+    key = cell_key(spec, policy_spec, table)
     pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
     records: dict[int, dict[str, Any]] = {}
     for i in range(table.episodes):

@@ -11,6 +11,7 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import to_dict
+from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.data.testsets import TESTSET_FILE
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
@@ -26,7 +27,6 @@ from selfsup_grasp.pipeline.tables import (
     TableResult,
     campaign_success,
     clutter_figures,
-    file_hash,
     rate_text,
     short_hash,
     store_key,
@@ -89,7 +89,7 @@ def cnn_model(cells: Cells, name: str, data: list[Path], **options: Any) -> Path
 def test_metrics(cells: Cells, model: Path) -> TestMetrics:
     """Test-set metrics of a model, cached beside it for this model file and this test set."""
     test = testset_folder(cells)
-    key = {"model": file_hash(model), "testset": file_hash(test / TESTSET_FILE)}
+    key = {"model": content_hash(model), "testset": content_hash(test / TESTSET_FILE)}
 
     value = cells.cached(model.parent / "testset_metrics", key,
                          lambda: asdict(TestMetrics.of(score_model(model, test)[0])))
@@ -102,7 +102,7 @@ def policy_campaign(cells: Cells, k: int, model: Path) -> Path:
     campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=cells.spec.stage_tests.policy_trials, stage=k,
                        seed=seeding.policy_test_seed(test.seed), policy="prior", model=str(model))
     folder = cells.out / "cells" / "policy_test" / f"stage{k}"
-    cells.cached(folder, {"campaign": {**campaign.identity(), "model": file_hash(model)},
+    cells.cached(folder, {"campaign": {**campaign.identity(), "model": content_hash(model)},
                          "trials": campaign.trials},
                 lambda: run_campaign(campaign, folder, progress=cells.progress).total)
     return folder
@@ -113,7 +113,7 @@ def cnn_grasps(cells: Cells, model: Path, scene: str, trials: int, seed: int, op
     the best patch and angle), cached beside the model."""
     from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
 
-    key = {"model": file_hash(model), "scene": scene, "trials": trials, "seed": seed, "options": options}
+    key = {"model": content_hash(model), "scene": scene, "trials": trials, "seed": seed, "options": options}
     name = f"grasps_{Path(scene).stem}_{seed}_{trials}" + (f"_{short_hash(options)}" if options else "")
     return np.array(cells.cached(model.parent / name, key, lambda: grasp_outcomes(
         scene, trials, seed, f"cnn:{model}?{options}", cells.progress, cells.pool).astype(int).tolist()), bool)
@@ -123,7 +123,7 @@ def cnn_clutter(cells: Cells, model: Path, options: str, scene: str, runs: int, 
     """Clutter-removal episodes of `model`'s CNN policy with `options`, cached beside the model."""
     from selfsup_grasp.pipeline.robot_tests import clutter_removal
 
-    key = {"model": file_hash(model), "scene": scene, "runs": runs, "seed": seed, "options": options}
+    key = {"model": content_hash(model), "scene": scene, "runs": runs, "seed": seed, "options": options}
     folder = model.parent / f"clutter_{Path(scene).stem}_{seed}_{runs}_{short_hash(options)}"
     value = cells.cached(folder, key, lambda: [asdict(e) for e in clutter_removal(
         f"cnn:{model}?{options}", scene, runs, seed, progress=cells.progress, pool=cells.pool)])

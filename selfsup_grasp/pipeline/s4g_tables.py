@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from selfsup_grasp.core.config import to_dict
+from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.evaluation.stats import PairedComparison
 from selfsup_grasp.pipeline.pinto_gupta_tables import cnn_model, stage0_campaign
 from selfsup_grasp.pipeline.tables import (
@@ -16,7 +17,6 @@ from selfsup_grasp.pipeline.tables import (
     Cells,
     S4GSettings,
     TableResult,
-    file_hash,
     rate_text,
     table,
 )
@@ -76,7 +76,7 @@ def s4g_robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> 
         rows.append((f"{scene}: one grasp per scene, {s4g.robot_trials} scenes", rate_text(a), rate_text(r),
                      rate_text(c),
                      str(PairedComparison.of(r, a)), str(PairedComparison.of(c, a)), paper.get(scene, "-")))
-    metrics = cells.cached(model.parent / "heldout", {"model": file_hash(model), "val": str(val)},
+    metrics = cells.cached(model.parent / "heldout", {"model": content_hash(model), "val": str(val)},
                            lambda: _s4g_heldout(model, val, spec.seed))
     rows.append((f"S4G net on held-out novel-object labels ({s4g.val_scenes} scenes)",
                  f"score class {100 * metrics['class_accuracy']:.1f}%, feasible-or-not "

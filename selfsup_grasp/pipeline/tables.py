@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from selfsup_grasp.core.config import ConfigError, added, load_toml
-from selfsup_grasp.core.files import write_json_atomic
+from selfsup_grasp.core.files import content_hash, write_json_atomic
 from selfsup_grasp.core.resources import load_experiment, resolve
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
@@ -245,7 +245,7 @@ class Cells:
         from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
 
         spec = policy.format(model=model)
-        key = {"policy": policy, "model": file_hash(model) if model else None, "scene": scene, "trials": trials,
+        key = {"policy": policy, "model": content_hash(model), "scene": scene, "trials": trials,
                "seed": seed}
         folder = self.out / "cells" / "policy_grasps" / f"{Path(scene).stem}_{seed}_{trials}_{short_hash(repr(key))}"
         return np.array(self.cached(folder, key, lambda: grasp_outcomes(
@@ -340,10 +340,6 @@ def campaign_success(folder: Path) -> Rate:
 
 def short_hash(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:8]
-
-
-def file_hash(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
 def store_key(folder: Path) -> dict[str, Any]:
