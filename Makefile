@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup setup-test demo test test-fast bench clean
+.PHONY: setup setup-test demo lint test test-fast bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,8 +23,11 @@ setup-test: $(VENV)/.installed-test
 demo: setup
 	$(BIN)/selfsup-grasp demo --out runs/demo
 
-# Two test processes, one module to each at a time (module fixtures are made once).
-test: setup-test
+lint: setup-test
+	$(BIN)/ruff check .
+
+# Lint, then two test processes, one module to each at a time (module fixtures are made once).
+test: lint
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # The fast lane: everything but the physics-heavy, training and subprocess tests (marked slow).

@@ -4,7 +4,8 @@ selfsup-grasp is first on PYTHONPATH: a refactor that changes none of them chang
     PYTHONPATH=<tree> python experiments/results/refactor_17/fingerprints.py WORKDIR > prints.json
 
 It collects the demo campaign's first 40 trials, trains a CNN on them (2 epochs), collects a
-stage-1 campaign with that CNN's prior, builds a novel-object test set with oracle replays, labels 4 S4G scenes and trains S4G 2 epochs on them,
+stage-1 campaign with that CNN's prior, builds a novel-object test set with oracle replays, labels
+4 S4G scenes and trains S4G 2 epochs on them,
 labels 3 scenes of GPD-style candidates and trains a classifier 2 epochs, and runs a small
 comparison of six policies; then prints a hash of each (timings excluded).
 """
@@ -56,7 +57,8 @@ def weights(path: Path) -> str:
 
 def log(path: Path) -> str:
     with open(path) as f:
-        rows = [{k: v for k, v in r.items() if "second" not in k and not k.endswith("_per_s")} for r in csv.DictReader(f)]
+        rows = [{k: v for k, v in r.items() if "second" not in k and not k.endswith("_per_s")}
+                for r in csv.DictReader(f)]
     return digest(rows)
 
 

@@ -7,24 +7,44 @@ client after each of scenes 0..29 was loaded (loadonly), settled and stepped 800
 (stepother), or after scene 115 itself was stepped on (steptarget); prints the scenes after
 which scene 115 rested differently. See README.md ("The state that carries over").
 """
-import sys, numpy as np, pybullet as pb
+import sys
 from dataclasses import replace
-from selfsup_grasp.sim.scene import SceneSpec, World
-from selfsup_grasp.pipeline.trials import settle_scene
+
+import numpy as np
+
 from selfsup_grasp.core import seeding
-spec = SceneSpec.load("random_train5"); target=115
+from selfsup_grasp.pipeline.trials import settle_scene
+from selfsup_grasp.sim.scene import SceneSpec, World
+
+spec = SceneSpec.load("random_train5")
+target = 115
 mode = sys.argv[1]
+
+
 def poses():
-    w = World(spec); settle_scene(w, 0, target); p = w.object_poses(); w.close(); return p[:, :3]
-ref = poses(); bad = []
+    w = World(spec)
+    settle_scene(w, 0, target)
+    p = w.object_poses()
+    w.close()
+    return p[:, :3]
+
+
+ref = poses()
+bad = []
 nostep = replace(spec, physics=replace(spec.physics, settle_steps=0))
 for s in range(30):
     if mode == "loadonly":
-        w = World(nostep); w.sample_scene(seeding.SCENE.rng(0, s)); w.close()
+        w = World(nostep)
+        w.sample_scene(seeding.SCENE.rng(0, s))
     elif mode == "steptarget":  # step the target scene itself longer
-        w = World(spec); settle_scene(w, 0, target); w.step(800); w.close()
+        w = World(spec)
+        settle_scene(w, 0, target)
+        w.step(800)
     elif mode == "stepother":
-        w = World(spec); settle_scene(w, 0, s); w.step(800); w.close()
-    d = np.abs(poses() - ref).max()
-    if d > 0: bad.append(s)
+        w = World(spec)
+        settle_scene(w, 0, s)
+        w.step(800)
+    w.close()
+    if np.abs(poses() - ref).max() > 0:
+        bad.append(s)
 print(mode, bad)
