@@ -16,6 +16,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
 from selfsup_grasp.learners.s4g.labels import REJECTS
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.pipeline.workers import KILL_TASK
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -64,7 +65,10 @@ def test_campaign_stores_what_was_asked(reference):
     assert np.all((reference["theta"] >= 0) & (reference["theta"] < np.pi))
 
 
-def test_two_workers_give_the_same_trials(tmp_path, reference):
+def test_two_workers_give_the_same_trials(tmp_path, reference, monkeypatch):
+    """... even when one of them is SIGKILLed on the job's second scene (the OOM killer): its
+    scene is rerun on a fresh worker, and no trial is lost or stored twice."""
+    monkeypatch.setenv(KILL_TASK, "1")
     campaign = replace(CampaignSpec.load(config(tmp_path)), workers=2)
     run_campaign(campaign, tmp_path / "two", progress=False)
     assert_same(stored(tmp_path / "two"), reference)
@@ -241,7 +245,8 @@ def test_stats_export_and_report(tmp_path, cli):
     assert scene.roi_mask.any()
 
 
-def test_ray_backend_gives_the_same_trials(tmp_path, reference, ray_local):
+def test_ray_backend_gives_the_same_trials(tmp_path, reference, ray_local, monkeypatch):
+    monkeypatch.setenv(KILL_TASK, "2")  # an actor killed on the third scene changes nothing either
     campaign = replace(CampaignSpec.load(config(tmp_path)), backend="ray", workers=2)
     run_campaign(campaign, tmp_path / "ray", progress=False)
     assert_same(stored(tmp_path / "ray"), reference)

@@ -210,10 +210,14 @@ def test_the_page_in_headless_chromium(which, tmp_path, request):
 
 
 @pytest.mark.parametrize("pool", ["2 workers", "ray"])
-def test_any_pool_gives_the_same_episodes(comparison, tmp_path, pool, request):
-    """Episodes run on the pool (2 local processes, or Ray actors) equal those run in this process."""
-    from selfsup_grasp.pipeline.workers import Pool
+def test_any_pool_gives_the_same_episodes(comparison, tmp_path, pool, request, monkeypatch):
+    """Episodes run on the pool (2 local processes, one SIGKILLed on each table's second
+    episode; or Ray actors, whose deaths test_workers, the campaign and the label set cover at a
+    minute each) equal those run in this process."""
+    from selfsup_grasp.pipeline.workers import KILL_TASK, Pool
 
+    if pool != "ray":
+        monkeypatch.setenv(KILL_TASK, "1")
     spec, out = comparison
     if pool == "ray":
         request.getfixturevalue("ray_local")

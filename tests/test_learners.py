@@ -100,8 +100,8 @@ kind = "single"
     assert set(rows) == {"tiny learner", "random"}
     tiny = rows["tiny learner"]
     assert tiny["success"].endswith("/2)") and not tiny["success"].endswith("(0/2)")  # the box's middle lifts
-    assert (tiny["training data"], tiny["data CPU time"], tiny["training time"]) == ("3 tiny labels", "1.5 min",
-                                                                                   "1.5 min")
+    assert (tiny["training data"], tiny["data collection (wall)"], tiny["training time"]) == (
+        "3 tiny labels", "1.5 min", "1.5 min")
     [row] = bench_policies([f"tiny:{model}"], scene="exact_box_cylinder", frames=1, decisions=2)
     assert row["policy"] == f"tiny:{model}" and row["total_median"] >= row["processing_median"] > 0
 

@@ -159,10 +159,13 @@ def robot_tests_here():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("pool", ["2 workers", "ray"])
-def test_robot_tests_give_the_same_episodes_on_any_pool(pool, request, robot_tests_here):
-    """Single grasps and clutter runs on 2 local processes or Ray actors equal those run here."""
-    from selfsup_grasp.pipeline.workers import Pool
+def test_robot_tests_give_the_same_episodes_on_any_pool(pool, request, robot_tests_here, monkeypatch):
+    """Single grasps and clutter runs on 2 local processes (a worker SIGKILLed on each job's
+    second task) or Ray actors equal those run here."""
+    from selfsup_grasp.pipeline.workers import KILL_TASK, Pool
 
+    if pool != "ray":
+        monkeypatch.setenv(KILL_TASK, "1")
     if pool == "ray":
         request.getfixturevalue("ray_local")
     there = Pool(2, "ray" if pool == "ray" else "local")

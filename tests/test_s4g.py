@@ -30,6 +30,7 @@ from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_clouds, load_m
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.s4g_agreement import run_agreement
 from selfsup_grasp.pipeline.s4g_labels import LabelConfig, SceneLabeller, object_identity, run_labels
+from selfsup_grasp.pipeline.workers import KILL_TASK
 from selfsup_grasp.policies.base import Observation
 from selfsup_grasp.sim.grasp import PROTOCOL
 from selfsup_grasp.sim.objects import ObjectSpec, random_urdf_path
@@ -59,10 +60,13 @@ def label_config(tmp_path, name="tiny", scenes=4, geometry="amodal"):
 
 @pytest.fixture(scope="module")
 def labels(tmp_path_factory):
-    """A 4-scene label set of single training objects, made by 2 workers."""
+    """A 4-scene label set of single training objects, made by 2 workers, one of them SIGKILLed
+    on the second scene (the tests below find it equal to undisturbed runs)."""
     root = tmp_path_factory.mktemp("s4g")
     config = replace(LabelConfig.load(label_config(root)), workers=2)
-    run_labels(config, root / "labels", progress=False)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(KILL_TASK, "1")
+        run_labels(config, root / "labels", progress=False)
     return root
 
 
@@ -168,10 +172,12 @@ def test_labels_are_identical_after_kill_9_and_for_any_worker_count(labels, tmp_
         run_labels(replace(other, name="tiny"), out, progress=False)
 
 
-def test_labels_are_identical_on_ray(labels, tmp_path, ray_local):
-    """The same pool, on Ray actors instead of local processes: the same label set to the bit."""
+def test_labels_are_identical_on_ray(labels, tmp_path, ray_local, monkeypatch):
+    """The same pool, on Ray actors instead of local processes, one actor killed on the third
+    scene: the same label set to the bit."""
     from selfsup_grasp.pipeline.workers import Pool
 
+    monkeypatch.setenv(KILL_TASK, "2")
     run_labels(LabelConfig.load(label_config(labels)), tmp_path / "ray", progress=False, pool=Pool(2, "ray"))
     with (LabelStore.open(tmp_path / "ray", readonly=True) as ray,
           LabelStore.open(labels / "labels", readonly=True) as local):

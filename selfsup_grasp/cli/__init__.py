@@ -20,6 +20,7 @@ from selfsup_grasp.cli.common import Commands
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.memory import keep_freed_memory
 from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.pipeline.workers import WorkerDied
 
 
 def families() -> list[ModuleType]:
@@ -53,6 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, StoreError, FileNotFoundError) as exc:
         print(f"selfsup-grasp: error: {exc}", file=sys.stderr)
         return 2
+    except WorkerDied as exc:  # every other task's result is stored: a rerun resumes and retries these
+        print(f"selfsup-grasp: error: {exc}. Everything else is stored; the same command resumes and "
+              f"tries them again", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print("selfsup-grasp: interrupted", file=sys.stderr)
         return 130

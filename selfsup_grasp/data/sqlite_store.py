@@ -129,7 +129,26 @@ class SqliteStore:
     def wall_seconds(self) -> float:
         return float(self.meta("wall_seconds"))
 
-    def add_wall_seconds(self, seconds: float) -> None:
+    def add_wall_seconds(self, seconds: float, workers: int | None = None) -> None:
+        """Add a run's wall time, and the worker count it ran with to those recorded."""
         with self.db:
             self.db.execute("UPDATE meta SET value = CAST(CAST(value AS REAL) + ? AS TEXT) "
                             "WHERE key = 'wall_seconds'", (seconds,))
+            if workers is not None:
+                counts = sorted(set(self.workers) | {int(workers)})
+                self.db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES ('workers', ?)",
+                                (",".join(map(str, counts)),))
+
+    @property
+    def workers(self) -> list[int]:
+        """The worker counts of the runs that recorded one (stores made before: none)."""
+        text = self.meta("workers")
+        return [int(w) for w in text.split(",")] if text else []
+
+    @property
+    def workers_note(self) -> str:
+        """'2 workers', '1 and 2 workers', or '' where no run recorded its count."""
+        counts = self.workers
+        if not counts:
+            return ""
+        return f"{' and '.join(map(str, counts))} worker{'s' if counts != [1] else ''}"

@@ -99,7 +99,7 @@ def _ms(values: list[float]) -> tuple[str, str]:
 
 
 HEADER = ["table", "method", "success", "completion", "paired vs best", "processing ms (median / p90)",
-          "inference ms (median / p90)", "training data", "data CPU time", "training time"]
+          "inference ms (median / p90)", "training data", "data collection (wall)", "training time"]
 
 
 def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]],

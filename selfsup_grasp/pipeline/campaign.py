@@ -256,7 +256,7 @@ def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True)
         bar.close()
         seconds = time.perf_counter() - start
         if added:  # a rerun with nothing left to do costs the campaign nothing
-            store.add_wall_seconds(seconds)
+            store.add_wall_seconds(seconds, pool.workers)
         total = store.count()
         log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} done: +{added} trials in {seconds:.1f} s, "
                   f"{total} stored\n")

@@ -101,9 +101,10 @@ def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress
         start = time.perf_counter()
         bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                    disable=not progress, mininterval=1.0)
-        for index, arrays in map_tasks(CandidateLabeller, config, tasks, pool or Pool(config.workers)):
+        pool = pool or Pool(config.workers)
+        for index, arrays in map_tasks(CandidateLabeller, config, tasks, pool):
             store.add_scene(index, arrays)
             bar.update(1)
         bar.close()
-        store.add_wall_seconds(time.perf_counter() - start)
+        store.add_wall_seconds(time.perf_counter() - start, pool.workers)
         return store.candidates()

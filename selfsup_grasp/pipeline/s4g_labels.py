@@ -312,7 +312,8 @@ def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool
         bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                    disable=not progress, mininterval=1.0, smoothing=0.1)
         start, added, points = time.perf_counter(), 0, 0
-        for scene in map_tasks(SceneLabeller, config, tasks, pool or Pool(config.workers)):
+        pool = pool or Pool(config.workers)
+        for scene in map_tasks(SceneLabeller, config, tasks, pool):
             if store.add_scene(scene):
                 added += 1
                 points += len(scene.arrays["view_points"])
@@ -320,7 +321,7 @@ def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool
             bar.set_postfix(points_per_s=f"{points / max(time.perf_counter() - start, 1e-9):.0f}", refresh=False)
         bar.close()
         seconds = time.perf_counter() - start
-        store.add_wall_seconds(seconds)
+        store.add_wall_seconds(seconds, pool.workers)
         return LabelRun(added, len(store), seconds, points)
     finally:
         store.close()
@@ -355,8 +356,9 @@ def label_stats(folder: str | Path, out: str | Path | None = None) -> list[tuple
         ("objects graspable only > 15 deg from vertical", f"{only_tilted} ({100 * only_tilted / n:.1f}%)"),
         ("positive targets tilted > 30 deg from vertical", f"{100 * np.mean(tilted > 30) if len(tilted) else 0:.1f}%"),
         ("labelling CPU time per scene (one worker)", f"{label_seconds / max(1, scenes):.2f} s"),
-        ("wall time (all runs)", f"{seconds:.0f} s ({60 * scenes / max(seconds, 1e-9):.1f} scenes/min, "
-                                 f"{view / max(seconds, 1e-9):.0f} points/s)"),
+        ("wall time (all runs)", f"{seconds:.0f} s ({60 * scenes / seconds:.1f} scenes/min, {view / seconds:.0f} "
+                                 f"points/s)" if seconds > 0 else "not recorded yet (a run still labelling, or "
+                                                                  "one killed before its end, records none)"),
     ]
     if out:
         write_table(Path(out), "label_stats", ["", "value"], table, title=f"S4G labels in {folder}")

@@ -10,13 +10,25 @@ A scene settles the same in any process, whatever it simulated before: the one o
 did not (random_urdfs/168, all NaN vertices, whose bounding box Bullet read from the memory
 before its vertex array) is never drawn (experiments/results/refactor_17, "The state that
 carried over").
+
+A worker that dies (killed by the OOM killer, a segfault inside PyBullet) is noticed and its
+task rerun on a fresh one, up to `Pool.retries` times: since a task's result depends on the task
+alone, the rerun gives what the lost run would have. A task that kills its worker every time is
+given up: the others go on, and the job ends with `WorkerDied` naming it. Fault injection for
+tests and soaks: `SELFSUP_GRASP_KILL_TASK=i[:n]` makes a worker SIGKILL itself the first n
+(default 1) times it is given the job's i-th task.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
+import signal
+import traceback
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from multiprocessing.connection import wait
 from typing import Any, Literal, Protocol
 
 from selfsup_grasp.core.config import ConfigError
@@ -42,14 +54,98 @@ def single_thread() -> None:
     keep_freed_memory()
 
 
-def _init(factory: Callable[[Any], Worker], config: Any) -> None:
-    global _worker
+KILL_TASK = "SELFSUP_GRASP_KILL_TASK"
+
+
+def _doomed() -> Callable[[int, int], bool]:
+    """Whether the fault-injection variable dooms a task's try: (index, tries so far) -> bool."""
+    text = os.environ.get(KILL_TASK)
+    if not text:
+        return lambda index, tried: False
+    index, _, times = text.partition(":")
+    try:
+        doomed, count = int(index), int(times or 1)
+    except ValueError:
+        raise ConfigError(f"{KILL_TASK}={text!r}: expected a task index and an optional count, e.g. '3' or '3:2'") \
+            from None
+    return lambda index, tried: index == doomed and tried < count
+
+
+def _die() -> None:
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _serve(factory: Callable[[Any], Worker], config: Any, connection: Any) -> None:
+    """A worker process: build the worker, then answer (index, die, task) messages with
+    (index, ok, result or error) until told to stop (None). Ctrl-C is the driver's to handle."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     single_thread()
-    _worker = factory(config)
+    try:
+        worker = factory(config)
+    except BaseException as exc:
+        connection.send((None, False, _shippable(exc)))
+        return
+    try:
+        while (message := connection.recv()) is not None:
+            index, die, task = message
+            if die:
+                _die()
+            try:
+                answer = (index, True, worker.run(task))
+            except BaseException as exc:
+                answer = (index, False, _shippable(exc))
+            connection.send(answer)
+    except EOFError:  # the driver went away
+        pass
+    finally:
+        worker.close()
 
 
-def _run(task: Any) -> Any:
-    return _worker.run(task)
+def _shippable(exc: BaseException) -> BaseException:
+    """The error with its worker-side traceback as a note, or a RuntimeError saying what it was
+    where the error itself does not pickle."""
+    import pickle
+
+    text = "".join(traceback.format_exception(exc))
+    try:
+        pickle.dumps(exc)
+    except Exception:
+        exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+    exc.add_note(f"in the worker process:\n{text}")
+    return exc
+
+
+@dataclass(frozen=True)
+class FailedTask:
+    """A task whose worker died on every try."""
+
+    index: int
+    task: Any
+    tries: int
+    exit: str
+    """How the last worker ended: 'signal SIGKILL', 'exit code 1', ..."""
+
+
+class WorkerDied(RuntimeError):
+    """Tasks given up after their worker died `Pool.retries` + 1 times; every other task's
+    result was delivered first."""
+
+    def __init__(self, failed: list[FailedTask]):
+        self.failed = failed
+        shown = "; ".join(f"task {f.task!r} (the job's #{f.index}): {f.tries} tries, {f.exit}" for f in failed[:10])
+        more = f" and {len(failed) - 10} more" if len(failed) > 10 else ""
+        super().__init__(f"{len(failed)} task(s) killed their worker on every try: {shown}{more}")
+
+
+def _exit_text(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"exit code {code}"
 
 
 @dataclass(frozen=True)
@@ -60,10 +156,14 @@ class Pool:
     workers: int = 2
     backend: Literal["local", "ray"] = "local"
     ray_address: str | None = None
+    retries: int = 2
+    """Times a task is rerun on a fresh worker after its worker died (not after an error it raised)."""
 
     def __post_init__(self) -> None:
         if self.workers <= 0:
             raise ConfigError(f"workers must be > 0, got {self.workers}")
+        if self.retries < 0:
+            raise ConfigError(f"retries must be >= 0, got {self.retries}")
         if self.backend not in ("local", "ray"):
             raise ConfigError(f"backend must be 'local' or 'ray', got {self.backend!r}")
 
@@ -89,9 +189,79 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
             finally:
                 worker.close()
         return
-    with _start_method().Pool(min(workers, len(tasks)), initializer=_init,
-                              initargs=(factory, config)) as processes:
-        yield from processes.imap_unordered(_run, tasks, chunksize=1)
+    yield from _map_processes(factory, config, tasks, pool)
+
+
+def _map_processes(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any], pool: Pool) -> Iterator[Any]:
+    """Tasks one at a time to each of `pool.workers` processes, results as they come; a dead
+    worker (its pipe closed without an answer) is replaced and its task rerun."""
+    context, doomed = _start_method(), _doomed()
+    todo, tries, failed = deque(range(len(tasks))), [0] * len(tasks), []
+    holding: dict[Any, tuple[Any, int | None]] = {}  # pipe -> (process, index of its task)
+
+    def start() -> None:
+        mine, theirs = context.Pipe()
+        process = context.Process(target=_serve, args=(factory, config, theirs), daemon=True)
+        process.start()
+        theirs.close()
+        holding[mine] = (process, None)
+
+    def give(pipe: Any) -> None:
+        index = todo.popleft()
+        holding[pipe] = (holding[pipe][0], index)
+        pipe.send((index, doomed(index, tries[index]), tasks[index]))
+
+    try:
+        for _ in range(min(pool.workers, len(tasks))):
+            start()
+        for pipe in list(holding):
+            give(pipe)
+        while busy := [pipe for pipe, (_, index) in holding.items() if index is not None]:
+            ready = set(wait(busy + [holding[pipe][0].sentinel for pipe in busy]))
+            for pipe in busy:
+                process, index = holding[pipe]
+                if pipe not in ready and process.sentinel not in ready:
+                    continue
+                try:  # a dead worker's pipe reads as closed, or (killed as it started) stays silent
+                    answer, ok, value = pipe.recv() if pipe.poll() else (None, None, None)
+                except (EOFError, ConnectionError):
+                    ok = None
+                if ok is None:  # the worker died holding `index`
+                    process.join()
+                    pipe.close()
+                    del holding[pipe]
+                    tries[index] += 1
+                    if tries[index] <= pool.retries:
+                        todo.appendleft(index)
+                    else:
+                        failed.append(FailedTask(index, tasks[index], tries[index], _exit_text(process.exitcode)))
+                    if todo:
+                        start()
+                        give(next(reversed(holding)))
+                    continue
+                if not ok:
+                    raise value
+                holding[pipe] = (process, None)
+                if todo:
+                    give(pipe)
+                yield value
+        if failed:
+            raise WorkerDied(sorted(failed, key=lambda f: f.index))
+    finally:
+        for pipe, (process, index) in holding.items():
+            if index is None:
+                try:
+                    pipe.send(None)
+                except (BrokenPipeError, OSError):
+                    pass
+            else:
+                process.terminate()
+        for pipe, (process, _) in holding.items():
+            process.join(timeout=10)
+            if process.is_alive():
+                process.kill()
+                process.join()
+            pipe.close()
 
 
 PRELOADED = ("selfsup_grasp.sim", "torch", "cv2", "scipy.spatial", "sklearn.svm")
@@ -116,24 +286,56 @@ class _RayWorker:
         single_thread()
         self.worker = factory(config)
 
-    def run(self, task: Any) -> Any:
+    def run(self, die: bool, task: Any) -> Any:
+        if die:
+            _die()
         return self.worker.run(task)
 
 
 def _map_ray(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any], pool: Pool) -> Iterator[Any]:
+    """As `_map_processes`, on Ray actors: an actor that dies is replaced and its task rerun."""
     try:
         import ray
-        from ray.util import ActorPool
+        from ray.exceptions import RayActorError
     except ImportError:
         raise ConfigError("backend 'ray' needs Ray: pip install 'selfsup-grasp[ray]'") from None
     started = not ray.is_initialized()
     if started:
         ray.init(address=pool.ray_address, include_dashboard=False, log_to_driver=False,
                  num_cpus=None if pool.ray_address else pool.workers)
+    doomed = _doomed()
+    todo, tries, failed = deque(range(len(tasks))), [0] * len(tasks), []
+    running: dict[Any, tuple[Any, int]] = {}  # result ref -> (actor, index of its task)
+    actor_class = ray.remote(num_cpus=1)(_RayWorker)
+
+    def give(actor: Any) -> None:
+        index = todo.popleft()
+        running[actor.run.remote(doomed(index, tries[index]), tasks[index])] = (actor, index)
+
     try:
-        actor = ray.remote(num_cpus=1)(_RayWorker)
-        actors = [actor.remote(factory, config) for _ in range(min(pool.workers, len(tasks)))]
-        yield from ActorPool(actors).map_unordered(lambda a, task: a.run.remote(task), tasks)
+        for _ in range(min(pool.workers, len(tasks))):
+            give(actor_class.remote(factory, config))
+        while running:
+            [done], _ = ray.wait(list(running), num_returns=1)
+            actor, index = running.pop(done)
+            try:
+                value = ray.get(done)
+            except RayActorError as exc:  # the actor died holding `index`
+                tries[index] += 1
+                if tries[index] <= pool.retries:
+                    todo.appendleft(index)
+                else:
+                    failed.append(FailedTask(index, tasks[index], tries[index], f"actor died ({type(exc).__name__})"))
+                if todo:
+                    give(actor_class.remote(factory, config))
+                continue
+            if todo:
+                give(actor)
+            yield value
+        if failed:
+            raise WorkerDied(sorted(failed, key=lambda f: f.index))
     finally:
+        for actor, _ in running.values():
+            ray.kill(actor)
         if started:
             ray.shutdown()

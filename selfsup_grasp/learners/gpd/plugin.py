@@ -16,7 +16,7 @@ def candidate_labels_cost(folder: Path) -> DataCost | None:
     if not (folder / CandidateStore.FILE_NAME).is_file():
         return None
     with CandidateStore.open(folder, readonly=True) as store:
-        return DataCost(f"{store.candidates()} executed candidates", store.wall_seconds / 60)
+        return DataCost(f"{store.candidates()} executed candidates", store.wall_seconds / 60, store.workers_note)
 
 
 def model_policy(path: Path) -> str | None:

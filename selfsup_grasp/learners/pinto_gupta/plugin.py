@@ -18,7 +18,7 @@ def campaign_cost(folder: Path) -> DataCost | None:
     if not (folder / DB_NAME).is_file():
         return None
     with TrialStore.open(folder / DB_NAME, readonly=True) as store:
-        return DataCost(f"{store.count()} trials", float(store.meta("wall_seconds")) / 60)
+        return DataCost(f"{store.count()} trials", store.wall_seconds / 60, store.workers_note)
 
 
 def model_policy(path: Path) -> str | None:

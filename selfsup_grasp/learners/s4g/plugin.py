@@ -23,7 +23,7 @@ def label_set_cost(folder: Path) -> DataCost | None:
     if not (folder / LABEL_DB_NAME).is_file():
         return None
     with LabelStore.open(folder, readonly=True) as store:
-        return DataCost(f"{len(store)} labelled scenes", store.wall_seconds / 60, "2 workers")
+        return DataCost(f"{len(store)} labelled scenes", store.wall_seconds / 60, store.workers_note)
 
 
 def model_policy(path: Path) -> str | None:
