@@ -127,6 +127,34 @@ def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind, request
         assert resumed_fingerprint == fingerprint
 
 
+def test_sigterm_stops_the_workers_and_keeps_every_whole_scene(tmp_path, reference, cli):
+    """SIGTERM to the driver of a two-worker campaign (what a scheduler sends): it ends with 130,
+    its workers gone with it, the scenes stored so far whole; a rerun completes the reference."""
+    cfg, out = config(tmp_path), tmp_path / "stopped"
+    proc = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "collect", str(cfg), "--out", str(out),
+                             "--workers", "2", "--quiet"], start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline, count = time.time() + 300, 0
+    while time.time() < deadline and proc.poll() is None and count == 0:
+        time.sleep(0.05)
+        try:
+            with TrialStore.open(out / DB_NAME, readonly=True) as store:
+                count = store.count()
+        except StoreError:
+            continue
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in stderr, stderr
+    deadline, alive = time.time() + 15, ["?"]
+    while alive and time.time() < deadline:  # the workers, and the fork server once it sees its parent gone
+        time.sleep(0.2)
+        alive = subprocess.run(["pgrep", "-s", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    assert alive == [], f"processes left running: {alive}"
+    assert 0 < len(stored(out)["trial_id"]) < 40 and len(stored(out)["trial_id"]) % 10 == 0  # whole scenes
+    assert cli("collect", str(cfg), "--out", str(out), "--quiet").returncode == 0
+    assert_same(stored(out), reference)
+
+
 def snapshot(folder: Path) -> dict:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import signal
 import sys
 from types import ModuleType
 
@@ -38,8 +39,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminated(signum: int, frame: object) -> None:
+    """SIGTERM ends a job as Ctrl-C does: the pool's workers stopped, the last whole scene stored."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminated)
     keep_freed_memory()
     # NumPy's BLAS on one thread: its calls here are small (a camera transform of every pixel,
     # N x 3 by 3 x 3 products), and its idle threads spin on after each call, taking both cores

@@ -35,7 +35,7 @@ class CandidateStore(SqliteStore):
 
     def add_scene(self, scene_index: int, arrays: dict[str, np.ndarray]) -> bool:
         """Store a scene's candidates (images, points, labels, kinds) unless stored already (atomic)."""
-        with self.db:
+        with self.writing():
             cursor = self.db.execute("INSERT OR IGNORE INTO scenes VALUES (?, ?, ?, ?, ?)", (
                 scene_index, len(arrays["labels"]), int(np.sum(arrays["labels"])),
                 json.dumps([str(k) for k in arrays["kinds"]]), pack_arrays({k: arrays[k] for k in ARRAYS})))

@@ -75,7 +75,7 @@ class LabelStore(SqliteStore):
 
     def add_scene(self, scene: LabelledScene) -> bool:
         """Insert a scene unless it is stored already (atomic); True if it was added."""
-        with self.db:
+        with self.writing():
             cursor = self.db.execute(
                 "INSERT OR IGNORE INTO scenes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (scene.scene_index, json.dumps(scene.objects), json.dumps(scene.camera), pack_arrays(scene.arrays),

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import sqlite3
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
@@ -37,6 +39,17 @@ class SqliteStore:
     def __init__(self, path: Path, connection: sqlite3.Connection):
         self.path = path
         self.db = connection
+
+    @contextmanager
+    def writing(self) -> Iterator[sqlite3.Connection]:
+        """One transaction, committed whole or rolled back; a disk that is full or read-only is
+        a StoreError naming the file, the store as it was before the transaction."""
+        try:
+            with self.db:
+                yield self.db
+        except sqlite3.OperationalError as exc:
+            raise StoreError(f"{self.path}: could not write ({exc}); everything stored before is intact, and the "
+                             f"same command resumes from it once the disk has room") from None
 
     @classmethod
     def create(cls: type[S], path: str | Path, identity: dict[str, Any]) -> S:
@@ -131,7 +144,7 @@ class SqliteStore:
 
     def add_wall_seconds(self, seconds: float, workers: int | None = None) -> None:
         """Add a run's wall time, and the worker count it ran with to those recorded."""
-        with self.db:
+        with self.writing():
             self.db.execute("UPDATE meta SET value = CAST(CAST(value AS REAL) + ? AS TEXT) "
                             "WHERE key = 'wall_seconds'", (seconds,))
             if workers is not None:

@@ -128,7 +128,7 @@ class TrialStore(SqliteStore):
 
     def add_scene(self, scene: SceneRecord) -> int:
         """Insert a scene and those of its trials not stored yet, atomically; returns how many."""
-        with self.db:
+        with self.writing():
             self.db.execute(
                 "INSERT OR IGNORE INTO scenes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (scene.scene_index, scene.stage, json.dumps(scene.objects), _png(scene.rgb[..., ::-1]),
