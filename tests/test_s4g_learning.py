@@ -33,6 +33,7 @@ from selfsup_grasp.learners.s4g.net import (
 from selfsup_grasp.learners.s4g.offline import settings_of, top_grasp_feasibility
 from selfsup_grasp.learners.s4g.policy import AnalyticViewPolicy, OraclePolicy, S4GPolicy
 from selfsup_grasp.learners.s4g.surface import sample_surface
+from selfsup_grasp.learners.s4g.train import scene_labels
 from selfsup_grasp.pipeline.robot_tests import RobotTest
 from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
 from selfsup_grasp.policies.base import Policy
@@ -124,6 +125,16 @@ def test_a_points_choices_hold_the_other_samplers_target(box_surface):
     nearest = np.degrees(rotation_distance(target, labels[1].rotation_choices[both].astype(float)).min(axis=1))
     turned = np.degrees(rotation_distance(target[:, 0], labels[1].rotations[both].astype(float)))
     assert np.median(nearest) < 0.75 * np.median(turned), (np.median(nearest), np.median(turned))
+    # training on the first choice alone (`S4GTrainConfig.choices` = 1) sees the one-target set
+    stored = {"view_points": labels[0].points, "classes": labels[0].classes, "scores": labels[0].scores,
+              "rotation_choices": labels[0].rotation_choices, "offset_choices": labels[0].offset_choices}
+    one = {"view_points": plain.points, "classes": plain.classes, "scores": plain.scores,
+           "rotations": plain.rotations, "offsets": plain.offsets}
+    first, single = scene_labels(stored, 0.005, choices=1), scene_labels(one, 0.005)
+    assert first.rotations.shape == single.rotations.shape and first.rotations.shape[1] == 1
+    assert np.allclose(first.rotations, single.rotations, atol=2e-3)  # the choices are stored as float16
+    assert np.allclose(first.offsets, single.offsets, atol=1e-4)
+    assert scene_labels(stored, 0.005).rotations.shape[1] == 8
 
 
 def test_the_loss_takes_the_choice_nearest_the_prediction():

@@ -70,7 +70,7 @@ def cmd_s4g_train(args: argparse.Namespace) -> int:
     config = S4GTrainConfig(labels=tuple(args.labels), out=args.out, val=args.val, preset=args.preset,
                             epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, step_epochs=args.step_epochs,
                             seed=args.seed, augment=not args.no_augment, scenes=args.scenes,
-                            threads=args.threads)
+                            threads=args.threads, choices=args.choices)
     final = train(config, progress=not args.quiet, keep_epochs=tuple(args.keep_epochs))
     print(f"model: {args.out}/model.pt, log: {args.out}/log.csv, curve: {args.out}/curve.png")
     print(json.dumps(final))
@@ -229,6 +229,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--scenes", type=positive, help="train on the first this many scenes of each label set")
     p.add_argument("--threads", type=positive, default=2, help="torch threads (default %(default)s; 1 for two runs "
                                                                  "side by side on 2 cores)")
+    p.add_argument("--choices", type=positive, help="learn from each point's first this many frames (1: the target "
+                                                    "alone); default: all the label set keeps")
     add_seed(p)
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--keep-epochs", type=positive, nargs="*", default=[], help="also keep these epochs' models")

@@ -70,6 +70,9 @@ class S4GTrainConfig:
     trials is left out (the physical-only contrast)."""
     init: str | None = added(None)
     """A model file to start from (stage k fine-tunes stage k-1's net)."""
+    choices: int | None = added(None)
+    """Learn from each point's first this many choices of frame (1: its target alone, the paired
+    contrast to learning the nearest of all); None: all the label set keeps."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -82,6 +85,8 @@ class S4GTrainConfig:
             raise ConfigError("physical_only needs trial folders (trials)")
         if self.gamma <= 0:
             raise ConfigError(f"gamma must be > 0, got {self.gamma}")
+        if self.choices is not None and self.choices < 1:
+            raise ConfigError(f"choices must be >= 1 (or None: all), got {self.choices}")
 
 
 @dataclass
@@ -144,13 +149,15 @@ class CloudSamples:
         return float(np.mean(np.concatenate([s.classes > 0 for s in self.scenes])))
 
 
-def scene_labels(arrays: dict[str, np.ndarray], voxel: float) -> SceneLabels:
+def scene_labels(arrays: dict[str, np.ndarray], voxel: float, choices: int | None = None) -> SceneLabels:
     """A stored scene's view labels moved onto the voxel grid: each voxel takes the label of its
-    viewed point nearest the voxel's mean, the grasp centre kept where the label put it."""
+    viewed point nearest the voxel's mean, the grasp centre kept where the label put it; each
+    point keeps its first `choices` frames (None: all)."""
     cloud = voxel_cloud(arrays["view_points"], voxel)
     src = cloud.source
     if "rotation_choices" in arrays:
-        rotations, offsets = arrays["rotation_choices"][src], arrays["offset_choices"][src]
+        rotations = arrays["rotation_choices"][src][:, :choices]
+        offsets = arrays["offset_choices"][src][:, :choices]
     else:
         rotations, offsets = arrays["rotations"][src][:, None], arrays["offsets"][src][:, None]
     centres = arrays["view_points"][src][:, None] + offsets.astype(np.float32)
@@ -159,8 +166,10 @@ def scene_labels(arrays: dict[str, np.ndarray], voxel: float) -> SceneLabels:
                        view_normals(cloud.points))
 
 
-def load_clouds(folders: list[str] | tuple[str, ...], preset: str, limit: int | None = None) -> CloudSamples:
-    """The scenes of label sets on the preset's voxel grid, with their first draw of rows."""
+def load_clouds(folders: list[str] | tuple[str, ...], preset: str, limit: int | None = None,
+                choices: int | None = None) -> CloudSamples:
+    """The scenes of label sets on the preset's voxel grid, with their first draw of rows; each
+    point keeps its first `choices` frames (None: all the set keeps)."""
     p = PRESETS[preset]
     scenes, identity, sources = [], None, []
     for f, folder in enumerate(folders):
@@ -173,7 +182,7 @@ def load_clouds(folders: list[str] | tuple[str, ...], preset: str, limit: int | 
             for k in store.scene_indices()[:limit]:
                 a = store.scene(k).arrays
                 if len(a["view_points"]):
-                    scenes.append(scene_labels(a, p.voxel))
+                    scenes.append(scene_labels(a, p.voxel, choices))
                     sources.append((f, k))
     if not scenes:
         raise ConfigError(f"no labelled scenes in {', '.join(folders)}")
@@ -223,13 +232,13 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
     """On every real point: score-class accuracy, feasible-vs-not accuracy, and the ranking of
     P(feasible) (ROC AUC, average precision) beside the base rate; on labelled positives the
     median rotation error (degrees, flip-symmetric) and grasp-centre error (mm), to the nearest
-    of the point's choices (the target where a label set keeps one)."""
+    of the point's choices and to its target (the first choice; the same where a set keeps one)."""
     from sklearn.metrics import average_precision_score, roc_auc_score
 
     net.eval()
     device = next(net.parameters()).device
     truth, predicted, feasible = [], [], []
-    rot_err, trans_err = [], []
+    rot_err, trans_err, target_rot, target_trans = [], [], [], []
     for b in range(0, len(samples), batch_size):
         pick = np.arange(b, min(len(samples), b + batch_size))
         xyz, idx, classes, _, rotations, offsets, real, normals, _ = make_batch(samples, pick, None)
@@ -247,17 +256,20 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
             nearest = np.argmin(turn, axis=1)[:, None]  # the choice the net's rotation is nearest
             rot_err.append(np.take_along_axis(turn, nearest, 1)[:, 0])
             trans_err.append(np.take_along_axis(shift, nearest, 1)[:, 0])
+            target_rot.append(turn[:, 0]), target_trans.append(shift[:, 0])
     truth, predicted, feasible = np.concatenate(truth), np.concatenate(predicted), np.concatenate(feasible)
-    rot = np.concatenate(rot_err) if rot_err else np.zeros(0)
-    trans = np.concatenate(trans_err) if trans_err else np.zeros(0)
     both = 0 < (truth > 0).sum() < len(truth)
     return {"class_accuracy": float(np.mean(predicted == truth)),
             "feasible_accuracy": float(np.mean((feasible > 0.5) == (truth > 0))),
             "positive_share": float(np.mean(truth > 0)),
             "feasible_auc": float(roc_auc_score(truth > 0, feasible)) if both else float("nan"),
             "feasible_ap": float(average_precision_score(truth > 0, feasible)) if both else float("nan"),
-            "rotation_error_deg": float(np.median(rot)) if len(rot) else float("nan"),
-            "translation_error_mm": float(np.median(trans)) if len(trans) else float("nan")}
+            "rotation_error_deg": _median(rot_err), "translation_error_mm": _median(trans_err),
+            "target_rotation_error_deg": _median(target_rot), "target_translation_error_mm": _median(target_trans)}
+
+
+def _median(parts: list[np.ndarray]) -> float:
+    return float(np.median(np.concatenate(parts))) if parts else float("nan")
 
 
 def save_model(net: S4GNet, path: Path, extra: dict) -> None:
@@ -306,7 +318,7 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
     run = TrainingRun(config.out, config, seed=config.seed, threads=config.threads, progress=progress,
                       what="an S4G training run")
     out = run.out
-    data = load_clouds(config.labels, config.preset, config.scenes)
+    data = load_clouds(config.labels, config.preset, config.scenes, config.choices)
     physical = add_trials(data, config.labels[0], config) if config.trials else None
     val = load_clouds([config.val], config.preset) if config.val else None
     device = devices.current()
