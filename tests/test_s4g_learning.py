@@ -126,14 +126,13 @@ def test_a_points_choices_hold_the_other_samplers_target(box_surface):
     turned = np.degrees(rotation_distance(target[:, 0], labels[1].rotations[both].astype(float)))
     assert np.median(nearest) < 0.75 * np.median(turned), (np.median(nearest), np.median(turned))
     # training on the first choice alone (`S4GTrainConfig.choices` = 1) sees the one-target set
-    stored = {"view_points": labels[0].points, "classes": labels[0].classes, "scores": labels[0].scores,
-              "rotation_choices": labels[0].rotation_choices, "offset_choices": labels[0].offset_choices}
     one = {"view_points": plain.points, "classes": plain.classes, "scores": plain.scores,
            "rotations": plain.rotations, "offsets": plain.offsets}
+    stored = {**one, "rotation_choices": labels[0].rotation_choices.astype(np.float16),
+              "offset_choices": labels[0].offset_choices.astype(np.float16)}
     first, single = scene_labels(stored, 0.005, choices=1), scene_labels(one, 0.005)
-    assert first.rotations.shape == single.rotations.shape and first.rotations.shape[1] == 1
-    assert np.allclose(first.rotations, single.rotations, atol=2e-3)  # the choices are stored as float16
-    assert np.allclose(first.offsets, single.offsets, atol=1e-4)
+    assert first.rotations.shape[1] == 1 and np.array_equal(first.rotations, single.rotations)
+    assert np.array_equal(first.offsets, single.offsets)
     assert scene_labels(stored, 0.005).rotations.shape[1] == 8
 
 

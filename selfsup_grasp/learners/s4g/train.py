@@ -155,9 +155,10 @@ def scene_labels(arrays: dict[str, np.ndarray], voxel: float, choices: int | Non
     point keeps its first `choices` frames (None: all)."""
     cloud = voxel_cloud(arrays["view_points"], voxel)
     src = cloud.source
-    if "rotation_choices" in arrays:
-        rotations = arrays["rotation_choices"][src][:, :choices]
-        offsets = arrays["offset_choices"][src][:, :choices]
+    if "rotation_choices" in arrays:  # the target as stored exactly, its alternatives in float16
+        rotations = arrays["rotation_choices"][src][:, :choices].astype(np.float32)
+        offsets = arrays["offset_choices"][src][:, :choices].astype(np.float32)
+        rotations[:, 0], offsets[:, 0] = arrays["rotations"][src], arrays["offsets"][src]
     else:
         rotations, offsets = arrays["rotations"][src][:, None], arrays["offsets"][src][:, None]
     centres = arrays["view_points"][src][:, None] + offsets.astype(np.float32)
