@@ -9,7 +9,7 @@ from selfsup_grasp.pipeline.tables import AblationSpec, DataSizeSettings, RobotS
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
-CAMPAIGN = 'name = "{name}"\nscene = "{scene}"\ntrials = {trials}\ntrials_per_scene = 10\nworkers = 1\nseed = {seed}\n'
+CAMPAIGN = 'name = "{name}"\nscene = "{scene}"\ntrials = {trials}\ntrials_per_scene = 10\nseed = {seed}\n'
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +18,7 @@ def files(tmp_path_factory):
     (tmp / "s0.toml").write_text(CAMPAIGN.format(name="s0", scene="random_train1", trials=40, seed=1))
     (tmp / "novel.toml").write_text(CAMPAIGN.format(name="novel", scene="random_test1", trials=60, seed=2))
     (tmp / "stages.toml").write_text('name = "st"\nscene = "random_train1"\ntrials = [40, 20]\nepochs = [1, 1]\n'
-                                     'trials_per_scene = 10\nworkers = 1\nseed = 3\n')
+                                     'trials_per_scene = 10\nseed = 3\n')
     return tmp
 
 
@@ -124,7 +124,7 @@ def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tm
         AblationSpec.load(tmp_path / "bad.toml")
 
 
-S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\nworkers = 1\n' \
+S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\n' \
              '[labels]\ngeometry = "{geometry}"\nmax_pairs = 24\n'
 
 

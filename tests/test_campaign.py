@@ -16,7 +16,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
 from selfsup_grasp.learners.s4g.labels import REJECTS
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.pipeline.workers import KILL_TASK
+from selfsup_grasp.pipeline.workers import KILL_TASK, Pool
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -25,7 +25,6 @@ name = "tiny"
 scene = "random_train1"
 trials = {trials}
 trials_per_scene = 10
-workers = 1
 seed = 11
 """
 COMPARED = [c for c in ("trial_id", "scene_index", "trial_index", "u", "v", "x", "y", "z", "theta", "angle_bin",
@@ -69,8 +68,7 @@ def test_two_workers_give_the_same_trials(tmp_path, reference, monkeypatch):
     """... even when one of them is SIGKILLed on the job's second scene (the OOM killer): its
     scene is rerun on a fresh worker, and no trial is lost or stored twice."""
     monkeypatch.setenv(KILL_TASK, "1")
-    campaign = replace(CampaignSpec.load(config(tmp_path)), workers=2)
-    run_campaign(campaign, tmp_path / "two", progress=False)
+    run_campaign(CampaignSpec.load(config(tmp_path)), tmp_path / "two", progress=False, pool=2)
     assert_same(stored(tmp_path / "two"), reference)
 
 
@@ -93,7 +91,7 @@ def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind, request
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "collect", str(cfg), "--out", str(out),
-                             "--quiet"], start_new_session=True, env=env,
+                             "--workers", "1", "--quiet"], start_new_session=True, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
     count = 0
@@ -275,8 +273,7 @@ def test_stats_export_and_report(tmp_path, cli):
 
 def test_ray_backend_gives_the_same_trials(tmp_path, reference, ray_local, monkeypatch):
     monkeypatch.setenv(KILL_TASK, "2")  # an actor killed on the third scene changes nothing either
-    campaign = replace(CampaignSpec.load(config(tmp_path)), backend="ray", workers=2)
-    run_campaign(campaign, tmp_path / "ray", progress=False)
+    run_campaign(CampaignSpec.load(config(tmp_path)), tmp_path / "ray", progress=False, pool=Pool(2, "ray"))
     assert_same(stored(tmp_path / "ray"), reference)
 
 
@@ -294,7 +291,7 @@ seen so far."""
 
 
 def test_the_demo_campaign_collects_the_trials_it_always_did(tmp_path):
-    campaign = replace(CampaignSpec.load("demo"), trials=40, workers=1)
+    campaign = replace(CampaignSpec.load("demo"), trials=40)
     run_campaign(campaign, tmp_path / "demo", progress=False)
     with TrialStore.open(tmp_path / "demo" / DB_NAME, readonly=True) as store:
         assert store.count() == 40
@@ -340,9 +337,9 @@ def test_an_se3_campaign_stores_poses_and_the_judges_verdict(pose_reference):
 
 
 def test_an_se3_campaign_is_the_same_on_two_workers_and_after_a_resume(tmp_path, pose_reference):
-    two = replace(CampaignSpec.load(pose_config(tmp_path, 30)), workers=2)
-    run_campaign(replace(two, trials=15), tmp_path / "two", progress=False)  # stopped half-way through a scene
-    run_campaign(two, tmp_path / "two", progress=False)
+    two = CampaignSpec.load(pose_config(tmp_path, 30))
+    run_campaign(replace(two, trials=15), tmp_path / "two", progress=False, pool=2)  # stopped half-way through a scene
+    run_campaign(two, tmp_path / "two", progress=False, pool=2)
     planar, pose, fingerprint = stored_poses(tmp_path / "two")
     assert_same(planar, pose_reference[0])
     for c in POSE_COMPARED:

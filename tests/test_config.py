@@ -20,6 +20,18 @@ def test_unknown_key_names_file_and_key(tmp_path: Path):
         SceneSpec.load(bad)
 
 
+@pytest.mark.parametrize("key", ["workers = 2", 'backend = "ray"'])
+def test_a_pool_in_an_experiment_file_says_where_it_went(tmp_path: Path, key: str):
+    """How a job runs is the command's (--workers, --backend), so that no file's results depend
+    on it; a file written before says so, by name, rather than 'unknown key'."""
+    from selfsup_grasp.pipeline.campaign import CampaignSpec
+
+    old = tmp_path / "old.toml"
+    old.write_text(f'name = "old"\nscene = "random_train1"\ntrials = 10\n{key}\n')
+    with pytest.raises(ConfigError, match=rf"old\.toml: '{key.split()[0]}' says how to run a job.*--workers"):
+        CampaignSpec.load(old)
+
+
 def test_wrong_type_names_the_field(tmp_path: Path):
     bad = tmp_path / "bad.toml"
     bad.write_text('[objects]\ncount = [1, "five"]\n')

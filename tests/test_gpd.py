@@ -93,7 +93,7 @@ def test_pointnet_scores_each_distinct_point_once_with_the_whole_batchs_bits():
 
 
 def test_labels_resume_train_and_grasp(tmp_path):
-    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=2, per_scene=3, seed=0, workers=1)
+    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=2, per_scene=3, seed=0)
     run_candidate_labels(config, tmp_path / "whole", progress=False)
     run_candidate_labels(replace(config, scenes=1), tmp_path / "labels", progress=False)  # killed after scene 0
     assert set(load_candidate_labels(tmp_path / "labels")["scene"]) == {0}
@@ -132,7 +132,7 @@ def test_a_foreign_model_file_is_refused(tmp_path):
 def test_candidate_labels_are_the_same_for_one_worker_two_and_ray(tmp_path, ray_local):
     from selfsup_grasp.pipeline.workers import Pool
 
-    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=3, seed=2, workers=1)
+    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=3, seed=2)
     pools = {"one": Pool(1), "two": Pool(2), "ray": Pool(2, "ray")}
     for name, pool in pools.items():
         run_candidate_labels(config, tmp_path / name, progress=False, pool=pool)
@@ -144,7 +144,7 @@ def test_candidate_labels_are_the_same_for_one_worker_two_and_ray(tmp_path, ray_
 
 
 def test_a_killed_classifier_run_resumes_to_the_same_model(tmp_path):
-    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=4, seed=0, workers=1)
+    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=4, seed=0)
     run_candidate_labels(config, tmp_path / "labels", progress=False)
     whole = CandidateTrainConfig(labels=str(tmp_path / "labels"), out=str(tmp_path / "whole"), kind="gpd3",
                                  epochs=3, threads=1)

@@ -64,7 +64,7 @@ def test_the_installed_command_collects_by_name_and_by_path(installed, tmp_path)
     assert result.returncode == 0, result.stderr
     assert "+20 trials" in result.stdout and (tmp_path / "by_name" / "trials.sqlite").is_file()
     mine = tmp_path / "mine.toml"
-    mine.write_text('name = "mine"\nscene = "random_train1"\ntrials = 5\ntrials_per_scene = 5\nworkers = 1\n')
+    mine.write_text('name = "mine"\nscene = "random_train1"\ntrials = 5\ntrials_per_scene = 5\n')
     result = run(["selfsup-grasp", "collect", str(mine), "--out", "by_path", "--quiet"], installed, tmp_path)
     assert result.returncode == 0, result.stderr
     result = run(["selfsup-grasp", "collect", "no_such_campaign", "--out", "x"], installed, tmp_path)

@@ -44,7 +44,6 @@ name = "{name}"
 scene = "random_train1"
 scenes = {scenes}
 seed = 3
-workers = 1
 
 [labels]
 geometry = "{geometry}"
@@ -63,10 +62,9 @@ def labels(tmp_path_factory):
     """A 4-scene label set of single training objects, made by 2 workers, one of them SIGKILLed
     on the second scene (the tests below find it equal to undisturbed runs)."""
     root = tmp_path_factory.mktemp("s4g")
-    config = replace(LabelConfig.load(label_config(root)), workers=2)
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv(KILL_TASK, "1")
-        run_labels(config, root / "labels", progress=False)
+        run_labels(LabelConfig.load(label_config(root)), root / "labels", progress=False, pool=2)
     return root
 
 
@@ -286,7 +284,7 @@ def test_pile_labels_do_not_depend_on_which_worker_labelled_what(tmp_path):
     grasps (the labeller's cache knew objects by name and scale alone): one worker and two agree."""
     config = replace(LabelConfig.load("s4g/labels_pile"), scenes=2)
     for workers in (1, 2):
-        run_labels(replace(config, workers=workers), tmp_path / f"w{workers}", progress=False)
+        run_labels(config, tmp_path / f"w{workers}", progress=False, pool=workers)
     with (LabelStore.open(tmp_path / "w1", readonly=True) as one,
           LabelStore.open(tmp_path / "w2", readonly=True) as two):
         assert one.scene_indices() == two.scene_indices() == [0, 1]

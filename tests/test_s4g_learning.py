@@ -225,7 +225,7 @@ class StoredFrames(Policy):
 
 
 def test_the_offline_metric_judges_as_the_labeller(tmp_path):
-    config = LabelConfig(name="offline", scene="random_train1", scenes=3, seed=5, workers=1,
+    config = LabelConfig(name="offline", scene="random_train1", scenes=3, seed=5,
                          labels=LabelSettings(max_pairs=24))
     run_labels(config, tmp_path / "labels", progress=False)
     with LabelStore.open(tmp_path / "labels", readonly=True) as store:

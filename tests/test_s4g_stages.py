@@ -95,10 +95,10 @@ def test_weights_leave_out_unlabelled_points_and_scale_hard_negatives():
 @pytest.mark.slow
 def test_a_staged_run_lands_its_trials_on_the_label_scenes_and_resumes(tmp_path):
     labels = tmp_path / "labels"
-    run_labels(LabelConfig(name="tiny", scene="random_train1", scenes=3, seed=3, workers=1), labels, progress=False)
+    run_labels(LabelConfig(name="tiny", scene="random_train1", scenes=3, seed=3), labels, progress=False)
     train(S4GTrainConfig(labels=(str(labels),), out=str(tmp_path / "s0"), epochs=1), progress=False)
     spec = S4GStagesSpec(name="tiny", labels=str(labels), stage0=str(tmp_path / "s0" / "model.pt"), trials=[6],
-                         epochs=[1], physical_only_epochs=1, workers=1)
+                         epochs=[1], physical_only_epochs=1)
     stages = run_s4g_stages(spec, tmp_path / "run", progress=False)
     assert [s.name for s in stages] == ["stage0", "stage1", "physical_only"]
     assert [s.attempts for s in stages] == [0, 6, 6] and all(s.model.is_file() for s in stages)

@@ -29,7 +29,7 @@ def opinionated_model(path: Path) -> Path:
 
 def test_stage_k_samples_by_the_prior(tmp_path):
     model = opinionated_model(tmp_path / "model.pt")
-    campaign = CampaignSpec(name="k", scene="random_train1", trials=40, trials_per_scene=10, workers=1, seed=4,
+    campaign = CampaignSpec(name="k", scene="random_train1", trials=40, trials_per_scene=10, seed=4,
                             stage=1, policy="prior", model=str(model))
     run_campaign(campaign, tmp_path / "c", progress=False)
     net, meta = load_model(model)
@@ -52,7 +52,7 @@ def test_stage_k_samples_by_the_prior(tmp_path):
 def test_staged_run_aggregates_and_resumes(tmp_path):
     config = tmp_path / "stages.toml"
     config.write_text('name = "s"\nscene = "random_train1"\ntrials = [40, 20]\nepochs = [1, 1]\n'
-                      'trials_per_scene = 10\nworkers = 1\nseed = 2\n'
+                      'trials_per_scene = 10\nseed = 2\n'
                       'stage_scenes = ["random_train1", "random_train5"]\n')
     spec = StagesSpec.load(config)
     summaries = run_stages(spec, tmp_path / "run", progress=False)

@@ -19,7 +19,6 @@ name = "{name}"
 scene = "{scene}"
 trials = {trials}
 trials_per_scene = 10
-workers = 1
 seed = {seed}
 """
 

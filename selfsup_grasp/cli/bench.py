@@ -49,8 +49,8 @@ def cmd_bench_collect(args: argparse.Namespace) -> int:
           f"{campaign.trials_per_scene} per scene")
     for workers in args.workers:
         with tempfile.TemporaryDirectory() as tmp:
-            run = run_campaign(replace(campaign, trials=args.trials, workers=workers), Path(tmp) / "c",
-                               progress=False)
+            run = run_campaign(replace(campaign, trials=args.trials), Path(tmp) / "c", progress=False,
+                               pool=workers)
             with TrialStore.open(Path(tmp) / "c" / DB_NAME, readonly=True) as store:
                 stats = campaign_stats(store)
         peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,

@@ -35,16 +35,16 @@ def load_campaign(args: argparse.Namespace):
 
     campaign = CampaignSpec.load(args.config)
     try:
-        return replace(campaign, **overrides(args, "trials", "workers", "seed", "backend", "ray_address"))
+        return replace(campaign, **overrides(args, "trials", "seed"))
     except ValueError as exc:
         raise ConfigError(f"{args.config}: {exc}") from None
 
 
-def collect(campaign, out: Path, progress: bool) -> None:
-    """Run (or resume) a campaign into `out`, write its report and print a summary."""
+def collect(campaign, out: Path, pool, progress: bool) -> None:
+    """Run (or resume) a campaign into `out` on `pool`, write its report and print a summary."""
     from selfsup_grasp.pipeline.campaign import run_campaign
 
-    run = run_campaign(campaign, out, progress=progress)
+    run = run_campaign(campaign, out, progress=progress, pool=pool)
     with TrialStore.open(out / DB_NAME, readonly=True) as store:
         stats = write_report(store, out)
     print(f"{campaign.name}: +{run.added} trials in {run.seconds:.1f} s "
@@ -64,7 +64,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """The quick start: the demo campaign end to end, and a picture of grasps."""
     out = Path(args.out)
     start = time.perf_counter()
-    collect(load_campaign(args), out / "campaign", progress=True)
+    collect(load_campaign(args), out / "campaign", pool_of(args, args.workers), progress=True)
     picture("random_train5", 0, 12, out / "grasps.png")
     print(f"demo done in {time.perf_counter() - start:.0f} s: see {out}/")
     return 0
@@ -72,7 +72,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_collect(args: argparse.Namespace) -> int:
     """Run (or resume) a collection campaign into --out, then write its report."""
-    collect(load_campaign(args), Path(args.out), progress=not args.quiet)
+    collect(load_campaign(args), Path(args.out), pool_of(args, args.workers), progress=not args.quiet)
     return 0
 
 
@@ -144,13 +144,14 @@ def add_commands(commands: Commands) -> None:
     p = commands.add("demo", cmd_demo, "quick start: the demo campaign end to end, and a picture of grasps")
     p.add_argument("--config", default="demo", help="campaign TOML, or a shipped name (default %(default)s)")
     p.add_argument("--trials", type=positive, default=None)
+    add_pool(p, 2)
     add_out(p, "runs/demo")
 
     p = commands.add("collect", cmd_collect, "run or resume a collection campaign")
     p.add_argument("config", help="campaign TOML (experiments/...)")
     add_out(p, help="campaign folder; an existing one is resumed")
     p.add_argument("--trials", type=positive)
-    add_pool(p)
+    add_pool(p, 2)
     add_seed(p, None, help="override the campaign's seed")
     add_quiet(p)
 

@@ -23,8 +23,8 @@ def cmd_gpd_labels(args: argparse.Namespace) -> int:
     """Physical labels for candidate classifiers: sampled candidates executed in training scenes."""
     from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig, run_candidate_labels
 
-    config = replace(CandidateLabelConfig.load(args.config), **overrides(args, "scenes", "workers"))
-    n = run_candidate_labels(config, args.out, progress=not args.quiet, pool=pool_of(args, config.workers))
+    config = replace(CandidateLabelConfig.load(args.config), **overrides(args, "scenes"))
+    n = run_candidate_labels(config, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     print(f"{n} labelled candidates in {args.out}")
     return 0
 
@@ -45,7 +45,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("config", help="candidate-label TOML (experiments/gpd/...)")
     add_out(p)
     p.add_argument("--scenes", type=positive)
-    add_pool(p)
+    add_pool(p, 2)
     add_quiet(p)
     p = gpd.add("train", cmd_gpd_train, "train a candidate classifier: gpd3, gpd12 (images) or pointnet (points); "
                 "resumes")

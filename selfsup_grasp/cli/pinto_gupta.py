@@ -15,10 +15,12 @@ from selfsup_grasp.cli.common import (
     Commands,
     add_device,
     add_out,
+    add_pool,
     add_quiet,
     add_seed,
     jsonable,
     non_negative,
+    pool_of,
     positive,
 )
 from selfsup_grasp.core import seeding
@@ -63,7 +65,7 @@ def cmd_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, run_stages
 
     spec = StagesSpec.load(args.config)
-    summaries = run_stages(spec, args.out, progress=not args.quiet)
+    summaries = run_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     header = ["stage", "trials (valid)", "hard negatives", "val balanced acc", "model"]
     rows = [(s.stage, s.valid_trials or "-", s.hard_negatives if s.stage else "-", f"{s.val_balanced_accuracy:.3f}",
              s.model) for s in summaries]
@@ -79,7 +81,8 @@ def cmd_testset(args: argparse.Namespace) -> int:
     campaign = CampaignSpec.load(args.config)
     if args.trials:
         campaign = replace(campaign, trials=args.trials)
-    index = build_testset(campaign, args.out, args.size, args.oracle_points, args.seed, progress=not args.quiet)
+    index = build_testset(campaign, args.out, args.size, args.oracle_points, args.seed, progress=not args.quiet,
+                          pool=pool_of(args, args.workers))
     print(f"test set {args.out}: {index['size']} points ({index['positives']} successes, {index['negatives']} "
           f"failures), seed {index['seed']}, oracle labels at {len(index['oracle_trial_ids'])} points")
     return 0
@@ -171,6 +174,7 @@ def add_commands(commands: Commands) -> None:
     p = commands.add("stage", cmd_stage, "multi-stage learning: random stage 0, then stages chosen by the net")
     p.add_argument("config", help="stages TOML (experiments/stages_small.toml)")
     add_out(p)
+    add_pool(p, 2)
     add_quiet(p)
 
     p = commands.add("baselines", cmd_baselines, "heuristic, HoG kNN and HoG SVM baselines on the test set")
@@ -194,6 +198,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--oracle-points", dest="oracle_points", type=non_negative, default=300)
     p.add_argument("--trials", type=positive)
     add_seed(p)
+    add_pool(p, 2)
     add_quiet(p)
 
     p = commands.add("evaluate", cmd_evaluate, "a model on the test set: accuracy, per-bin, calibration, oracle")

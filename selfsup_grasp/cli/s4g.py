@@ -33,10 +33,10 @@ def cmd_s4g_labels(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_stats, run_labels
 
     config = LabelConfig.load(args.config)
-    config = replace(config, **overrides(args, "scenes", "workers", "seed"))
-    run = run_labels(config, args.out, progress=not args.quiet, pool=pool_of(args, config.workers))
+    config = replace(config, **overrides(args, "scenes", "seed"))
+    run = run_labels(config, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     print(f"{run.added} scenes labelled in {run.seconds:.1f} s ({60 * run.added / max(run.seconds, 1e-9):.1f} "
-          f"scenes/min, {run.view_points / max(run.seconds, 1e-9):.0f} labelled points/s, {config.workers} workers); "
+          f"scenes/min, {run.view_points / max(run.seconds, 1e-9):.0f} labelled points/s, {args.workers} workers); "
           f"{run.total} of {config.scenes} stored in {args.out}")
     for name, value in label_stats(args.out, args.out):
         print(f"  {name}: {value}")
@@ -134,9 +134,9 @@ def cmd_s4g_consistency(args: argparse.Namespace) -> int:
     if overrides:
         labels = replace(config.labels, **overrides)
         config = replace(config, labels=labels)
-    config = replace(config, seed=args.seed, workers=args.workers)
+    config = replace(config, seed=args.seed)
     for name, value in label_consistency(config, args.scenes, progress=not args.quiet,
-                                             pool=pool_of(args, config.workers)).items():
+                                         pool=pool_of(args, args.workers)).items():
         print(f"{name}: {value:.4g}" if isinstance(value, float) else f"{name}: {value}")
     return 0
 
@@ -175,8 +175,7 @@ def cmd_s4g_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec, run_s4g_stages, stage_report
 
     spec = S4GStagesSpec.load(args.config)
-    spec = replace(spec, **overrides(args, "workers"))
-    stages = run_s4g_stages(spec, args.out, progress=not args.quiet)
+    stages = run_s4g_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     for stage in stages:
         print(f"{stage.name}: model {stage.model}" + (f", trials {stage.campaign}" if stage.campaign else "")
               + f" ({stage.analytic_scenes} analytic scenes, {stage.attempts} physical attempts)")
@@ -200,7 +199,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("config", help="label-set TOML (experiments/s4g/...)")
     p.add_argument("--out", required=True, help="label-set folder; an existing one is resumed")
     p.add_argument("--scenes", type=positive)
-    add_pool(p)
+    add_pool(p, 2)
     add_seed(p, None, help="override the label set's seed")
     add_quiet(p)
 
@@ -289,7 +288,7 @@ def add_commands(commands: Commands) -> None:
     add_device(p)
     p.add_argument("config", help="stages TOML (experiments/s4g/stages_small.toml)")
     add_out(p)
-    add_workers(p)
+    add_pool(p, 2)
     add_quiet(p)
 
     p = commands.group("bench", BENCH).add("s4g", cmd_bench_s4g,

@@ -38,5 +38,5 @@ def add_commands(commands: Commands) -> None:
     add_out(p)
     p.add_argument("--reuse-stage0", dest="reuse_stage0", help="an existing stage-0 campaign folder")
     p.add_argument("--reuse-testset", dest="reuse_testset", help="an existing test-set folder")
-    add_pool(p, 1)  # robot-test episodes; campaigns and label sets keep their files' workers
+    add_pool(p, 2)  # every job of the table: campaigns, label sets, robot-test episodes
     add_quiet(p)

@@ -32,6 +32,10 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
+HOW_TO_RUN = ("workers", "backend", "ray_address")
+"""Keys that once sat in experiment files: the pool a job runs on is the command's (`--workers`)."""
+
+
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     """Build dataclass `cls` from `data`, recursing into nested dataclass fields.
 
@@ -42,6 +46,10 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
+    how = [key for key in unknown if key in HOW_TO_RUN]
+    if how:
+        raise ConfigError(f"{where}: {how[0]!r} says how to run a job, not what it makes; it is no longer a file's "
+                          f"key: give --workers / --backend / --ray-address on the command line (drop it here)")
     if unknown:
         raise ConfigError(
             f"{where}: unknown key {unknown[0]!r} (known keys: {', '.join(sorted(fields))})"

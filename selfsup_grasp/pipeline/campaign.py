@@ -30,7 +30,7 @@ from selfsup_grasp.data.store import SceneRecord, TrialStore
 from selfsup_grasp.learners.registry import privileged_provider
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool, as_pool, map_tasks
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy, RandomPosePolicy
 from selfsup_grasp.policies.registry import make_policy, parse_spec
@@ -52,8 +52,6 @@ class CampaignSpec:
     """Trials to collect in all."""
     trials_per_scene: int = 10
     """Trials run from one settled, rendered scene (save/restore between them)."""
-    workers: int = 2
-    """Processes, each with its own PyBullet client; 1 runs in this process."""
     seed: int = 0
     stage: int = 0
     split: Literal["train", "test"] | None = None
@@ -70,17 +68,13 @@ class CampaignSpec:
     judge: str | None = added(None)
     """Privileged truth a learner provides (e.g. 's4g-verdict') that judges every executed grasp
     against the complete scene; its verdict and score are stored beside the gripper's label."""
-    backend: Literal["local", "ray"] = "local"
-    ray_address: str | None = None
-    """For backend 'ray': a cluster address for `ray.init`, or None for a local Ray."""
     roi: RoiSettings = field(default_factory=RoiSettings)
 
     def __post_init__(self) -> None:
         if self.trials <= 0:
             raise ValueError(f"trials must be > 0, got {self.trials}")
-        if self.trials_per_scene <= 0 or self.workers <= 0:
-            raise ValueError(f"trials_per_scene and workers must be > 0, got "
-                             f"{self.trials_per_scene} and {self.workers}")
+        if self.trials_per_scene <= 0:
+            raise ValueError(f"trials_per_scene must be > 0, got {self.trials_per_scene}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if (self.policy == "prior") != (self.model is not None):
@@ -106,10 +100,10 @@ class CampaignSpec:
         return spec
 
     def identity(self) -> dict[str, Any]:
-        """What determines the trials: everything but how many, and how they are run."""
+        """What determines the trials: everything but how many (how they are run, the pool, is
+        not the spec's)."""
         mine = to_dict(self)
-        for key in ("trials", "workers", "backend", "ray_address"):
-            mine.pop(key)
+        mine.pop("trials")
         spec = self.scene_spec()
         mine["scene"] = to_dict(spec)
         if spec.physics.protocol != "standard":  # its constants, so a store made under others is not resumed
@@ -228,21 +222,21 @@ def pending_tasks(campaign: CampaignSpec, store: TrialStore) -> list[tuple[int, 
     return [(k, n) for k, n in enumerate(campaign.scene_counts()) if done.get(k, 0) < n]
 
 
-def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True) -> CampaignRun:
-    """Collect (or resume) `campaign` into folder `out`."""
+def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True,
+                 pool: Pool | int = 1) -> CampaignRun:
+    """Collect (or resume) `campaign` into folder `out` on `pool` (the same trials on any)."""
     from tqdm import tqdm
 
-    out = Path(out)
+    out, pool = Path(out), as_pool(pool)
     store = open_campaign_store(campaign, out)
     log = (out / "log.txt").open("a")
     try:
         tasks = pending_tasks(campaign, store)
         already = store.count()
         log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {'resume' if already else 'start'}: {already} of "
-                  f"{campaign.trials} trials stored, {len(tasks)} scenes to go, workers={campaign.workers} "
-                  f"backend={campaign.backend}\n")
+                  f"{campaign.trials} trials stored, {len(tasks)} scenes to go, workers={pool.workers} "
+                  f"backend={pool.backend}\n")
         log.flush()
-        pool = Pool(campaign.workers, campaign.backend, campaign.ray_address)
         start = time.perf_counter()
         added = successes = 0
         bar = tqdm(total=campaign.trials, initial=already, unit="trial", desc=campaign.name,

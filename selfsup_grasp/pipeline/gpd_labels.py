@@ -31,7 +31,7 @@ from selfsup_grasp.learners.gpd.candidates import (
 )
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool, as_pool, map_tasks
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 
@@ -44,7 +44,6 @@ class CandidateLabelConfig:
     scenes: int = 400
     per_scene: int = 10
     seed: int = 0
-    workers: int = 2
 
     @classmethod
     def load(cls, path: str | Path) -> "CandidateLabelConfig":
@@ -84,13 +83,13 @@ class CandidateLabeller:
 
 
 def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress: bool = True,
-                         pool: Pool | None = None) -> int:
-    """Label (or resume) `config.scenes` scenes into the store in folder `out` on `pool`
-    (default: `config.workers` local processes); returns the candidates stored."""
+                         pool: Pool | int = 1) -> int:
+    """Label (or resume) `config.scenes` scenes into the store in folder `out` on `pool` (the
+    same candidates on any); returns the candidates stored."""
     from tqdm import tqdm
 
     identity = to_dict(config)
-    identity.pop("scenes"), identity.pop("workers")  # more scenes or workers extend the same set
+    identity.pop("scenes")  # more scenes extend the same set
     try:
         store = CandidateStore.resume_or_create(Path(out), identity, to_dict(config))
     except StoreError as exc:
@@ -101,7 +100,7 @@ def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress
         start = time.perf_counter()
         bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                    disable=not progress, mininterval=1.0)
-        pool = pool or Pool(config.workers)
+        pool = as_pool(pool)
         for index, arrays in map_tasks(CandidateLabeller, config, tasks, pool):
             store.add_scene(index, arrays)
             bar.update(1)

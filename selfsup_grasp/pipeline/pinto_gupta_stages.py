@@ -19,6 +19,7 @@ from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.pipeline.workers import Pool
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,6 @@ class StagesSpec:
     epochs: list[int]
     """Training epochs of each stage (stage k > 0 fine-tunes)."""
     trials_per_scene: int = 10
-    workers: int = 2
     seed: int = 0
     gamma: float = 3.0
     aggregate: bool = True
@@ -59,7 +59,7 @@ class StagesSpec:
 def stage_campaign(spec: StagesSpec, k: int, model: str | None) -> CampaignSpec:
     scene = spec.stage_scenes[k] if spec.stage_scenes else spec.scene
     return CampaignSpec(name=f"{spec.name}_stage{k}", scene=scene, trials=spec.trials[k],
-                        trials_per_scene=spec.trials_per_scene, workers=spec.workers,
+                        trials_per_scene=spec.trials_per_scene,
                         seed=seeding.stage_seed(spec.seed, k), stage=k, policy="prior" if model else "random",
                         model=model, roi=spec.roi)
 
@@ -83,8 +83,8 @@ class StageSummary:
     """The model's class-balanced accuracy on its validation scenes (last epoch)."""
 
 
-def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list[StageSummary]:
-    """All stages into `out/stage<k>/{campaign,model}`; returns one summary per stage."""
+def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True, pool: Pool | int = 1) -> list[StageSummary]:
+    """All stages into `out/stage<k>/{campaign,model}`, the trials on `pool`; one summary per stage."""
     out = Path(out)
     for k in range(len(spec.trials)):
         campaign = stage_campaign(spec, k, None)
@@ -101,7 +101,7 @@ def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True) -> list
                 raise ConfigError(f"stage0 {folder}: no campaign store there")
         else:
             folder = stage_dir / "campaign"
-            run_campaign(stage_campaign(spec, k, model), folder, progress=progress)
+            run_campaign(stage_campaign(spec, k, model), folder, progress=progress, pool=pool)
         campaigns.append(folder)
         data = campaigns if spec.aggregate else [folder]
         weights = [1.0 if i == 0 else spec.gamma for i in range(len(campaigns))] if spec.aggregate else [1.0]

@@ -60,7 +60,7 @@ def stage0_campaign(cells: Cells) -> Path:
     folder = cells.out / "cells" / "stage0"
     campaign = CampaignSpec.load(cells.spec.stage0)
     cells.cached(folder, {"campaign": campaign.identity(), "trials": campaign.trials},
-                lambda: run_campaign(campaign, folder, progress=cells.progress).total)
+                lambda: run_campaign(campaign, folder, progress=cells.progress, pool=cells.pool).total)
     return folder
 
 
@@ -72,7 +72,8 @@ def testset_folder(cells: Cells) -> Path:
     key = {"campaign": campaign.identity(), "size": cells.spec.test_size, "oracle": cells.spec.oracle_points,
            "seed": cells.spec.seed}
     cells.cached(folder, key, lambda: build_testset(campaign, folder, cells.spec.test_size, cells.spec.oracle_points,
-                                                   cells.spec.seed, progress=cells.progress)["size"])
+                                                   cells.spec.seed, progress=cells.progress,
+                                                   pool=cells.pool)["size"])
     return folder
 
 
@@ -104,7 +105,7 @@ def policy_campaign(cells: Cells, k: int, model: Path) -> Path:
     folder = cells.out / "cells" / "policy_test" / f"stage{k}"
     cells.cached(folder, {"campaign": {**campaign.identity(), "model": content_hash(model)},
                          "trials": campaign.trials},
-                lambda: run_campaign(campaign, folder, progress=cells.progress).total)
+                lambda: run_campaign(campaign, folder, progress=cells.progress, pool=cells.pool).total)
     return folder
 
 
@@ -141,7 +142,7 @@ def staged_run(cells: Cells, aggregate: bool = True) -> list[StageSummary]:
     spec = StagesSpec.load(cells.spec.need("stages"))
     spec = replace(spec, stage0=str(stage0_campaign(cells)), aggregate=aggregate, preset=cells.spec.preset)
     return run_stages(spec, cells.out / "cells" / ("stages" if aggregate else "stages_no_aggregation"),
-                      progress=cells.progress)
+                      progress=cells.progress, pool=cells.pool)
 
 
 @table("methods")

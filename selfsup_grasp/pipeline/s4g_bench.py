@@ -25,9 +25,9 @@ def bench_s4g(config: str, scenes: int, workers: int, model: str | None, decisio
 
     lines = []
     if scenes:  # 0: decisions only
-        label_config = replace(LabelConfig.load(config), scenes=scenes, workers=workers)
+        label_config = replace(LabelConfig.load(config), scenes=scenes)
         with tempfile.TemporaryDirectory() as tmp:
-            run = run_labels(label_config, Path(tmp) / "labels", progress=False)
+            run = run_labels(label_config, Path(tmp) / "labels", progress=False, pool=workers)
             stats = dict(label_stats(Path(tmp) / "labels"))
         per_min = 60 * run.added / run.seconds
         lines.append(f"labels ({label_config.scene}, {workers} workers, {scenes} scenes): {per_min:.1f} scenes/min, "

@@ -42,7 +42,7 @@ from selfsup_grasp.learners.s4g.labels import (
 from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.trials import settle_scene
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool, as_pool, map_tasks
 from selfsup_grasp.sim.objects import ObjectSpec
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.sim.shapes import collision_parts
@@ -61,21 +61,20 @@ class ViewSettings:
 
 @dataclass(frozen=True)
 class LabelConfig:
-    """A label set (`experiments/s4g/*.toml`): scenes, seed, workers and the labeller's constants."""
+    """A label set (`experiments/s4g/*.toml`): scenes, seed and the labeller's constants."""
 
     name: str = "s4g_labels"
     scene: str = "random_train5"
     scenes: int = 1000
     seed: int = 0
-    workers: int = 2
     kept_rejects: int = 256
     """Rejected candidate frames kept per scene (with why), for the analytic-vs-physical table."""
     labels: LabelSettings = field(default_factory=LabelSettings)
     view: ViewSettings = field(default_factory=ViewSettings)
 
     def __post_init__(self) -> None:
-        if self.scenes <= 0 or self.workers <= 0:
-            raise ValueError(f"scenes and workers must be > 0, got scenes={self.scenes} workers={self.workers}")
+        if self.scenes <= 0:
+            raise ValueError(f"scenes must be > 0, got {self.scenes}")
 
     @classmethod
     def load(cls, path: str | Path) -> "LabelConfig":
@@ -85,11 +84,11 @@ class LabelConfig:
         return SceneSpec.load(self.scene)
 
     def identity(self) -> dict[str, Any]:
-        """What makes the labels: everything but the scene count and the workers. A scene with
+        """What makes the labels: everything but the scene count. A scene with
         primitives says that they are known by their size, so that a label set made before
         (every box labelled as its worker's first box) is not resumed by this labeller."""
         out = to_dict(self)
-        out.pop("scenes"), out.pop("workers")
+        out.pop("scenes")
         spec = self.scene_spec()
         out["scene"] = to_dict(spec)
         if spec.holds_primitives:
@@ -267,13 +266,13 @@ class ReseedLabeller(SceneLabeller):
 
 
 def label_consistency(config: LabelConfig, scenes: int, progress: bool = True,
-                      pool: Pool | None = None) -> dict[str, float]:
+                      pool: Pool | int = 1) -> dict[str, float]:
     """Over `scenes` scenes of the config: the share of view points whose feasibility flips when
     the pair sampler is reseeded, and on points positive both times the median change of the
     kept frame (rotation, flip-symmetric; grasp centre)."""
     from tqdm import tqdm
 
-    rows = list(tqdm(map_tasks(ReseedLabeller, config, list(range(scenes)), pool or Pool(config.workers)), total=scenes,
+    rows = list(tqdm(map_tasks(ReseedLabeller, config, list(range(scenes)), pool), total=scenes,
                      desc="label consistency", unit="scene", disable=not progress, mininterval=1.0))
     cat = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
     return {"scenes": scenes, "view points": len(cat["flipped"]), "feasibility flipped": float(cat["flipped"].mean()),
@@ -299,9 +298,9 @@ class LabelRun:
     """Labelled view points added by this run."""
 
 
-def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool: Pool | None = None) -> LabelRun:
+def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool: Pool | int = 1) -> LabelRun:
     """Label (or resume) `config.scenes` scenes into folder `out`, with scenes/s and an ETA, on
-    `pool` (default: `config.workers` local processes)."""
+    `pool` (the same labels on any)."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -312,7 +311,7 @@ def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool
         bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
                    disable=not progress, mininterval=1.0, smoothing=0.1)
         start, added, points = time.perf_counter(), 0, 0
-        pool = pool or Pool(config.workers)
+        pool = as_pool(pool)
         for scene in map_tasks(SceneLabeller, config, tasks, pool):
             if store.add_scene(scene):
                 added += 1

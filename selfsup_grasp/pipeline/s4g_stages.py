@@ -31,6 +31,7 @@ from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g.plugin import VERDICT
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.pipeline.workers import Pool
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,6 @@ class S4GStagesSpec:
     val: str | None = None
     """A held-out label set measured after every epoch."""
     physical_only: bool = True
-    workers: int = 2
     preset: str = "small"
 
     def __post_init__(self) -> None:
@@ -105,13 +105,14 @@ def stage_campaign(spec: S4GStagesSpec, name: str, policy: str, trials: int, sta
     """Trials spread evenly over the label set's scenes, judged by the labeller."""
     scene, seed, scenes = label_scenes(spec)
     return CampaignSpec(name=f"{spec.name}_{name}", scene=scene, trials=trials,
-                        trials_per_scene=math.ceil(trials / scenes), workers=spec.workers, seed=seed, stage=stage,
+                        trials_per_scene=math.ceil(trials / scenes), seed=seed, stage=stage,
                         policy=policy, judge=VERDICT)
 
 
-def run_s4g_stages(spec: S4GStagesSpec, out: str | Path, progress: bool = True) -> list[S4GStage]:
+def run_s4g_stages(spec: S4GStagesSpec, out: str | Path, progress: bool = True,
+                   pool: Pool | int = 1) -> list[S4GStage]:
     """Stage 0, the stages after it and the physical-only contrast, into `out/stage<k>/{campaign,model}`
-    and `out/physical_only/`; every step resumes where it stopped."""
+    and `out/physical_only/`, the trials on `pool`; every step resumes where it stopped."""
     out = Path(out)
     _, _, scenes = label_scenes(spec)
     base = S4GTrainConfig(labels=(spec.labels,), out="", val=spec.val, preset=spec.preset,
@@ -129,7 +130,7 @@ def run_s4g_stages(spec: S4GStagesSpec, out: str | Path, progress: bool = True) 
     for k, (trials, epochs) in enumerate(zip(spec.trials, spec.epochs), start=1):
         folder = out / f"stage{k}" / "campaign"
         run_campaign(stage_campaign(spec, f"stage{k}", f"s4g:{model}?{spec.choose}", trials, k), folder,
-                     progress=progress)
+                     progress=progress, pool=pool)
         campaigns.append(str(folder))
         train(replace(base, out=str(out / f"stage{k}" / "model"), trials=tuple(campaigns), epochs=epochs,
                       lr=spec.lr, init=str(model)), progress=progress)
@@ -138,7 +139,7 @@ def run_s4g_stages(spec: S4GStagesSpec, out: str | Path, progress: bool = True) 
     if spec.physical_only:
         folder = out / "physical_only" / "campaign"
         run_campaign(stage_campaign(spec, "physical_only", "random-pose", sum(spec.trials), 1), folder,
-                     progress=progress)
+                     progress=progress, pool=pool)
         train(replace(base, out=str(out / "physical_only" / "model"), trials=(str(folder),), physical_only=True,
                       epochs=spec.physical_only_epochs), progress=progress)
         stages.append(S4GStage("physical_only", out / "physical_only" / "model" / "model.pt", folder,

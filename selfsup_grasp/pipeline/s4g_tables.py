@@ -29,7 +29,7 @@ def s4g_label_set(cells: Cells, config: str, scenes: int) -> Path:
     labels = replace(LabelConfig.load(config), scenes=scenes)
     folder = cells.out / "cells" / "s4g_labels" / labels.name
     cells.cached(folder, {"labels": labels.identity(), "scenes": scenes},
-                lambda: run_labels(labels, folder, progress=cells.progress).total)
+                lambda: run_labels(labels, folder, progress=cells.progress, pool=cells.pool).total)
     return folder
 
 

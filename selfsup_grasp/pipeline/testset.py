@@ -28,14 +28,14 @@ from selfsup_grasp.sim.scene import World
 
 
 def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_points: int, seed: int = 0,
-                  progress: bool = True) -> dict:
-    """Collect (or resume) the novel-object campaign, balance it, compute oracle labels."""
+                  progress: bool = True, pool: Pool | int = 1) -> dict:
+    """Collect (or resume) the novel-object campaign, balance it, compute oracle labels, on `pool`."""
     out = Path(out)
     spec = campaign.scene_spec()
     if spec.objects.source == "random_urdfs" and spec.objects.split != "test" and not spec.exact_objects:
         raise ConfigError(f"test-set campaign {campaign.name!r} draws {spec.objects.split!r} objects; "
                           f"the test set must be novel objects (split = 'test')")
-    run_campaign(campaign, out / "campaign", progress=progress)
+    run_campaign(campaign, out / "campaign", progress=progress, pool=pool)
     index_path = out / TESTSET_FILE
     if index_path.exists():
         index = json.loads(index_path.read_text())
@@ -50,7 +50,7 @@ def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_poi
                  "campaign_config": campaign.identity()}
         write_json_atomic(index_path, index, indent=1)
     if not (out / ORACLE_FILE).exists() and index["oracle_trial_ids"]:
-        outcomes = oracle_outcomes(campaign, out / "campaign", index["oracle_trial_ids"], progress)
+        outcomes = oracle_outcomes(campaign, out / "campaign", index["oracle_trial_ids"], progress, pool)
         with atomic_path(out / ORACLE_FILE) as tmp:
             np.savez(tmp, trial_id=np.array(index["oracle_trial_ids"]), success=outcomes)
     return index
@@ -85,7 +85,8 @@ class OracleReplayer:
         self.world.close()
 
 
-def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int], progress: bool = True) -> np.ndarray:
+def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int], progress: bool = True,
+                    pool: Pool | int = 1) -> np.ndarray:
     """Success of all 18 bin-centre angles at each test point, replayed from its scene."""
     from tqdm import tqdm
 
@@ -97,7 +98,6 @@ def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int], 
             (int(t["trial_id"][i]), float(t["u"][i]), float(t["v"][i]), float(t["x"][i]), float(t["y"][i])))
     tasks = sorted(by_scene.items())
     results: dict[int, list[int]] = {}
-    pool = Pool(campaign.workers, campaign.backend, campaign.ray_address)
     bar = tqdm(total=len(trial_ids) * ANGLE_BINS, unit="try", desc="oracle", mininterval=1.0, disable=not progress)
     for rows in map_tasks(OracleReplayer, campaign, tasks, pool):
         results.update(rows)

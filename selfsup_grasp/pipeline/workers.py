@@ -168,10 +168,15 @@ class Pool:
             raise ConfigError(f"backend must be 'local' or 'ray', got {self.backend!r}")
 
 
+def as_pool(pool: Pool | int) -> Pool:
+    """A job's pool: a `Pool`, or an int, that many local processes (1: this process)."""
+    return pool if isinstance(pool, Pool) else Pool(pool)
+
+
 def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any],
               pool: Pool | int) -> Iterator[Any]:
     """Results of `tasks` on the pool (an int: that many local processes; 1: this process)."""
-    pool = pool if isinstance(pool, Pool) else Pool(pool)
+    pool = as_pool(pool)
     if not tasks:
         return
     if pool.backend == "ray":

@@ -75,28 +75,27 @@ def main(work: Path) -> dict[str, str]:
     prints["CNN trained 2 epochs: weights"] = weights(work / "cnn" / "model.pt")
     prints["CNN trained 2 epochs: log"] = log(work / "cnn" / "log.csv")
     (work / "stage1.toml").write_text(f'name = "stage1"\nscene = "random_train5"\ntrials = 20\ntrials_per_scene = 10\n'
-                                      f'workers = 1\nseed = 11\nstage = 1\npolicy = "prior"\nprior_samples = 200\n'
+                                      f'seed = 11\nstage = 1\npolicy = "prior"\nprior_samples = 200\n'
                                       f'model = "{work / "cnn" / "model.pt"}"\n')
-    cli("collect", str(work / "stage1.toml"), "--out", str(work / "stage1"), "--quiet")
+    cli("collect", str(work / "stage1.toml"), "--out", str(work / "stage1"), "--workers", "1", "--quiet")
     with TrialStore.open(work / "stage1" / DB_NAME, readonly=True) as store:
         prints["stage-1 campaign, 20 trials by the CNN's prior"] = store.fingerprint()
     (work / "novel.toml").write_text('name = "novel"\nscene = "random_test1"\ntrials = 60\ntrials_per_scene = 2\n'
-                                     'workers = 2\nseed = 9\nsplit = "test"\n')
+                                     'seed = 9\nsplit = "test"\n')
     cli("testset", str(work / "novel.toml"), "--out", str(work / "test"), "--size", "20", "--oracle-points", "4",
         "--quiet")
     oracle = np.load(work / "test" / "oracle.npz")
     prints["test set of 20 points, oracle replays at 4"] = digest(
         json.loads((work / "test" / "testset.json").read_text())["trial_ids"], oracle["trial_id"].tobytes(),
         oracle["success"].tobytes())
-    (work / "s4g.toml").write_text('name = "tiny"\nscene = "random_train1to10"\nscenes = 4\nseed = 3\nworkers = 2\n')
+    (work / "s4g.toml").write_text('name = "tiny"\nscene = "random_train1to10"\nscenes = 4\nseed = 3\n')
     cli("s4g", "labels", str(work / "s4g.toml"), "--out", str(work / "s4g"), "--quiet")
     with LabelStore.open(work / "s4g", readonly=True) as store:
         prints["S4G label set, 4 scenes"] = store.fingerprint()
     cli("s4g", "train", "--labels", str(work / "s4g"), "--out", str(work / "s4g_net"), "--epochs", "2", "--quiet")
     prints["S4G trained 2 epochs: weights"] = weights(work / "s4g_net" / "model.pt")
     prints["S4G trained 2 epochs: log"] = log(work / "s4g_net" / "log.csv")
-    (work / "gpd.toml").write_text('name = "tiny"\nscene = "random_train5"\nscenes = 4\nper_scene = 4\nseed = 0\n'
-                                   'workers = 2\n')
+    (work / "gpd.toml").write_text('name = "tiny"\nscene = "random_train5"\nscenes = 4\nper_scene = 4\nseed = 0\n')
     cli("gpd", "labels", str(work / "gpd.toml"), "--out", str(work / "gpd"), "--quiet")
     prints["candidate labels, 4 scenes"] = candidate_digest(work / "gpd")
     cli("gpd", "train", "--labels", str(work / "gpd"), "--kind", "gpd3", "--out", str(work / "gpd3"), "--epochs", "2")

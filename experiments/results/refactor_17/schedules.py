@@ -33,12 +33,11 @@ def main(work: Path) -> dict[str, dict[str, str]]:
     from selfsup_grasp.data.store import DB_NAME, TrialStore
 
     work.mkdir(parents=True, exist_ok=True)
-    (work / "pile.toml").write_text('name = "pile"\nscene = "pile_train"\nscenes = 30\nseed = 0\nworkers = 2\n'
+    (work / "pile.toml").write_text('name = "pile"\nscene = "pile_train"\nscenes = 30\nseed = 0\n'
                                     '[labels]\ngeometry = "amodal"\n')
-    (work / "drop.toml").write_text('name = "drop"\nscene = "random_train5"\nscenes = 120\nseed = 0\nworkers = 2\n'
+    (work / "drop.toml").write_text('name = "drop"\nscene = "random_train5"\nscenes = 120\nseed = 0\n'
                                     '[labels]\ngeometry = "amodal"\n')
-    (work / "gpd.toml").write_text('name = "gpd"\nscene = "random_train5"\nscenes = 120\nper_scene = 4\nseed = 0\n'
-                                   'workers = 2\n')
+    (work / "gpd.toml").write_text('name = "gpd"\nscene = "random_train5"\nscenes = 120\nper_scene = 4\nseed = 0\n')
     prints: dict[str, dict[str, str]] = {}
     for name, options in SCHEDULES.items():
         out = work / name.replace(" ", "_")
