@@ -5,7 +5,8 @@ from pathlib import Path
 import pytest
 
 from selfsup_grasp.data.store import DB_NAME, TrialStore
-from selfsup_grasp.pipeline.tables import AblationSpec, DataSizeSettings, RobotSettings, StageTests, run_table
+from selfsup_grasp.pipeline.pinto_gupta_sections import DataSizeSettings, HeadsSettings, RobotSettings, StageTests
+from selfsup_grasp.pipeline.tables import SECTIONS, AblationSpec, run_table
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -30,8 +31,11 @@ def out(tmp_path_factory):
 
 
 def spec(files: Path, table: str, **extra) -> AblationSpec:
+    """A tiny table; `extra` may name its sections (robot=RobotSettings(...)) as its file would."""
+    sections = {name: extra.pop(name) for name in list(extra) if name in SECTIONS}
     return AblationSpec(table=table, variant="tiny", stage0=str(files / "s0.toml"), testset=str(files / "novel.toml"),
-                        stages=str(files / "stages.toml"), test_size=20, oracle_points=2, epochs=1, **extra)
+                        stages=str(files / "stages.toml"), test_size=20, oracle_points=2, epochs=1,
+                        sections=sections, **extra)
 
 
 def test_methods_and_stages_tables_share_cells(files, out):
@@ -80,7 +84,6 @@ def test_the_shared_head_is_a_curve_beside_the_18_heads_and_a_column_of_the_robo
 
 
 def test_the_heads_table_pairs_each_net_with_the_18_heads(files, out):
-    from selfsup_grasp.pipeline.tables import HeadsSettings
 
     heads = HeadsSettings(sizes=[10], scenes=["random_test1"], seed=5000, trials=2, clutter_scene="exact_box_cylinder",
                           clutter_seed=7000, clutter_runs=1)
@@ -110,11 +113,7 @@ def test_robot_table(files, out):
 
 
 def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tmp_path):
-    from typing import get_args
-
     from selfsup_grasp.core.config import ConfigError
-    from selfsup_grasp.pipeline.tables import Table, table_kinds
-    assert set(table_kinds()) == set(get_args(Table))
     with pytest.raises(ConfigError, match=r"table 'robot' \(tiny\) needs 'robot' in its file"):
         run_table(spec(files, "robot"), tmp_path, progress=False)
     (tmp_path / "bad.toml").write_text('table = "robot"\nvariant = "small"\nstage0 = "a"\ntestset = "b"\n'
@@ -122,6 +121,9 @@ def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tm
                                        'clutter_seed = 2\nours = "rerank=1"\nrobot_trials = 5\n')
     with pytest.raises(ConfigError, match=r"bad.toml.robot: unknown key 'robot_trials'"):
         AblationSpec.load(tmp_path / "bad.toml")
+    (tmp_path / "kind.toml").write_text('table = "robots"\nvariant = "small"\n')
+    with pytest.raises(ConfigError, match=r"kind.toml: table 'robots' is not a table kind \(aggregation, .*robot,"):
+        AblationSpec.load(tmp_path / "kind.toml")
 
 
 S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\n' \
@@ -129,7 +131,7 @@ S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\n' \
 
 
 def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path, out):
-    from selfsup_grasp.pipeline.tables import S4GSettings
+    from selfsup_grasp.pipeline.s4g_tables import S4GSettings
 
     for name, scene, seed, geometry in (("tr", "random_train1", 1, "amodal"), ("vis", "random_train1", 1, "visible"),
                                         ("val", "random_test1", 2, "amodal")):

@@ -87,7 +87,7 @@ def test_every_experiment_file_loads(path):
         assert set(paper_figures()) == set(table_kinds())
     elif path.parent.name == "ablations":
         spec = AblationSpec.load(path)
-        assert CampaignSpec.load(spec.stage0).trials >= 20000 and spec.variant in path.stem
+        assert spec.variant in path.stem and (spec.stage0 is None or CampaignSpec.load(spec.stage0).trials >= 20000)
     elif path.stem.startswith("stages_") and path.parent.name == "s4g":
         from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec
         spec = S4GStagesSpec.load(path)

@@ -19,6 +19,7 @@ from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_sample
 from selfsup_grasp.learners.pinto_gupta.evaluate import ScoreReport, score_model, testset_samples
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.pipeline.pinto_gupta_sections import DataSizeSettings, HeadsSettings, RobotSettings
 from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, StageSummary, run_stages
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode
 from selfsup_grasp.pipeline.tables import (
@@ -58,7 +59,7 @@ def stage0_campaign(cells: Cells) -> Path:
     if cells.spec.stage0_dir:
         return Path(cells.spec.stage0_dir)
     folder = cells.out / "cells" / "stage0"
-    campaign = CampaignSpec.load(cells.spec.stage0)
+    campaign = CampaignSpec.load(cells.spec.need("stage0"))
     cells.cached(folder, {"campaign": campaign.identity(), "trials": campaign.trials},
                 lambda: run_campaign(campaign, folder, progress=cells.progress, pool=cells.pool).total)
     return folder
@@ -68,7 +69,7 @@ def testset_folder(cells: Cells) -> Path:
     if cells.spec.testset_dir:
         return Path(cells.spec.testset_dir)
     folder = cells.out / "cells" / "testset"
-    campaign = CampaignSpec.load(cells.spec.testset)
+    campaign = CampaignSpec.load(cells.spec.need("testset"))
     key = {"campaign": campaign.identity(), "size": cells.spec.test_size, "oracle": cells.spec.oracle_points,
            "seed": cells.spec.seed}
     cells.cached(folder, key, lambda: build_testset(campaign, folder, cells.spec.test_size, cells.spec.oracle_points,
@@ -99,8 +100,9 @@ def test_metrics(cells: Cells, model: Path) -> TestMetrics:
 
 def policy_campaign(cells: Cells, k: int, model: Path) -> Path:
     """Novel-object trials chosen by `model`'s prior; every stage's on the same scenes."""
-    test = CampaignSpec.load(cells.spec.testset)
-    campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=cells.spec.stage_tests.policy_trials, stage=k,
+    test = CampaignSpec.load(cells.spec.need("testset"))
+    trials = cells.spec.section("stage_tests").policy_trials
+    campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=trials, stage=k,
                        seed=seeding.policy_test_seed(test.seed), policy="prior", model=str(model))
     folder = cells.out / "cells" / "policy_test" / f"stage{k}"
     cells.cached(folder, {"campaign": {**campaign.identity(), "model": content_hash(model)},
@@ -170,7 +172,8 @@ def methods_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Ta
 @table("data_size")
 def data_size_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
     """Test accuracy against the amount of random training data."""
-    stage0, sizes = stage0_campaign(cells), spec.need("data_size").sizes
+    data_size: DataSizeSettings = spec.need("data_size")
+    stage0, sizes = stage0_campaign(cells), data_size.sizes
     curves = {"18 heads": [(n, test_metrics(cells, cnn_model(cells, f"n{n}", [stage0], max_train=n))) for n in sizes]}
     if spec.shared_head:
         curves["shared head"] = [(n, test_metrics(cells, cnn_model(cells, f"shared_n{n}", [stage0], max_train=n,
@@ -204,7 +207,7 @@ def pretraining_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -
 @table("stages")
 def stages_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> TableResult:
     """Each stage judged on points and scenes shared by all stages (paired)."""
-    stages, tests = staged_run(cells), spec.stage_tests
+    stages, tests = staged_run(cells), spec.section("stage_tests")
     first = test_metrics(cells, stages[0].model)
     header = ["stage", "test accuracy (ours)", "vs stage 0 (paired)", "ROC AUC"]
     if tests.policy_trials:
@@ -253,7 +256,7 @@ def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
     then clutter removal. With `shared_head`, the shared-head net by our options beside."""
     stage0 = stage0_campaign(cells)
     models = [cnn_model(cells, "stage0", [stage0])] * 2
-    robot = spec.need("robot")
+    robot: RobotSettings = spec.need("robot")
     options = [robot.paper, robot.ours]
     header = ["robot test", f"paper's choice ({options[0]})", f"ours ({options[1]})", "ours vs paper's (paired)"]
     if spec.shared_head:
@@ -311,7 +314,8 @@ def heads_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
     """The paper's 18 angle heads against one shared head on turned patches, with and without
     their augmentation, paired on the same test points, oracle points and scenes; the data-size
     curve of both."""
-    settings, stage0 = spec.need("heads"), stage0_campaign(cells)
+    settings: HeadsSettings = spec.need("heads")
+    stage0 = stage0_campaign(cells)
     _, _, oracle = testset_samples(testset_folder(cells))
     header = ["net", "test accuracy", "vs 18 heads (paired)", "ROC AUC", "best angle lifts, oracle points",
               "vs 18 heads (paired)", *(f"{Path(s).stem}: one grasp per scene" for s in settings.scenes),

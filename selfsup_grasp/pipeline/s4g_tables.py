@@ -4,10 +4,10 @@ near-vertical approaches) and their cells: label sets and trained S4G nets."""
 from __future__ import annotations
 
 import json
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from selfsup_grasp.core.config import to_dict
+from selfsup_grasp.core.config import ConfigError, to_dict
 from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.evaluation.stats import PairedComparison
 from selfsup_grasp.pipeline.pinto_gupta_tables import cnn_model, stage0_campaign
@@ -15,11 +15,48 @@ from selfsup_grasp.pipeline.tables import (
     CELL_FILE,
     AblationSpec,
     Cells,
-    S4GSettings,
     TableResult,
     rate_text,
+    section,
     table,
 )
+
+
+@section("s4g")
+@dataclass(frozen=True)
+class S4GSettings:
+    """The S4G tables' part of a table file (`[s4g]`): label sets, the net, the robot tests."""
+
+    labels: str
+    """Label-set TOML on training objects (amodal)."""
+    scenes: int
+    """Scenes labelled for the main net."""
+    val: str
+    """Held-out label-set TOML on novel objects (measured every epoch)."""
+    val_scenes: int
+    robot_seed: int
+    robot_scenes: list[str] = field(default_factory=lambda: ["random_test1", "random_test5"])
+    robot_trials: int = 200
+    epochs: int = 20
+    preset: str = "small"
+    batch_size: int = 8
+    options: str = ""
+    """The S4G policy's options in the robot tests (e.g. 'top=10&beta=5')."""
+    random: str = "random-pose"
+    """The SE(3) random baseline's policy spec."""
+    cnn_options: str = "rerank=1"
+    """The CNN stage 0 column's policy options (the paper's choice: re-ranking)."""
+    visible_labels: str | None = None
+    """Table s4g_ablations: the visible-cloud labeller's TOML (same scenes and seed as `labels`)."""
+    ablation_scenes: int = 300
+    """Table s4g_ablations: scenes both label kinds train their nets on."""
+    ablation_scene: str = "random_test5"
+    ablation_trials: int = 200
+
+    def need_visible(self) -> str:
+        if self.visible_labels is None:
+            raise ConfigError("table 's4g_ablations' needs 'visible_labels' in its [s4g] table")
+        return self.visible_labels
 
 
 def s4g_label_set(cells: Cells, config: str, scenes: int) -> Path:

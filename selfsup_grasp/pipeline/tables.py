@@ -16,15 +16,15 @@ import importlib
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from selfsup_grasp.core.config import ConfigError, added, load_toml
+from selfsup_grasp.core.config import ConfigError, added, from_dict, load_toml
 from selfsup_grasp.core.files import content_hash, write_json_atomic
-from selfsup_grasp.core.resources import load_experiment, resolve
+from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
@@ -32,125 +32,34 @@ from selfsup_grasp.learners.registry import learners
 from selfsup_grasp.pipeline.robot_tests import OracleBound
 from selfsup_grasp.pipeline.workers import Pool
 
-Table = Literal["methods", "data_size", "pretraining", "stages", "aggregation", "robot", "s4g_robot", "s4g_ablations",
-                "heads"]
-
-
 CELL_FILE = "cell.json"
 
 
-@dataclass(frozen=True)
-class S4GSettings:
-    """The S4G tables' part of a table file (`[s4g]`): label sets, the net, the robot tests."""
-
-    labels: str
-    """Label-set TOML on training objects (amodal)."""
-    scenes: int
-    """Scenes labelled for the main net."""
-    val: str
-    """Held-out label-set TOML on novel objects (measured every epoch)."""
-    val_scenes: int
-    robot_seed: int
-    robot_scenes: list[str] = field(default_factory=lambda: ["random_test1", "random_test5"])
-    robot_trials: int = 200
-    epochs: int = 20
-    preset: str = "small"
-    batch_size: int = 8
-    options: str = ""
-    """The S4G policy's options in the robot tests (e.g. 'top=10&beta=5')."""
-    random: str = "random-pose"
-    """The SE(3) random baseline's policy spec."""
-    cnn_options: str = "rerank=1"
-    """The CNN stage 0 column's policy options (the paper's choice: re-ranking)."""
-    visible_labels: str | None = None
-    """Table s4g_ablations: the visible-cloud labeller's TOML (same scenes and seed as `labels`)."""
-    ablation_scenes: int = 300
-    """Table s4g_ablations: scenes both label kinds train their nets on."""
-    ablation_scene: str = "random_test5"
-    ablation_trials: int = 200
-
-    def need_visible(self) -> str:
-        if self.visible_labels is None:
-            raise ConfigError("table 's4g_ablations' needs 'visible_labels' in its [s4g] table")
-        return self.visible_labels
+SECTIONS: dict[str, type] = {}
+"""A table file's sections (`[robot]`, `[s4g]`, ...) by name: each a settings dataclass that a
+learner's table module registers (`section`) beside the table kinds that read it."""
 
 
-@dataclass(frozen=True)
-class DataSizeSettings:
-    """Table data_size's part of a table file (`[data_size]`)."""
-
-    sizes: list[int]
-    """Training-sample counts of the curve."""
-
-
-@dataclass(frozen=True)
-class HeadsSettings:
-    """Table heads' part of a table file (`[heads]`): the 18 heads against one shared head."""
-
-    sizes: list[int]
-    """Training-sample counts of the data-size curve of both."""
-    scenes: list[str]
-    """Single-object robot-test scenes (one grasp per scene draw)."""
-    seed: int
-    trials: int
-    clutter_scene: str
-    clutter_seed: int
-    clutter_runs: int
-    options: str = ""
-    """The CNN policy's options in the robot tests ('': the best patch and angle)."""
-
-
-@dataclass(frozen=True)
-class RobotSettings:
-    """Table robot's part of a table file (`[robot]`): single objects, then clutter."""
-
-    scenes: list[str]
-    """The single-object scenes, novel then seen."""
-    seed: int
-    """First scene seed of the single-grasp tests."""
-    clutter_scene: str
-    clutter_seed: int
-    ours: str
-    """Our CNN policy options beside the paper's (e.g. 'rerank=1&smooth=0.5&avoid_failures=1')."""
-    trials: int = 50
-    """Grasps per scene kind."""
-    clutter_runs: int = 5
-    paper: str = "rerank=1"
-    """The CNN policy's options as the paper chose (re-ranking)."""
-
-
-@dataclass(frozen=True)
-class StageTests:
-    """Table stages' tests of each stage's net besides the test set (`[stage_tests]`)."""
-
-    policy_trials: int = 0
-    """Novel-object trials chosen by each stage's net (importance sampling on its prior, the
-    same scenes for every stage), giving the policy's success and a second test set of the
-    grasps the stage-0 net chooses. 0: skip."""
-    grasps: int = 0
-    """One grasp per single-novel-object scene by each stage's net (its best patch and angle),
-    on the same seeds for every stage. 0: skip."""
-    grasps_scene: str | None = None
-    grasps_seed: int | None = None
-
-    def need(self, name: str) -> Any:
-        value = getattr(self, name)
-        if value is None:
-            raise ConfigError(f"table 'stages' needs {name!r} in its [stage_tests] table")
-        return value
+def section(name: str) -> Callable[[type], type]:
+    """Register a settings dataclass as the table-file section `name`."""
+    def register(cls: type) -> type:
+        SECTIONS[name] = cls
+        return cls
+    return register
 
 
 @dataclass(frozen=True)
 class AblationSpec:
     """One table (TOML in `experiments/ablations/`): what to compute, on which scenes and seeds."""
 
-    table: Table
+    table: str
+    """A registered table kind (`table_kinds`)."""
     variant: str
     """'small' (this laptop) or 'paper' (the paper's scale)."""
-    stage0: str
-    """Stage-0 campaign TOML."""
-    testset: str
-    """Novel-object campaign TOML for the test set."""
+    stage0: str | None = None
+    """Stage-0 campaign TOML (the tables with a stage-0 CNN in them)."""
+    testset: str | None = None
+    """Novel-object campaign TOML for the test set (the tables that score nets on it)."""
     stages: str | None = None
     """Stages TOML (tables methods, stages, aggregation)."""
     stage0_dir: str | None = None
@@ -165,31 +74,36 @@ class AblationSpec:
     """Seed of the nets, the test-set draw and the baselines' validation split."""
     input: str = "rgb"
     """What the nets read: 'rgb' (the paper's tables) or 'rgbd' (the height channel beside)."""
-    data_size: DataSizeSettings | None = None
-    """Table data_size (`[data_size]`)."""
-    robot: RobotSettings | None = None
-    """Table robot (`[robot]`)."""
-    stage_tests: StageTests = field(default_factory=lambda: StageTests())
-    """Table stages (`[stage_tests]`): what each stage's net is tested on besides the test set."""
-    s4g: S4GSettings | None = None
-    """Tables s4g_robot and s4g_ablations (`[s4g]`)."""
-    heads: HeadsSettings | None = added(None)
-    """Table heads (`[heads]`)."""
     shared_head: bool = added(False)
     """Tables methods and data_size: the shared-head net (`train --heads shared`) beside the
     paper's 18 heads, a row and a curve of its own."""
+    sections: dict[str, Any] = field(default_factory=dict)
+    """The file's registered sections (`SECTIONS`), parsed: name -> settings."""
 
     @classmethod
     def load(cls, path: str | Path) -> "AblationSpec":
-        return load_experiment(cls, path)
+        """A table file: its registered sections parsed by their own settings, the rest by this
+        class; a table kind no learner registers is an error naming the file and the kinds."""
+        path = resolve("experiments", path)
+        data, kinds = load_toml(path), table_kinds()
+        sections = {name: from_dict(SECTIONS[name], data.pop(name), f"{path}.{name}")
+                    for name in list(data) if name in SECTIONS}
+        spec = from_dict(cls, data, where=str(path))
+        if spec.table not in kinds:
+            raise ConfigError(f"{path}: table {spec.table!r} is not a table kind ({', '.join(sorted(kinds))})")
+        return replace(spec, sections=sections)
 
     def need(self, name: str) -> Any:
         """A setting or section this table cannot do without (a clear error naming it when the
         file lacks it)."""
-        value = getattr(self, name)
+        value = self.sections.get(name) if name in SECTIONS else getattr(self, name)
         if value is None:
             raise ConfigError(f"table {self.table!r} ({self.variant}) needs {name!r} in its file")
         return value
+
+    def section(self, name: str) -> Any:
+        """A section that has defaults: the file's, or the defaults where it has none."""
+        return self.sections.get(name) or SECTIONS[name]()
 
 
 @dataclass
