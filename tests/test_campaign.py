@@ -153,6 +153,26 @@ def test_sigterm_stops_the_workers_and_keeps_every_whole_scene(tmp_path, referen
     assert_same(stored(out), reference)
 
 
+def test_a_disk_that_fills_part_way_is_named_and_the_campaign_resumes_to_the_same_trials(tmp_path, reference, cli):
+    """A file-size limit (what a full disk does to a growing store) stops the driver with an
+    error naming the store's file; what it holds is whole scenes, and a rerun with room completes
+    the reference."""
+    import resource
+
+    def limited() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))  # a few scenes' images and trials
+
+    cfg, out = config(tmp_path), tmp_path / "full"
+    proc = subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", "collect", str(cfg), "--out", str(out),
+                           "--workers", "1", "--quiet"], preexec_fn=limited, capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    assert f"{out / DB_NAME}: could not write" in proc.stderr and "resumes" in proc.stderr
+    kept = len(stored(out)["trial_id"])
+    assert 0 < kept < 40 and kept % 10 == 0
+    assert cli("collect", str(cfg), "--out", str(out), "--workers", "1", "--quiet").returncode == 0
+    assert_same(stored(out), reference)
+
+
 def snapshot(folder: Path) -> dict:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
 
