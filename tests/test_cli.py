@@ -19,6 +19,19 @@ def test_bench_sim_prints_figures():
     assert figures["attempts_per_s_reuse"] > 0 and figures["render_ms"] > 0
 
 
+def test_bench_soak_samples_the_driver_and_each_worker(tmp_path):
+    """A two-worker campaign under the soak: rows at its start, middle and end with the driver's
+    and both workers' resident memory (what a leak would raise), written as tables too."""
+    out = run("bench", "soak", "--every", "0.5", "--out", str(tmp_path / "soak"), "--", "collect", "demo",
+              "--out", str(tmp_path / "c"), "--trials", "30", "--workers", "2", "--quiet").stdout
+    rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in out.splitlines() if line.startswith("| ")}
+    assert {"start", "middle", "end", "peak"} <= set(rows)
+    assert len(rows["middle"][2].split(" / ")) == 2 and float(rows["peak"][1]) > 50  # two workers, and a driver
+    assert (tmp_path / "soak" / "soak.csv").is_file() and (tmp_path / "soak" / "soak_series.csv").is_file()
+    failed = run("bench", "soak", check=False)
+    assert failed.returncode == 2 and "name the command to run after --" in failed.stderr
+
+
 def test_labels_and_picture(tmp_path):
     out = tmp_path / "noise"
     result = run("labels", "--attempts", "6", "--per-scene", "3", "--out", str(out))

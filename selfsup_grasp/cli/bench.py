@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from selfsup_grasp.cli.common import BENCH, Commands, add_device, add_policies, add_scene, add_seed, positive
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.sim.scene import SceneSpec
 
 
@@ -79,6 +80,47 @@ def cmd_bench_policies(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_soak(args: argparse.Namespace) -> int:
+    """Runs any selfsup-grasp command and samples the resident memory of its driver and of every
+    local worker below it (from its first worker to its last), so that a leak shows as a rising
+    column (issue 37's soak). A Ray pool's actors are the raylet's, not the driver's: not seen."""
+    import subprocess
+    import sys
+    import time
+
+    from selfsup_grasp.core.memory import resident_megabytes
+    from selfsup_grasp.evaluation.tables import markdown_table, write_table
+
+    command = args.command[1:] if args.command[:1] == ["--"] else args.command
+    if not command:
+        raise ConfigError("bench soak: name the command to run after --, e.g. -- collect demo --out runs/soak")
+    start = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", *command])
+    samples = []  # (seconds, driver MB, worker MBs)
+    while proc.poll() is None:
+        sizes = resident_megabytes(proc.pid)
+        workers = sorted(mb for pid, (depth, mb) in sizes.items() if depth >= 2)  # below the fork server
+        if workers:
+            samples.append((time.perf_counter() - start, sizes[proc.pid][1], workers))
+        time.sleep(args.every)
+    if proc.returncode != 0 or not samples:
+        print(f"bench soak: the command ended with {proc.returncode} after {len(samples)} samples with workers")
+        return proc.returncode or 1
+    picks = {"start": 0, "middle": len(samples) // 2, "end": len(samples) - 1}
+    rows = [(name, f"{samples[k][0] / 60:.1f}", f"{samples[k][1]:.0f}", " / ".join(f"{m:.0f}" for m in samples[k][2]))
+            for name, k in picks.items()]
+    rows.append(("peak", "-", f"{max(s[1] for s in samples):.0f}", f"{max(max(s[2]) for s in samples):.0f}"))
+    header = ["when", "minutes", "driver RSS (MB)", "worker RSS (MB)"]
+    title = f"Soak of `selfsup-grasp {' '.join(command)}`: {len(samples)} samples every {args.every:g} s"
+    print(title)
+    print(markdown_table(header, rows))
+    if args.out:
+        write_table(args.out, "soak", header, rows, title=title)
+        series = [(f"{t:.0f}", f"{d:.0f}", f"{max(w):.0f}") for t, d, w in samples]
+        write_table(args.out, "soak_series", ["seconds", "driver MB", "largest worker MB"], series, title=title)
+    return 0
+
+
 def add_commands(commands: Commands) -> None:
     bench = commands.group("bench", BENCH)
     p = bench.add("sim", cmd_bench_sim, "grasp attempts/s with and without scene reuse; render time")
@@ -91,6 +133,11 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--config", default="demo", help="campaign TOML, or a shipped name (default %(default)s)")
     p.add_argument("--trials", type=positive, default=400)
     p.add_argument("--workers", type=positive, nargs="+", default=[1, 2])
+    p = bench.add("soak", cmd_bench_soak, "run a command, sampling the memory of its driver and each worker "
+                  "(start, middle, end, peak)")
+    p.add_argument("--every", type=float, default=5.0, help="seconds between samples (default %(default)s)")
+    p.add_argument("--out", help="also write soak.md/.csv and soak_series.md/.csv here")
+    p.add_argument("command", nargs=argparse.REMAINDER, help="-- then the selfsup-grasp command to soak")
     p = bench.add("policies", cmd_bench_policies, "decision time of named policies side by side: processing by "
                   "stage, inference")
     add_device(p)

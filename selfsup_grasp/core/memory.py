@@ -26,3 +26,35 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError, TypeError):
         return False
     return bool(mallopt(_M_MMAP_THRESHOLD, HEAP_BLOCKS_UP_TO)) and bool(mallopt(_M_TRIM_THRESHOLD, KEEP_FREED_UP_TO))
+
+
+def resident_megabytes(root: int) -> dict[int, tuple[int, float]]:
+    """Resident memory (MB) of process `root` and of every process below it, by pid, with its
+    depth below `root` (a local pool's workers are 2: forked by the fork server, which is 1),
+    from Linux's /proc; {} where /proc is not there or `root` is gone."""
+    from pathlib import Path
+
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):  # a process that ended meanwhile
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    depth, frontier = {root: 0}, [root]
+    while frontier:
+        pid = frontier.pop()
+        for child, parent in parents.items():
+            if parent == pid and child not in depth:
+                depth[child] = depth[pid] + 1
+                frontier.append(child)
+    sizes = {}
+    for pid in sorted(depth):
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+        except OSError:
+            continue
+        kb = next((int(line.split()[1]) for line in status.splitlines() if line.startswith("VmRSS:")), None)
+        if kb is not None:
+            sizes[pid] = (depth[pid], kb / 1024)
+    return sizes
