@@ -29,8 +29,9 @@ from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.store import SceneRecord, TrialStore
 from selfsup_grasp.learners.registry import privileged_provider
 from selfsup_grasp.perception.roi import RoiSettings
+from selfsup_grasp.pipeline.scene_jobs import run_scene_job
 from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
-from selfsup_grasp.pipeline.workers import Pool, as_pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool, as_pool
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy, RandomPosePolicy
 from selfsup_grasp.policies.registry import make_policy, parse_spec
@@ -225,8 +226,6 @@ def pending_tasks(campaign: CampaignSpec, store: TrialStore) -> list[tuple[int, 
 def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True,
                  pool: Pool | int = 1) -> CampaignRun:
     """Collect (or resume) `campaign` into folder `out` on `pool` (the same trials on any)."""
-    from tqdm import tqdm
-
     out, pool = Path(out), as_pool(pool)
     store = open_campaign_store(campaign, out)
     log = (out / "log.txt").open("a")
@@ -237,21 +236,18 @@ def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True,
                   f"{campaign.trials} trials stored, {len(tasks)} scenes to go, workers={pool.workers} "
                   f"backend={pool.backend}\n")
         log.flush()
-        start = time.perf_counter()
-        added = successes = 0
-        bar = tqdm(total=campaign.trials, initial=already, unit="trial", desc=campaign.name,
-                   disable=not progress, mininterval=1.0, smoothing=0.1)
-        for record in map_tasks(SceneCollector, campaign, tasks, pool):
+        counts = {"added": 0, "successes": 0}
+
+        def keep(record: SceneRecord) -> int:
             new = store.add_scene(record)
-            added += new
-            successes += sum(t.success for t in record.trials[-new:]) if new else 0
-            bar.update(new)
-            bar.set_postfix(success=f"{successes / max(added, 1):.2f}", refresh=False)
-        bar.close()
-        seconds = time.perf_counter() - start
-        if added:  # a rerun with nothing left to do costs the campaign nothing
-            store.add_wall_seconds(seconds, pool.workers)
-        total = store.count()
+            counts["added"] += new
+            counts["successes"] += sum(t.success for t in record.trials[-new:]) if new else 0
+            return new
+
+        run = run_scene_job(store, SceneCollector, campaign, tasks, pool, keep, total=campaign.trials, done=already,
+                            desc=campaign.name, unit="trial", progress=progress,
+                            postfix=lambda: {"success": f"{counts['successes'] / max(counts['added'], 1):.2f}"})
+        added, seconds, total = run.added, run.seconds, store.count()
         log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} done: +{added} trials in {seconds:.1f} s, "
                   f"{total} stored\n")
     finally:

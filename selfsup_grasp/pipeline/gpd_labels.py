@@ -9,7 +9,6 @@ and a scene's candidates and labels depend on (seed, scene index) alone.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,8 +29,9 @@ from selfsup_grasp.learners.gpd.candidates import (
     sample_candidates,
 )
 from selfsup_grasp.perception.depth import view_cloud
+from selfsup_grasp.pipeline.scene_jobs import run_scene_job
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
-from selfsup_grasp.pipeline.workers import Pool, as_pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 
@@ -86,7 +86,6 @@ def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress
                          pool: Pool | int = 1) -> int:
     """Label (or resume) `config.scenes` scenes into the store in folder `out` on `pool` (the
     same candidates on any); returns the candidates stored."""
-    from tqdm import tqdm
 
     identity = to_dict(config)
     identity.pop("scenes")  # more scenes extend the same set
@@ -97,13 +96,7 @@ def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress
     with store:
         done = set(store.scene_indices())
         tasks = [k for k in range(config.scenes) if k not in done]
-        start = time.perf_counter()
-        bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
-                   disable=not progress, mininterval=1.0)
-        pool = as_pool(pool)
-        for index, arrays in map_tasks(CandidateLabeller, config, tasks, pool):
-            store.add_scene(index, arrays)
-            bar.update(1)
-        bar.close()
-        store.add_wall_seconds(time.perf_counter() - start, pool.workers)
+        run_scene_job(store, CandidateLabeller, config, tasks, pool, lambda result: int(store.add_scene(*result)),
+                      total=config.scenes, done=config.scenes - len(tasks), desc=config.name, unit="scene",
+                      progress=progress)
         return store.candidates()

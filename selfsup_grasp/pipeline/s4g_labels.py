@@ -41,8 +41,9 @@ from selfsup_grasp.learners.s4g.labels import (
 )
 from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.perception.depth import view_cloud
+from selfsup_grasp.pipeline.scene_jobs import run_scene_job
 from selfsup_grasp.pipeline.trials import settle_scene
-from selfsup_grasp.pipeline.workers import Pool, as_pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.sim.objects import ObjectSpec
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.sim.shapes import collision_parts
@@ -301,27 +302,23 @@ class LabelRun:
 def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool: Pool | int = 1) -> LabelRun:
     """Label (or resume) `config.scenes` scenes into folder `out`, with scenes/s and an ETA, on
     `pool` (the same labels on any)."""
-    from tqdm import tqdm
-
     out = Path(out)
     store = open_label_store(config, out)
     try:
         done = set(store.scene_indices())
         tasks = [k for k in range(config.scenes) if k not in done]
-        bar = tqdm(total=config.scenes, initial=config.scenes - len(tasks), unit="scene", desc=config.name,
-                   disable=not progress, mininterval=1.0, smoothing=0.1)
-        start, added, points = time.perf_counter(), 0, 0
-        pool = as_pool(pool)
-        for scene in map_tasks(SceneLabeller, config, tasks, pool):
-            if store.add_scene(scene):
-                added += 1
-                points += len(scene.arrays["view_points"])
-            bar.update(1)
-            bar.set_postfix(points_per_s=f"{points / max(time.perf_counter() - start, 1e-9):.0f}", refresh=False)
-        bar.close()
-        seconds = time.perf_counter() - start
-        store.add_wall_seconds(seconds, pool.workers)
-        return LabelRun(added, len(store), seconds, points)
+        start, points = time.perf_counter(), [0]
+
+        def keep(scene: LabelledScene) -> int:
+            if not store.add_scene(scene):
+                return 0
+            points[0] += len(scene.arrays["view_points"])
+            return 1
+
+        run = run_scene_job(store, SceneLabeller, config, tasks, pool, keep, total=config.scenes,
+                            done=config.scenes - len(tasks), desc=config.name, unit="scene", progress=progress,
+                            postfix=lambda: {"points_per_s": f"{points[0] / (time.perf_counter() - start):.0f}"})
+        return LabelRun(run.added, len(store), run.seconds, points[0])
     finally:
         store.close()
 
