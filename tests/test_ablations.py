@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.pipeline.pinto_gupta_sections import DataSizeSettings, HeadsSettings, RobotSettings, StageTests
 from selfsup_grasp.pipeline.tables import SECTIONS, AblationSpec, run_table
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.data.store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, SCHEMA_VERSION, StoreError, TrialStore
 from selfsup_grasp.learners.s4g.labels import REJECTS
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.workers import KILL_TASK, Pool

@@ -20,7 +20,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.data.label_store import LabelStore
-from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.data.trial_store import StoreError
 from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, flip, rotation_distance
 from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps, scene_frames
 from selfsup_grasp.learners.s4g.net import LOSS_WEIGHTS, PRESETS, S4GNet, gram_schmidt, s4g_loss

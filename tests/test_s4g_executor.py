@@ -153,7 +153,7 @@ def test_calibration_rows_repeat_for_any_worker_count_and_the_tables_say_what_th
 
 def test_a_label_set_made_under_one_rule_set_is_refused_under_another(tmp_path):
     from selfsup_grasp.data.label_store import LabelStore
-    from selfsup_grasp.data.store import StoreError
+    from selfsup_grasp.data.trial_store import StoreError
     from selfsup_grasp.pipeline.s4g_labels import LabelConfig, open_label_store
 
     released = LabelConfig(scene="random_train1", labels=LabelSettings(rules="s4g"))

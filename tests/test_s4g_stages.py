@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.learners.s4g.net import s4g_loss
 from selfsup_grasp.learners.s4g.physical import TOP_CLASS, OverrideCounts, PhysicalTrial, apply_trials
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 from selfsup_grasp.learners.pinto_gupta.train import load_model, save_model

@@ -20,7 +20,7 @@ from threadpoolctl import threadpool_limits
 from selfsup_grasp.cli.common import Commands
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.memory import keep_freed_memory
-from selfsup_grasp.data.store import StoreError
+from selfsup_grasp.data.trial_store import StoreError
 from selfsup_grasp.pipeline.workers import WorkerDied
 
 

@@ -41,7 +41,7 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
 
 def cmd_bench_collect(args: argparse.Namespace) -> int:
     """Trials/s of a campaign with each worker count, disk bytes per trial, peak memory."""
-    from selfsup_grasp.data.store import DB_NAME, TrialStore
+    from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
     from selfsup_grasp.evaluation.campaign_report import campaign_stats
     from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 

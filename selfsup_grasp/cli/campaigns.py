@@ -22,7 +22,7 @@ from selfsup_grasp.cli.common import (
     positive,
 )
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.campaign_report import campaign_stats, stats_rows, write_report
 from selfsup_grasp.evaluation.tables import markdown_table, write_table
 from selfsup_grasp.sim.grasp import PROTOCOLS

@@ -25,7 +25,7 @@ from selfsup_grasp.cli.common import (
 )
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.data.store import DB_NAME
+from selfsup_grasp.data.trial_store import DB_NAME
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import markdown_table, write_table
 

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from selfsup_grasp.core.angles import ANGLE_BINS
-from selfsup_grasp.data.store import TrialStore
+from selfsup_grasp.data.trial_store import TrialStore
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.viz import grid, roi_picture, save_rgb, trial_tile

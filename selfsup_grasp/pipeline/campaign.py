@@ -26,7 +26,7 @@ from selfsup_grasp.core.geometry import CameraSpec, project, rotvec_from_matrix
 from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.records import Trial
-from selfsup_grasp.data.store import SceneRecord, TrialStore
+from selfsup_grasp.data.trial_store import SceneRecord, TrialStore
 from selfsup_grasp.learners.registry import privileged_provider
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.scene_jobs import run_scene_job

@@ -15,7 +15,7 @@ from pathlib import Path
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.resources import load_experiment
-from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign

@@ -25,7 +25,7 @@ import numpy as np
 from selfsup_grasp.core.config import ConfigError, added, from_dict, load_toml
 from selfsup_grasp.core.files import content_hash, write_json_atomic
 from selfsup_grasp.core.resources import resolve
-from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.registry import learners

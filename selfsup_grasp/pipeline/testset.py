@@ -19,8 +19,8 @@ from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import atomic_path, write_json_atomic
 from selfsup_grasp.core.grasps import PlanarGrasp
-from selfsup_grasp.data.store import DB_NAME, TrialStore
 from selfsup_grasp.data.testsets import ORACLE_FILE, TESTSET_FILE
+from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks

@@ -64,7 +64,7 @@ def log(path: Path) -> str:
 
 def main(work: Path) -> dict[str, str]:
     from selfsup_grasp.data.label_store import LabelStore
-    from selfsup_grasp.data.store import DB_NAME, TrialStore
+    from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 
     work.mkdir(parents=True, exist_ok=True)
     prints = {}

@@ -15,7 +15,7 @@ import torch
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import angle_bin
-from selfsup_grasp.data.store import DB_NAME, StoreError, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, StoreError, TrialStore
 from selfsup_grasp.perception.depth import NetInput, net_image
 from selfsup_grasp.perception.patches import extract_patch, patch_size_px
 

@@ -13,7 +13,7 @@ HERE = "selfsup_grasp.learners.pinto_gupta"
 
 
 def campaign_cost(folder: Path) -> DataCost | None:
-    from selfsup_grasp.data.store import DB_NAME, TrialStore
+    from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 
     if not (folder / DB_NAME).is_file():
         return None

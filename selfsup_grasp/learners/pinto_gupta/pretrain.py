@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.data.store import DB_NAME, TrialStore
+from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
 from selfsup_grasp.learners.pinto_gupta.train import save_model
 from selfsup_grasp.perception.patches import extract_patch, patch_size_px
