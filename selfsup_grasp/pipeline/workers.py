@@ -173,6 +173,17 @@ def as_pool(pool: Pool | int) -> Pool:
     return pool if isinstance(pool, Pool) else Pool(pool)
 
 
+def _lost(index: int, why: str, tasks: Sequence[Any], tries: list[int], todo: deque[int],
+          failed: list[FailedTask], retries: int) -> None:
+    """A task whose worker died: back to the front of the queue for a fresh worker, or given up
+    (recorded with why) once it has been rerun `retries` times."""
+    tries[index] += 1
+    if tries[index] <= retries:
+        todo.appendleft(index)
+    else:
+        failed.append(FailedTask(index, tasks[index], tries[index], why))
+
+
 def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any],
               pool: Pool | int) -> Iterator[Any]:
     """Results of `tasks` on the pool (an int: that many local processes; 1: this process)."""
@@ -235,11 +246,7 @@ def _map_processes(factory: Callable[[Any], Worker], config: Any, tasks: Sequenc
                     process.join()
                     pipe.close()
                     del holding[pipe]
-                    tries[index] += 1
-                    if tries[index] <= pool.retries:
-                        todo.appendleft(index)
-                    else:
-                        failed.append(FailedTask(index, tasks[index], tries[index], _exit_text(process.exitcode)))
+                    _lost(index, _exit_text(process.exitcode), tasks, tries, todo, failed, pool.retries)
                     if todo:
                         start()
                         give(next(reversed(holding)))
@@ -326,11 +333,7 @@ def _map_ray(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any]
             try:
                 value = ray.get(done)
             except RayActorError as exc:  # the actor died holding `index`
-                tries[index] += 1
-                if tries[index] <= pool.retries:
-                    todo.appendleft(index)
-                else:
-                    failed.append(FailedTask(index, tasks[index], tries[index], f"actor died ({type(exc).__name__})"))
+                _lost(index, f"actor died ({type(exc).__name__})", tasks, tries, todo, failed, pool.retries)
                 if todo:
                     give(actor_class.remote(factory, config))
                 continue
