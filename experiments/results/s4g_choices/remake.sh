@@ -25,3 +25,5 @@ for s in 7000 5000; do
 done
 $G compare experiments/compare/giga_small_s4g_choices_remade.toml --out runs/giga_s4g_choices_small --workers 2
 cp runs/giga_s4g_choices_small/{giga,comparison,taxonomy}.{md,csv} $O/giga_net/
+$G compare experiments/compare/s4g_small_choices_remade.toml --out runs/compare_s4g_choices_small --workers 2
+cp runs/compare_s4g_choices_small/comparison.{md,csv} $O/compare/
