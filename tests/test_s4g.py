@@ -308,6 +308,27 @@ def test_primitives_of_one_shape_and_other_sizes_get_grasps_of_their_own():
         labeller.world.close()
 
 
+def test_the_labellers_object_caches_are_bounded_and_what_they_let_go_comes_back_the_same(monkeypatch):
+    """A drawn scale makes most objects new to the next scene, so the caches keep the least
+    recently used few (`CACHED_OBJECTS`); an object let go is recomputed bit for bit."""
+    from selfsup_grasp.pipeline import s4g_labels
+
+    monkeypatch.setattr(s4g_labels, "CACHED_OBJECTS", 2)
+    labeller = SceneLabeller(LabelConfig(scene="random_train1"))
+    try:
+        boxes = [labeller.world.add_object(ObjectSpec(shape="box", size=(0.03, 0.03, 0.03 + 0.01 * k)))
+                 for k in range(3)]
+        first = labeller.grasps_of(boxes[0])
+        for box in boxes[1:]:
+            labeller.grasps_of(box)
+        assert len(labeller.cache) == len(labeller.surfaces) == 2  # the first box let go
+        again = labeller.grasps_of(boxes[0])
+        assert again is not first and np.array_equal(again.rotations, first.rotations)
+        assert np.array_equal(again.surface.points, first.surface.points)
+    finally:
+        labeller.world.close()
+
+
 def test_a_primitive_label_set_made_before_they_were_known_by_size_is_not_resumed(tmp_path):
     from selfsup_grasp.pipeline.s4g_labels import open_label_store
 

@@ -110,15 +110,25 @@ def object_key(identity: str) -> int:
     return zlib.crc32(identity.encode()) & 0x7FFFFFFF
 
 
+CACHED_OBJECTS = 256
+"""Objects whose grasps and surfaces a labeller keeps, the least recently used let go: a scene
+meets its objects several times (labels, verdicts, calibration), and a drawn scale makes most
+objects new to the next scene, so an unbounded cache grew by every object a label set met
+(+300 MB a worker over 1000 single-object scenes, `bench soak`). What is let go is recomputed
+the same from its identity."""
+
+
 class SceneLabeller:
-    """Labels scenes in one process: its own world, and a cache of object grasps by identity."""
+    """Labels scenes in one process: its own world, and caches of object grasps by identity."""
 
     def __init__(self, config: LabelConfig, world: World | None = None):
+        from cachetools import LRUCache
+
         self.config = config
         self.owns_world = world is None
         self.world = World(config.scene_spec()) if world is None else world
-        self.cache: dict[tuple[str, LabelSettings], ObjectGrasps] = {}
-        self.surfaces: dict[tuple[str, float], tuple[Surface, np.random.Generator]] = {}
+        self.cache: LRUCache[tuple[str, LabelSettings], ObjectGrasps] = LRUCache(CACHED_OBJECTS)
+        self.surfaces: LRUCache[tuple[str, float], tuple[Surface, np.random.Generator]] = LRUCache(CACHED_OBJECTS)
 
     def grasps_of(self, obj, settings: LabelSettings | None = None) -> ObjectGrasps:
         """The object's candidate frames (cached by its identity and every labeller setting):
