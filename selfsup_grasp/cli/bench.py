@@ -101,7 +101,7 @@ def cmd_bench_soak(args: argparse.Namespace) -> int:
         sizes = resident_megabytes(proc.pid)
         workers = sorted(mb for pid, (depth, mb) in sizes.items() if depth >= 2)  # below the fork server
         if workers:
-            samples.append((time.perf_counter() - start, sizes[proc.pid][1], workers))
+            samples.append((time.perf_counter() - start, sizes.get(proc.pid, (0, 0.0))[1], workers))
         time.sleep(args.every)
     if proc.returncode != 0 or not samples:
         print(f"bench soak: the command ended with {proc.returncode} after {len(samples)} samples with workers")

@@ -34,20 +34,19 @@ def resident_megabytes(root: int) -> dict[int, tuple[int, float]]:
     from Linux's /proc; {} where /proc is not there or `root` is gone."""
     from pathlib import Path
 
-    parents: dict[int, int] = {}
+    children: dict[int, list[int]] = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
+            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
         except (OSError, IndexError):  # a process that ended meanwhile
             continue
-        parents[int(stat.parent.name)] = int(fields[1])
+        children.setdefault(parent, []).append(int(stat.parent.name))
     depth, frontier = {root: 0}, [root]
     while frontier:
         pid = frontier.pop()
-        for child, parent in parents.items():
-            if parent == pid and child not in depth:
-                depth[child] = depth[pid] + 1
-                frontier.append(child)
+        for child in children.get(pid, []):
+            depth[child] = depth[pid] + 1
+            frontier.append(child)
     sizes = {}
     for pid in sorted(depth):
         try:

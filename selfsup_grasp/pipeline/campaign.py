@@ -236,17 +236,16 @@ def run_campaign(campaign: CampaignSpec, out: str | Path, progress: bool = True,
                   f"{campaign.trials} trials stored, {len(tasks)} scenes to go, workers={pool.workers} "
                   f"backend={pool.backend}\n")
         log.flush()
-        counts = {"added": 0, "successes": 0}
+        successes = [0]
 
         def keep(record: SceneRecord) -> int:
             new = store.add_scene(record)
-            counts["added"] += new
-            counts["successes"] += sum(t.success for t in record.trials[-new:]) if new else 0
+            successes[0] += sum(t.success for t in record.trials[-new:]) if new else 0
             return new
 
         run = run_scene_job(store, SceneCollector, campaign, tasks, pool, keep, total=campaign.trials, done=already,
                             desc=campaign.name, unit="trial", progress=progress,
-                            postfix=lambda: {"success": f"{counts['successes'] / max(counts['added'], 1):.2f}"})
+                            postfix=lambda added: {"success": f"{successes[0] / max(added, 1):.2f}"})
         added, seconds, total = run.added, run.seconds, store.count()
         log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} done: +{added} trials in {seconds:.1f} s, "
                   f"{total} stored\n")

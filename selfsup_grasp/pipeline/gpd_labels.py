@@ -86,7 +86,6 @@ def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress
                          pool: Pool | int = 1) -> int:
     """Label (or resume) `config.scenes` scenes into the store in folder `out` on `pool` (the
     same candidates on any); returns the candidates stored."""
-
     identity = to_dict(config)
     identity.pop("scenes")  # more scenes extend the same set
     try:

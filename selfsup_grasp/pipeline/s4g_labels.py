@@ -327,7 +327,7 @@ def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool
 
         run = run_scene_job(store, SceneLabeller, config, tasks, pool, keep, total=config.scenes,
                             done=config.scenes - len(tasks), desc=config.name, unit="scene", progress=progress,
-                            postfix=lambda: {"points_per_s": f"{points[0] / (time.perf_counter() - start):.0f}"})
+                            postfix=lambda added: {"points_per_s": f"{points[0] / (time.perf_counter() - start):.0f}"})
         return LabelRun(run.added, len(store), run.seconds, points[0])
     finally:
         store.close()

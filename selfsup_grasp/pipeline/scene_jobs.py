@@ -23,9 +23,10 @@ class JobRun:
 
 def run_scene_job(store: SqliteStore, factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any],
                   pool: Pool | int, keep: Callable[[Any], int], *, total: int, done: int, desc: str, unit: str,
-                  progress: bool = True, postfix: Callable[[], dict[str, str]] | None = None) -> JobRun:
+                  progress: bool = True, postfix: Callable[[int], dict[str, str]] | None = None) -> JobRun:
     """Run `tasks` on `pool` (workers built by `factory(config)`) and `keep` each result in
-    `store` (returning the units it added); the bar counts `unit`s from `done` to `total`."""
+    `store` (returning the units it added); the bar counts `unit`s from `done` to `total`, with
+    `postfix(units added so far)` beside it."""
     from tqdm import tqdm
 
     pool = as_pool(pool)
@@ -36,7 +37,7 @@ def run_scene_job(store: SqliteStore, factory: Callable[[Any], Worker], config: 
         added += new
         bar.update(new)
         if postfix is not None:
-            bar.set_postfix(postfix(), refresh=False)
+            bar.set_postfix(postfix(added), refresh=False)
     bar.close()
     seconds = time.perf_counter() - start
     if added:  # a rerun with nothing left to do costs the job nothing
