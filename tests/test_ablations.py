@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
-from selfsup_grasp.pipeline.pinto_gupta_sections import DataSizeSettings, HeadsSettings, RobotSettings, StageTests
+from selfsup_grasp.learners.pinto_gupta.jobs.sections import DataSizeSettings, HeadsSettings, RobotSettings, StageTests
 from selfsup_grasp.pipeline.tables import SECTIONS, AblationSpec, run_table
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
@@ -131,7 +131,7 @@ S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\n' \
 
 
 def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path, out):
-    from selfsup_grasp.pipeline.s4g_tables import S4GSettings
+    from selfsup_grasp.learners.s4g.jobs.tables import S4GSettings
 
     for name, scene, seed, geometry in (("tr", "random_train1", 1, "amodal"), ("vis", "random_train1", 1, "visible"),
                                         ("val", "random_test1", 2, "amodal")):

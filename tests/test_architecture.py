@@ -32,9 +32,22 @@ def modules() -> dict[str, Path]:
             for p in sorted(PACKAGE.rglob("*.py"))}
 
 
+LEARNER_PARTS = {"jobs": "pipeline", "commands": "cli"}
+"""A learner's folder spans floors: its simulator jobs and tables (`jobs/`) sit on the pipeline
+floor, its command group (`commands.py`) on the CLI's; the rest is the learners floor."""
+
+
 def floor(module: str) -> str | None:
     parts = module.split(".")
+    if len(parts) > 3 and parts[1] == "learners" and parts[3] in LEARNER_PARTS:
+        return LEARNER_PARTS[parts[3]]
     return parts[1] if len(parts) > 1 else None
+
+
+def learner_of(module: str) -> str | None:
+    """The learner whose folder holds a module (None: a generic module)."""
+    parts = module.split(".")
+    return parts[2] if len(parts) > 3 and parts[1] == "learners" else None
 
 
 def imports(path: Path) -> set[str]:
@@ -112,29 +125,83 @@ def learner_names() -> list[str]:
     return sorted(learners())
 
 
-def test_only_a_learner_and_the_modules_named_after_it_name_it():
-    """Nothing outside `learners/` depends on a learner's code unless its file is named after
-    a learner (`pipeline/s4g_labels.py`, `cli/gpd.py`): compare, bench, the robot tests, the
-    campaigns and the policy registry reach every learner through the registries."""
+def test_no_module_outside_a_learner_names_it():
+    """Nothing outside `learners/<name>/` imports a learner's code or names its modules (compare,
+    bench, the robot tests, the campaigns, the table runner and the CLI reach every learner through
+    the registries), and no learner imports another."""
     names = learner_names()
     assert names == ["gpd", "pinto_gupta", "s4g"]
-    named = {f"{name}_" for name in names} | set(names)
-    learner_modules = {m for m in modules() if m.startswith("selfsup_grasp.learners.")
-                       and m.split(".")[2] in names}
     wrong = []
     for module, path in modules().items():
-        if floor(module) == "learners":
-            continue
-        stem = path.stem if path.stem != "__init__" else path.parent.name
-        if stem in names or any(stem.startswith(prefix) for prefix in named if prefix.endswith("_")):
-            continue  # a module named after its learner
+        mine = learner_of(module)
         text = path.read_text()
         for target in imports(path):
-            parts = target.split(".")
-            if target in learner_modules or any(p in names or any(p.startswith(f"{n}_") for n in names)
-                                                for p in parts[2:3] if floor(target) not in ("learners",)):
+            theirs = learner_of(target)
+            if theirs is not None and theirs != mine:
                 wrong.append(f"{module} imports {target}")
         for name in names:
-            if f"learners.{name}" in text or f"learners/{name}" in text:
+            if name != mine and (f"learners.{name}" in text or f"learners/{name}" in text):
                 wrong.append(f"{module} names learners.{name}")
     assert not wrong, "modules that name a learner: " + "; ".join(sorted(set(wrong)))
+
+
+STRING_LOADERS = {"selfsup_grasp.core.plugins", "selfsup_grasp.learners.registry", "selfsup_grasp.policies.registry",
+                  "selfsup_grasp.pipeline.tables", "selfsup_grasp.cli"}
+"""The only modules that import by string: each loads what the registries hold (checked below)."""
+
+
+def test_only_the_registries_import_by_string():
+    found = {m for m, p in modules().items() if "import_module(" in p.read_text() or "__import__(" in p.read_text()}
+    assert found == STRING_LOADERS
+
+
+def _resolve(reference: str) -> tuple[str, object]:
+    import importlib
+
+    module, _, attribute = reference.partition(":")
+    obj = importlib.import_module(module)
+    for part in filter(None, attribute.split(".")):
+        obj = getattr(obj, part)
+    return module, obj
+
+
+def test_every_string_the_registries_import_resolves_on_its_floor():
+    """Each plugin entry point, table module, command module, privileged provider and policy the
+    registries hold by string exists, belongs to the learner that registered it, and sits on a
+    floor its loader may import: policies on the simulator-free floors, table modules and
+    providers on the pipeline floor, command modules on the CLI's."""
+    from importlib.metadata import entry_points
+
+    from selfsup_grasp.core.plugins import LEARNER_PLUGINS
+    from selfsup_grasp.learners.registry import learners
+    from selfsup_grasp.policies.registry import policies
+
+    plugins = {e.name: e.value for e in entry_points(group=LEARNER_PLUGINS)}
+    assert sorted(plugins) == learner_names()
+    checked, wrong = 0, []
+
+    def check(reference: str, owner: str | None, floors: set[str], what: str) -> None:
+        nonlocal checked
+        module, obj = _resolve(reference)
+        checked += 1
+        if floor(module) not in floors:
+            wrong.append(f"{what} {reference} is on floor {floor(module)}, not {sorted(floors)}")
+        if owner is not None and learner_of(module) != owner:
+            wrong.append(f"{what} {reference} is not {owner}'s")
+        if ":" in reference and not callable(obj):
+            wrong.append(f"{what} {reference} is not callable")
+
+    for name, value in plugins.items():
+        check(value, name, {"learners"}, "plugin")
+    for name, learner in learners().items():
+        if learner.tables:
+            check(learner.tables, name, {"pipeline"}, "table module")
+        if learner.commands:
+            check(learner.commands, name, {"cli"}, "command module")
+            assert callable(getattr(_resolve(learner.commands)[1], "add_commands", None)), learner.commands
+        for provider in learner.privileged.values():
+            check(provider, name, {"pipeline"}, "privileged provider")
+    for name, entry in policies().items():
+        check(entry.entry_point, None, {"policies", "learners"}, f"policy {name!r}")
+    assert not wrong, "; ".join(wrong)
+    assert checked > 20

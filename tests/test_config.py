@@ -32,6 +32,17 @@ def test_a_pool_in_an_experiment_file_says_where_it_went(tmp_path: Path, key: st
         CampaignSpec.load(old)
 
 
+def test_a_retired_campaign_key_says_what_replaced_it(tmp_path: Path):
+    """A stage-k chooser is one policy spec now (`cnn-prior:MODEL?samples=N`): a file written with
+    the old `policy = "prior"` and `model = ...` is told so by name."""
+    from selfsup_grasp.pipeline.campaign import CampaignSpec
+
+    old = tmp_path / "old.toml"
+    old.write_text('name = "old"\nscene = "random_train1"\ntrials = 10\npolicy = "prior"\nmodel = "m.pt"\n')
+    with pytest.raises(ConfigError, match=r"old\.toml: 'model' is no longer a key: .*cnn-prior:MODEL\?samples=800"):
+        CampaignSpec.load(old)
+
+
 def test_wrong_type_names_the_field(tmp_path: Path):
     bad = tmp_path / "bad.toml"
     bad.write_text('[objects]\ncount = [1, "five"]\n')
@@ -79,8 +90,8 @@ def test_bad_exact_object_names_its_index(tmp_path: Path):
 
 @pytest.mark.parametrize("path", sorted(shipped_dir("experiments").glob("**/*.toml")), ids=lambda p: p.stem)
 def test_every_experiment_file_loads(path):
+    from selfsup_grasp.learners.pinto_gupta.jobs.stages import StagesSpec
     from selfsup_grasp.pipeline.campaign import CampaignSpec
-    from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec
     from selfsup_grasp.pipeline.tables import AblationSpec
     if path.stem == "paper_figures":
         from selfsup_grasp.pipeline.tables import paper_figures, table_kinds
@@ -89,7 +100,7 @@ def test_every_experiment_file_loads(path):
         spec = AblationSpec.load(path)
         assert spec.variant in path.stem and (spec.stage0 is None or CampaignSpec.load(spec.stage0).trials >= 20000)
     elif path.stem.startswith("stages_") and path.parent.name == "s4g":
-        from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec
+        from selfsup_grasp.learners.s4g.jobs.stages import S4GStagesSpec
         spec = S4GStagesSpec.load(path)
         assert len(spec.trials) == 3 and sum(spec.trials) <= 15000  # the issue's budget of physical attempts
     elif path.stem.startswith("stages_"):
@@ -108,10 +119,10 @@ def test_every_experiment_file_loads(path):
         assert len(spec.policies) >= least
         assert all(spec.fill(p.spec) for p in spec.policies)  # every {path} is given
     elif path.parent.name == "s4g":
-        from selfsup_grasp.pipeline.s4g_labels import LabelConfig
+        from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig
         assert LabelConfig.load(path).scene_spec().name
     elif path.parent.name == "gpd":
-        from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig
+        from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelConfig
         assert SceneSpec.load(CandidateLabelConfig.load(path).scene).name
     else:
         assert CampaignSpec.load(path).scene_spec().name

@@ -11,6 +11,7 @@ import torch
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.gripper import BAXTER
+from selfsup_grasp.core.gripper_boxes import GripperBoxes, check_frames
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
     candidate_frames,
@@ -22,11 +23,10 @@ from selfsup_grasp.learners.gpd.candidates import (
     sample_candidates,
 )
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
+from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelConfig, run_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, load_classifier, make_net
 from selfsup_grasp.learners.gpd.policy import CandidatePolicy
 from selfsup_grasp.learners.gpd.train import CandidateTrainConfig, train
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames
-from selfsup_grasp.pipeline.gpd_labels import CandidateLabelConfig, run_candidate_labels
 from selfsup_grasp.pipeline.trials import observe, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
 

@@ -1,90 +1,63 @@
-"""A fourth learner, added as ARCHITECTURE.md says: a tiny trainer and policy registered from
-here reach `compare` and `bench policies` without an edit to either; and the registries' errors."""
+"""A fourth learner, added as ARCHITECTURE.md says, from one folder and one entry point
+(`tests/fourth_learner/tinylearner/`: a data job on the pool, a store, a table kind, a command
+group and a policy): the command line, `compare`, `ablate` and `bench policies` reach it without
+an edit to any of them; and the registries' errors."""
 
 from __future__ import annotations
 
 import csv
-import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.learners import registry as learners
 from selfsup_grasp.policies import registry as policies
-from selfsup_grasp.policies.base import Decision, Observation, Policy
 
-DATA_FILE = "tiny_labels.json"
-
-
-class TinyPolicy(Policy):
-    """Grasps the middle of the biggest foreground region, at the angle its 'model' learnt."""
-
-    def __init__(self, theta: float, shift: float = 0.0):
-        super().__init__()
-        self.theta, self.shift = theta, shift
-
-    @classmethod
-    def from_model(cls, path: str | Path, **options) -> "TinyPolicy":
-        return cls(json.loads(Path(path).read_text())["theta"], **options)
-
-    def act(self, observation: Observation) -> Decision:
-        regions = [r for r in (observation.reachable(m) for m in observation.regions) if r.any()]
-        if not regions:
-            return Decision(None, reason="nothing in reach")
-        rows, cols = np.nonzero(max(regions, key=np.sum))
-        return Decision(observation.planar_grasp(float(cols.mean()) + self.shift, float(rows.mean()),
-                                                 theta=self.theta), score=0.5)
+FOURTH = Path(__file__).parent / "fourth_learner"
 
 
-def tiny_train(data: Path, out: Path) -> Path:
-    """The tiny learner's training: the mean of its labels' angles; log.csv as every learner writes."""
-    angles = json.loads((data / DATA_FILE).read_text())
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "model.json").write_text(json.dumps({"theta": float(np.mean(angles))}))
-    (out / "log.csv").write_text("epoch,seconds\n1,90\n")
-    return out / "model.json"
+def installed(site: Path) -> dict[str, str]:
+    """An environment in which the tiny learner is installed as a package of its own would be:
+    its folder on the path and its entry point in a distribution's metadata."""
+    info = site / "tinylearner-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: tinylearner\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[selfsup_grasp.learners]\ntiny = tinylearner.plugin\n")
+    path = os.pathsep.join([str(site), str(FOURTH), os.environ.get("PYTHONPATH", "")])
+    return {**os.environ, "PYTHONPATH": path}
 
 
-def tiny_data_cost(folder: Path) -> learners.DataCost | None:
-    if not (folder / DATA_FILE).is_file():
-        return None
-    return learners.DataCost(f"{len(json.loads((folder / DATA_FILE).read_text()))} tiny labels", 1.5)
+def cli(env: dict[str, str], *args: str) -> str:
+    run = subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], env=env, capture_output=True, text=True)
+    assert run.returncode == 0, f"selfsup-grasp {' '.join(args)}: {run.stderr[-2000:]}"
+    return run.stdout
 
 
-@pytest.fixture
-def tiny_learner(tmp_path):
-    learners.learners(), policies.policies()  # our own plugins first, as any run would load them
-    learners.register(learners.Learner("tiny", "a learner of the test's own", tiny_data_cost,
-                                       lambda path: "tiny" if path.suffix == ".json" else None))
-    policies.register("tiny", policies.PolicyEntry(f"{__name__}:TinyPolicy.from_model", "model file",
-                                                   "the tiny learner's grasp"))
-    data = tmp_path / "data"
-    data.mkdir()
-    (data / DATA_FILE).write_text(json.dumps([0.0, 0.2, 0.4]))
-    try:
-        yield data, tiny_train(data, tmp_path / "net")
-    finally:
-        del learners.LEARNERS["tiny"], policies.POLICIES["tiny"]
+@pytest.mark.slow
+def test_a_fourth_learner_from_one_folder_and_one_entry_point_reaches_every_command(tmp_path):
+    env = installed(tmp_path / "site")
+    assert "tiny" in cli(env, "--help") and "collect" in cli(env, "tiny", "--help")
+    assert "tiny tries" not in cli(env, "--help")  # the registries name it; nothing else was edited
 
+    # its data job, on two workers, resumable like every scene job
+    data, net = tmp_path / "data", tmp_path / "net"
+    first = cli(env, "tiny", "collect", "--out", str(data), "--scenes", "2", "--workers", "2")
+    assert first.strip() == "tiny collect: 6 tries"
+    assert cli(env, "tiny", "collect", "--out", str(data), "--scenes", "2") == first  # nothing to add
+    model = cli(env, "tiny", "train", "--data", str(data), "--out", str(net)).split(": ", 1)[1].strip()
 
-def test_a_fourth_learner_reaches_compare_and_bench_without_an_edit(tiny_learner, tmp_path):
-    from selfsup_grasp.pipeline.bench import bench_policies
-    from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison
-
-    data, model = tiny_learner
-    assert learners.policy_for_model(model) == "tiny" and learners.data_cost(data).size == "3 tiny labels"
+    # compare: its row, with its data's cost read through its plugin
     (tmp_path / "c.toml").write_text(f"""
 name = "with a fourth learner"
 thumbnails = 1
-[paths]
-tiny = "{model}"
 [[policies]]
 name = "tiny learner"
-spec = "tiny:{{tiny}}?shift=0.5"
+spec = "tiny:{model}"
 data = "{data}"
-model = "{{tiny}}"
 [[policies]]
 name = "random"
 spec = "random"
@@ -94,16 +67,24 @@ runs = 2
 seed = 5000
 kind = "single"
 """)
-    run_comparison(CompareSpec.load(tmp_path / "c.toml"), tmp_path / "out", progress=False)
-    with open(tmp_path / "out" / "comparison.csv") as f:
+    cli(env, "compare", str(tmp_path / "c.toml"), "--out", str(tmp_path / "compare"), "--quiet")
+    with open(tmp_path / "compare" / "comparison.csv") as f:
         rows = {r["method"]: r for r in csv.DictReader(f)}
     assert set(rows) == {"tiny learner", "random"}
-    tiny = rows["tiny learner"]
-    assert tiny["success"].endswith("/2)") and not tiny["success"].endswith("(0/2)")  # the box's middle lifts
-    assert (tiny["training data"], tiny["data collection (wall)"], tiny["training time"]) == (
-        "3 tiny labels", "1.5 min", "1.5 min")
-    [row] = bench_policies([f"tiny:{model}"], scene="exact_box_cylinder", frames=1, decisions=2)
-    assert row["policy"] == f"tiny:{model}" and row["total_median"] >= row["processing_median"] > 0
+    assert rows["tiny learner"]["training data"] == "6 tiny attempts"
+    assert rows["tiny learner"]["success"].endswith("/2)") and not rows["tiny learner"]["success"].endswith("(0/2)")
+
+    # ablate: its table kind, from a table file with its own section
+    (tmp_path / "t.toml").write_text('table = "tiny_vs_random"\nvariant = "small"\n[tiny]\ntrials = 2\n')
+    cli(env, "ablate", str(tmp_path / "t.toml"), "--out", str(tmp_path / "tables"), "--quiet")
+    with open(tmp_path / "tables" / "tiny_vs_random" / "table.csv") as f:
+        table = {r["policy"]: r["success"] for r in csv.DictReader(f)}
+    assert set(table) == {"tiny", "random"} and table["tiny"].endswith("/2)")
+
+    # bench: its policy's decision time
+    bench = cli(env, "bench", "policies", "--policy", f"tiny:{model}", "--scene", "exact_box_cylinder",
+                "--decisions", "2")
+    assert f"tiny:{model}" in bench
 
 
 def test_the_registries_name_what_they_do_not_know(tmp_path):

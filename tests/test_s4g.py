@@ -19,17 +19,17 @@ import torch
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
-from selfsup_grasp.data.label_store import LabelStore
+from selfsup_grasp.core.gripper_boxes import GripperBoxes, check_frames, flip, rotation_distance
 from selfsup_grasp.data.trial_store import StoreError
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, check_frames, flip, rotation_distance
+from selfsup_grasp.learners.s4g.jobs.agreement import run_agreement
+from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, SceneLabeller, object_identity, run_labels
+from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps, scene_frames
 from selfsup_grasp.learners.s4g.net import LOSS_WEIGHTS, PRESETS, S4GNet, gram_schmidt, s4g_loss
 from selfsup_grasp.learners.s4g.policy import S4GPolicy
 from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_clouds, load_model, save_model, train
 from selfsup_grasp.perception.depth import view_cloud
-from selfsup_grasp.pipeline.s4g_agreement import run_agreement
-from selfsup_grasp.pipeline.s4g_labels import LabelConfig, SceneLabeller, object_identity, run_labels
 from selfsup_grasp.pipeline.workers import KILL_TASK
 from selfsup_grasp.policies.base import Observation
 from selfsup_grasp.sim.grasp import PROTOCOL
@@ -311,9 +311,9 @@ def test_primitives_of_one_shape_and_other_sizes_get_grasps_of_their_own():
 def test_the_labellers_object_caches_are_bounded_and_what_they_let_go_comes_back_the_same(monkeypatch):
     """A drawn scale makes most objects new to the next scene, so the caches keep the least
     recently used few (`CACHED_OBJECTS`); an object let go is recomputed bit for bit."""
-    from selfsup_grasp.pipeline import s4g_labels
+    from selfsup_grasp.learners.s4g.jobs import label_sets
 
-    monkeypatch.setattr(s4g_labels, "CACHED_OBJECTS", 2)
+    monkeypatch.setattr(label_sets, "CACHED_OBJECTS", 2)
     labeller = SceneLabeller(LabelConfig(scene="random_train1"))
     try:
         boxes = [labeller.world.add_object(ObjectSpec(shape="box", size=(0.03, 0.03, 0.03 + 0.01 * k)))
@@ -330,7 +330,7 @@ def test_the_labellers_object_caches_are_bounded_and_what_they_let_go_comes_back
 
 
 def test_a_primitive_label_set_made_before_they_were_known_by_size_is_not_resumed(tmp_path):
-    from selfsup_grasp.pipeline.s4g_labels import open_label_store
+    from selfsup_grasp.learners.s4g.jobs.label_sets import open_label_store
 
     pile, drop = LabelConfig.load("s4g/labels_pile"), LabelConfig.load("s4g/labels_small")
     assert pile.identity()["primitives_known_by_size"] and "primitives_known_by_size" not in drop.identity()

@@ -137,7 +137,7 @@ def test_bad_settings_are_clear_errors():
 
 @pytest.mark.slow
 def test_calibration_rows_repeat_for_any_worker_count_and_the_tables_say_what_they_measured(tmp_path):
-    from selfsup_grasp.pipeline.s4g_calibration import CalibrationConfig, calibration_tables, run_calibration
+    from selfsup_grasp.learners.s4g.jobs.calibration import CalibrationConfig, calibration_tables, run_calibration
 
     config = CalibrationConfig(scene="random_train1", seed=3, per_scene=3)
     one, two = run_calibration(config, 2, 1, progress=False), run_calibration(config, 2, 2, progress=False)
@@ -152,9 +152,9 @@ def test_calibration_rows_repeat_for_any_worker_count_and_the_tables_say_what_th
 
 
 def test_a_label_set_made_under_one_rule_set_is_refused_under_another(tmp_path):
-    from selfsup_grasp.data.label_store import LabelStore
     from selfsup_grasp.data.trial_store import StoreError
-    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, open_label_store
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, open_label_store
+    from selfsup_grasp.learners.s4g.label_store import LabelStore
 
     released = LabelConfig(scene="random_train1", labels=LabelSettings(rules="s4g"))
     LabelStore.resume_or_create(tmp_path / "old", released.identity(), {}).close()
@@ -164,7 +164,7 @@ def test_a_label_set_made_under_one_rule_set_is_refused_under_another(tmp_path):
 
 
 def test_the_policy_moves_a_grasp_to_the_observed_surface_and_measures_what_its_pads_hold():
-    from selfsup_grasp.learners.s4g.gripper_model import check_frames
+    from selfsup_grasp.core.gripper_boxes import check_frames
     from selfsup_grasp.learners.s4g.net import S4GNet
     from selfsup_grasp.learners.s4g.policy import S4GPolicy
 

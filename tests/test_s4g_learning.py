@@ -11,8 +11,9 @@ import torch
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
-from selfsup_grasp.data.label_store import LabelStore
-from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
+from selfsup_grasp.core.gripper_boxes import rotation_distance
+from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, run_labels
+from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import (
     LabelSettings,
     judge_frames,
@@ -35,7 +36,6 @@ from selfsup_grasp.learners.s4g.policy import AnalyticViewPolicy, OraclePolicy, 
 from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.learners.s4g.train import scene_labels
 from selfsup_grasp.pipeline.robot_tests import RobotTest
-from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.registry import make_policy
 from selfsup_grasp.sim.objects import ObjectSpec

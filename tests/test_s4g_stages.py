@@ -11,11 +11,11 @@ import torch
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
+from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, run_labels
+from selfsup_grasp.learners.s4g.jobs.stages import S4GStagesSpec, run_s4g_stages, stage_report
 from selfsup_grasp.learners.s4g.net import s4g_loss
 from selfsup_grasp.learners.s4g.physical import TOP_CLASS, OverrideCounts, PhysicalTrial, apply_trials
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train
-from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
-from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec, run_s4g_stages, stage_report
 from selfsup_grasp.policies.random_policy import rotation_about
 
 DOWN = rotation_about(np.array([0.0, 0.0, -1.0]), 0.0)  # approach straight down, closing along +x

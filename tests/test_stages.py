@@ -9,10 +9,10 @@ import torch
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
+from selfsup_grasp.learners.pinto_gupta.jobs.stages import StagesSpec, prior_policy, run_stages
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 from selfsup_grasp.learners.pinto_gupta.train import load_model, save_model
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, run_stages
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -30,14 +30,14 @@ def opinionated_model(path: Path) -> Path:
 def test_stage_k_samples_by_the_prior(tmp_path):
     model = opinionated_model(tmp_path / "model.pt")
     campaign = CampaignSpec(name="k", scene="random_train1", trials=40, trials_per_scene=10, seed=4,
-                            stage=1, policy="prior", model=str(model))
+                            stage=1, policy=prior_policy(model))
     run_campaign(campaign, tmp_path / "c", progress=False)
     net, meta = load_model(model)
     policy = CnnPolicy(net, meta["patch_px"])
     rng = np.random.default_rng(0)
     with TrialStore.open(tmp_path / "c" / DB_NAME, readonly=True) as store:
         t = store.trials()
-        assert set(t["policy"]) == {"prior"} and set(t["model_version"]) == {meta["version"]}
+        assert set(t["policy"]) == {prior_policy(model)} and set(t["model_version"]) == {meta["version"]}
         assert np.all(np.isfinite(t["prior_score"]))
         uniform = []
         for k in store.scene_indices():

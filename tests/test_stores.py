@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from selfsup_grasp.data.candidate_store import CandidateStore
 from selfsup_grasp.data.sqlite_store import StoreError
+from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
 
 
 def scene(k: int) -> dict[str, np.ndarray]:

@@ -3,7 +3,8 @@ tables, benchmarks, and one per learner), each declaring its parsers beside its 
 
 Every command that produces results writes them under its `--out` folder (tables as
 Markdown + CSV, pictures as PNG) and prints a short summary. Handlers are thin: the work is in
-`pipeline/` (anything that runs the simulator) and `learners/`.
+`pipeline/` (anything that runs the simulator) and `learners/`. A learner's own commands live in
+its folder (`learners/<name>/commands.py`) and join through its plugin.
 """
 
 from __future__ import annotations
@@ -21,13 +22,16 @@ from selfsup_grasp.cli.common import Commands
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.memory import keep_freed_memory
 from selfsup_grasp.data.trial_store import StoreError
+from selfsup_grasp.learners.registry import learners
 from selfsup_grasp.pipeline.workers import WorkerDied
 
 
 def families() -> list[ModuleType]:
-    """The command families: every module of this package but `common`, each with `add_commands`."""
-    return [importlib.import_module(f"{__name__}.{m.name}") for m in pkgutil.iter_modules(__path__)
+    """The command families, each with `add_commands`: every module of this package but `common`,
+    then each learner's command module (`Learner.commands`), in the registry's order."""
+    ours = [importlib.import_module(f"{__name__}.{m.name}") for m in pkgutil.iter_modules(__path__)
             if m.name not in ("common", "__main__")]
+    return ours + [importlib.import_module(learner.commands) for learner in learners().values() if learner.commands]
 
 
 def build_parser() -> argparse.ArgumentParser:

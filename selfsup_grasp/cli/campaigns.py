@@ -165,7 +165,7 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--npz")
     p.add_argument("--where", default="1", help="SQL filter on the trials table, e.g. 'valid = 1'")
 
-    p = commands.add("labels", cmd_labels, "label noise: gripper-sensed labels against simulator truth")
+    p = commands.add("label-noise", cmd_labels, "label noise: gripper-sensed labels against simulator truth")
     add_scene(p)
     add_seed(p)
     p.add_argument("--attempts", type=positive, default=1000)
@@ -179,6 +179,7 @@ def add_commands(commands: Commands) -> None:
     add_pool(p, 1)
     add_quiet(p)
     add_out(p, "runs/label_noise")
+    commands.alias("labels", commands, "label-noise")
 
     p = commands.add("picture", cmd_picture, "a scene image with random grasps drawn on it")
     add_scene(p)

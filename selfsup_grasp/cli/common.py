@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -20,20 +21,39 @@ class Commands:
     """Subcommands, top-level (`collect`) or in a group (`s4g train`, `bench sim`) that any
     family may add to: `commands.group("bench", help).add("sim", handler, help)`."""
 
-    def __init__(self, sub: argparse._SubParsersAction):
-        self.sub = sub
+    def __init__(self, sub: argparse._SubParsersAction, prefix: str = ""):
+        self.sub, self.prefix = sub, prefix
         self.groups: dict[str, Commands] = {}
+        self.parsers: dict[str, argparse.ArgumentParser] = {}
 
     def add(self, name: str, handler: Handler, help: str) -> argparse.ArgumentParser:
         parser = self.sub.add_parser(name, help=help, description=help)
         parser.set_defaults(func=handler)
+        self.parsers[name] = parser
         return parser
+
+    def alias(self, old: str, new: "Commands", name: str) -> None:
+        """An old spelling (`train`) of a command that moved (`pinto-gupta train`): the same
+        options, and a line on stderr saying what replaced it. Call it once `name` is declared."""
+        parser = new.parsers[name]
+        spelling = f"{new.prefix}{name}"
+        old_parser = self.sub.add_parser(old, parents=[parser], add_help=False, help=f"old spelling of `{spelling}`",
+                                         description=parser.description)
+        old_parser.set_defaults(func=_announced(parser.get_default("func"), f"{self.prefix}{old}", spelling))
 
     def group(self, name: str, help: str) -> "Commands":
         if name not in self.groups:
             parser = self.sub.add_parser(name, help=help, description=help)
-            self.groups[name] = Commands(parser.add_subparsers(dest="what", required=True, metavar="COMMAND"))
+            self.groups[name] = Commands(parser.add_subparsers(dest="what", required=True, metavar="COMMAND"),
+                                         f"{self.prefix}{name} ")
         return self.groups[name]
+
+
+def _announced(handler: Handler, old: str, new: str) -> Handler:
+    def run(args: argparse.Namespace) -> int:
+        print(f"selfsup-grasp: `{old}` is now `{new}` (the old spelling still works)", file=sys.stderr)
+        return handler(args)
+    return run
 
 
 BENCH = "benchmarks that print figures"
@@ -85,7 +105,8 @@ def add_workers(p: argparse.ArgumentParser, default: int | None = None) -> None:
 
 
 def add_backend(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", choices=["local", "ray"], help="where scene tasks run (default: the file's)")
+    p.add_argument("--backend", choices=["local", "ray"],
+                   help="where scene tasks run: local processes (the default) or Ray")
     p.add_argument("--ray-address", dest="ray_address", help="Ray cluster address (backend ray)")
 
 

@@ -37,7 +37,8 @@ HOW_TO_RUN = ("workers", "backend", "ray_address")
 
 
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
-    """Build dataclass `cls` from `data`, recursing into nested dataclass fields.
+    """Build dataclass `cls` from `data`, recursing into nested dataclass fields. A key the
+    class retired (`cls.RETIRED`: key -> what replaced it) is an error that says what to write.
 
     `where` names the source (file and table) in every error message.
     """
@@ -50,6 +51,9 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     if how:
         raise ConfigError(f"{where}: {how[0]!r} says how to run a job, not what it makes; it is no longer a file's "
                           f"key: give --workers / --backend / --ray-address on the command line (drop it here)")
+    retired = [key for key in unknown if key in getattr(cls, "RETIRED", {})]
+    if retired:
+        raise ConfigError(f"{where}: {retired[0]!r} is no longer a key: {cls.RETIRED[retired[0]]}")
     if unknown:
         raise ConfigError(
             f"{where}: unknown key {unknown[0]!r} (known keys: {', '.join(sorted(fields))})"

@@ -5,12 +5,15 @@ existing store of the same identity is resumed, any other is refused, naming wha
 
 from __future__ import annotations
 
+import io
 import json
 import sqlite3
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
+
+import numpy as np
 
 from selfsup_grasp.core.config import first_difference
 from selfsup_grasp.core.files import atomic_path, write_json_atomic
@@ -165,3 +168,15 @@ class SqliteStore:
         if not counts:
             return ""
         return f"{' and '.join(map(str, counts))} worker{'s' if counts != [1] else ''}"
+
+
+def pack_arrays(arrays: dict[str, np.ndarray]) -> bytes:
+    """Named arrays as one compressed blob (a row's payload in a store)."""
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def unpack_arrays(blob: bytes) -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(blob)) as archive:
+        return {k: archive[k] for k in archive.files}

@@ -49,10 +49,15 @@ class Learner:
     model_policy: Callable[[Path], str | None] = lambda path: None
     """The policy name that loads a model file if the file is this learner's, else None."""
     tables: str | None = None
-    """The module (simulator floor) that registers its table kinds for `selfsup-grasp ablate`."""
+    """Its table module (`jobs/tables.py`, the pipeline floor): imported by `selfsup-grasp ablate`,
+    it registers the learner's table kinds, their file sections and any model cells."""
+    commands: str | None = None
+    """Its command module (`commands.py`, the CLI floor): its `add_commands(commands)` adds the
+    learner's command group (`selfsup-grasp s4g ...`) and any benchmarks."""
     privileged: dict[str, str] = field(default_factory=dict)
-    """Simulator truth its oracles ask for: name -> 'module:callable' of the provider, which the
-    simulator floor builds as `callable(scene_name, world)` (the learner imports no simulator)."""
+    """Simulator truth its oracles ask for: name -> 'module:callable' of the provider (in its
+    `jobs/`), which the robot tests build as `callable(scene_name, world)` (the learner's model
+    side imports no simulator)."""
 
 
 LEARNERS: dict[str, Learner] = {}

@@ -15,7 +15,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -38,13 +38,18 @@ from selfsup_grasp.policies.registry import make_policy, parse_spec
 from selfsup_grasp.sim.grasp import PROTOCOLS
 from selfsup_grasp.sim.scene import SceneSpec, World
 
-PRIOR_POLICY = "cnn-prior"
-"""The registered policy a 'prior' campaign draws its trials with (importance sampling on a model)."""
+RETIRED_IDENTITY = {"model": None, "prior_samples": 800}
+"""Two keys every campaign's identity held before a stage-k chooser became a policy spec, kept at
+their old values so that every store and cell made before still stands."""
 
 
 @dataclass(frozen=True)
 class CampaignSpec:
     """A collection campaign (TOML in `experiments/`)."""
+
+    RETIRED: ClassVar[dict[str, str]] = {
+        "model": "write the chooser as one policy spec, e.g. policy = 'cnn-prior:MODEL?samples=800'",
+        "prior_samples": "write the chooser as one policy spec, e.g. policy = 'cnn-prior:MODEL?samples=800'"}
 
     name: str
     scene: str
@@ -60,12 +65,10 @@ class CampaignSpec:
     protocol: Literal["standard", "fast"] | None = added(None)
     """Override the scene's grasp protocol (`[physics] protocol`)."""
     policy: str = "random"
-    """'random' (stage 0), 'prior' (importance sampling on `model`'s 800 x 18 prior: stage k), or
-    any policy spec (`selfsup-grasp policies`), planar or SE(3), e.g. 's4g:runs/s4g/model.pt'.
+    """'random' (stage 0: blind random planar trials), or any registered policy spec, planar or
+    SE(3): a learner's own chooser, e.g. 'cnn-prior:runs/stage0/model.pt?samples=800' (stage k
+    of Pinto-Gupta: importance sampling on the k-1 net's prior) or 's4g:runs/s4g/model.pt'.
     Where a spec's policy finds no grasp, that trial is a random one of its kind."""
-    model: str | None = None
-    """The stage k-1 model.pt that scores the prior (policy 'prior')."""
-    prior_samples: int = 800
     judge: str | None = added(None)
     """Privileged truth a learner provides (e.g. 's4g-verdict') that judges every executed grasp
     against the complete scene; its verdict and score are stored beside the gripper's label."""
@@ -78,12 +81,10 @@ class CampaignSpec:
             raise ValueError(f"trials_per_scene must be > 0, got {self.trials_per_scene}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
-        if (self.policy == "prior") != (self.model is not None):
-            raise ValueError("policy 'prior' needs a model, and only it does")
-        if self.model is not None and not Path(self.model).is_file():
-            raise ValueError(f"model {self.model!r}: no such file")
-        if self.policy not in ("random", "prior"):
-            parse_spec(self.policy)  # a ConfigError naming the policy where it is unknown or mistyped
+        if self.policy != "random":
+            target = parse_spec(self.policy).target  # a ConfigError naming the policy where it is unknown or mistyped
+            if target is not None and not Path(target).exists():
+                raise ValueError(f"policy {self.policy!r}: no such file {target!r}")
         if self.judge is not None:
             privileged_provider(self.judge)  # a ConfigError where no learner provides it
 
@@ -103,7 +104,7 @@ class CampaignSpec:
     def identity(self) -> dict[str, Any]:
         """What determines the trials: everything but how many (how they are run, the pool, is
         not the spec's)."""
-        mine = to_dict(self)
+        mine = {**to_dict(self), **RETIRED_IDENTITY}
         mine.pop("trials")
         spec = self.scene_spec()
         mine["scene"] = to_dict(spec)
@@ -196,9 +197,7 @@ def collection_policy(campaign: CampaignSpec) -> tuple[Policy, str]:
     import torch  # only where a model is used
 
     torch.set_num_threads(1)
-    spec = (f"{PRIOR_POLICY}:{campaign.model}?samples={campaign.prior_samples}" if campaign.policy == "prior"
-            else campaign.policy)
-    policy = make_policy(spec)
+    policy = make_policy(campaign.policy)
     return policy, policy.version
 
 

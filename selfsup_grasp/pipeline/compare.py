@@ -10,21 +10,21 @@ it) is made from the stored episodes alone.
 
 from __future__ import annotations
 
-import json
 import re
-import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from selfsup_grasp.core.config import ConfigError, added
-from selfsup_grasp.core.files import content_hash, write_json_atomic
+from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
 from selfsup_grasp.learners.registry import data_cost
+from selfsup_grasp.pipeline import cells
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeJob, EpisodeRule, EpisodeWorker
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.policies.registry import parse_spec
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ def slug(text: str) -> str:
 
 def _model_files(spec: str) -> list[str]:
     """Files a policy spec loads (its target), whose content is part of a cell's key."""
-    target = spec.partition("?")[0].partition(":")[2]
+    target = parse_spec(spec).target
     return [target] if target else []
 
 
@@ -180,9 +180,7 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
     pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
     records: dict[int, dict[str, Any]] = {}
     for i in range(table.episodes):
-        cell = folder / f"{i}.json"
-        record = json.loads(cell.read_text()) if cell.is_file() else {}
-        if record.get("key") == key:
+        if (record := cells.stored(folder / f"{i}.json", key)) is not None:
             records[i] = record
     missing = [i for i in range(table.episodes) if i not in records]
     job = EpisodeJob(policy_spec, table.scene, table.seed, table_rule(spec, table), spec.thumbnails)
@@ -191,11 +189,9 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
                                   leave=False, disable=not progress, mininterval=1.0):
         for j, (image, _) in enumerate(shots):
             save_rgb(pictures / f"{i}_{j}.png", image, scale=2)
-        record = {"key": key, "episode": asdict(episode), "pictures": [f"{i}_{j}.png" for j in range(len(shots))],
-                  "kinds": [kind for _, kind in shots], "made": time.strftime("%Y-%m-%d %H:%M:%S")}
-        folder.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(folder / f"{i}.json", record)  # an episode is stored whole or not at all
-        records[i] = record
+        records[i] = cells.store(folder / f"{i}.json", key, episode=asdict(episode),  # whole or not at all
+                                 pictures=[f"{i}_{j}.png" for j in range(len(shots))],
+                                 kinds=[kind for _, kind in shots])
     episodes = [_episode(records[i]["episode"]) for i in range(table.episodes)]
     thumbs = [str((pictures / p).relative_to(out)) for i in range(table.episodes)
               for p in records[i].get("pictures", [])]

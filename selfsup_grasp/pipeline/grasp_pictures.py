@@ -9,6 +9,7 @@ import numpy as np
 
 from selfsup_grasp.pipeline.robot_tests import EpisodeJob, EpisodeRule, EpisodeWorker, policy_name
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.policies.registry import parse_spec
 
 
 class FirstGraspPicturer(EpisodeWorker):
@@ -31,12 +32,11 @@ class FirstGraspPicturer(EpisodeWorker):
 def short_name(policy: str | object) -> str:
     """'cnn (cnn_stage0)' for 'cnn:runs/.../cnn_stage0/model.pt?rerank=1': the kind and the
     folder of its model, short enough for a picture's title."""
-    name = policy_name(policy)
-    kind, _, target = name.partition("?")[0].partition(":")
-    if not target:
-        return kind
-    path = Path(target)
-    return f"{kind} ({path.parent.name if path.suffix else path.name})"  # a model file's folder, or the folder
+    spec = parse_spec(policy_name(policy))
+    if not spec.target:
+        return spec.name
+    path = Path(spec.target)
+    return f"{spec.name} ({path.parent.name if path.suffix else path.name})"  # a model file's folder, or the folder
 
 
 def first_grasps_sheet(scene: str, policies: list[str], seed: int, scenes: int, out: str | Path,

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib
-import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -23,17 +22,15 @@ from typing import Any
 import numpy as np
 
 from selfsup_grasp.core.config import ConfigError, added, from_dict, load_toml
-from selfsup_grasp.core.files import content_hash, write_json_atomic
+from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.registry import learners
+from selfsup_grasp.pipeline import cells
 from selfsup_grasp.pipeline.robot_tests import OracleBound
 from selfsup_grasp.pipeline.workers import Pool
-
-CELL_FILE = "cell.json"
-
 
 SECTIONS: dict[str, type] = {}
 """A table file's sections (`[robot]`, `[s4g]`, ...) by name: each a settings dataclass that a
@@ -124,17 +121,8 @@ class Cells:
         (out / "cells").mkdir(parents=True, exist_ok=True)
 
     def cached(self, folder: Path, key: dict[str, Any], compute: Callable[[], Any]) -> Any:
-        """The one rule: `folder/cell.json` with this key is a done cell (its stored value is
-        returned); otherwise `compute()` runs and its value is stored, atomically, with the key."""
-        marker = folder / CELL_FILE
-        if marker.is_file():
-            done = json.loads(marker.read_text())
-            if done.get("key") == key:
-                return done["value"]
-        value = compute()
-        folder.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(marker, {"key": key, "value": value, "made": time.strftime("%Y-%m-%d %H:%M:%S")})
-        return value
+        """The one rule (`pipeline.cells.cached`): `folder/cell.json` with this key is a done cell."""
+        return cells.cached(folder, key, compute)
 
     def random_grasps(self, scene: str, trials: int, seed: int) -> np.ndarray:
         """Outcomes of the random policy's grasps on the same scene draws."""
@@ -152,6 +140,15 @@ class Cells:
         value = self.cached(folder, {"scene": scene, "episodes": episodes, "seed": seed},
                             lambda: asdict(oracle_bound(scene, episodes, seed, progress=self.progress, pool=self.pool)))
         return OracleBound(**value)
+
+    def model(self, name: str) -> Path:
+        """A model file another table module makes (`model_cell`), e.g. one learner's net as
+        another learner's baseline, named by the table file and never imported."""
+        table_kinds()  # imports every table module, which registers its model cells
+        if name not in MODEL_CELLS:
+            raise ConfigError(f"table {self.spec.table!r}: no model cell {name!r} "
+                              f"({', '.join(sorted(MODEL_CELLS)) or 'none registered'})")
+        return MODEL_CELLS[name](self)
 
     def policy_grasps(self, policy: str, model: Path | None, scene: str, trials: int, seed: int) -> np.ndarray:
         """Outcomes of one grasp per scene draw by any policy spec (`{model}` in it stands for
@@ -171,12 +168,29 @@ TableFunction = Callable[[AblationSpec, Cells, dict[str, str]], TableResult]
 
 
 TABLES: dict[str, TableFunction] = {}
+MODEL_CELLS: dict[str, Callable[[Cells], Path]] = {}
+"""Model files by name that a table module offers every table (`Cells.model`)."""
 
 
-def table(name: str) -> Callable[[TableFunction], TableFunction]:
-    """Register a table kind under `name`."""
+TABLE_NOTES: dict[str, str] = {}
+"""Column notes a table kind registers itself, for kinds the shipped `paper_figures.toml` lacks."""
+
+
+def table(name: str, notes: str | None = None) -> Callable[[TableFunction], TableFunction]:
+    """Register a table kind under `name`; `notes` (its report's column notes) for a kind the
+    paper has no figures for, e.g. another package's learner's."""
     def register(fn: TableFunction) -> TableFunction:
         TABLES[name] = fn
+        if notes is not None:
+            TABLE_NOTES[name] = notes
+        return fn
+    return register
+
+
+def model_cell(name: str) -> Callable[[Callable[[Cells], Path]], Callable[[Cells], Path]]:
+    """Register a function making a model file (a cached cell) under `name`."""
+    def register(fn: Callable[[Cells], Path]) -> Callable[[Cells], Path]:
+        MODEL_CELLS[name] = fn
         return fn
     return register
 
@@ -221,6 +235,8 @@ def figures_of(table: str) -> dict[str, Any]:
     figures; a missing one is an error naming the file and the section."""
     path = resolve("experiments", PAPER_FIGURES)
     section = paper_figures().get(table)
+    if section is None and table in TABLE_NOTES:
+        return {"notes": TABLE_NOTES[table], "paper": {}}
     for key, what in (("notes", "its column notes"), ("paper", "the paper's figures")):
         if not isinstance(section, dict) or key not in section:
             name = f"[{table}]" if key == "notes" else f"[{table}.paper]"

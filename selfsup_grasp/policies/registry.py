@@ -31,6 +31,7 @@ import inspect
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 from urllib.parse import parse_qsl
 
 from selfsup_grasp.core.config import ConfigError
@@ -69,8 +70,19 @@ def register(name: str, entry: PolicyEntry) -> None:
     POLICIES[name] = entry
 
 
-def parse_spec(spec: str) -> tuple[str, str | None, dict[str, str]]:
-    """(name, target or None, options as written) of a policy spec."""
+class PolicySpec(NamedTuple):
+    """A policy spec `NAME[:TARGET][?OPTION=VALUE&...]`, read once (`parse_spec`)."""
+
+    name: str
+    target: str | None
+    """The model file or folder it loads (None: it loads nothing)."""
+    options: dict[str, str]
+    """The options as written (`make_policy` reads them as their declared types)."""
+
+
+def parse_spec(spec: str) -> PolicySpec:
+    """A policy spec read and checked against the registry: an unknown name, a missing or
+    unwanted target, or a malformed option is a ConfigError naming the spec."""
     head, _, query = spec.partition("?")
     name, _, target = head.partition(":")
     known = policies()
@@ -82,7 +94,7 @@ def parse_spec(spec: str) -> tuple[str, str | None, dict[str, str]]:
         raise ConfigError(f"policy {spec!r}: {name!r} takes no target, got {target!r}")
     if entry.target != "none" and not target:
         raise ConfigError(f"policy {spec!r}: {name!r} needs a {entry.target} ({name}:PATH)")
-    return name, target or None, options
+    return PolicySpec(name, target or None, options)
 
 
 def make_policy(spec: str) -> Policy:

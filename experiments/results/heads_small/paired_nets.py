@@ -8,7 +8,7 @@ import sys
 import numpy as np
 
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
-from selfsup_grasp.pipeline.pinto_gupta_tables import oracle_correct, score_model, testset_samples
+from selfsup_grasp.learners.pinto_gupta.jobs.tables import oracle_correct, score_model, testset_samples
 
 cells = "runs/ablations_small/cells"
 base, mine = sys.argv[1:3] if len(sys.argv) > 2 else (f"{cells}/cnn_stage0/model.pt", f"{cells}/cnn_shared/model.pt")

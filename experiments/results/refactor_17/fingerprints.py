@@ -1,7 +1,10 @@
 """Fingerprints of every kind of result, recomputed from scratch by the command line of whichever
 selfsup-grasp is first on PYTHONPATH: a refactor that changes none of them changed no result.
 
-    PYTHONPATH=<tree> python experiments/results/refactor_17/fingerprints.py WORKDIR > prints.json
+    PYTHONPATH=<tree> python experiments/results/refactor_17/fingerprints.py WORKDIR [POOL...] > prints.json
+
+POOL (e.g. `--workers 2` or `--workers 2 --backend ray`) goes to every job that runs scenes on
+the worker pool: the same prints on any pool.
 
 It collects the demo campaign's first 40 trials, trains a CNN on them (2 epochs), collects a
 stage-1 campaign with that CNN's prior, builds a novel-object test set with oracle replays, labels
@@ -38,7 +41,10 @@ def candidate_digest(folder: Path) -> str:
     if files:
         scenes = [(f.name, {k: np.load(f)[k] for k in np.load(f)}) for f in files]
     else:
-        from selfsup_grasp.data.candidate_store import CandidateStore
+        try:
+            from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
+        except ImportError:  # a tree from before the learners owned their stores
+            from selfsup_grasp.data.candidate_store import CandidateStore
 
         with CandidateStore.open(folder, readonly=True) as store:
             labels = store.load()
@@ -62,41 +68,44 @@ def log(path: Path) -> str:
     return digest(rows)
 
 
-def main(work: Path) -> dict[str, str]:
-    from selfsup_grasp.data.label_store import LabelStore
+def main(work: Path, pool: list[str]) -> dict[str, str]:
     from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
+
+    try:
+        from selfsup_grasp.learners.s4g.label_store import LabelStore
+    except ImportError:  # a tree from before the learners owned their stores
+        from selfsup_grasp.data.label_store import LabelStore
 
     work.mkdir(parents=True, exist_ok=True)
     prints = {}
-    cli("collect", "demo", "--out", str(work / "demo"), "--trials", "40", "--workers", "1", "--quiet")
+    cli("collect", "demo", "--out", str(work / "demo"), "--trials", "40", *pool, "--quiet")
     with TrialStore.open(work / "demo" / DB_NAME, readonly=True) as store:
         prints["demo campaign, 40 trials"] = store.fingerprint()
     cli("train", "--data", str(work / "demo"), "--out", str(work / "cnn"), "--epochs", "2", "--quiet")
     prints["CNN trained 2 epochs: weights"] = weights(work / "cnn" / "model.pt")
     prints["CNN trained 2 epochs: log"] = log(work / "cnn" / "log.csv")
     (work / "stage1.toml").write_text(f'name = "stage1"\nscene = "random_train5"\ntrials = 20\ntrials_per_scene = 10\n'
-                                      f'seed = 11\nstage = 1\npolicy = "prior"\nprior_samples = 200\n'
-                                      f'model = "{work / "cnn" / "model.pt"}"\n')
-    cli("collect", str(work / "stage1.toml"), "--out", str(work / "stage1"), "--workers", "1", "--quiet")
+                                      f'seed = 11\nstage = 1\npolicy = "cnn-prior:{work / "cnn" / "model.pt"}?samples=200"\n')
+    cli("collect", str(work / "stage1.toml"), "--out", str(work / "stage1"), *pool, "--quiet")
     with TrialStore.open(work / "stage1" / DB_NAME, readonly=True) as store:
         prints["stage-1 campaign, 20 trials by the CNN's prior"] = store.fingerprint()
     (work / "novel.toml").write_text('name = "novel"\nscene = "random_test1"\ntrials = 60\ntrials_per_scene = 2\n'
                                      'seed = 9\nsplit = "test"\n')
     cli("testset", str(work / "novel.toml"), "--out", str(work / "test"), "--size", "20", "--oracle-points", "4",
-        "--quiet")
+        *pool, "--quiet")
     oracle = np.load(work / "test" / "oracle.npz")
     prints["test set of 20 points, oracle replays at 4"] = digest(
         json.loads((work / "test" / "testset.json").read_text())["trial_ids"], oracle["trial_id"].tobytes(),
         oracle["success"].tobytes())
     (work / "s4g.toml").write_text('name = "tiny"\nscene = "random_train1to10"\nscenes = 4\nseed = 3\n')
-    cli("s4g", "labels", str(work / "s4g.toml"), "--out", str(work / "s4g"), "--quiet")
+    cli("s4g", "labels", str(work / "s4g.toml"), "--out", str(work / "s4g"), *pool, "--quiet")
     with LabelStore.open(work / "s4g", readonly=True) as store:
         prints["S4G label set, 4 scenes"] = store.fingerprint()
     cli("s4g", "train", "--labels", str(work / "s4g"), "--out", str(work / "s4g_net"), "--epochs", "2", "--quiet")
     prints["S4G trained 2 epochs: weights"] = weights(work / "s4g_net" / "model.pt")
     prints["S4G trained 2 epochs: log"] = log(work / "s4g_net" / "log.csv")
     (work / "gpd.toml").write_text('name = "tiny"\nscene = "random_train5"\nscenes = 4\nper_scene = 4\nseed = 0\n')
-    cli("gpd", "labels", str(work / "gpd.toml"), "--out", str(work / "gpd"), "--quiet")
+    cli("gpd", "labels", str(work / "gpd.toml"), "--out", str(work / "gpd"), *pool, "--quiet")
     prints["candidate labels, 4 scenes"] = candidate_digest(work / "gpd")
     cli("gpd", "train", "--labels", str(work / "gpd"), "--kind", "gpd3", "--out", str(work / "gpd3"), "--epochs", "2")
     prints["GPD-style classifier 2 epochs: weights"] = weights(work / "gpd3" / "model.pt")
@@ -130,7 +139,7 @@ runs = 4
 seed = 5000
 kind = "single"
 """)
-    cli("compare", str(work / "compare.toml"), "--out", str(work / "compare"), "--quiet")
+    cli("compare", str(work / "compare.toml"), "--out", str(work / "compare"), *pool, "--quiet")
     with open(work / "compare" / "comparison.csv") as f:
         rows = [{k: v for k, v in r.items() if " ms " not in k} for r in csv.DictReader(f)]
     prints["comparison of six policies: results (timings excluded)"] = digest(rows)
@@ -139,4 +148,4 @@ kind = "single"
 
 
 if __name__ == "__main__":
-    print(json.dumps(main(Path(sys.argv[1])), indent=1))
+    print(json.dumps(main(Path(sys.argv[1]), sys.argv[2:] or ["--workers", "1"]), indent=1))

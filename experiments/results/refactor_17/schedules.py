@@ -29,8 +29,8 @@ def cli(*args: str) -> None:
 
 
 def main(work: Path) -> dict[str, dict[str, str]]:
-    from selfsup_grasp.data.label_store import LabelStore
     from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
+    from selfsup_grasp.learners.s4g.label_store import LabelStore
 
     work.mkdir(parents=True, exist_ok=True)
     (work / "pile.toml").write_text('name = "pile"\nscene = "pile_train"\nscenes = 30\nseed = 0\n'

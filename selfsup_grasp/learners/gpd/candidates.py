@@ -5,7 +5,7 @@ GPD's recipe on the observed cloud: sample points, a local frame from the ~1 cm 
 (normal = least principal axis, turned towards the camera), orientations about the normal x
 finger placements along the closing axis, and keep the candidates whose swept gripper is
 collision-free against the cloud (and above the table) with enough points between the pads
-(`learners.s4g.gripper_model`, the same test as the S4G labeller and policy).
+(`core.gripper_boxes`, the same test as the S4G labeller and policy).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, below_table, check_frames
+from selfsup_grasp.core.gripper_boxes import GripperBoxes, below_table, check_frames
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.data.candidate_store import CandidateStore
 from selfsup_grasp.data.sqlite_store import StoreError
+from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
 
 
 def load_candidate_labels(folder: str | Path) -> dict[str, np.ndarray]:

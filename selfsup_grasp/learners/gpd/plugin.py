@@ -11,7 +11,7 @@ from selfsup_grasp.policies.registry import register as register_policy
 
 
 def candidate_labels_cost(folder: Path) -> DataCost | None:
-    from selfsup_grasp.data.candidate_store import CandidateStore
+    from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
 
     if not (folder / CandidateStore.FILE_NAME).is_file():
         return None
@@ -27,7 +27,7 @@ def model_policy(path: Path) -> str | None:
 
 
 register(Learner("gpd", "GPD- and PointNetGPD-style classifiers of candidates sampled on the view cloud",
-                 candidate_labels_cost, model_policy))
+                 candidate_labels_cost, model_policy, commands="selfsup_grasp.learners.gpd.commands"))
 register_policy("gpd", PolicyEntry("selfsup_grasp.learners.gpd.policy:CandidatePolicy.from_model", "model file",
                                    "GPD / PointNetGPD style: candidates on the view cloud, the classifier's best "
                                    "(3 or 12 channel images, or points)"))

@@ -28,7 +28,7 @@ def model_policy(path: Path) -> str | None:
 
 
 register(Learner("pinto_gupta", "the 18-head patch CNN trained on its own planar trials (Pinto & Gupta 2016)",
-                 campaign_cost, model_policy, tables="selfsup_grasp.pipeline.pinto_gupta_tables"))
+                 campaign_cost, model_policy, tables=f"{HERE}.jobs.tables", commands=f"{HERE}.commands"))
 for name, entry in {
     "cnn": PolicyEntry(f"{HERE}.policy:CnnPolicy.from_model", "model file",
                        "the patch CNN's best (patch, angle) in the reachable ROI"),

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from selfsup_grasp.core.gripper import GripperSpec
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, ScratchBuffers, near_points
+from selfsup_grasp.core.gripper_boxes import GripperBoxes, ScratchBuffers, near_points
 from selfsup_grasp.learners.s4g.settings import LabelSettings
 
 FEASIBLE, COLLISION, TABLE, TWO_OBJECTS, TOO_FEW, NOT_HELD, TOO_THIN, FINGER_FIRST, BLOCKED = 0, 2, 3, 4, 5, 6, 7, 8, 9

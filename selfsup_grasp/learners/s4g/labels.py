@@ -21,14 +21,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from selfsup_grasp.core.gripper import GripperSpec
-from selfsup_grasp.learners.s4g.executor_model import execute_frames
-from selfsup_grasp.learners.s4g.gripper_model import (
+from selfsup_grasp.core.gripper_boxes import (
     GripperBoxes,
     below_table,
     check_frames,
     closing_members,
     perturbations,
 )
+from selfsup_grasp.learners.s4g.executor_model import execute_frames
 from selfsup_grasp.learners.s4g.settings import LabelSettings
 from selfsup_grasp.learners.s4g.surface import Surface
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from selfsup_grasp.core.gripper import BAXTER
-from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import REJECTS, LabelSettings, judge_frames
 
 

@@ -25,9 +25,9 @@ from scipy.spatial import cKDTree
 from selfsup_grasp.core.config import ConfigError, first_difference
 from selfsup_grasp.core.geometry import matrix_from_rotvec
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
-from selfsup_grasp.data.label_store import LabelStore
+from selfsup_grasp.core.gripper_boxes import GripperBoxes, closing_members, rotation_distance
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes, closing_members, rotation_distance
+from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import CLASS_VALUES, LabelSettings
 
 TOP_CLASS = len(CLASS_VALUES) - 1

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
+from selfsup_grasp.core.gripper_boxes import GripperBoxes
 from selfsup_grasp.core.plotting import figure, pyplot
-from selfsup_grasp.data.label_store import LabelledScene
-from selfsup_grasp.learners.s4g.gripper_model import GripperBoxes
+from selfsup_grasp.learners.s4g.label_store import LabelledScene
 
 EDGES = [(0, 1), (0, 2), (0, 4), (1, 3), (1, 5), (2, 3), (2, 6), (3, 7), (4, 5), (4, 6), (5, 7), (6, 7)]
 

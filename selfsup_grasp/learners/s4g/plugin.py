@@ -18,7 +18,7 @@ VERDICT = "s4g-verdict"
 
 
 def label_set_cost(folder: Path) -> DataCost | None:
-    from selfsup_grasp.data.label_store import LABEL_DB_NAME, LabelStore
+    from selfsup_grasp.learners.s4g.label_store import LABEL_DB_NAME, LabelStore
 
     if not (folder / LABEL_DB_NAME).is_file():
         return None
@@ -33,9 +33,9 @@ def model_policy(path: Path) -> str | None:
 
 
 register(Learner("s4g", "S4G: a single-view PointNet++ trained on analytic 6-DoF labels of complete scenes",
-                 label_set_cost, model_policy, tables="selfsup_grasp.pipeline.s4g_tables",
-                 privileged={COMPLETE_FRAMES: "selfsup_grasp.pipeline.s4g_labels:complete_frames_provider",
-                             VERDICT: "selfsup_grasp.pipeline.s4g_labels:verdict_provider"}))
+                 label_set_cost, model_policy, tables=f"{HERE}.jobs.tables", commands=f"{HERE}.commands",
+                 privileged={COMPLETE_FRAMES: f"{HERE}.jobs.label_sets:complete_frames_provider",
+                             VERDICT: f"{HERE}.jobs.label_sets:verdict_provider"}))
 for name, entry in {
     "s4g": PolicyEntry(f"{HERE}.policy:S4GPolicy.from_model", "model file",
                        "S4G: PointNet++ grasps on the view cloud, Algorithm 1 (sort, collision check, NMS, sample)"),

@@ -20,8 +20,8 @@ import torch
 
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
+from selfsup_grasp.core.gripper_boxes import Box, GripperBoxes, check_frames, closing_members, rotation_distance
 from selfsup_grasp.learners import devices
-from selfsup_grasp.learners.s4g.gripper_model import Box, GripperBoxes, check_frames, closing_members, rotation_distance
 from selfsup_grasp.learners.s4g.labels import LabelSettings, judge_frames, object_grasps
 from selfsup_grasp.learners.s4g.net import (
     S4GNet,

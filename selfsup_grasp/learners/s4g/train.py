@@ -19,10 +19,10 @@ import torch
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
+from selfsup_grasp.core.gripper_boxes import rotation_distance
 from selfsup_grasp.core.plotting import figure
-from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.learners import devices
-from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
+from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.net import (
     PRESETS,
     CloudIndices,

@@ -25,8 +25,8 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import to_dict
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.resources import load_experiment
-from selfsup_grasp.data.label_store import LabelledScene, LabelStore
 from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.s4g.label_store import LabelledScene, LabelStore
 from selfsup_grasp.learners.s4g.labels import (
     REJECTS,
     LabelSettings,
@@ -259,7 +259,7 @@ class ReseedLabeller(SceneLabeller):
     seed, and compares the view labels: how much of a label is the sampler's, not the scene's."""
 
     def run(self, scene_index: int) -> dict[str, np.ndarray]:
-        from selfsup_grasp.learners.s4g.gripper_model import rotation_distance
+        from selfsup_grasp.core.gripper_boxes import rotation_distance
 
         points, owners, poses = self.settle(scene_index)
         first = self.label(points, owners, poses)[3]

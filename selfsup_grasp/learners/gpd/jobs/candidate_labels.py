@@ -18,8 +18,8 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, to_dict
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.resources import load_experiment
-from selfsup_grasp.data.candidate_store import CandidateStore
 from selfsup_grasp.data.sqlite_store import StoreError
+from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
     candidate_images,

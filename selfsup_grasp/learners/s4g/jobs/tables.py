@@ -10,9 +10,8 @@ from pathlib import Path
 from selfsup_grasp.core.config import ConfigError, to_dict
 from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.evaluation.stats import PairedComparison
-from selfsup_grasp.pipeline.pinto_gupta_tables import cnn_model, stage0_campaign
+from selfsup_grasp.pipeline.cells import CELL_FILE
 from selfsup_grasp.pipeline.tables import (
-    CELL_FILE,
     AblationSpec,
     Cells,
     TableResult,
@@ -44,8 +43,12 @@ class S4GSettings:
     """The S4G policy's options in the robot tests (e.g. 'top=10&beta=5')."""
     random: str = "random-pose"
     """The SE(3) random baseline's policy spec."""
-    cnn_options: str = "rerank=1"
-    """The CNN stage 0 column's policy options (the paper's choice: re-ranking)."""
+    baseline: str = "cnn-stage0"
+    """The planar column's model: a model cell another learner's table module offers
+    (`pipeline.tables.model_cell`)."""
+    baseline_policy: str = "cnn:{model}?rerank=1"
+    """Its policy spec (`{model}`: that model file; the paper's choice: re-ranking)."""
+    baseline_name: str = "CNN stage 0"
     visible_labels: str | None = None
     """Table s4g_ablations: the visible-cloud labeller's TOML (same scenes and seed as `labels`)."""
     ablation_scenes: int = 300
@@ -61,7 +64,7 @@ class S4GSettings:
 
 def s4g_label_set(cells: Cells, config: str, scenes: int) -> Path:
     """A label set (cell `s4g_labels/<name>`), labelled or resumed to `scenes` scenes."""
-    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, run_labels
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, run_labels
 
     labels = replace(LabelConfig.load(config), scenes=scenes)
     folder = cells.out / "cells" / "s4g_labels" / labels.name
@@ -102,14 +105,14 @@ def s4g_robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> 
     """S4G against the random SE(3) policy and the stage-0 CNN, one grasp per novel-object scene,
     the same scene draws for all (paired); the S4G net's held-out label metrics below."""
     s4g, model, val = _s4g_main(spec, cells)
-    cnn = cnn_model(cells, "stage0", [stage0_campaign(cells)])
-    header = ["robot test", "S4G", "random SE(3)", "CNN stage 0", "S4G vs random SE(3) (paired)",
-              "S4G vs CNN stage 0 (paired)", "paper"]
+    baseline = cells.model(s4g.baseline)
+    header = ["robot test", "S4G", "random SE(3)", s4g.baseline_name, "S4G vs random SE(3) (paired)",
+              f"S4G vs {s4g.baseline_name} (paired)", "paper"]
     rows = []
     for scene in s4g.robot_scenes:
         a = cells.policy_grasps(_s4g_spec(s4g.options), model, scene, s4g.robot_trials, s4g.robot_seed)
         r = cells.policy_grasps(s4g.random, None, scene, s4g.robot_trials, s4g.robot_seed)
-        c = cells.policy_grasps("cnn:{model}?" + s4g.cnn_options, cnn, scene, s4g.robot_trials, s4g.robot_seed)
+        c = cells.policy_grasps(s4g.baseline_policy, baseline, scene, s4g.robot_trials, s4g.robot_seed)
         rows.append((f"{scene}: one grasp per scene, {s4g.robot_trials} scenes", rate_text(a), rate_text(r),
                      rate_text(c),
                      str(PairedComparison.of(r, a)), str(PairedComparison.of(c, a)), paper.get(scene, "-")))

@@ -8,14 +8,13 @@ as compressed NumPy archives inside the row.
 
 from __future__ import annotations
 
-import io
 import json
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from selfsup_grasp.data.sqlite_store import SqliteStore, StoreError
+from selfsup_grasp.data.sqlite_store import SqliteStore, StoreError, pack_arrays, unpack_arrays
 
 LABEL_SCHEMA_VERSION = 1
 LABEL_DB_NAME = "labels.sqlite"
@@ -54,17 +53,6 @@ class LabelledScene:
     @property
     def positives(self) -> int:
         return int(np.sum(self.arrays["classes"] > 0))
-
-
-def pack_arrays(arrays: dict[str, np.ndarray]) -> bytes:
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
-    return buffer.getvalue()
-
-
-def unpack_arrays(blob: bytes) -> dict[str, np.ndarray]:
-    with np.load(io.BytesIO(blob)) as archive:
-        return {k: archive[k] for k in archive.files}
 
 
 class LabelStore(SqliteStore):

@@ -24,10 +24,10 @@ import numpy as np
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.resources import load_experiment
-from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.plugin import VERDICT
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign

@@ -10,8 +10,7 @@ import json
 
 import numpy as np
 
-from selfsup_grasp.data.label_store import pack_arrays, unpack_arrays
-from selfsup_grasp.data.sqlite_store import SqliteStore
+from selfsup_grasp.data.sqlite_store import SqliteStore, pack_arrays, unpack_arrays
 
 SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);

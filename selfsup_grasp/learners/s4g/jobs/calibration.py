@@ -27,10 +27,10 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, SceneLabeller
 from selfsup_grasp.learners.s4g.labels import REJECTS, LabelSettings, judge_grasp
 from selfsup_grasp.learners.s4g.surface import Surface
 from selfsup_grasp.perception.depth import view_cloud
-from selfsup_grasp.pipeline.s4g_labels import LabelConfig, SceneLabeller
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 

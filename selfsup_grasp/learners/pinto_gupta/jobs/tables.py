@@ -17,10 +17,11 @@ from selfsup_grasp.data.testsets import TESTSET_FILE
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.evaluate import ScoreReport, score_model, testset_samples
+from selfsup_grasp.learners.pinto_gupta.jobs.sections import DataSizeSettings, HeadsSettings, RobotSettings
+from selfsup_grasp.learners.pinto_gupta.jobs.stages import StagesSpec, StageSummary, prior_policy, run_stages
+from selfsup_grasp.learners.pinto_gupta.jobs.testset import balanced_draw, build_testset
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
-from selfsup_grasp.pipeline.pinto_gupta_sections import DataSizeSettings, HeadsSettings, RobotSettings
-from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, StageSummary, run_stages
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode
 from selfsup_grasp.pipeline.tables import (
     AblationSpec,
@@ -28,12 +29,12 @@ from selfsup_grasp.pipeline.tables import (
     TableResult,
     campaign_success,
     clutter_figures,
+    model_cell,
     rate_text,
     short_hash,
     store_key,
     table,
 )
-from selfsup_grasp.pipeline.testset import balanced_draw, build_testset
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,12 @@ def cnn_model(cells: Cells, name: str, data: list[Path], **options: Any) -> Path
     return folder / "model.pt"
 
 
+@model_cell("cnn-stage0")
+def stage0_cnn(cells: Cells) -> Path:
+    """The CNN trained on the stage-0 campaign: this learner's baseline for other learners' tables."""
+    return cnn_model(cells, "stage0", [stage0_campaign(cells)])
+
+
 def test_metrics(cells: Cells, model: Path) -> TestMetrics:
     """Test-set metrics of a model, cached beside it for this model file and this test set."""
     test = testset_folder(cells)
@@ -103,10 +110,11 @@ def policy_campaign(cells: Cells, k: int, model: Path) -> Path:
     test = CampaignSpec.load(cells.spec.need("testset"))
     trials = cells.spec.section("stage_tests").policy_trials
     campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=trials, stage=k,
-                       seed=seeding.policy_test_seed(test.seed), policy="prior", model=str(model))
+                       seed=seeding.policy_test_seed(test.seed), policy=prior_policy(model))
     folder = cells.out / "cells" / "policy_test" / f"stage{k}"
-    cells.cached(folder, {"campaign": {**campaign.identity(), "model": content_hash(model)},
-                         "trials": campaign.trials},
+    # keyed by the model's content, not its path: the key's layout from before the chooser was a spec
+    key = {**campaign.identity(), "policy": "prior", "model": content_hash(model)}
+    cells.cached(folder, {"campaign": key, "trials": campaign.trials},
                 lambda: run_campaign(campaign, folder, progress=cells.progress, pool=cells.pool).total)
     return folder
 

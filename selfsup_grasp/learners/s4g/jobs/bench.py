@@ -20,8 +20,8 @@ def bench_s4g(config: str, scenes: int, workers: int, model: str | None, decisio
     presets, and with a model the decision time in its parts (S4G: 5,804 ms + 12.6 ms)."""
     import torch
 
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, label_stats, run_labels
     from selfsup_grasp.learners.s4g.net import PRESETS, cloud_indices
-    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_stats, run_labels
 
     lines = []
     if scenes:  # 0: decisions only

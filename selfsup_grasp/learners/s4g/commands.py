@@ -30,7 +30,7 @@ from selfsup_grasp.learners.s4g.settings import TARGETS
 
 def cmd_s4g_labels(args: argparse.Namespace) -> int:
     """Label (or resume) an S4G label set: analytic grasps from the complete scene, on the view."""
-    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_stats, run_labels
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, label_stats, run_labels
 
     config = LabelConfig.load(args.config)
     config = replace(config, **overrides(args, "scenes", "seed"))
@@ -44,7 +44,7 @@ def cmd_s4g_labels(args: argparse.Namespace) -> int:
 
 
 def cmd_s4g_stats(args: argparse.Namespace) -> int:
-    from selfsup_grasp.pipeline.s4g_labels import label_stats, reject_counts
+    from selfsup_grasp.learners.s4g.jobs.label_sets import label_stats, reject_counts
 
     for name, value in label_stats(args.labels, args.out):
         print(f"{name}: {value}")
@@ -55,7 +55,7 @@ def cmd_s4g_stats(args: argparse.Namespace) -> int:
 
 def cmd_s4g_picture(args: argparse.Namespace) -> int:
     """The complete and the view cloud of a labelled scene, feasible grasps drawn by score."""
-    from selfsup_grasp.data.label_store import LabelStore
+    from selfsup_grasp.learners.s4g.label_store import LabelStore
     from selfsup_grasp.learners.s4g.pictures import label_picture
 
     with LabelStore.open(args.labels, readonly=True) as store:
@@ -126,7 +126,7 @@ def cmd_s4g_offline(args: argparse.Namespace) -> int:
 
 def cmd_s4g_consistency(args: argparse.Namespace) -> int:
     """How much of a label is the pair sampler's: relabel scenes with another sampler seed."""
-    from selfsup_grasp.pipeline.s4g_labels import LabelConfig, label_consistency
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, label_consistency
 
     config = LabelConfig.load(args.config)
     overrides = {k: v for k, v in (("target", args.target), ("max_pairs", args.max_pairs), ("choices", args.choices))
@@ -143,8 +143,8 @@ def cmd_s4g_consistency(args: argparse.Namespace) -> int:
 
 def cmd_s4g_calibrate(args: argparse.Namespace) -> int:
     """The labeller's rule sets against physics on uniformly sampled frames of settled scenes."""
+    from selfsup_grasp.learners.s4g.jobs.calibration import CalibrationConfig, calibration_tables, run_calibration
     from selfsup_grasp.learners.s4g.labels import LabelSettings
-    from selfsup_grasp.pipeline.s4g_calibration import CalibrationConfig, calibration_tables, run_calibration
 
     names = ["executor (default)", "executor, no normal test", "s4g (released)"]
     rules = (LabelSettings(), LabelSettings(normal_cone=0), LabelSettings(rules="s4g"))
@@ -160,7 +160,7 @@ def cmd_s4g_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_s4g_agreement(args: argparse.Namespace) -> int:
     """Analytic labels against the gripper's own: execute stored candidate frames in physics."""
-    from selfsup_grasp.pipeline.s4g_agreement import agreement_tables, run_agreement
+    from selfsup_grasp.learners.s4g.jobs.agreement import agreement_tables, run_agreement
 
     agreement = run_agreement(args.labels, args.attempts, args.per_scene, args.seed, progress=not args.quiet)
     md = agreement_tables(agreement, args.out, f"Analytic S4G labels vs the gripper's sensing: {len(agreement.rows)} "
@@ -172,7 +172,7 @@ def cmd_s4g_agreement(args: argparse.Namespace) -> int:
 def cmd_s4g_stage(args: argparse.Namespace) -> int:
     """Stage 0 on analytic labels, then stages of physical trials chosen by the net, and the
     physical-only contrast (resumable step by step)."""
-    from selfsup_grasp.pipeline.s4g_stages import S4GStagesSpec, run_s4g_stages, stage_report
+    from selfsup_grasp.learners.s4g.jobs.stages import S4GStagesSpec, run_s4g_stages, stage_report
 
     spec = S4GStagesSpec.load(args.config)
     stages = run_s4g_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
@@ -185,7 +185,7 @@ def cmd_s4g_stage(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_s4g(args: argparse.Namespace) -> int:
-    from selfsup_grasp.pipeline.s4g_bench import bench_s4g
+    from selfsup_grasp.learners.s4g.jobs.bench import bench_s4g
 
     for line in bench_s4g(args.config, args.scenes, args.workers, args.model, args.decisions):
         print(line)

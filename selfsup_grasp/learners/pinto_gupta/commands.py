@@ -62,7 +62,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
 
 
 def cmd_stage(args: argparse.Namespace) -> int:
-    from selfsup_grasp.pipeline.pinto_gupta_stages import StagesSpec, run_stages
+    from selfsup_grasp.learners.pinto_gupta.jobs.stages import StagesSpec, run_stages
 
     spec = StagesSpec.load(args.config)
     summaries = run_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
@@ -75,8 +75,8 @@ def cmd_stage(args: argparse.Namespace) -> int:
 
 
 def cmd_testset(args: argparse.Namespace) -> int:
+    from selfsup_grasp.learners.pinto_gupta.jobs.testset import build_testset
     from selfsup_grasp.pipeline.campaign import CampaignSpec
-    from selfsup_grasp.pipeline.testset import build_testset
 
     campaign = CampaignSpec.load(args.config)
     if args.trials:
@@ -142,7 +142,7 @@ def cmd_baselines(args: argparse.Namespace) -> int:
 def cmd_bench_cnn(args: argparse.Namespace) -> int:
     import torch
 
-    from selfsup_grasp.pipeline.pinto_gupta_bench import bench_cnn
+    from selfsup_grasp.learners.pinto_gupta.jobs.bench import bench_cnn
 
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; decision = MOG ROI + 800 patches x 18 "
           f"angles + choice, median of runs")
@@ -152,7 +152,12 @@ def cmd_bench_cnn(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(commands: Commands) -> None:
+MOVED = ("train", "stage", "baselines", "pretrain", "testset", "evaluate")
+"""Commands that were top-level before the learners' command groups: their old spellings stay."""
+
+
+def add_commands(root: Commands) -> None:
+    commands = root.group("pinto-gupta", "the Pinto-Gupta learner: the patch CNN, its stages, baselines and test set")
     p = commands.add("train", cmd_train, "train the grasp net on campaign stores")
     add_device(p)
     p.add_argument("--data", action="append", required=True, help="campaign folder (repeatable)")
@@ -208,7 +213,10 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--out", help="output folder (default: beside the model)")
     p.add_argument("--json", action="store_true")
 
-    p = commands.group("bench", BENCH).add("policy", cmd_bench_cnn,
-                                           "the patch CNN: training patches/s and decision time, patch and dense")
+    bench = root.group("bench", BENCH)
+    p = bench.add("cnn", cmd_bench_cnn, "the patch CNN: training patches/s and decision time, patch and dense")
     add_device(p)
     p.add_argument("--decisions", type=positive, default=20)
+    bench.alias("policy", bench, "cnn")
+    for name in MOVED:
+        root.alias(name, commands, name)

@@ -56,12 +56,20 @@ class StagesSpec:
         return load_experiment(cls, path)
 
 
+PRIOR_SAMPLES = 800
+"""(patch, angle) pairs a stage-k trial draws from the net's prior (the paper's 800 x 18)."""
+
+
+def prior_policy(model: str | Path, samples: int = PRIOR_SAMPLES) -> str:
+    """The policy spec of a stage-k trial: importance sampling on the k-1 net's prior."""
+    return f"cnn-prior:{model}?samples={samples}"
+
+
 def stage_campaign(spec: StagesSpec, k: int, model: str | None) -> CampaignSpec:
     scene = spec.stage_scenes[k] if spec.stage_scenes else spec.scene
     return CampaignSpec(name=f"{spec.name}_stage{k}", scene=scene, trials=spec.trials[k],
-                        trials_per_scene=spec.trials_per_scene,
-                        seed=seeding.stage_seed(spec.seed, k), stage=k, policy="prior" if model else "random",
-                        model=model, roi=spec.roi)
+                        trials_per_scene=spec.trials_per_scene, seed=seeding.stage_seed(spec.seed, k), stage=k,
+                        policy=prior_policy(model) if model else "random", roi=spec.roi)
 
 
 def hard_negatives(folder: Path, threshold: float = 0.5) -> tuple[int, int]:

@@ -18,10 +18,10 @@ import numpy as np
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import from_dict
 from selfsup_grasp.core.grasps import PoseGrasp
-from selfsup_grasp.data.label_store import LabelStore
 from selfsup_grasp.data.trial_store import StoreError
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import REJECTS, score_class
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World

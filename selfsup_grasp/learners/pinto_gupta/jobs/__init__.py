@@ -1,0 +1,2 @@
+"""pinto_gupta: its simulator jobs and table kinds, the pipeline floor's part of the learner (nothing generic
+imports it)."""
