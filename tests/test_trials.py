@@ -126,3 +126,18 @@ def test_fresh_contacts_make_an_attempt_a_function_of_its_snapshot(world):
     world.step(240)  # the table and the objects still meet: nothing falls through
     assert np.allclose(world.object_poses()[:, 2], heights, atol=2e-3)
     world.discard(scene.state)
+
+
+def test_a_planar_grasps_height_follows_the_protocol_it_runs_by(world):
+    """A protocol's clearances place the planar pose (not the standard's whatever is passed): a
+    variant named for a probe is the grasp it says."""
+    from dataclasses import replace
+
+    from selfsup_grasp.core.grasps import PlanarGrasp
+    from selfsup_grasp.sim.grasp import PROTOCOL, grasp_pose
+
+    depth = settle_scene(world, 9, 2).frame.depth
+    bare_table = PlanarGrasp(0.0, 0.0, world.spec.workspace.x[0], world.spec.workspace.y[0], 0.3)
+    args = (bare_table, depth, world.spec.camera, world.gripper.spec)
+    standard, raised = grasp_pose(*args, PROTOCOL), grasp_pose(*args, replace(PROTOCOL, table_clearance=0.02))
+    assert raised.position[2] - standard.position[2] == pytest.approx(0.02 - PROTOCOL.table_clearance, abs=1e-9)

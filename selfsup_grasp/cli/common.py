@@ -69,6 +69,13 @@ def positive(text: str) -> int:
     return value
 
 
+def name_and_path(text: str) -> tuple[str, str]:
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path:
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {text!r}")
+    return name, path
+
+
 def non_negative(text: str) -> int:
     try:
         value = int(text)

@@ -4,6 +4,7 @@ side-by-side comparison of every method."""
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from selfsup_grasp.cli.common import (
@@ -13,6 +14,7 @@ from selfsup_grasp.cli.common import (
     add_pool,
     add_quiet,
     add_seed,
+    name_and_path,
     pool_of,
     positive,
 )
@@ -54,7 +56,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """Every policy of a comparison file on the same scenes; the report (HTML, Markdown, CSV)."""
     from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison
 
-    run_comparison(CompareSpec.load(args.config), args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
+    spec = CompareSpec.load(args.config)
+    if args.path:
+        spec = replace(spec, paths={**spec.paths, **dict(args.path)})
+    run_comparison(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     print(Path(args.out, "comparison.md").read_text())
     print(f"report: {args.out}/report.html (+ comparison.md/.csv, taxonomy.md/.csv, bars.png, pictures/)")
     return 0
@@ -87,5 +92,7 @@ def add_commands(commands: Commands) -> None:
     add_device(p)
     p.add_argument("config", help="comparison TOML (experiments/compare/...)")
     p.add_argument("--out", required=True, help="comparison folder; an existing one is resumed")
+    p.add_argument("--path", action="append", type=name_and_path, metavar="NAME=PATH",
+                   help="set a [paths] entry of the file (repeatable), e.g. cnn0=runs/cnn0/model.pt")
     add_pool(p, 1)
     add_quiet(p)

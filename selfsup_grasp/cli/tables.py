@@ -15,26 +15,28 @@ from selfsup_grasp.evaluation.tables import markdown_table
 def cmd_ablate(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.tables import AblationSpec, run_table
 
-    spec = AblationSpec.load(args.config)
-    if args.reuse_stage0:
-        spec = replace(spec, stage0_dir=args.reuse_stage0)
-    if args.reuse_testset:
-        spec = replace(spec, testset_dir=args.reuse_testset)
-    for folder, name in ((spec.stage0_dir, "stage-0 campaign"), (spec.testset_dir, "test set")):
+    specs = [AblationSpec.load(config) for config in args.config]  # every file checked before any runs
+    for folder, name in ((args.reuse_stage0, "stage-0 campaign"), (args.reuse_testset, "test set")):
         if folder and not Path(folder).is_dir():
             raise ConfigError(f"{name} to reuse {folder!r}: no such folder")
     command = "selfsup-grasp " + " ".join(sys.argv[1:])
-    header, rows = run_table(spec, args.out, progress=not args.quiet, command=command,
-                             pool=pool_of(args, args.workers))
-    print(markdown_table(header, rows))
-    print(f"written: {args.out}/{spec.table}/table.md (+ .csv), report.md"
-          + (", plot.png" if spec.table == "data_size" else ""))
+    for spec in specs:
+        if args.reuse_stage0:
+            spec = replace(spec, stage0_dir=args.reuse_stage0)
+        if args.reuse_testset:
+            spec = replace(spec, testset_dir=args.reuse_testset)
+        header, rows = run_table(spec, args.out, progress=not args.quiet, command=command,
+                                 pool=pool_of(args, args.workers))
+        print(markdown_table(header, rows))
+        print(f"written: {args.out}/{spec.table}/table.md (+ .csv), report.md"
+              + (", plot.png" if spec.table == "data_size" else ""))
     return 0
 
 
 def add_commands(commands: Commands) -> None:
-    p = commands.add("ablate", cmd_ablate, "one of the paper's tables from its file in experiments/ablations/")
-    p.add_argument("config")
+    p = commands.add("ablate", cmd_ablate, "the paper's tables from their files in experiments/ablations/, in "
+                     "order, sharing the cells under --out")
+    p.add_argument("config", nargs="+", help="table files (experiments/ablations/...)")
     add_out(p)
     p.add_argument("--reuse-stage0", dest="reuse_stage0", help="an existing stage-0 campaign folder")
     p.add_argument("--reuse-testset", dest="reuse_testset", help="an existing test-set folder")

@@ -201,10 +201,12 @@ def planar_grasp_pose(depth: np.ndarray, camera: CameraSpec, x: float, y: float,
     return GraspPose.top_down(x, y, z, theta, slow_zone=max(protocol.contact_zone, clear - z))
 
 
-def grasp_pose(action: GraspAction, depth: np.ndarray, camera: CameraSpec, spec: GripperSpec) -> GraspPose:
-    """The TCP pose an action asks for; a planar grasp takes its height from the depth image."""
+def grasp_pose(action: GraspAction, depth: np.ndarray, camera: CameraSpec, spec: GripperSpec,
+               protocol: GraspProtocol = PROTOCOL) -> GraspPose:
+    """The TCP pose an action asks for; a planar grasp takes its height from the depth image, by
+    the protocol's clearances."""
     if isinstance(action, PlanarGrasp):
-        return planar_grasp_pose(depth, camera, action.x, action.y, action.theta % math.pi, spec)
+        return planar_grasp_pose(depth, camera, action.x, action.y, action.theta % math.pi, spec, protocol)
     return GraspPose(np.asarray(action.position, float), np.asarray(action.rotation, float))
 
 
@@ -214,7 +216,7 @@ def execute_action(world: World, action: GraspAction, depth: np.ndarray,
     `depth` is the frame the action was chosen on (a planar grasp's height comes from it);
     `protocol` defaults to the one the scene names (`[physics] protocol`)."""
     protocol = PROTOCOLS[world.spec.physics.protocol] if protocol is None else protocol
-    return execute_grasp(world, grasp_pose(action, depth, world.spec.camera, world.gripper.spec), protocol)
+    return execute_grasp(world, grasp_pose(action, depth, world.spec.camera, world.gripper.spec, protocol), protocol)
 
 
 def execute_grasp(world: World, pose: GraspPose, protocol: GraspProtocol = PROTOCOL) -> GraspOutcome:
