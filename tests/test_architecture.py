@@ -50,10 +50,21 @@ def learner_of(module: str) -> str | None:
     return parts[2] if len(parts) > 3 and parts[1] == "learners" else None
 
 
+def _type_only(tree: ast.AST) -> set[int]:
+    """The ids of the nodes under `if TYPE_CHECKING:`: imports for annotations, none at run time."""
+    return {id(n) for node in ast.walk(tree) if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING"
+            for stmt in node.body for n in ast.walk(stmt)}
+
+
 def imports(path: Path) -> set[str]:
-    """Every selfsup_grasp module a file imports, at the top or inside a function."""
+    """Every selfsup_grasp module a file imports, at the top or inside a function (not the
+    annotations-only imports under `if TYPE_CHECKING:`)."""
     found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    skip = _type_only(tree)
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("selfsup_grasp"):
             found.add(node.module)
         elif isinstance(node, ast.Import):

@@ -2,7 +2,7 @@ from pathlib import Path
 
 import pytest
 
-from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.config import ConfigError, load_toml
 from selfsup_grasp.core.resources import shipped_dir
 from selfsup_grasp.sim.scene import SceneSpec
 
@@ -92,6 +92,7 @@ def test_bad_exact_object_names_its_index(tmp_path: Path):
 def test_every_experiment_file_loads(path):
     from selfsup_grasp.learners.pinto_gupta.jobs.stages import StagesSpec
     from selfsup_grasp.pipeline.campaign import CampaignSpec
+    from selfsup_grasp.pipeline.reproduce import Plan
     from selfsup_grasp.pipeline.tables import AblationSpec
     if path.stem == "paper_figures":
         from selfsup_grasp.pipeline.tables import paper_figures, table_kinds
@@ -99,6 +100,11 @@ def test_every_experiment_file_loads(path):
     elif path.parent.name == "ablations":
         spec = AblationSpec.load(path)
         assert spec.variant in path.stem and (spec.stage0 is None or CampaignSpec.load(spec.stage0).trials >= 20000)
+        for variant in load_toml(path).get("variants", {}):
+            assert AblationSpec.load(path, variant).variant == variant
+    elif path.parent.name == "reproduce" and not path.stem.startswith("stages_"):
+        from selfsup_grasp.pipeline.reproduce import Plan
+        assert len(Plan.load(path).steps) >= 10
     elif path.stem.startswith("stages_") and path.parent.name == "s4g":
         from selfsup_grasp.learners.s4g.jobs.stages import S4GStagesSpec
         spec = S4GStagesSpec.load(path)
@@ -106,9 +112,16 @@ def test_every_experiment_file_loads(path):
     elif path.stem.startswith("stages_"):
         assert len(StagesSpec.load(path).trials) >= 2
     elif path.parent.name == "compare":
+        from dataclasses import replace
+
         from selfsup_grasp.pipeline.compare import CompareSpec
         spec = CompareSpec.load(path)
-        full = path.stem in ("quick", "small", "paper")  # s4g_small: the S4G rows and their ceilings only
+        if path.stem.startswith("headline"):  # its [paths] come from the reproduce steps (--path NAME=...)
+            given = {token.split("=")[0] for step in Plan.load("tiny").steps
+                     for token in step.run.split() if "={" in token}
+            spec = replace(spec, paths={**spec.paths, **{name: f"runs/{name}" for name in given}})
+        # s4g_small: the S4G rows and their ceilings only
+        full = path.stem in ("quick", "small", "paper", "headline", "headline_giga")
         least = 9 if full else 1 if path.stem.endswith("_remade") else 4  # *_remade: rows of another, remade
         if spec.rule == "giga":  # GIGA's protocol: 5 seeds of rounds on the pile and packed families, novel objects
             assert {t.scene for t in spec.tables} == {"pile_test", "packed_test"} and all(

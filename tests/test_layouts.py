@@ -90,8 +90,25 @@ def test_a_layout_needs_a_known_family(tmp_path):
     from selfsup_grasp.core.config import ConfigError
 
     (tmp_path / "bad.toml").write_text('name = "bad"\n[layout]\nfamily = "heap"\n')
-    with pytest.raises(ConfigError, match=r"bad.toml.layout.family: 'heap' is not one of"):
+    with pytest.raises(ConfigError, match=r"bad.toml.layout.family: 'heap' is not one of the layout families "
+                                          r"\(drop, packed, pile\)"):
         SceneSpec.load(tmp_path / "bad.toml")
+
+
+def test_a_family_reads_its_own_settings_and_no_others(tmp_path):
+    """Each family's keys are its own: a pile's box beside `family = "pile"`, and a packed key in a
+    pile's table named as unknown there; the table is written back as it was read."""
+    from selfsup_grasp.core.config import ConfigError, to_dict
+    from selfsup_grasp.sim.layouts import PileSettings
+
+    (tmp_path / "pile.toml").write_text('name = "p"\n[layout]\nfamily = "pile"\nbox_size = 0.2\n')
+    spec = SceneSpec.load(tmp_path / "pile.toml")
+    assert spec.layout.settings == PileSettings(box_size=0.2)
+    assert to_dict(spec.layout) == {"family": "pile", "box_size": 0.2, "drop_area": 0.1, "wall_height": 0.12}
+    (tmp_path / "bad.toml").write_text('name = "b"\n[layout]\nfamily = "pile"\nplacement_tries = 3\n')
+    with pytest.raises(ConfigError, match=r"bad.toml.layout: unknown key 'placement_tries'"):
+        SceneSpec.load(tmp_path / "bad.toml")
+    assert "layout" not in to_dict(SceneSpec.load("random_train5"))  # a drop scene's identity as before
 
 
 def test_a_mesh_without_vertices_is_never_drawn():

@@ -7,12 +7,25 @@ import argparse
 import json
 import resource
 import tempfile
+import time
 from dataclasses import replace
 from pathlib import Path
 
-from selfsup_grasp.cli.common import BENCH, Commands, add_device, add_policies, add_scene, add_seed, positive
+from selfsup_grasp.cli.common import (
+    BENCH,
+    POLICY_HELP,
+    Commands,
+    add_device,
+    add_scene,
+    add_seed,
+    name_and_path,
+    positive,
+)
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.sim.scene import SceneSpec
+
+DECISION_TIMES = "decision_times.json"
+"""What `bench policies --out` writes and `compare --timings` reads."""
 
 
 def cmd_bench_sim(args: argparse.Namespace) -> int:
@@ -63,20 +76,42 @@ def cmd_bench_collect(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_policies(args: argparse.Namespace) -> int:
-    """Decision time of every named policy, side by side, on the same frames and threads."""
+    """Decision time of every named policy (or every policy of a comparison file), one at a time in
+    this one process, on the same frames and threads; with --out, the figures a comparison's time
+    columns are read from (`compare --timings`)."""
+    import platform
+
     import torch
 
-    from selfsup_grasp.evaluation.tables import markdown_table
+    from selfsup_grasp.core.files import write_json_atomic
+    from selfsup_grasp.evaluation.tables import markdown_table, write_table
     from selfsup_grasp.pipeline.bench import bench_policies
 
-    rows = bench_policies(args.policy, args.scene, decisions=args.decisions)
+    named = [(spec, spec) for spec in args.policy or []]
+    if args.compare:
+        from selfsup_grasp.pipeline.compare import CompareSpec
+
+        compare = CompareSpec.load(args.compare, args.variant)
+        compare = replace(compare, paths={**compare.paths, **dict(args.path or [])})
+        named += [(p.name, compare.fill(p.spec)) for p in compare.policies]
+    if not named:
+        raise ConfigError("bench policies: name policies (--policy SPEC) or a comparison file (--compare FILE)")
+    rows = bench_policies([spec for _, spec in named], args.scene, decisions=args.decisions)
+    note = (f"`bench policies`, {args.decisions} decisions on {args.scene} frames, one policy at a time in one "
+            f"process; {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, "
+            f"{time.strftime('%Y-%m-%d')}")
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.decisions} decisions on {args.scene} "
           f"frames; processing includes the MOG regions; ms")
     columns = ["total", "processing", "inference", "regions (MOG)"]
-    print(markdown_table(["policy", *(f"{c} {q}" for c in columns for q in ("median", "p90")), "its stages (medians)"],
-                         [(r["policy"], *(f"{r[f'{c}_{q}']:.1f}" for c in columns for q in ("median", "p90")),
-                           ", ".join(f"{k[:-7]} {v:.1f}" for k, v in r.items() if k.endswith("_median")
-                                     and k[:-7] not in columns) or "-") for r in rows]))
+    header = ["policy", *(f"{c} {q}" for c in columns for q in ("median", "p90")), "its stages (medians)"]
+    table = [(name, *(f"{r[f'{c}_{q}']:.1f}" for c in columns for q in ("median", "p90")),
+              ", ".join(f"{k[:-7]} {v:.1f}" for k, v in r.items() if k.endswith("_median")
+                        and k[:-7] not in columns) or "-") for (name, _), r in zip(named, rows)]
+    print(markdown_table(header, table))
+    if args.out:
+        write_json_atomic(Path(args.out) / DECISION_TIMES, {"note": note, "methods": {
+            name: {k: v for k, v in r.items()} for (name, _), r in zip(named, rows)}})
+        write_table(args.out, "decision_times", header, table, title=f"Decision times: {note}")
     return 0
 
 
@@ -138,9 +173,14 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--every", type=float, default=5.0, help="seconds between samples (default %(default)s)")
     p.add_argument("--out", help="also write soak.md/.csv and soak_series.md/.csv here")
     p.add_argument("command", nargs=argparse.REMAINDER, help="-- then the selfsup-grasp command to soak")
-    p = bench.add("policies", cmd_bench_policies, "decision time of named policies side by side: processing by "
-                  "stage, inference")
+    p = bench.add("policies", cmd_bench_policies, "decision time of named policies (or a comparison file's), one at "
+                  "a time in one process: processing by stage, inference")
     add_device(p)
-    add_policies(p)
+    p.add_argument("--policy", action="append", help=POLICY_HELP + " (repeatable)")
+    p.add_argument("--compare", help="also every policy of this comparison file, by its name there")
+    p.add_argument("--variant", help="with --compare: the file's [variants.NAME]")
+    p.add_argument("--path", action="append", type=name_and_path, metavar="NAME=PATH",
+                   help="with --compare: set a [paths] entry (repeatable)")
+    p.add_argument("--out", help="write decision_times.json (for compare --timings) and .md/.csv here")
     add_scene(p, "random_test5")
     p.add_argument("--decisions", type=positive, default=20)

@@ -56,10 +56,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """Every policy of a comparison file on the same scenes; the report (HTML, Markdown, CSV)."""
     from selfsup_grasp.pipeline.compare import CompareSpec, run_comparison
 
-    spec = CompareSpec.load(args.config)
+    spec = CompareSpec.load(args.config, args.variant)
     if args.path:
         spec = replace(spec, paths={**spec.paths, **dict(args.path)})
-    run_comparison(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
+    run_comparison(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers), timings=args.timings)
     print(Path(args.out, "comparison.md").read_text())
     print(f"report: {args.out}/report.html (+ comparison.md/.csv, taxonomy.md/.csv, bars.png, pictures/)")
     return 0
@@ -94,5 +94,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--out", required=True, help="comparison folder; an existing one is resumed")
     p.add_argument("--path", action="append", type=name_and_path, metavar="NAME=PATH",
                    help="set a [paths] entry of the file (repeatable), e.g. cnn0=runs/cnn0/model.pt")
+    p.add_argument("--variant", help="the file's [variants.NAME] table laid over it, e.g. tiny")
+    p.add_argument("--timings", help="decision times from `bench policies --compare ... --out DIR` "
+                                     "(DIR/decision_times.json): the table's time columns, one process, one at a time")
     add_pool(p, 1)
     add_quiet(p)

@@ -15,7 +15,7 @@ from selfsup_grasp.evaluation.tables import markdown_table
 def cmd_ablate(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.tables import AblationSpec, run_table
 
-    specs = [AblationSpec.load(config) for config in args.config]  # every file checked before any runs
+    specs = [AblationSpec.load(config, args.variant) for config in args.config]  # every file checked before any runs
     for folder, name in ((args.reuse_stage0, "stage-0 campaign"), (args.reuse_testset, "test set")):
         if folder and not Path(folder).is_dir():
             raise ConfigError(f"{name} to reuse {folder!r}: no such folder")
@@ -37,6 +37,7 @@ def add_commands(commands: Commands) -> None:
     p = commands.add("ablate", cmd_ablate, "the paper's tables from their files in experiments/ablations/, in "
                      "order, sharing the cells under --out")
     p.add_argument("config", nargs="+", help="table files (experiments/ablations/...)")
+    p.add_argument("--variant", help="one of the files' [variants.NAME] tables laid over them, e.g. tiny")
     add_out(p)
     p.add_argument("--reuse-stage0", dest="reuse_stage0", help="an existing stage-0 campaign folder")
     p.add_argument("--reuse-testset", dest="reuse_testset", help="an existing test-set folder")

@@ -37,13 +37,16 @@ HOW_TO_RUN = ("workers", "backend", "ray_address")
 
 
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
-    """Build dataclass `cls` from `data`, recursing into nested dataclass fields. A key the
+    """Build dataclass `cls` from `data`, recursing into nested dataclass fields (a class with a
+    `from_table(data, where)` parses its own, as one with `as_table()` writes its own). A key the
     class retired (`cls.RETIRED`: key -> what replaced it) is an error that says what to write.
 
     `where` names the source (file and table) in every error message.
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a table, got {data!r}")
+    if hasattr(cls, "from_table"):  # a table whose fields depend on one of its keys (a scene's layout family)
+        return cls.from_table(data, where)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
@@ -90,6 +93,8 @@ def _at_default(f: dataclasses.Field, value: Any) -> bool:
 def to_dict(obj: Any) -> Any:
     """A dataclass as plain TOML/JSON-friendly data (tuples become lists); `added` fields at
     their default are left out."""
+    if hasattr(obj, "as_table") and not isinstance(obj, type):
+        return obj.as_table()
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
                 if not (f.metadata.get("added") and _at_default(f, getattr(obj, f.name)))}

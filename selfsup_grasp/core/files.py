@@ -35,10 +35,16 @@ def write_json_atomic(path: str | Path, value: Any, indent: int | None = None) -
     return write_text_atomic(path, json.dumps(value, indent=indent))
 
 
+TRANSIENT = ("-shm", "-wal")
+"""SQLite's shared-memory index and write-ahead log beside a store: rewritten by every reader, so
+not part of what a folder holds (a store closed by its writer has its log checkpointed)."""
+
+
 def content_hash(path: str | Path | None) -> str | None:
     """What a cache keys an input file or folder by: the SHA-256 (16 hex digits) of a file's
-    bytes, or of a folder's files (their relative names and bytes, in name order), so a model
-    refit in the same place is a new input; None where nothing is there."""
+    bytes, or of a folder's files (their relative names and bytes, in name order; not SQLite's
+    `TRANSIENT` files), so a model refit in the same place is a new input; None where nothing is
+    there."""
     import hashlib
 
     if path is None:
@@ -49,7 +55,7 @@ def content_hash(path: str | Path | None) -> str | None:
     if not path.is_dir():
         return None
     digest = hashlib.sha256()
-    for file in sorted(p for p in path.rglob("*") if p.is_file()):
+    for file in sorted(p for p in path.rglob("*") if p.is_file() and not p.name.endswith(TRANSIENT)):
         digest.update(str(file.relative_to(path)).encode() + b"\0")
         digest.update(hashlib.sha256(file.read_bytes()).digest())
     return digest.hexdigest()[:16]

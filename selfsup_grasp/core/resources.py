@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from importlib.resources import files
 from pathlib import Path
-from typing import Literal, TypeVar
+from typing import Any, Literal, TypeVar
 
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
 
@@ -45,8 +45,29 @@ def resolve(kind: Kind, name: str | Path) -> Path:
                       f"(shipped: {', '.join(shipped_names(kind))})")
 
 
-def load_experiment(cls: type[T], path: str | Path) -> T:
+def load_experiment(cls: type[T], path: str | Path, variant: str | None = None) -> T:
     """A config dataclass from its TOML: a path, or the name of a shipped file in `experiments/`
-    (e.g. 'demo', 's4g/labels_small'); every field checked as `from_dict` checks it."""
+    (e.g. 'demo', 's4g/labels_small'); every field checked as `from_dict` checks it. `variant`
+    names one of the file's `[variants.NAME]` tables, laid over the rest (`with_variant`)."""
     path = resolve("experiments", path)
-    return from_dict(cls, load_toml(path), where=str(path))
+    return from_dict(cls, with_variant(load_toml(path), variant, path), where=str(path))
+
+
+def with_variant(data: dict[str, Any], variant: str | None, where: str | Path) -> dict[str, Any]:
+    """A file's settings with its `[variants.NAME]` table laid over them: a table merges key by
+    key, anything else (a value, a list of tables) replaces. Where the variants differ from the
+    file in a few lines, one file holds them all (`tiny` for CI beside the file's own scale)."""
+    data = dict(data)
+    variants = data.pop("variants", {})
+    if variant is None:
+        return data
+    if variant not in variants:
+        raise ConfigError(f"{where}: no variant {variant!r} (its variants: {', '.join(sorted(variants)) or 'none'})")
+    return _laid_over(data, variants[variant])
+
+
+def _laid_over(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in top.items():
+        out[key] = _laid_over(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out

@@ -15,6 +15,7 @@ import html
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -103,9 +104,10 @@ HEADER = ["table", "method", "success", "completion", "paired vs best", "process
 
 
 def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]],
-                    reference: str | None = None) -> list[tuple]:
+                    reference: str | None = None, timings: dict[str, dict[str, float]] | None = None) -> list[tuple]:
     """A row per (table, method); the paired test is against `reference` (a method's name), or the
-    table's best method where none is named."""
+    table's best method where none is named. The time columns are the episodes' own, or, given
+    `timings` (method -> `bench policies` figures, ms), the controlled bench's."""
     rows = []
     for table in dict.fromkeys(r.table for r in results):
         mine = [r for r in results if r.table == table]
@@ -115,9 +117,23 @@ def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]
             cost = costs.get(r.method, {})
             paired = "reference" if named and r is best else paired_against(best, r)
             rows.append((table, r.method, str(r.success), str(r.completion) if r.kind == "clutter" else "-",
-                         paired, " / ".join(_ms(r.processing_ms)), " / ".join(_ms(r.inference_ms)),
+                         paired, *(_episode_times(r) if timings is None else _bench_times(timings.get(r.method))),
                          cost.get("data", "-"), cost.get("data_time", "-"), cost.get("train_time", "-")))
     return rows
+
+
+def _episode_times(r: MethodResult) -> tuple[str, str]:
+    return " / ".join(_ms(r.processing_ms)), " / ".join(_ms(r.inference_ms))
+
+
+def _bench_times(figures: dict[str, float] | None) -> tuple[str, str]:
+    if figures is None:
+        return "-", "-"
+    return tuple(f"{figures[f'{part}_median']:.1f} / {figures[f'{part}_p90']:.1f}"
+                 for part in ("processing", "inference"))
+
+
+EPISODE_TIMES_HEADER = ["table", "method", "processing ms (median / p90)", "inference ms (median / p90)", "attempts"]
 
 
 GIGA_HEADER = ["table", "method", "GSR % (mean +- std over seeds)", "DR % (mean +- std over seeds)", "seeds",
@@ -239,13 +255,22 @@ window.addEventListener("load", function () {{
 
 
 def write_report(title: str, results: list[MethodResult], out: Path, costs: dict[str, dict[str, str]],
-                 rule: str, per_seed: bool = False, reference: str | None = None) -> Path:
+                 rule: str, per_seed: bool = False, reference: str | None = None,
+                 timings: dict[str, Any] | None = None) -> Path:
     """comparison.md/.csv, taxonomy.md/.csv, bars.png and report.html under `out`; with
     `per_seed` (GIGA's protocol) also giga.md/.csv and tilt.png. Paired tests are against
-    `reference` where one is named, else against each table's best."""
-    rows = comparison_rows(results, costs, reference)
+    `reference` where one is named, else against each table's best. Given `timings` (a `bench
+    policies --out` file's content), the time columns are the bench's, the title says which bench
+    on which machine, and the episodes' own times go to episode_times.md/.csv for the record."""
+    methods = timings["methods"] if timings else None
+    rows = comparison_rows(results, costs, reference, methods)
     header = HEADER if reference is None else [h if h != "paired vs best" else f"paired vs {reference}"
                                                for h in HEADER]
+    if timings:
+        title = f"{title} (decision times: {timings['note']})"
+        write_table(out, "episode_times", EPISODE_TIMES_HEADER,
+                    [(r.table, r.method, *_episode_times(r), len(r.processing_ms)) for r in results],
+                    title="Decision times inside the episodes (beside the other workers: for the record)")
     write_table(out, "comparison", header, rows, title=title)
     tax_header, tax_rows = taxonomy_rows(results)
     write_table(out, "taxonomy", tax_header, tax_rows, title=f"{title}: what happened per attempt")

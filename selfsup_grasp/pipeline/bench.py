@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import statistics
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
 from selfsup_grasp.core import seeding
+from selfsup_grasp.learners.registry import privileged_provider
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background, observe, random_attempts, settle_scene
 from selfsup_grasp.policies.base import Policy, decide
@@ -74,26 +76,31 @@ def raw_step_ms(world: World, seed: int, scenes: int, steps: int) -> float:
 
 @dataclass
 class BenchFrames:
-    """Settled frames of a scene and the MOG background, the same for every policy timed."""
+    """Settled frames of a scene and the MOG background, the same for every policy timed; and,
+    per frame, the simulator truth any oracle among them asks for (computed beside the frames,
+    never timed: it is the simulator's, not the policy's)."""
 
     spec: SceneSpec
     background: BackgroundModel
     frames: list
+    truth: list[dict[str, Any]] = field(default_factory=list)
 
 
-def bench_frames(scene: str, frames: int = 5, seed: int = 0) -> BenchFrames:
+def bench_frames(scene: str, frames: int = 5, seed: int = 0, privileged: frozenset[str] = frozenset()) -> BenchFrames:
     spec = SceneSpec.load(scene)
     world = World(spec)
     try:
         background = learn_background(world, RoiSettings(), seeding.BACKGROUND.rng(seed))
-        settled = []
+        providers = {what: privileged_provider(what)(spec.name, world) for what in privileged}
+        settled, truth = [], []
         for k in range(frames):
             state = settle_scene(world, seed, k)
             settled.append(state.frame)
+            truth.append({what: provide() for what, provide in providers.items()})
             world.discard(state.state)
     finally:
         world.close()
-    return BenchFrames(spec, background, settled)
+    return BenchFrames(spec, background, settled, truth)
 
 
 def decision_times(policy: Policy, bench: BenchFrames, decisions: int = 10, seed: int = 0) -> dict[str, float]:
@@ -107,7 +114,10 @@ def decision_times(policy: Policy, bench: BenchFrames, decisions: int = 10, seed
         start = time.perf_counter()
         _, regions = bench.background.regions(frame.rgb)
         mog = 1000 * (time.perf_counter() - start)
-        decision = decide(policy, observe(frame, bench.spec.camera, bench.spec.reach_bounds, [r.mask for r in regions]))
+        observation = observe(frame, bench.spec.camera, bench.spec.reach_bounds, [r.mask for r in regions])
+        if policy.privileged is not None:
+            observation = replace(observation, privileged=bench.truth[i % len(bench.frames)][policy.privileged])
+        decision = decide(policy, observation)
         for name, value in (("processing", mog + decision.processing_ms), ("inference", decision.inference_ms),
                             ("total", mog + decision.processing_ms + decision.inference_ms), ("regions (MOG)", mog),
                             *((k, v) for k, v in decision.stages_ms.items() if k != "inference")):
@@ -119,5 +129,6 @@ def decision_times(policy: Policy, bench: BenchFrames, decisions: int = 10, seed
 def bench_policies(specs: list[str], scene: str = "random_test5", frames: int = 5, decisions: int = 10,
                    seed: int = 0) -> list[dict[str, float | str]]:
     """Per policy spec: `decision_times` on the same frames and threads for every policy."""
-    bench = bench_frames(scene, frames, seed)
-    return [{"policy": text, **decision_times(make_policy(text), bench, decisions, seed)} for text in specs]
+    policies = [make_policy(text) for text in specs]
+    bench = bench_frames(scene, frames, seed, frozenset(p.privileged for p in policies if p.privileged))
+    return [{"policy": text, **decision_times(policy, bench, decisions, seed)} for text, policy in zip(specs, policies)]

@@ -10,6 +10,7 @@ it) is made from the stored episodes alone.
 
 from __future__ import annotations
 
+import json
 import re
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -92,8 +93,8 @@ class CompareSpec:
                               f"({', '.join(names)})")
 
     @classmethod
-    def load(cls, path: str | Path) -> "CompareSpec":
-        return load_experiment(cls, path)
+    def load(cls, path: str | Path, variant: str | None = None) -> "CompareSpec":
+        return load_experiment(cls, path, variant)
 
     def fill(self, text: str | None) -> str | None:
         if text is None:
@@ -203,9 +204,17 @@ def _episode(value: dict[str, Any]) -> Episode:
     return Episode(**{**value, "attempts": [AttemptRecord(**a) for a in value["attempts"]]})
 
 
-def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, pool: Pool | int = 1) -> list[Run]:
-    """Every (table, policy), resumed episode by episode (missing episodes on the pool); then the report."""
+def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, pool: Pool | int = 1,
+                   timings: str | Path | None = None) -> list[Run]:
+    """Every (table, policy), resumed episode by episode (missing episodes on the pool); then the
+    report, its time columns from `timings` (a `bench policies --out` file) where one is given."""
     out = Path(out)
+    bench = json.loads(Path(timings).read_text()) if timings else None
+    if bench is not None:
+        missing = [p.name for p in spec.policies if p.name not in bench["methods"]]
+        if missing:
+            raise ConfigError(f"{timings}: no decision times for {', '.join(missing)} (bench the comparison's "
+                              f"own policies: bench policies --compare FILE)")
     out.mkdir(parents=True, exist_ok=True)
     runs = [episode_cells(spec, out, policy, table, progress, pool) for table in spec.tables
             for policy in spec.policies]
@@ -218,7 +227,7 @@ def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, po
                f"sees nothing to grasp")
     write_report(spec.name, [r.result() for r in runs], out, costs=costs,
                  rule=f"{clutter}; single: one grasp per scene", per_seed=spec.rule == "giga",
-                 reference=spec.reference)
+                 reference=spec.reference, timings=bench)
     return runs
 
 

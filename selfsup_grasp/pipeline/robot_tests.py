@@ -289,7 +289,11 @@ class OracleSweeper:
         self.env.close()
 
 
-def oracle_bound(scene: str, episodes: int, seed: int, points: int = 8, progress: bool = True,
+ORACLE_POINTS = 8
+"""Points per object of the dense oracle sweep (each tried at the 18 angles)."""
+
+
+def oracle_bound(scene: str, episodes: int, seed: int, points: int = ORACLE_POINTS, progress: bool = True,
                  pool: Pool | int = 1) -> OracleBound:
     """For each object of each episode's first scene (seeds as `run_episodes`), replay planar
     grasps from the saved state at `points` pixels of the object (simulator segmentation) x the

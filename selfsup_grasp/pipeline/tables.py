@@ -23,13 +23,13 @@ import numpy as np
 
 from selfsup_grasp.core.config import ConfigError, added, from_dict, load_toml
 from selfsup_grasp.core.files import content_hash
-from selfsup_grasp.core.resources import resolve
+from selfsup_grasp.core.resources import resolve, with_variant
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.registry import learners
 from selfsup_grasp.pipeline import cells
-from selfsup_grasp.pipeline.robot_tests import OracleBound
+from selfsup_grasp.pipeline.robot_tests import ORACLE_POINTS, OracleBound
 from selfsup_grasp.pipeline.workers import Pool
 
 SECTIONS: dict[str, type] = {}
@@ -78,11 +78,14 @@ class AblationSpec:
     """The file's registered sections (`SECTIONS`), parsed: name -> settings."""
 
     @classmethod
-    def load(cls, path: str | Path) -> "AblationSpec":
-        """A table file: its registered sections parsed by their own settings, the rest by this
-        class; a table kind no learner registers is an error naming the file and the kinds."""
+    def load(cls, path: str | Path, variant: str | None = None) -> "AblationSpec":
+        """A table file (with its `[variants.NAME]` laid over it, the variant its name): its
+        registered sections parsed by their own settings, the rest by this class; a table kind no
+        learner registers is an error naming the file and the kinds."""
         path = resolve("experiments", path)
-        data, kinds = load_toml(path), table_kinds()
+        data, kinds = with_variant(load_toml(path), variant, path), table_kinds()
+        if variant is not None:
+            data["variant"] = variant
         sections = {name: from_dict(SECTIONS[name], data.pop(name), f"{path}.{name}")
                     for name in list(data) if name in SECTIONS}
         spec = from_dict(cls, data, where=str(path))
@@ -132,13 +135,16 @@ class Cells:
         return np.array(self.cached(folder, {"scene": scene, "trials": trials, "seed": seed}, lambda: grasp_outcomes(
             scene, trials, seed, "random", self.progress, self.pool).astype(int).tolist()), bool)
 
-    def oracle_bound(self, scene: str, episodes: int, seed: int) -> OracleBound:
-        """What the dense oracle sweep lifts on these scene draws (cached)."""
+    def oracle_bound(self, scene: str, episodes: int, seed: int, points: int = ORACLE_POINTS) -> OracleBound:
+        """What the dense oracle sweep (`points` per object x 18 angles) lifts on these scene
+        draws (cached)."""
         from selfsup_grasp.pipeline.robot_tests import oracle_bound
 
-        folder = self.out / "cells" / "oracle_bound" / f"{Path(scene).stem}_{seed}_{episodes}"
-        value = self.cached(folder, {"scene": scene, "episodes": episodes, "seed": seed},
-                            lambda: asdict(oracle_bound(scene, episodes, seed, progress=self.progress, pool=self.pool)))
+        name = f"{Path(scene).stem}_{seed}_{episodes}" + (f"_{points}" if points != ORACLE_POINTS else "")
+        key = {"scene": scene, "episodes": episodes, "seed": seed} | ({"points": points} if points != ORACLE_POINTS
+                                                                          else {})  # keys made before stand
+        value = self.cached(self.out / "cells" / "oracle_bound" / name, key, lambda: asdict(oracle_bound(
+            scene, episodes, seed, points, progress=self.progress, pool=self.pool)))
         return OracleBound(**value)
 
     def model(self, name: str) -> Path:

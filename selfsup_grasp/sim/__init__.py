@@ -36,4 +36,3 @@ def quiet_stdout(fds: tuple[int, ...] = (1,)) -> Iterator[None]:
 with quiet_stdout((1, 2)):  # the banner is written to stderr
     import pybullet  # noqa: F401  (later imports reuse the module)
 
-from selfsup_grasp.sim import layouts  # noqa: E402, F401  (registers the pile and packed families)

@@ -1,5 +1,8 @@
-"""VGN / GIGA's two clutter families, built in a World: pile (dropped into a box of walls that
-is then taken away, so the objects heap and lean) and packed (stood upright, close together).
+"""The scene families, registered like learners: how a scene's objects come to rest, each with
+its own settings (`[layout] family = "pile"` and its keys). Ours: drop (dropped loosely over the
+workspace); VGN / GIGA's: pile (dropped into a box of walls that is then taken away, so the
+objects heap and lean) and packed (stood upright, close together). A new family is a settings
+dataclass and a build function under `@family(name, Settings)`.
 
 Every draw comes from the scene's rng, after the objects were drawn, so a seed gives one scene.
 """
@@ -7,21 +10,89 @@ Every draw comes from the scene's rng, after the objects were drawn, so a seed g
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pybullet as pb
 
 from selfsup_grasp.sim.objects import ObjectSpec, rest_normal
-from selfsup_grasp.sim.scene import FAMILIES, World
+
+if TYPE_CHECKING:
+    from selfsup_grasp.sim.scene import World
 
 WALL_THICKNESS = 0.01
 
+Build = Callable[["World", list[ObjectSpec], np.random.Generator, Any], list[ObjectSpec]]
 
-def pile(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> list[ObjectSpec]:
+
+@dataclass(frozen=True)
+class Family:
+    settings: type
+    """Its `[layout]` keys beside `family`, a dataclass."""
+    build: Build
+    """(world, the drawn objects, the scene's rng, its settings) -> the objects as placed."""
+
+
+FAMILIES: dict[str, Family] = {}
+
+
+def family(name: str, settings: type) -> Callable[[Build], Build]:
+    """Register a layout family under `name`, with its settings class."""
+    def register(build: Build) -> Build:
+        if name in FAMILIES:
+            raise ValueError(f"layout family {name!r} is registered already")
+        FAMILIES[name] = Family(settings, build)
+        return build
+    return register
+
+
+@dataclass(frozen=True)
+class DropSettings:
+    """drop: no settings of its own (the workspace's drop height and area)."""
+
+
+@dataclass(frozen=True)
+class PileSettings:
+    box_size: float = 0.16
+    """Inner side of the square box of walls (m), centred on the workspace."""
+    drop_area: float = 0.1
+    """Side of the square (m, centred) objects are dropped over: VGN drops them over the middle
+    third of its 30 cm workspace, so they heap."""
+    wall_height: float = 0.12
+
+    def __post_init__(self) -> None:
+        if not 0 < self.drop_area <= self.box_size:
+            raise ValueError(f"layout drop_area must be in (0, box_size], got {self.drop_area}")
+        if self.box_size <= 0 or self.wall_height <= 0:
+            raise ValueError("layout box_size and wall_height must be > 0")
+
+
+@dataclass(frozen=True)
+class PackedSettings:
+    placement_tries: int = 12
+    """Poses tried per object before it is left out (VGN's 12)."""
+    packed_margin: float = 0.03
+    """How far inside the workspace edges objects are stood (m)."""
+
+    def __post_init__(self) -> None:
+        if self.placement_tries <= 0 or self.packed_margin < 0:
+            raise ValueError("layout placement_tries must be > 0, packed_margin >= 0")
+
+
+@family("drop", DropSettings)
+def drop(world: World, specs: list[ObjectSpec], rng: np.random.Generator, settings: DropSettings) -> list[ObjectSpec]:
+    """Drop the drawn objects where they were drawn and let them settle."""
+    world.load_objects(specs)
+    return specs
+
+
+@family("pile", PileSettings)
+def pile(world: World, specs: list[ObjectSpec], rng: np.random.Generator, layout: PileSettings) -> list[ObjectSpec]:
     """Drop the objects in random poses over the middle of the box, settle, remove the walls,
     settle again; returns the specs of the objects left (as dropped)."""
-    layout, ws = world.spec.layout, world.spec.workspace
+    ws = world.spec.workspace
     cx, cy = (ws.x[0] + ws.x[1]) / 2, (ws.y[0] + ws.y[1]) / 2
     inner = layout.drop_area / 2
     world.load_objects([], settle=False)
@@ -39,10 +110,12 @@ def pile(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> lis
     return [o.spec for o in world.objects]
 
 
-def packed(world: World, specs: list[ObjectSpec], rng: np.random.Generator) -> list[ObjectSpec]:
+@family("packed", PackedSettings)
+def packed(world: World, specs: list[ObjectSpec], rng: np.random.Generator,
+           layout: PackedSettings) -> list[ObjectSpec]:
     """Stand each object upright at a random place and yaw, trying up to `placement_tries`
     poses for one that touches no object placed before (else it is left out); then settle."""
-    layout, ws = world.spec.layout, world.spec.workspace
+    ws = world.spec.workspace
     (x0, x1), (y0, y1) = ws.x, ws.y
     m = layout.packed_margin
     world.load_objects([], settle=False)
@@ -110,5 +183,3 @@ def _walls(client: int, cx: float, cy: float, side: float, height: float) -> lis
         walls.append(pb.createMultiBody(0, shape, -1, [cx + dx, cy + dy, height / 2], physicsClientId=client))
     return walls
 
-
-FAMILIES.update(pile=pile, packed=packed)

@@ -2,21 +2,21 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from selfsup_grasp.core.config import added, from_dict, load_toml
+from selfsup_grasp.core.config import ConfigError, added, from_dict, load_toml, to_dict
 from selfsup_grasp.core.geometry import CameraSpec
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.sim.camera import RGBD, Renderer, quiet_stdout
 from selfsup_grasp.sim.gripper import Gripper
+from selfsup_grasp.sim.layouts import FAMILIES, DropSettings
 from selfsup_grasp.sim.objects import ObjectSource, ObjectSpec, sample_objects
 
 TABLE_SIZE = (1.4, 1.2, 0.05)
@@ -83,29 +83,24 @@ class Physics:
 
 @dataclass(frozen=True)
 class Layout:
-    """How a scene's objects come to rest (VGN / GIGA's scene families beside our own drop)."""
+    """How a scene's objects come to rest: a registered family (`sim.layouts.FAMILIES`: our drop,
+    VGN / GIGA's pile and packed) and that family's own settings. Written as one table,
+    `[layout] family = "pile"` and the family's keys beside it."""
 
-    family: Literal["drop", "pile", "packed"] = "drop"
-    """drop: dropped loosely over the workspace; pile: dropped into a box of walls that is then
-    removed, so they heap; packed: stood upright at random yaw, close together."""
-    box_size: float = 0.16
-    """pile: inner side of the square box of walls (m), centred on the workspace."""
-    drop_area: float = 0.1
-    """pile: side of the square (m, centred) objects are dropped over: VGN drops them over the
-    middle third of its 30 cm workspace, so they heap."""
-    wall_height: float = 0.12
-    placement_tries: int = 12
-    """packed: poses tried per object before it is left out (VGN's 12)."""
-    packed_margin: float = 0.03
-    """packed: how far inside the workspace edges objects are stood (m)."""
+    family: str = "drop"
+    settings: Any = field(default_factory=DropSettings)
 
-    def __post_init__(self) -> None:
-        if self.family not in ("drop", "pile", "packed"):
-            raise ValueError(f"layout family must be 'drop', 'pile' or 'packed', got {self.family!r}")
-        if not 0 < self.drop_area <= self.box_size:
-            raise ValueError(f"layout drop_area must be in (0, box_size], got {self.drop_area}")
-        if self.box_size <= 0 or self.wall_height <= 0 or self.placement_tries <= 0 or self.packed_margin < 0:
-            raise ValueError("layout box_size, wall_height and placement_tries must be > 0, packed_margin >= 0")
+    @classmethod
+    def from_table(cls, data: dict[str, Any], where: str) -> "Layout":
+        data = dict(data)
+        name = data.pop("family", "drop")
+        if name not in FAMILIES:
+            raise ConfigError(f"{where}.family: {name!r} is not one of the layout families "
+                              f"({', '.join(sorted(FAMILIES))})")
+        return cls(name, from_dict(FAMILIES[name].settings, data, where))
+
+    def as_table(self) -> dict[str, Any]:
+        return {"family": self.family, **to_dict(self.settings)}
 
 
 @dataclass(frozen=True)
@@ -180,10 +175,6 @@ def _table_points(pixels: np.ndarray, camera: CameraSpec) -> np.ndarray:
     origin = pose[:3, 3]
     t = -origin[2] / directions[:, 2]
     return origin + t[:, None] * directions
-
-
-FAMILIES: dict[str, Callable[["World", list[ObjectSpec], np.random.Generator], list[ObjectSpec]]] = {}
-"""How each layout family but 'drop' builds a scene (`sim/layouts.py` registers pile and packed)."""
 
 
 @dataclass
@@ -294,11 +285,8 @@ class World:
         ws = self.spec.workspace
         specs = list(self.spec.exact_objects) or sample_objects(self.spec.objects, rng, (ws.x, ws.y),
                                                                ws.drop_height)
-        family = self.spec.layout.family
-        if family == "drop":
-            self.load_objects(specs)
-            return specs
-        return FAMILIES[family](self, specs, rng)
+        layout = self.spec.layout
+        return FAMILIES[layout.family].build(self, specs, rng, layout.settings)
 
     def settle(self) -> int:
         """Step until every object is at rest (or the step budget runs out); returns steps."""

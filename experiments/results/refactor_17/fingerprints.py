@@ -84,8 +84,9 @@ def main(work: Path, pool: list[str]) -> dict[str, str]:
     cli("train", "--data", str(work / "demo"), "--out", str(work / "cnn"), "--epochs", "2", "--quiet")
     prints["CNN trained 2 epochs: weights"] = weights(work / "cnn" / "model.pt")
     prints["CNN trained 2 epochs: log"] = log(work / "cnn" / "log.csv")
+    prior = f"cnn-prior:{work / 'cnn' / 'model.pt'}?samples=200"
     (work / "stage1.toml").write_text(f'name = "stage1"\nscene = "random_train5"\ntrials = 20\ntrials_per_scene = 10\n'
-                                      f'seed = 11\nstage = 1\npolicy = "cnn-prior:{work / "cnn" / "model.pt"}?samples=200"\n')
+                                      f'seed = 11\nstage = 1\npolicy = "{prior}"\n')
     cli("collect", str(work / "stage1.toml"), "--out", str(work / "stage1"), *pool, "--quiet")
     with TrialStore.open(work / "stage1" / DB_NAME, readonly=True) as store:
         prints["stage-1 campaign, 20 trials by the CNN's prior"] = store.fingerprint()

@@ -65,6 +65,8 @@ def cmd_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.learners.pinto_gupta.jobs.stages import StagesSpec, run_stages
 
     spec = StagesSpec.load(args.config)
+    if args.stage0:
+        spec = replace(spec, stage0=args.stage0)
     summaries = run_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     header = ["stage", "trials (valid)", "hard negatives", "val balanced acc", "model"]
     rows = [(s.stage, s.valid_trials or "-", s.hard_negatives if s.stage else "-", f"{s.val_balanced_accuracy:.3f}",
@@ -178,6 +180,7 @@ def add_commands(root: Commands) -> None:
 
     p = commands.add("stage", cmd_stage, "multi-stage learning: random stage 0, then stages chosen by the net")
     p.add_argument("config", help="stages TOML (experiments/stages_small.toml)")
+    p.add_argument("--stage0", help="an existing stage-0 campaign folder, in place of the file's")
     add_out(p)
     add_pool(p, 2)
     add_quiet(p)

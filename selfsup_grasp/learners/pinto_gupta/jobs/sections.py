@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.pipeline.tables import section
 
 
@@ -55,6 +55,8 @@ class RobotSettings:
     clutter_runs: int = 5
     paper: str = "rerank=1"
     """The CNN policy's options as the paper chose (re-ranking)."""
+    oracle_points: int = added(8)
+    """Points per object of the dense oracle sweep (x 18 angles) that bounds each row."""
 
 
 @section("stage_tests")

@@ -284,13 +284,13 @@ def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
     rows = []
     for scene in robot.scenes:
         grasps = [cnn_grasps(cells, m, scene, trials, seed, o) for m, o in zip(models, options)]
-        bound = cells.oracle_bound(scene, trials, seed)
+        bound = cells.oracle_bound(scene, trials, seed, robot.oracle_points)
         rows.append((f"{scene}: one grasp per scene, {trials} scenes", *middle([rate_text(g) for g in grasps], grasps),
                      rate_text(cells.random_grasps(scene, trials, seed)), str(Rate(bound.liftable, bound.objects)),
                      paper.get(scene, "-")))
     clutter, clutter_seed, clutter_runs = robot.clutter_scene, robot.clutter_seed, robot.clutter_runs
     runs = [cnn_clutter(cells, m, o, clutter, clutter_runs, clutter_seed) for m, o in zip(models, options)]
-    bound = cells.oracle_bound(clutter, clutter_runs, clutter_seed)
+    bound = cells.oracle_bound(clutter, clutter_runs, clutter_seed, robot.oracle_points)
     cleared = [np.array([e.end == "cleared" for e in episodes]) for episodes in runs]
     rows.append((f"{clutter}: tables cleared, {clutter_runs} runs", *middle([rate_text(c) for c in cleared], cleared),
                  "-", "-", paper["clutter"]))

@@ -1,0 +1,139 @@
+"""`reproduce`: a plan's steps in order, each a cell keyed by what it is made from; the tiny
+preset end to end (twice: the second run does nothing), and one input of each kind changed."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from selfsup_grasp.core.config import ConfigError, load_toml
+from selfsup_grasp.pipeline.reproduce import Plan, Reproduction, Step, input_files
+
+EXPERIMENTS = Path(__file__).parents[1] / "experiments"
+
+
+def cli(*args: str) -> str:
+    run = subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *args], capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    return run.stdout
+
+
+def rows(path: Path) -> dict[str, dict[str, str]]:
+    with open(path) as f:
+        return {r[next(iter(r))]: r for r in csv.DictReader(f)}
+
+
+def rate(text: str) -> float:
+    """'55.0% [...] (11/20)' -> 0.55."""
+    k, n = text.rsplit("(", 1)[1].rstrip(")").split("/")
+    return int(k) / int(n)
+
+
+@pytest.mark.slow
+def test_the_tiny_preset_makes_every_table_from_nothing_and_a_second_run_does_nothing(tmp_path):
+    out = tmp_path / "tiny"
+    cli("reproduce", "tiny", "--out", str(out), "--quiet")
+    plan = Plan.load("tiny")
+    for step in plan.steps:
+        for table in step.tables:
+            assert (out / step.name / table).is_file(), f"{step.name} made no {table}"
+
+    methods = rows(out / "tables" / "methods" / "table.csv")
+    assert {"heuristic", "HoG + kNN", "HoG + SVM", "CNN stage 0", "CNN stage 0, one shared head",
+            "CNN after 2 stage(s)"} <= set(methods)
+    headline = {p["name"] for p in load_toml(EXPERIMENTS / "compare" / "headline.toml")["policies"]}
+    for folder in ("comparison", "giga"):  # one row per method and table, every method with its model
+        table = list(csv.DictReader(open(out / folder / "comparison.csv")))
+        assert {r["method"] for r in table} == headline and len(table) == 2 * len(headline)
+        assert all(0 <= rate(r["success"]) <= 1 for r in table)
+        times = {r["method"]: r["processing ms (median / p90)"] for r in table}
+        assert all(t != "-" for t in times.values())  # every method timed by the bench
+    assert "decision times: `bench policies`" in (out / "comparison" / "comparison.md").read_text()
+    assert (out / "comparison" / "episode_times.csv").is_file()
+    compared = {r["method"]: r for r in csv.DictReader(open(out / "comparison" / "comparison.csv"))}
+    assert compared["CNN stage 0"]["training data"] == "200 trials"
+
+    # what cannot be noise: the dense oracle sweep lifts every single object one random grasp lifted
+    [single] = [r for r in csv.DictReader(open(out / "tables" / "robot" / "table.csv"))
+                if r["robot test"].startswith("random_test1")]
+    assert rate(single["oracle sweep: objects it lifts"]) >= rate(single["random"])
+
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.name != "index.md"}
+    again = cli("reproduce", "tiny", "--out", str(out))
+    assert "0 steps ran" in again and f"{len(plan.steps)} were fresh" in again
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps  # nothing rewritten
+    assert "| stage0 |" in (out / "index.md").read_text()
+
+
+def write_inputs(folder: Path) -> dict[str, Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    scene = folder / "scene.toml"
+    scene.write_text('name = "one box"\n[[exact_objects]]\nshape = "box"\nsize = [0.04, 0.06, 0.05]\n'
+                     'position = [0.0, 0.0]\n')
+    campaign = folder / "campaign.toml"
+    campaign.write_text(f'name = "c"\nscene = "{scene}"\ntrials = 4\ntrials_per_scene = 4\nseed = 1\n')
+    labels = folder / "labels.toml"
+    labels.write_text(f'name = "l"\nscene = "{scene}"\nscenes = 1\nseed = 2\n')
+    return {"scene": scene, "campaign": campaign, "labels": labels}
+
+
+@pytest.mark.slow
+def test_changing_one_input_of_each_kind_reruns_exactly_its_dependants(tmp_path):
+    """A scene file, a campaign's seed, a label setting, a folder refit in place (one made
+    outside the plan, and a step's own): each makes stale the steps that read it, and only those."""
+    files = write_inputs(tmp_path / "inputs")
+    outside = tmp_path / "inputs" / "made_outside"
+    cli("collect", str(files["campaign"]), "--out", str(outside), "--workers", "1", "--quiet")
+    plan = Plan("one input of each kind", "", [
+        Step("trials", f"collect {files['campaign']} --out {{out}} --quiet", pool=True),
+        Step("export", "export {trials} --csv {out}/trials.csv"),
+        Step("labels", f"s4g labels {files['labels']} --out {{out}} --quiet", pool=True),
+        Step("reader", f"export {outside} --csv {{out}}/trials.csv"),
+    ])
+    assert outside in input_files([f"cnn:{outside}?rerank=1"]) and outside in input_files([f"data={outside}"])
+    out = tmp_path / "out"
+    Reproduction(plan, out, workers=1).run(progress=False)
+
+    def states() -> dict[str, str]:
+        return {step.name: state for step, state, _ in Reproduction(plan, out, workers=1).status()}
+
+    assert set(states().values()) == {"done"}
+    original = {k: v.read_text() for k, v in files.items()}
+
+    files["campaign"].write_text(original["campaign"].replace("seed = 1", "seed = 3"))
+    assert states() == {"trials": "stale", "export": "after trials", "labels": "done", "reader": "done"}
+    files["campaign"].write_text(original["campaign"])
+    assert set(states().values()) == {"done"}
+
+    files["scene"].write_text(original["scene"].replace("0.04, 0.06", "0.04, 0.07"))
+    assert states() == {"trials": "stale", "export": "after trials", "labels": "stale", "reader": "done"}
+    files["scene"].write_text(original["scene"])
+
+    files["labels"].write_text(original["labels"].replace("seed = 2", "seed = 4"))
+    assert states() == {"trials": "done", "export": "done", "labels": "stale", "reader": "done"}
+    files["labels"].write_text(original["labels"])
+
+    (outside / "model.pt").write_bytes(b"refit in the same folder")
+    assert states() == {"trials": "done", "export": "done", "labels": "done", "reader": "stale"}
+    (outside / "model.pt").unlink()
+
+    (out / "trials" / "model.pt").write_bytes(b"a step's folder refit by hand")
+    assert states() == {"trials": "done", "export": "stale", "labels": "done", "reader": "done"}
+
+
+def test_a_plan_that_reads_a_step_before_it_is_made_is_refused():
+    with pytest.raises(ConfigError, match="step 'b' reads 'c', which no step before it makes"):
+        Plan("bad", "", [Step("a", "stats x"), Step("b", "stats {c}"), Step("c", "stats y")])
+
+
+def test_every_preset_lists_its_steps_and_the_small_one_every_committed_table():
+    for preset in ("tiny", "small", "paper"):
+        plan = Plan.load(preset)
+        assert plan.steps and all(step.run.split()[0] for step in plan.steps)
+    small = Plan.load("small")
+    made = {f"{step.name}/{table}" for step in small.steps for table in step.tables}
+    assert {"tables/methods/table.md", "comparison/comparison.md", "giga/giga.md"} <= made
