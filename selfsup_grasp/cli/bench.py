@@ -109,6 +109,7 @@ def cmd_bench_policies(args: argparse.Namespace) -> int:
                         and k[:-7] not in columns) or "-") for (name, _), r in zip(named, rows)]
     print(markdown_table(header, table))
     if args.out:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
         write_json_atomic(Path(args.out) / DECISION_TIMES, {"note": note, "methods": {
             name: {k: v for k, v in r.items()} for (name, _), r in zip(named, rows)}})
         write_table(args.out, "decision_times", header, table, title=f"Decision times: {note}")

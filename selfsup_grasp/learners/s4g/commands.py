@@ -175,6 +175,8 @@ def cmd_s4g_stage(args: argparse.Namespace) -> int:
     from selfsup_grasp.learners.s4g.jobs.stages import S4GStagesSpec, run_s4g_stages, stage_report
 
     spec = S4GStagesSpec.load(args.config)
+    spec = replace(spec, **{name: value for name in ("labels", "stage0", "val")
+                            if (value := getattr(args, name)) is not None})
     stages = run_s4g_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     for stage in stages:
         print(f"{stage.name}: model {stage.model}" + (f", trials {stage.campaign}" if stage.campaign else "")
@@ -287,6 +289,9 @@ def add_commands(commands: Commands) -> None:
                 "stages of physical self-supervision on top of analytic labels (resumes)")
     add_device(p)
     p.add_argument("config", help="stages TOML (experiments/s4g/stages_small.toml)")
+    p.add_argument("--labels", help="the analytic label-set folder, in place of the file's")
+    p.add_argument("--stage0", help="a trained S4G model.pt for stage 0, in place of the file's")
+    p.add_argument("--val", help="the held-out label-set folder, in place of the file's")
     add_out(p)
     add_pool(p, 2)
     add_quiet(p)
