@@ -107,9 +107,35 @@ class TabletopGraspEnv(gym.Env):
         return self._observation(), self._info()
 
     def step(self, action):
+        """Gymnasium's form of `attempt`: an action array in, (observation, reward, terminated,
+        truncated, info) out."""
+        outcome = self._attempt(self.grasp_action(self._check_action(action)))
+        return self._observation(), float(outcome.success), self.terminated, self.truncated, self._info(outcome)
+
+    def attempt(self, action: GraspAction) -> GraspOutcome:
+        """One grasp as the runners ask for it, typed both ways: the action a policy decided (held
+        to the action space as a step would hold it), the gripper's outcome back. What the gripper
+        held leaves the table and the next frame is rendered; `terminated`, `truncated` and
+        `objects_left` say where the episode stands."""
+        clipped = np.clip(action.as_array(), self.action_space.low, self.action_space.high)
+        return self._attempt(self.grasp_action(self._check_action(clipped)))
+
+    @property
+    def terminated(self) -> bool:
+        return not self.world.objects
+
+    @property
+    def truncated(self) -> bool:
+        return not self.terminated and self._attempts >= self.max_attempts
+
+    @property
+    def objects_fallen(self) -> int:
+        return self._fallen
+
+    def _attempt(self, action: GraspAction) -> GraspOutcome:
         if self._frame is None:
             raise RuntimeError("call reset() before step()")
-        outcome = execute_action(self.world, self.grasp_action(self._check_action(action)), self._frame.depth)
+        outcome = execute_action(self.world, action, self._frame.depth)
         if outcome.success:  # clutter removal: what the gripper holds leaves the table
             for body in outcome.held_bodies:
                 obj = self.world.object_by_body(body)
@@ -120,9 +146,7 @@ class TabletopGraspEnv(gym.Env):
         self._attempts += 1
         self._last = outcome
         self._frame = self.world.render(self.np_random)
-        terminated = not self.world.objects
-        truncated = not terminated and self._attempts >= self.max_attempts
-        return self._observation(), float(outcome.success), terminated, truncated, self._info(outcome)
+        return outcome
 
     def render(self):
         if self.render_mode != "rgb_array" or self._frame is None:
@@ -165,6 +189,9 @@ class TabletopGraspEnv(gym.Env):
             )
         return info
 
+
+    def objects_out_of_reach(self) -> int:
+        return self._out_of_reach()
 
     def _out_of_reach(self) -> int:
         """Objects on the table whose centre lies outside the reach (simulator truth, for the

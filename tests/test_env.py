@@ -56,6 +56,27 @@ def test_exact_scene_grasp_and_clutter_removal(env):
     assert image.shape == obs["rgb"].shape and image.dtype == np.uint8
 
 
+def test_an_attempt_is_a_step_typed_both_ways():
+    """The runners' `attempt(action) -> GraspOutcome` and Gymnasium's `step(array)` are one grasp:
+    the same outcome from the same scene, the action held to the action space as a step holds it."""
+    from selfsup_grasp.core.grasps import PlanarGrasp
+
+    envs = [gym.make(IDS[0]).unwrapped for _ in range(2)]
+    for e in envs:
+        e.reset(seed=0, options={"objects": [CYLINDER]})
+    outcome = envs[0].attempt(PlanarGrasp(0.0, 0.0, 0.05, 0.0, 0.4))
+    _, reward, terminated, truncated, info = envs[1].step(np.array([0.05, 0.0, 0.4], np.float32))  # the space's dtype
+    assert (outcome.success, outcome.kind, outcome.reason) == (bool(reward), info["kind"], info["reason"])
+    assert np.array_equal(outcome.pose.position, info["grasp_position"])
+    assert (envs[0].terminated, envs[0].truncated) == (terminated, truncated) == (True, False)
+    far = envs[0].action_space.high[0] + 0.5  # beyond the reach: held to its edge, not refused
+    envs[0].reset(seed=0, options={"objects": [CYLINDER]})
+    assert envs[0].attempt(PlanarGrasp(0.0, 0.0, far, 0.0, 0.4)).pose.position[0] == pytest.approx(
+        envs[0].action_space.high[0], abs=1e-6)
+    for e in envs:
+        e.close()
+
+
 def test_missed_grasp_truncates_at_the_step_limit():
     e = gym.make(IDS[0], max_attempts=2)
     e.reset(seed=0, options={"objects": [CYLINDER]})

@@ -103,7 +103,7 @@ def test_the_cnn_policy_does_not_repeat_a_failure_in_an_unchanged_scene():
     test = RobotTest("exact_box_cylinder")
     try:
         obs, info = test.env.reset(seed=0)
-        observation = test.observation(obs, info)
+        observation = test.observation(test.env.frame)
     finally:
         test.close()
     for avoid, moves in ((True, True), (False, False)):

@@ -186,15 +186,15 @@ def test_the_ceilings_on_a_tiny_scene():
                                                                   "position": [0.0, 0.0], "mass": 0.2}]})
         oracle = OraclePolicy()
         with pytest.raises(ValueError, match="complete scene"):
-            oracle.act(test.observation(obs, info))
-        observation = test.observation(obs, info, oracle.privileged)
+            oracle.act(test.observation(test.env.frame))
+        observation = test.observation(test.env.frame, oracle.privileged)
         decision = oracle.act(observation)
         assert decision.action is not None and decision.score > 0.5
         _, reward, *_ = test.env.step(decision.action.as_array())
         assert reward > 0  # the labeller's best frame lifts the box
         obs, info = test.env.reset(seed=0, options={"objects": [{"shape": "box", "size": list(BOX),
                                                                   "position": [0.0, 0.0], "mass": 0.2}]})
-        seen = AnalyticViewPolicy().act(test.observation(obs, info))
+        seen = AnalyticViewPolicy().act(test.observation(test.env.frame))
         # the box's long sides show at the edge of the view: enough for one antipodal pair
         assert seen.action is not None and abs(seen.action.rotation[1, 1]) < 0.2  # closing across the 5 cm
         _, reward, *_ = test.env.step(seen.action.as_array())

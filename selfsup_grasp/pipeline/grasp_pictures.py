@@ -10,6 +10,7 @@ import numpy as np
 from selfsup_grasp.pipeline.robot_tests import EpisodeJob, EpisodeRule, EpisodeWorker, policy_name
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.registry import parse_spec
+from selfsup_grasp.sim.grasp import GraspOutcome
 
 
 class FirstGraspPicturer(EpisodeWorker):
@@ -21,9 +22,11 @@ class FirstGraspPicturer(EpisodeWorker):
 
         shots: list[np.ndarray] = []
 
-        def keep(rgb: np.ndarray, info: dict) -> None:
-            shots.append(draw_grasp(rgb.copy(), info["intrinsics"], info["extrinsics"], info["grasp_position"],
-                                    info["grasp_rotation"], GREEN if info["success"] else RED))
+        camera = self.test.spec.camera
+
+        def keep(rgb: np.ndarray, outcome: GraspOutcome) -> None:
+            shots.append(draw_grasp(rgb.copy(), camera.intrinsics, camera.world_from_camera, outcome.pose.position,
+                                    outcome.pose.rotation, GREEN if outcome.success else RED))
 
         episode = self.test.episode(self.policy, self.job.seed, index, EpisodeRule(1), on_attempt=keep)
         return index, (shots[0] if shots else None), episode.successes > 0

@@ -25,6 +25,8 @@ from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.base import Observation, Policy, decide
+from selfsup_grasp.sim.camera import RGBD
+from selfsup_grasp.sim.grasp import GraspOutcome
 
 
 @dataclass(frozen=True)
@@ -92,9 +94,10 @@ class RobotTest:
                                                             seeding.BACKGROUND.rng(seed))
         self.truth: dict[str, Callable[[], object]] = {}
 
-    def observation(self, obs: dict, info: dict, privileged: str | None = None) -> Observation:
-        _, regions = self.background.regions(obs["rgb"])
-        return Observation(obs["rgb"], obs["depth"], info["intrinsics"], info["extrinsics"], self.spec.reach_bounds,
+    def observation(self, frame: RGBD, privileged: str | None = None) -> Observation:
+        _, regions = self.background.regions(frame.rgb)
+        camera = self.spec.camera
+        return Observation(frame.rgb, frame.depth, camera.intrinsics, camera.world_from_camera, self.spec.reach_bounds,
                            tuple(r.mask for r in regions), self.privileged(privileged))
 
     def privileged(self, what: str | None):
@@ -106,37 +109,39 @@ class RobotTest:
         return self.truth[what]()
 
     def episode(self, policy: Policy, seed: int, index: int, rule: EpisodeRule,
-                on_attempt: Callable[[np.ndarray, dict], None] | None = None) -> Episode:
+                on_attempt: Callable[[np.ndarray, GraspOutcome], None] | None = None) -> Episode:
         """Reset to scene `seed + index`, seed the policy for the episode, grasp until the rule
-        ends it. `on_attempt(rgb_before, info_after)` sees every executed attempt (pictures)."""
+        ends it: each decision goes to `env.attempt` as the policy's own action, its outcome comes
+        back typed. `on_attempt(rgb_before, outcome)` sees every executed attempt (pictures)."""
         env = self.env
-        obs, info = env.reset(seed=seed + index)
+        _, info = env.reset(seed=seed + index)
+        frame = env.frame
         policy.reset(seeding.EPISODE_POLICY.entropy(seed, index))
         episode = Episode(seed=seed + index, objects=info["objects_left"], objects_left=info["objects_left"],
                           out_of_reach=info["objects_out_of_reach"])
         failures = 0
         while True:
-            decision = decide(policy, self.observation(obs, info, policy.privileged))
+            decision = decide(policy, self.observation(frame, policy.privileged))
             if decision.action is None:
                 episode.attempts.append(AttemptRecord(False, None, decision.reason, decision.processing_ms,
                                                       decision.inference_ms, executed=False))
                 episode.end = "nothing to grasp"
                 break
-            action = np.clip(decision.action.as_array(), env.action_space.low, env.action_space.high)
-            before = obs["rgb"]
-            obs, reward, terminated, _, info = env.step(action)
+            before = frame.rgb
+            outcome = env.attempt(decision.action)
+            frame = env.frame
             if on_attempt is not None:
-                on_attempt(before, info)
-            success = reward > 0
-            approach = np.asarray(info["grasp_rotation"])[:, 0]  # gripper x: the approach direction
+                on_attempt(before, outcome)
+            success = outcome.success
+            approach = np.asarray(outcome.pose.rotation)[:, 0]  # gripper x: the approach direction
             tilt = float(np.degrees(np.arccos(np.clip(-approach[2], -1.0, 1.0))))
-            episode.attempts.append(AttemptRecord(success, decision.score, info["reason"], decision.processing_ms,
-                                                  decision.inference_ms, kind=info["kind"], approach_tilt_deg=tilt))
-            episode.objects_left = info["objects_left"]
-            episode.fell_off, episode.out_of_reach = info["objects_fallen"], info["objects_out_of_reach"]
+            episode.attempts.append(AttemptRecord(success, decision.score, outcome.reason, decision.processing_ms,
+                                                  decision.inference_ms, kind=outcome.kind, approach_tilt_deg=tilt))
+            episode.objects_left = len(env.world.objects)
+            episode.fell_off, episode.out_of_reach = env.objects_fallen, env.objects_out_of_reach()
             policy.feedback(decision, success)
             failures = 0 if success else failures + 1
-            if terminated:
+            if env.terminated:
                 episode.end = "cleared"
             elif len(episode.executed) >= rule.max_attempts:
                 episode.end = "attempt cap"
@@ -186,12 +191,15 @@ class EpisodeWorker:
         wanted = self.job.pictures if index < 3 else 0
         shots: list[tuple[np.ndarray, str]] = []
 
-        def keep(rgb: np.ndarray, info: dict) -> None:
+        camera = self.test.spec.camera
+
+        def keep(rgb: np.ndarray, outcome: GraspOutcome) -> None:
             if len(shots) < wanted:
-                image = draw_grasp(rgb, info["intrinsics"], info["extrinsics"], info["grasp_position"],
-                                   info["grasp_rotation"], GREEN if info["success"] else RED)
-                u, v = project(info["grasp_position"][None], info["intrinsics"], info["extrinsics"])[0]
-                shots.append((crop(image, u, v, THUMBNAIL_PX), info["kind"]))
+                position, rotation = outcome.pose.position, outcome.pose.rotation
+                image = draw_grasp(rgb, camera.intrinsics, camera.world_from_camera, position, rotation,
+                                   GREEN if outcome.success else RED)
+                u, v = project(position[None], camera.intrinsics, camera.world_from_camera)[0]
+                shots.append((crop(image, u, v, THUMBNAIL_PX), outcome.kind))
 
         episode = self.test.episode(self.policy, self.job.seed, index, self.job.rule, on_attempt=keep)
         return index, episode, shots

@@ -31,6 +31,7 @@ import inspect
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 from urllib.parse import parse_qsl
 
@@ -97,10 +98,13 @@ def parse_spec(spec: str) -> PolicySpec:
     return PolicySpec(name, target or None, options)
 
 
-def make_policy(spec: str) -> Policy:
-    """The policy a spec names, built with its options read as their declared types; a clear
-    error for an unknown option or a value of the wrong type."""
-    name, target, written = parse_spec(spec)
+def check_spec(spec: str) -> tuple[Callable[..., Policy], PolicySpec, dict[str, object]]:
+    """A spec read whole without building its policy: its factory, the spec, and its options read
+    as their declared types; a clear error for an unknown policy or option, a value of the wrong
+    type, or a target file that is not there. The command line calls it before any scene is
+    simulated, so that each worker builds its policy once."""
+    parsed = parse_spec(spec)
+    name, target, written = parsed
     factory = _load(POLICIES[name].entry_point)
     parameters = _signature(factory).parameters
     owner = getattr(factory, "__self__", None)
@@ -113,7 +117,14 @@ def make_policy(spec: str) -> Policy:
     if unknown:
         raise ConfigError(f"policy {spec!r}: unknown option {unknown[0]!r} (options of {name!r}: "
                           f"{', '.join(known) or 'none'})")
-    options = {key: _typed(spec, key, text, known[key].annotation) for key, text in written.items()}
+    if target is not None and POLICIES[name].target != "none" and not Path(target).exists():
+        raise ConfigError(f"policy {spec!r}: no such {POLICIES[name].target} {target!r}")
+    return factory, parsed, {key: _typed(spec, key, text, known[key].annotation) for key, text in written.items()}
+
+
+def make_policy(spec: str) -> Policy:
+    """The policy a spec names, built with its options read as their declared types (`check_spec`)."""
+    factory, (_, target, _), options = check_spec(spec)
     try:
         policy = factory(target, **options) if target is not None else factory(**options)
     except (TypeError, ValueError) as exc:
