@@ -4,7 +4,8 @@ selfsup-grasp is first on PYTHONPATH: a refactor that changes none of them chang
     PYTHONPATH=<tree> python experiments/results/refactor_17/fingerprints.py WORKDIR [POOL...] > prints.json
 
 POOL (e.g. `--workers 2` or `--workers 2 --backend ray`) goes to every job that runs scenes on
-the worker pool: the same prints on any pool.
+the worker pool: the same prints on any pool. `--first N` stops after the first N prints (the
+test suite runs it with 1: the demo campaign's).
 
 It collects the demo campaign's first 40 trials, trains a CNN on them (2 epochs), collects a
 stage-1 campaign with that CNN's prior, builds a novel-object test set with oracle replays, labels
@@ -68,7 +69,8 @@ def log(path: Path) -> str:
     return digest(rows)
 
 
-def main(work: Path, pool: list[str]) -> dict[str, str]:
+def main(work: Path, pool: list[str], first: int | None = None) -> dict[str, str]:
+    """Every fingerprint (or the `first` few, each made from nothing), in the order below."""
     from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 
     try:
@@ -81,15 +83,21 @@ def main(work: Path, pool: list[str]) -> dict[str, str]:
     cli("collect", "demo", "--out", str(work / "demo"), "--trials", "40", *pool, "--quiet")
     with TrialStore.open(work / "demo" / DB_NAME, readonly=True) as store:
         prints["demo campaign, 40 trials"] = store.fingerprint()
+    if first is not None and len(prints) >= first:
+        return prints
     cli("train", "--data", str(work / "demo"), "--out", str(work / "cnn"), "--epochs", "2", "--quiet")
     prints["CNN trained 2 epochs: weights"] = weights(work / "cnn" / "model.pt")
     prints["CNN trained 2 epochs: log"] = log(work / "cnn" / "log.csv")
+    if first is not None and len(prints) >= first:
+        return prints
     prior = f"cnn-prior:{work / 'cnn' / 'model.pt'}?samples=200"
     (work / "stage1.toml").write_text(f'name = "stage1"\nscene = "random_train5"\ntrials = 20\ntrials_per_scene = 10\n'
                                       f'seed = 11\nstage = 1\npolicy = "{prior}"\n')
     cli("collect", str(work / "stage1.toml"), "--out", str(work / "stage1"), *pool, "--quiet")
     with TrialStore.open(work / "stage1" / DB_NAME, readonly=True) as store:
         prints["stage-1 campaign, 20 trials by the CNN's prior"] = store.fingerprint()
+    if first is not None and len(prints) >= first:
+        return prints
     (work / "novel.toml").write_text('name = "novel"\nscene = "random_test1"\ntrials = 60\ntrials_per_scene = 2\n'
                                      'seed = 9\nsplit = "test"\n')
     cli("testset", str(work / "novel.toml"), "--out", str(work / "test"), "--size", "20", "--oracle-points", "4",
@@ -98,18 +106,28 @@ def main(work: Path, pool: list[str]) -> dict[str, str]:
     prints["test set of 20 points, oracle replays at 4"] = digest(
         json.loads((work / "test" / "testset.json").read_text())["trial_ids"], oracle["trial_id"].tobytes(),
         oracle["success"].tobytes())
+    if first is not None and len(prints) >= first:
+        return prints
     (work / "s4g.toml").write_text('name = "tiny"\nscene = "random_train1to10"\nscenes = 4\nseed = 3\n')
     cli("s4g", "labels", str(work / "s4g.toml"), "--out", str(work / "s4g"), *pool, "--quiet")
     with LabelStore.open(work / "s4g", readonly=True) as store:
         prints["S4G label set, 4 scenes"] = store.fingerprint()
+    if first is not None and len(prints) >= first:
+        return prints
     cli("s4g", "train", "--labels", str(work / "s4g"), "--out", str(work / "s4g_net"), "--epochs", "2", "--quiet")
     prints["S4G trained 2 epochs: weights"] = weights(work / "s4g_net" / "model.pt")
     prints["S4G trained 2 epochs: log"] = log(work / "s4g_net" / "log.csv")
+    if first is not None and len(prints) >= first:
+        return prints
     (work / "gpd.toml").write_text('name = "tiny"\nscene = "random_train5"\nscenes = 4\nper_scene = 4\nseed = 0\n')
     cli("gpd", "labels", str(work / "gpd.toml"), "--out", str(work / "gpd"), *pool, "--quiet")
     prints["candidate labels, 4 scenes"] = candidate_digest(work / "gpd")
+    if first is not None and len(prints) >= first:
+        return prints
     cli("gpd", "train", "--labels", str(work / "gpd"), "--kind", "gpd3", "--out", str(work / "gpd3"), "--epochs", "2")
     prints["GPD-style classifier 2 epochs: weights"] = weights(work / "gpd3" / "model.pt")
+    if first is not None and len(prints) >= first:
+        return prints
     (work / "compare.toml").write_text(f"""name = "fingerprint comparison"
 thumbnails = 1
 [[policies]]
@@ -149,4 +167,7 @@ kind = "single"
 
 
 if __name__ == "__main__":
-    print(json.dumps(main(Path(sys.argv[1]), sys.argv[2:] or ["--workers", "1"]), indent=1))
+    args = sys.argv[2:]
+    first = int(args.pop(args.index("--first") + 1)) if "--first" in args else None
+    args = [a for a in args if a != "--first"]
+    print(json.dumps(main(Path(sys.argv[1]), args or ["--workers", "1"], first), indent=1))
