@@ -99,7 +99,7 @@ def test_every_experiment_file_loads(path):
         assert set(paper_figures()) == set(table_kinds())
     elif path.parent.name == "ablations":
         spec = AblationSpec.load(path)
-        assert spec.variant in path.stem and (spec.stage0 is None or CampaignSpec.load(spec.stage0).trials >= 20000)
+        assert spec.variant == "small" and (spec.stage0 is None or CampaignSpec.load(spec.stage0).trials >= 20000)
         for variant in load_toml(path).get("variants", {}):
             assert AblationSpec.load(path, variant).variant == variant
     elif path.parent.name == "reproduce" and not path.stem.startswith("stages_"):
@@ -132,11 +132,11 @@ def test_every_experiment_file_loads(path):
         assert len(spec.policies) >= least
         assert all(spec.fill(p.spec) for p in spec.policies)  # every {path} is given
     elif path.parent.name == "s4g":
-        from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig
-        assert LabelConfig.load(path).scene_spec().name
+        from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec
+        assert LabelSetSpec.load(path).scene_spec().name
     elif path.parent.name == "gpd":
-        from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelConfig
-        assert SceneSpec.load(CandidateLabelConfig.load(path).scene).name
+        from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelSpec
+        assert SceneSpec.load(CandidateLabelSpec.load(path).scene).name
     else:
         assert CampaignSpec.load(path).scene_spec().name
 

@@ -23,7 +23,7 @@ from selfsup_grasp.learners.gpd.candidates import (
     sample_candidates,
 )
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
-from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelConfig, run_candidate_labels
+from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelSpec, run_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, load_classifier, make_net
 from selfsup_grasp.learners.gpd.policy import CandidatePolicy
 from selfsup_grasp.learners.gpd.train import CandidateTrainConfig, train
@@ -93,7 +93,7 @@ def test_pointnet_scores_each_distinct_point_once_with_the_whole_batchs_bits():
 
 
 def test_labels_resume_train_and_grasp(tmp_path):
-    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=2, per_scene=3, seed=0)
+    config = CandidateLabelSpec(name="tiny", scene="random_train5", scenes=2, per_scene=3, seed=0)
     run_candidate_labels(config, tmp_path / "whole", progress=False)
     run_candidate_labels(replace(config, scenes=1), tmp_path / "labels", progress=False)  # killed after scene 0
     assert set(load_candidate_labels(tmp_path / "labels")["scene"]) == {0}
@@ -103,7 +103,7 @@ def test_labels_resume_train_and_grasp(tmp_path):
     labels = load_candidate_labels(tmp_path / "labels")
     assert set(labels["scene"]) == {0, 1} and len(labels["labels"]) == len(labels["kinds"]) > 0
     with pytest.raises(ConfigError, match=r"made with a different config \(name: 'other' here, 'tiny' in the store"):
-        run_candidate_labels(CandidateLabelConfig(name="other", scenes=2), tmp_path / "labels", progress=False)
+        run_candidate_labels(CandidateLabelSpec(name="other", scenes=2), tmp_path / "labels", progress=False)
     with pytest.raises(ConfigError, match="no candidate-label store here"):
         load_candidate_labels(tmp_path)
     for kind in KINDS:
@@ -132,7 +132,7 @@ def test_a_foreign_model_file_is_refused(tmp_path):
 def test_candidate_labels_are_the_same_for_one_worker_two_and_ray(tmp_path, ray_local):
     from selfsup_grasp.pipeline.workers import Pool
 
-    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=3, seed=2)
+    config = CandidateLabelSpec(name="tiny", scene="random_train5", scenes=3, per_scene=3, seed=2)
     pools = {"one": Pool(1), "two": Pool(2), "ray": Pool(2, "ray")}
     for name, pool in pools.items():
         run_candidate_labels(config, tmp_path / name, progress=False, pool=pool)
@@ -144,7 +144,7 @@ def test_candidate_labels_are_the_same_for_one_worker_two_and_ray(tmp_path, ray_
 
 
 def test_a_killed_classifier_run_resumes_to_the_same_model(tmp_path):
-    config = CandidateLabelConfig(name="tiny", scene="random_train5", scenes=3, per_scene=4, seed=0)
+    config = CandidateLabelSpec(name="tiny", scene="random_train5", scenes=3, per_scene=4, seed=0)
     run_candidate_labels(config, tmp_path / "labels", progress=False)
     whole = CandidateTrainConfig(labels=str(tmp_path / "labels"), out=str(tmp_path / "whole"), kind="gpd3",
                                  epochs=3, threads=1)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -19,6 +20,9 @@ def installed(tmp_path_factory) -> dict[str, str]:
     """The wheel built from this checkout, installed alone into a fresh folder; an environment
     whose Python finds selfsup_grasp there first (its dependencies come from this venv)."""
     root = tmp_path_factory.mktemp("wheel")
+    # setuptools copies the package into build/lib and leaves there what a move took away: a
+    # stale copy of a moved module would go into the wheel (the folder is ignored, a build artefact)
+    shutil.rmtree(REPO / "build", ignore_errors=True)
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
                             "-w", str(root / "dist"), str(REPO)], capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
@@ -50,7 +54,7 @@ env.close()
 scenes, experiments = shipped_names("envs"), shipped_names("experiments")
 for name in scenes:
     SceneSpec.load(name)
-assert "random_train5" in scenes and "demo" in experiments and "ablations/methods_small" in experiments
+assert "random_train5" in scenes and "demo" in experiments and "ablations/methods" in experiments
 CampaignSpec.load("demo"); CampaignSpec.load("experiments/novel_test.toml")
 print(len(scenes), len(experiments))
 """, installed, tmp_path)

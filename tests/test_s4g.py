@@ -22,7 +22,7 @@ from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.core.gripper_boxes import GripperBoxes, check_frames, flip, rotation_distance
 from selfsup_grasp.data.trial_store import StoreError
 from selfsup_grasp.learners.s4g.jobs.agreement import run_agreement
-from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, SceneLabeller, object_identity, run_labels
+from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, SceneLabeller, object_identity, run_labels
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps, scene_frames
 from selfsup_grasp.learners.s4g.net import LOSS_WEIGHTS, PRESETS, S4GNet, gram_schmidt, s4g_loss
@@ -64,7 +64,7 @@ def labels(tmp_path_factory):
     root = tmp_path_factory.mktemp("s4g")
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv(KILL_TASK, "1")
-        run_labels(LabelConfig.load(label_config(root)), root / "labels", progress=False, pool=2)
+        run_labels(LabelSetSpec.load(label_config(root)), root / "labels", progress=False, pool=2)
     return root
 
 
@@ -165,7 +165,7 @@ def test_labels_are_identical_after_kill_9_and_for_any_worker_count(labels, tmp_
     assert sum(s.positives for s in scenes) > 0 and sum(s.feasible for s in scenes) > 0
     scene = scenes[0]
     assert set(scene.arrays) >= {"view_points", "classes", "rotations", "offsets", "complete", "frame_scores"}
-    other = LabelConfig.load(label_config(tmp_path, geometry="visible"))
+    other = LabelSetSpec.load(label_config(tmp_path, geometry="visible"))
     with pytest.raises(StoreError, match=r"different config \(labels\.geometry"):
         run_labels(replace(other, name="tiny"), out, progress=False)
 
@@ -176,7 +176,7 @@ def test_labels_are_identical_on_ray(labels, tmp_path, ray_local, monkeypatch):
     from selfsup_grasp.pipeline.workers import Pool
 
     monkeypatch.setenv(KILL_TASK, "2")
-    run_labels(LabelConfig.load(label_config(labels)), tmp_path / "ray", progress=False, pool=Pool(2, "ray"))
+    run_labels(LabelSetSpec.load(label_config(labels)), tmp_path / "ray", progress=False, pool=Pool(2, "ray"))
     with (LabelStore.open(tmp_path / "ray", readonly=True) as ray,
           LabelStore.open(labels / "labels", readonly=True) as local):
         assert ray.scene_indices() == local.scene_indices() == [0, 1, 2, 3]
@@ -254,7 +254,7 @@ def test_training_resumes_to_the_same_weights_and_refuses_other_labels(labels, t
     a, b = load_model(tmp_path / "straight" / "model.pt")[0], load_model(tmp_path / "killed" / "model.pt")[0]
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
     assert (tmp_path / "killed" / "curve.png").stat().st_size > 0
-    visible = LabelConfig.load(label_config(tmp_path, name="visible", scenes=1, geometry="visible"))
+    visible = LabelSetSpec.load(label_config(tmp_path, name="visible", scenes=1, geometry="visible"))
     run_labels(visible, tmp_path / "visible", progress=False)
     with pytest.raises(ConfigError, match="another labeller config"):
         load_clouds([str(labels / "labels"), str(tmp_path / "visible")], "small")
@@ -282,7 +282,7 @@ def test_presets_are_the_papers_and_ours():
 def test_pile_labels_do_not_depend_on_which_worker_labelled_what(tmp_path):
     """Pile scene 1's capsule, labelled after scene 0's in the same worker, once got that capsule's
     grasps (the labeller's cache knew objects by name and scale alone): one worker and two agree."""
-    config = replace(LabelConfig.load("s4g/labels_pile"), scenes=2)
+    config = replace(LabelSetSpec.load("s4g/labels_pile"), scenes=2)
     for workers in (1, 2):
         run_labels(config, tmp_path / f"w{workers}", progress=False, pool=workers)
     with (LabelStore.open(tmp_path / "w1", readonly=True) as one,
@@ -298,7 +298,7 @@ def test_primitives_of_one_shape_and_other_sizes_get_grasps_of_their_own():
     large = replace(small, size=(0.05, 0.04, 0.1))
     mesh = ObjectSpec(shape="urdf", urdf=str(random_urdf_path(1)), scale=0.7, name="random_urdfs/001")
     assert object_identity(mesh) == "random_urdfs/001@0.7"
-    labeller = SceneLabeller(LabelConfig(scene="random_train1"))
+    labeller = SceneLabeller(LabelSetSpec(scene="random_train1"))
     try:
         for spec in (small, large):
             surface = labeller.grasps_of(labeller.world.add_object(spec)).surface
@@ -314,7 +314,7 @@ def test_the_labellers_object_caches_are_bounded_and_what_they_let_go_comes_back
     from selfsup_grasp.learners.s4g.jobs import label_sets
 
     monkeypatch.setattr(label_sets, "CACHED_OBJECTS", 2)
-    labeller = SceneLabeller(LabelConfig(scene="random_train1"))
+    labeller = SceneLabeller(LabelSetSpec(scene="random_train1"))
     try:
         boxes = [labeller.world.add_object(ObjectSpec(shape="box", size=(0.03, 0.03, 0.03 + 0.01 * k)))
                  for k in range(3)]
@@ -332,7 +332,7 @@ def test_the_labellers_object_caches_are_bounded_and_what_they_let_go_comes_back
 def test_a_primitive_label_set_made_before_they_were_known_by_size_is_not_resumed(tmp_path):
     from selfsup_grasp.learners.s4g.jobs.label_sets import open_label_store
 
-    pile, drop = LabelConfig.load("s4g/labels_pile"), LabelConfig.load("s4g/labels_small")
+    pile, drop = LabelSetSpec.load("s4g/labels_pile"), LabelSetSpec.load("s4g/labels_small")
     assert pile.identity()["primitives_known_by_size"] and "primitives_known_by_size" not in drop.identity()
     old = {k: v for k, v in pile.identity().items() if k != "primitives_known_by_size"}
     LabelStore.resume_or_create(tmp_path / "old", old, {}).close()

@@ -153,14 +153,14 @@ def test_calibration_rows_repeat_for_any_worker_count_and_the_tables_say_what_th
 
 def test_a_label_set_made_under_one_rule_set_is_refused_under_another(tmp_path):
     from selfsup_grasp.data.trial_store import StoreError
-    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, open_label_store
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, open_label_store
     from selfsup_grasp.learners.s4g.label_store import LabelStore
 
-    released = LabelConfig(scene="random_train1", labels=LabelSettings(rules="s4g"))
+    released = LabelSetSpec(scene="random_train1", labels=LabelSettings(rules="s4g"))
     LabelStore.resume_or_create(tmp_path / "old", released.identity(), {}).close()
     with pytest.raises(StoreError, match=r"different config \(labels\.depths: \[0.0, 0.006, 0.012\] here"):
-        open_label_store(LabelConfig(scene="random_train1"), tmp_path / "old")
-    assert LabelConfig().identity()["labels"]["depths"] == [0.0, 0.006, 0.012]  # the resolved values, stored
+        open_label_store(LabelSetSpec(scene="random_train1"), tmp_path / "old")
+    assert LabelSetSpec().identity()["labels"]["depths"] == [0.0, 0.006, 0.012]  # the resolved values, stored
 
 
 def test_the_policy_moves_a_grasp_to_the_observed_surface_and_measures_what_its_pads_hold():

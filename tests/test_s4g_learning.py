@@ -12,7 +12,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.core.gripper_boxes import rotation_distance
-from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, run_labels
+from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, run_labels
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import (
     LabelSettings,
@@ -225,7 +225,7 @@ class StoredFrames(Policy):
 
 
 def test_the_offline_metric_judges_as_the_labeller(tmp_path):
-    config = LabelConfig(name="offline", scene="random_train1", scenes=3, seed=5,
+    config = LabelSetSpec(name="offline", scene="random_train1", scenes=3, seed=5,
                          labels=LabelSettings(max_pairs=24))
     run_labels(config, tmp_path / "labels", progress=False)
     with LabelStore.open(tmp_path / "labels", readonly=True) as store:

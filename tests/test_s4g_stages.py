@@ -11,7 +11,7 @@ import torch
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
-from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, run_labels
+from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, run_labels
 from selfsup_grasp.learners.s4g.jobs.stages import S4GStagesSpec, run_s4g_stages, stage_report
 from selfsup_grasp.learners.s4g.net import s4g_loss
 from selfsup_grasp.learners.s4g.physical import TOP_CLASS, OverrideCounts, PhysicalTrial, apply_trials
@@ -95,7 +95,7 @@ def test_weights_leave_out_unlabelled_points_and_scale_hard_negatives():
 @pytest.mark.slow
 def test_a_staged_run_lands_its_trials_on_the_label_scenes_and_resumes(tmp_path):
     labels = tmp_path / "labels"
-    run_labels(LabelConfig(name="tiny", scene="random_train1", scenes=3, seed=3), labels, progress=False)
+    run_labels(LabelSetSpec(name="tiny", scene="random_train1", scenes=3, seed=3), labels, progress=False)
     train(S4GTrainConfig(labels=(str(labels),), out=str(tmp_path / "s0"), epochs=1), progress=False)
     spec = S4GStagesSpec(name="tiny", labels=str(labels), stage0=str(tmp_path / "s0" / "model.pt"), trials=[6],
                          epochs=[1], physical_only_epochs=1)

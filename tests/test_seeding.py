@@ -17,21 +17,26 @@ def canonical(words: list[int]) -> tuple[int, ...]:
 
 
 def test_streams_have_unique_names_and_tags():
-    names = [s.name for s in seeding.STREAMS]
-    tags = [s.tag for s in seeding.STREAMS if s.tag is not None]
+    """Every floor's and every learner's (their own modules register them), none taken twice."""
+    names = {s.name for s in seeding.streams()}
+    assert {"scene", "episode_policy", "testset_draw", "s4g_object", "candidates"} <= names
+    with pytest.raises(ValueError, match="tag 11 is 'candidates'"):
+        seeding.stream("mine", 11)
+    names = [s.name for s in seeding.streams()]
+    tags = [s.tag for s in seeding.streams() if s.tag is not None]
     assert len(set(names)) == len(names) and len(set(tags)) == len(tags)
 
 
 def test_no_two_streams_share_entropy_but_the_listed_legacy_pairs():
     seen: dict[tuple[int, ...], set[str]] = {}
-    for stream in seeding.STREAMS:
+    for stream in seeding.streams():
         grids = [range(0, 24)] * len(stream.indices)
         for seed in (0, 1, 7, 1000):
             for indices in itertools.product(*grids):
                 seen.setdefault(canonical(stream.entropy(seed, *indices)), set()).add(stream.name)
     overlaps = {frozenset(pair) for names in seen.values() for pair in itertools.combinations(sorted(names), 2)}
     assert overlaps == set(seeding.LEGACY_OVERLAPS)
-    legacy = {s.name for s in seeding.STREAMS if s.tag is None}
+    legacy = {s.name for s in seeding.streams() if s.tag is None}
     assert all(pair <= legacy for pair in overlaps)  # no new stream overlaps anything
 
 
@@ -43,7 +48,7 @@ def test_legacy_streams_keep_the_layouts_that_made_the_committed_results():
 
 def test_out_of_range_seed_or_index_is_refused():
     with pytest.raises(ValueError, match="seed must be in"):
-        seeding.TESTSET_DRAW.rng(-1)
+        seeding.EPISODE_POLICY.rng(-1, 0)
     with pytest.raises(ValueError, match="episode must be in"):
         seeding.EPISODE_POLICY.rng(0, 2**31)
     with pytest.raises(ValueError, match="drawn per"):

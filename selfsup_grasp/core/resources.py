@@ -25,7 +25,7 @@ def shipped_dir(kind: Kind) -> Path:
 
 
 def shipped_names(kind: Kind) -> list[str]:
-    """Names of the shipped files of a kind, as accepted by `resolve` (e.g. 'ablations/methods_small')."""
+    """Names of the shipped files of a kind, as accepted by `resolve` (e.g. 'ablations/methods')."""
     root = shipped_dir(kind)
     return sorted(str(p.relative_to(root).with_suffix("")) for p in root.rglob("*.toml"))
 

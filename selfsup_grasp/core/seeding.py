@@ -1,4 +1,6 @@
-"""Every random stream of the project, named in one place.
+"""Every random stream of the project, each named once: the ones every floor shares here, a
+learner's own in its folder (`learners/<name>/streams.py`), all registered through `stream` so
+that no name or tag is taken twice (`streams()` holds them all, the learners' included).
 
 A stream is a `numpy.random.Generator` seeded from (a run's seed, the stream's indices, its
 tag). NumPy's `SeedSequence` reads its entropy as 32-bit words and ignores trailing zero
@@ -50,12 +52,35 @@ class Stream:
         return np.random.default_rng(self.entropy(seed, *indices))
 
 
-def _new(name: str, tag: int, *indices: str) -> Stream:
-    return Stream(name, indices, tag)
+_STREAMS: dict[str, Stream] = {}
+
+
+def _registered(stream: Stream) -> Stream:
+    if stream.name in _STREAMS:
+        raise ValueError(f"random stream {stream.name!r} is named already")
+    taken = {s.tag: s.name for s in _STREAMS.values() if s.tag is not None}
+    if stream.tag is not None and stream.tag in taken:
+        raise ValueError(f"random stream {stream.name!r}: tag {stream.tag} is {taken[stream.tag]!r}'s")
+    _STREAMS[stream.name] = stream
+    return stream
+
+
+def stream(name: str, tag: int, *indices: str) -> Stream:
+    """A new stream, registered: `tag` unique to it (the next free one; `streams()` lists those
+    taken), `indices` what it is drawn per."""
+    return _registered(Stream(name, indices, tag))
 
 
 def _legacy(name: str, indices: tuple[str, ...], *layout: int | str) -> Stream:
-    return Stream(name, indices, None, layout)
+    return _registered(Stream(name, indices, None, layout))
+
+
+def streams() -> tuple[Stream, ...]:
+    """Every registered stream, the learners' included (their plugins import their streams)."""
+    from selfsup_grasp.core.plugins import load_plugins
+
+    load_plugins()
+    return tuple(_STREAMS.values())
 
 
 # Legacy layouts: these made the committed campaigns, test sets and nets.
@@ -71,37 +96,9 @@ EPOCH = _legacy("epoch", ("epoch",), "epoch")
 """A training epoch's shuffle and augmentation."""
 
 # New streams: provably distinct from each other and from every legacy stream.
-TESTSET_DRAW = _new("testset_draw", 1)
-"""The test set's balanced subsample and its oracle points."""
-CHOSEN_TESTSET = _new("chosen_testset", 2)
-"""The balanced draw of grasps a net chose (the stages table's second test set)."""
-PRETRAIN = _new("pretrain", 3)
-"""Patches of the MOG-foreground pretraining proxy."""
-MAX_TRAIN = _new("max_train", 4)
-"""Which training points a data-size cell keeps."""
-EPISODE_POLICY = _new("episode_policy", 5, "episode")
+EPISODE_POLICY = stream("episode_policy", 5, "episode")
 """A policy's own draws within one robot-test episode (single grasp or clutter removal)."""
-TRAIN_SUBSAMPLE = _new("train_subsample", 6)
-"""`baselines --max-train`: which training points the baselines keep."""
 
-S4G_POINTS = _new("s4g_points", 7, "scene")
-"""Which view points of a labelled scene the S4G net sees (its input sample)."""
-S4G_EPOCH = _new("s4g_epoch", 8, "epoch")
-"""An S4G training epoch's shuffle and rotations about the vertical."""
-S4G_REJECTS = _new("s4g_rejects", 9, "scene")
-"""Which rejected candidate frames a label set keeps for the analytic-vs-physical table."""
-S4G_OBJECT = _new("s4g_object", 10, "object")
-"""An object's surface sample and contact pairs (seed 0, index: a hash of its name and scale)."""
-CANDIDATES = _new("candidates", 11, "scene")
-"""The GPD-style candidates a training scene samples, and which of them it executes."""
-CANDIDATE_TRAIN = _new("candidate_train", 12, "epoch")
-"""The candidate classifiers' epoch shuffles."""
-S4G_CALIBRATION = _new("s4g_calibration", 13, "scene")
-"""The uniformly sampled frames of a labeller-calibration scene (`s4g agreement --scene`)."""
-
-STREAMS: tuple[Stream, ...] = (SCENE, GRASPS, BACKGROUND, SPLIT, EPOCH, TESTSET_DRAW, CHOSEN_TESTSET, PRETRAIN,
-                               MAX_TRAIN, EPISODE_POLICY, TRAIN_SUBSAMPLE, S4G_POINTS, S4G_EPOCH, S4G_REJECTS,
-                               S4G_OBJECT, CANDIDATES, CANDIDATE_TRAIN, S4G_CALIBRATION)
 
 LEGACY_OVERLAPS: frozenset[frozenset[str]] = frozenset({
     frozenset({"scene", "split"}),       # [seed, 7, 0] == [seed, 7]: scene 7 of a campaign with the run's seed

@@ -21,9 +21,9 @@ from selfsup_grasp.cli.common import (
 
 def cmd_gpd_labels(args: argparse.Namespace) -> int:
     """Physical labels for candidate classifiers: sampled candidates executed in training scenes."""
-    from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelConfig, run_candidate_labels
+    from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelSpec, run_candidate_labels
 
-    config = replace(CandidateLabelConfig.load(args.config), **overrides(args, "scenes"))
+    config = replace(CandidateLabelSpec.load(args.config), **overrides(args, "scenes"))
     n = run_candidate_labels(config, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     print(f"{n} labelled candidates in {args.out}")
     return 0

@@ -15,6 +15,7 @@ from sklearn.metrics import balanced_accuracy_score
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
 from selfsup_grasp.learners import devices
+from selfsup_grasp.learners.gpd import streams
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, make_net, save_classifier
 from selfsup_grasp.learners.training import TrainingRun, plot_loss_and_accuracy
@@ -80,7 +81,7 @@ def train(config: CandidateTrainConfig, progress: bool = True, stop_after: int |
             + (f", resumed at epoch {run.start_epoch}" if run.start_epoch else ""))
     for epoch in run.epochs(config.epochs, stop_after):
         net.train()
-        order = train_idx[seeding.CANDIDATE_TRAIN.rng(config.seed, epoch).permutation(len(train_idx))]
+        order = train_idx[streams.CANDIDATE_TRAIN.rng(config.seed, epoch).permutation(len(train_idx))]
         start, total = time.perf_counter(), 0.0
         for b in run.batches(range(0, len(order), config.batch_size), epoch, config.epochs):
             pick = order[b:b + config.batch_size]

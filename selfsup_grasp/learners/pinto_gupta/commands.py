@@ -23,11 +23,11 @@ from selfsup_grasp.cli.common import (
     pool_of,
     positive,
 )
-from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.trial_store import DB_NAME
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import markdown_table, write_table
+from selfsup_grasp.learners.pinto_gupta import streams
 
 
 def _check_stores(folders) -> None:
@@ -124,7 +124,7 @@ def cmd_baselines(args: argparse.Namespace) -> int:
 
     train = load_samples(args.train)
     if args.max_train and len(train) > args.max_train:
-        keep = seeding.TRAIN_SUBSAMPLE.rng(args.seed).choice(len(train), args.max_train, replace=False)
+        keep = streams.TRAIN_SUBSAMPLE.rng(args.seed).choice(len(train), args.max_train, replace=False)
         train = train.subset(np.sort(keep))
     test, _, _ = testset_samples(args.test)
     hog_results, models = hog_baselines(train, test, args.seed)

@@ -20,8 +20,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from selfsup_grasp.core import seeding
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
+from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet
 from selfsup_grasp.learners.pinto_gupta.train import save_model
 from selfsup_grasp.perception.patches import extract_patch, patch_size_px
@@ -34,7 +34,7 @@ def pretrain(data: list[str], out: str, preset: str = "small", epochs: int = 5, 
     """Train GraspNet's layers on the foreground task; writes `out/model.pt` for --init-from."""
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True)
-    rng = seeding.PRETRAIN.rng(seed)
+    rng = streams.PRETRAIN.rng(seed)
     images, masks, patch_px = [], [], None
     for folder in data:
         with TrialStore.open(Path(folder) / DB_NAME, readonly=True) as store:

@@ -22,6 +22,7 @@ from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.model_files import flush_subnormal_weights
+from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.learners.pinto_gupta.dataset import (
     balance_weights,
     load_samples,
@@ -175,7 +176,7 @@ def train(config: TrainConfig, progress: bool = True, stop_after: int | None = N
     samples = load_samples(list(config.data), list(config.data_weights) or None, net_input=config.input)
     train_idx, val_idx = split_by_scene(samples, config.val_fraction, config.seed)
     if config.max_train and len(train_idx) > config.max_train:
-        keep = seeding.MAX_TRAIN.rng(config.seed).choice(len(train_idx), config.max_train, replace=False)
+        keep = streams.MAX_TRAIN.rng(config.seed).choice(len(train_idx), config.max_train, replace=False)
         train_idx = train_idx[np.sort(keep)]
     weights = balance_weights(samples, train_idx)
     device = devices.current()

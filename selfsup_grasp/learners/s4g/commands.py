@@ -30,9 +30,9 @@ from selfsup_grasp.learners.s4g.settings import TARGETS
 
 def cmd_s4g_labels(args: argparse.Namespace) -> int:
     """Label (or resume) an S4G label set: analytic grasps from the complete scene, on the view."""
-    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, label_stats, run_labels
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, label_stats, run_labels
 
-    config = LabelConfig.load(args.config)
+    config = LabelSetSpec.load(args.config)
     config = replace(config, **overrides(args, "scenes", "seed"))
     run = run_labels(config, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     print(f"{run.added} scenes labelled in {run.seconds:.1f} s ({60 * run.added / max(run.seconds, 1e-9):.1f} "
@@ -126,9 +126,9 @@ def cmd_s4g_offline(args: argparse.Namespace) -> int:
 
 def cmd_s4g_consistency(args: argparse.Namespace) -> int:
     """How much of a label is the pair sampler's: relabel scenes with another sampler seed."""
-    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, label_consistency
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, label_consistency
 
-    config = LabelConfig.load(args.config)
+    config = LabelSetSpec.load(args.config)
     overrides = {k: v for k, v in (("target", args.target), ("max_pairs", args.max_pairs), ("choices", args.choices))
                  if v}
     if overrides:

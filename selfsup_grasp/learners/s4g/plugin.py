@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from selfsup_grasp.learners.registry import DataCost, Learner, register
+from selfsup_grasp.learners.s4g import streams  # noqa: F401  (registers its random streams)
 from selfsup_grasp.policies.registry import PolicyEntry
 from selfsup_grasp.policies.registry import register as register_policy
 

@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.gripper_boxes import rotation_distance
 from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.learners import devices
+from selfsup_grasp.learners.s4g import streams
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.net import (
     PRESETS,
@@ -136,7 +136,7 @@ class CloudSamples:
         for k, scene in enumerate(self.scenes):
             if not first and len(scene.points) <= p.points:
                 continue
-            rows, distinct = input_rows(len(scene.points), p, rng or seeding.S4G_POINTS.rng(0, k))
+            rows, distinct = input_rows(len(scene.points), p, rng or streams.S4G_POINTS.rng(0, k))
             drawn = (rows, distinct, cloud_indices(scene.points[rows], p, distinct))
             if first:
                 self.rows.append(drawn[0]), self.distinct.append(drawn[1]), self.indices.append(drawn[2])
@@ -339,7 +339,7 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
                f"{physical.hard_negatives} hard negatives x {config.gamma:g})" if physical else ""))
     for epoch in run.epochs(config.epochs, stop_after):
         net.train()
-        rng = seeding.S4G_EPOCH.rng(config.seed, epoch)
+        rng = streams.S4G_EPOCH.rng(config.seed, epoch)
         start = time.perf_counter()
         if epoch:
             data.draw(rng)

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, to_dict
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.sqlite_store import StoreError
+from selfsup_grasp.learners.gpd import streams
 from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
@@ -36,7 +36,7 @@ from selfsup_grasp.sim.scene import SceneSpec, World
 
 
 @dataclass(frozen=True)
-class CandidateLabelConfig:
+class CandidateLabelSpec:
     """`experiments/gpd/*.toml`: the training scenes and how many candidates each executes."""
 
     name: str = "gpd_labels"
@@ -46,12 +46,12 @@ class CandidateLabelConfig:
     seed: int = 0
 
     @classmethod
-    def load(cls, path: str | Path) -> "CandidateLabelConfig":
+    def load(cls, path: str | Path) -> "CandidateLabelSpec":
         return load_experiment(cls, path)
 
 
 class CandidateLabeller:
-    def __init__(self, config: CandidateLabelConfig):
+    def __init__(self, config: CandidateLabelSpec):
         self.config = config
         self.world = World(SceneSpec.load(config.scene))
 
@@ -60,7 +60,7 @@ class CandidateLabeller:
         settled = settle_scene(world, c.seed, scene_index)
         cam = world.spec.camera
         cloud, _ = view_cloud(settled.frame.depth, cam.intrinsics, cam.world_from_camera, world.spec.reach_bounds)
-        rng = seeding.CANDIDATES.rng(c.seed, scene_index)
+        rng = streams.CANDIDATES.rng(c.seed, scene_index)
         out = {"images": [], "points": [], "labels": [], "kinds": []}
         if len(cloud) >= 32:
             normals = cloud_normals(cloud, SamplerSettings().radius, cam.world_from_camera[:3, 3])
@@ -82,7 +82,7 @@ class CandidateLabeller:
         self.world.close()
 
 
-def run_candidate_labels(config: CandidateLabelConfig, out: str | Path, progress: bool = True,
+def run_candidate_labels(config: CandidateLabelSpec, out: str | Path, progress: bool = True,
                          pool: Pool | int = 1) -> int:
     """Label (or resume) `config.scenes` scenes into the store in folder `out` on `pool` (the
     same candidates on any); returns the candidates stored."""

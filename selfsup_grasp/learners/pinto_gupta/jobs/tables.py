@@ -15,6 +15,7 @@ from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.data.testsets import TESTSET_FILE
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
+from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.evaluate import ScoreReport, score_model, testset_samples
 from selfsup_grasp.learners.pinto_gupta.jobs.sections import DataSizeSettings, HeadsSettings, RobotSettings
@@ -144,7 +145,7 @@ def cnn_clutter(cells: Cells, model: Path, options: str, scene: str, runs: int, 
 def chosen_testset(cells: Cells, campaign: Path) -> GraspSamples:
     """A balanced draw of a policy campaign's trials: a test set of the grasps a net chose."""
     samples = load_samples([campaign])
-    return samples.subset(balanced_draw(samples.label > 0.5, seeding.CHOSEN_TESTSET.rng(cells.spec.seed)))
+    return samples.subset(balanced_draw(samples.label > 0.5, streams.CHOSEN_TESTSET.rng(cells.spec.seed)))
 
 
 def staged_run(cells: Cells, aggregate: bool = True) -> list[StageSummary]:

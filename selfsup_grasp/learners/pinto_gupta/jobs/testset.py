@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.files import atomic_path, write_json_atomic
 from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.data.testsets import ORACLE_FILE, TESTSET_FILE
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
+from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
@@ -42,7 +42,7 @@ def build_testset(campaign: CampaignSpec, out: str | Path, size: int, oracle_poi
     else:
         with TrialStore.open(out / "campaign" / DB_NAME, readonly=True) as store:
             t = store.trials("valid = 1")
-        rng = seeding.TESTSET_DRAW.rng(seed)
+        rng = streams.TESTSET_DRAW.rng(seed)
         chosen = t["trial_id"][balanced_draw(t["success"] == 1, rng, size // 2)]
         oracle = np.sort(rng.choice(chosen, min(oracle_points, len(chosen)), replace=False))
         index = {"campaign": "campaign", "seed": seed, "size": int(len(chosen)), "positives": len(chosen) // 2,

@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import from_dict
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.data.trial_store import StoreError
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.s4g import streams
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import REJECTS, score_class
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
@@ -88,7 +88,7 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
                     continue
                 used += 1
                 a = scene.arrays
-                rng = seeding.S4G_REJECTS.rng(seed, k)
+                rng = streams.S4G_REJECTS.rng(seed, k)
                 positive, negative = np.flatnonzero(a["frame_scores"] > 0), np.flatnonzero(a["frame_scores"] <= 0)
                 half = per_scene // 2
                 chosen = [*rng.choice(positive, min(half, len(positive)), replace=False),

@@ -20,12 +20,12 @@ def bench_s4g(config: str, scenes: int, workers: int, model: str | None, decisio
     presets, and with a model the decision time in its parts (S4G: 5,804 ms + 12.6 ms)."""
     import torch
 
-    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, label_stats, run_labels
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, label_stats, run_labels
     from selfsup_grasp.learners.s4g.net import PRESETS, cloud_indices
 
     lines = []
     if scenes:  # 0: decisions only
-        label_config = replace(LabelConfig.load(config), scenes=scenes)
+        label_config = replace(LabelSetSpec.load(config), scenes=scenes)
         with tempfile.TemporaryDirectory() as tmp:
             run = run_labels(label_config, Path(tmp) / "labels", progress=False, pool=workers)
             stats = dict(label_stats(Path(tmp) / "labels"))

@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from selfsup_grasp.core import seeding
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
-from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, SceneLabeller
+from selfsup_grasp.learners.s4g import streams
+from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, SceneLabeller
 from selfsup_grasp.learners.s4g.labels import REJECTS, LabelSettings, judge_grasp
 from selfsup_grasp.learners.s4g.surface import Surface
 from selfsup_grasp.perception.depth import view_cloud
@@ -64,7 +64,7 @@ class CalibrationWorker(SceneLabeller):
     """Settles a scene, samples frames on its objects, judges and executes each."""
 
     def __init__(self, config: CalibrationConfig):
-        super().__init__(LabelConfig(scene=config.scene, seed=config.seed, labels=config.rules[0]))
+        super().__init__(LabelSetSpec(scene=config.scene, seed=config.seed, labels=config.rules[0]))
         self.calibration = config
         self.policy = None
         if config.policy:
@@ -75,7 +75,7 @@ class CalibrationWorker(SceneLabeller):
     def run(self, scene_index: int) -> list[CalibrationRow]:
         c, world = self.calibration, self.world
         settled = settle_scene(world, c.seed, scene_index)
-        rng = seeding.S4G_CALIBRATION.rng(c.seed, scene_index)
+        rng = streams.S4G_CALIBRATION.rng(c.seed, scene_index)
         surface, owner = self.complete_surface()
         rows = []
         if len(surface.points):

@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import to_dict
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.tables import write_table
+from selfsup_grasp.learners.s4g import streams
 from selfsup_grasp.learners.s4g.label_store import LabelledScene, LabelStore
 from selfsup_grasp.learners.s4g.labels import (
     REJECTS,
@@ -61,7 +61,7 @@ class ViewSettings:
 
 
 @dataclass(frozen=True)
-class LabelConfig:
+class LabelSetSpec:
     """A label set (`experiments/s4g/*.toml`): scenes, seed and the labeller's constants."""
 
     name: str = "s4g_labels"
@@ -78,7 +78,7 @@ class LabelConfig:
             raise ValueError(f"scenes must be > 0, got {self.scenes}")
 
     @classmethod
-    def load(cls, path: str | Path) -> "LabelConfig":
+    def load(cls, path: str | Path) -> "LabelSetSpec":
         return load_experiment(cls, path)
 
     def scene_spec(self) -> SceneSpec:
@@ -121,7 +121,7 @@ the same from its identity."""
 class SceneLabeller:
     """Labels scenes in one process: its own world, and caches of object grasps by identity."""
 
-    def __init__(self, config: LabelConfig, world: World | None = None):
+    def __init__(self, config: LabelSetSpec, world: World | None = None):
         from cachetools import LRUCache
 
         self.config = config
@@ -140,7 +140,7 @@ class SceneLabeller:
         if key not in self.cache:
             surface, rng = self.surface_of(obj, settings.voxel)
             if settings.sampler_seed:
-                rng = seeding.S4G_OBJECT.rng(settings.sampler_seed, object_key(identity))
+                rng = streams.S4G_OBJECT.rng(settings.sampler_seed, object_key(identity))
             self.cache[key] = object_grasps(surface, self.world.gripper.spec, settings, rng)
         return self.cache[key]
 
@@ -149,7 +149,7 @@ class SceneLabeller:
         it was drawn from as it stands after it (the contact pairs' stream goes on from there)."""
         identity = object_identity(obj.spec)
         if (identity, voxel) not in self.surfaces:
-            rng = seeding.S4G_OBJECT.rng(0, object_key(identity))
+            rng = streams.S4G_OBJECT.rng(0, object_key(identity))
             surface = sample_surface(collision_parts(self.world, obj), voxel, rng)
             self.surfaces[identity, voxel] = surface, rng
         surface, rng = self.surfaces[identity, voxel]
@@ -202,7 +202,7 @@ class SceneLabeller:
             else np.zeros(0, np.int64)
         feasible = np.flatnonzero(frames.score > 0)
         rejected = np.flatnonzero(frames.score <= 0)
-        rng = seeding.S4G_REJECTS.rng(c.seed, scene_index)
+        rng = streams.S4G_REJECTS.rng(c.seed, scene_index)
         keep = np.r_[feasible, np.sort(rng.choice(rejected, min(c.kept_rejects, len(rejected)), replace=False))]
         keep = keep.astype(np.int64)
         objects = []
@@ -276,7 +276,7 @@ class ReseedLabeller(SceneLabeller):
         return out
 
 
-def label_consistency(config: LabelConfig, scenes: int, progress: bool = True,
+def label_consistency(config: LabelSetSpec, scenes: int, progress: bool = True,
                       pool: Pool | int = 1) -> dict[str, float]:
     """Over `scenes` scenes of the config: the share of view points whose feasibility flips when
     the pair sampler is reseeded, and on points positive both times the median change of the
@@ -295,7 +295,7 @@ def label_consistency(config: LabelConfig, scenes: int, progress: bool = True,
                if "nearest_choice_deg" in cat else {})}
 
 
-def open_label_store(config: LabelConfig, out: Path) -> LabelStore:
+def open_label_store(config: LabelSetSpec, out: Path) -> LabelStore:
     """The store in `out`: created for a new label set, or checked to be this config's."""
     return LabelStore.resume_or_create(out, config.identity(), to_dict(config))
 
@@ -309,7 +309,7 @@ class LabelRun:
     """Labelled view points added by this run."""
 
 
-def run_labels(config: LabelConfig, out: str | Path, progress: bool = True, pool: Pool | int = 1) -> LabelRun:
+def run_labels(config: LabelSetSpec, out: str | Path, progress: bool = True, pool: Pool | int = 1) -> LabelRun:
     """Label (or resume) `config.scenes` scenes into folder `out`, with scenes/s and an ETA, on
     `pool` (the same labels on any)."""
     out = Path(out)
@@ -391,10 +391,10 @@ def reject_counts(folder: str | Path) -> dict[str, int]:
 def complete_frames_provider(scene: str, world: World) -> Callable[[], SceneFrames]:
     """The privileged truth `s4g-oracle` asks for (registered by S4G's plugin): the labeller's
     frames on the complete scene, as the world stands when called."""
-    return SceneLabeller(LabelConfig(scene=scene), world).complete_frames
+    return SceneLabeller(LabelSetSpec(scene=scene), world).complete_frames
 
 
 def verdict_provider(scene: str, world: World) -> Callable[[np.ndarray, np.ndarray], tuple[str, float]]:
     """The privileged judge a campaign asks for (registered by S4G's plugin): the labeller's
     verdict on a grasp (rotation, TCP position) against the complete scene as it stands."""
-    return SceneLabeller(LabelConfig(scene=scene), world).verdict
+    return SceneLabeller(LabelSetSpec(scene=scene), world).verdict

@@ -64,9 +64,9 @@ class S4GSettings:
 
 def s4g_label_set(cells: Cells, config: str, scenes: int) -> Path:
     """A label set (cell `s4g_labels/<name>`), labelled or resumed to `scenes` scenes."""
-    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelConfig, run_labels
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, run_labels
 
-    labels = replace(LabelConfig.load(config), scenes=scenes)
+    labels = replace(LabelSetSpec.load(config), scenes=scenes)
     folder = cells.out / "cells" / "s4g_labels" / labels.name
     cells.cached(folder, {"labels": labels.identity(), "scenes": scenes},
                 lambda: run_labels(labels, folder, progress=cells.progress, pool=cells.pool).total)
