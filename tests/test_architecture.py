@@ -10,7 +10,9 @@ from pathlib import Path
 import selfsup_grasp
 
 PACKAGE = Path(selfsup_grasp.__file__).parent
-SIMULATOR_FREE = ("core", "data", "perception", "policies", "learners", "evaluation")
+SIMULATOR_FREE = ("core", "data", "perception", "policies", "learning", "evaluation")
+BELOW_LEARNERS = {"core", "sim", "perception", "data", "viz", "policies", "evaluation", "env", "learning", "pipeline",
+                  "cli"}
 FLOORS = {
     # floor: the floors it may import (besides itself)
     "core": set(),
@@ -18,13 +20,18 @@ FLOORS = {
     "perception": {"core"},
     "data": {"core"},
     "viz": {"core"},
+    "learning": {"core"},
     "policies": {"core", "perception"},
     "evaluation": {"core", "perception", "data", "viz"},
-    "learners": {"core", "perception", "data", "viz", "policies", "evaluation"},
     "env": {"core", "sim", "viz"},
-    "pipeline": {"core", "sim", "perception", "data", "viz", "policies", "learners", "evaluation", "env"},
-    "cli": {"core", "sim", "perception", "data", "viz", "policies", "learners", "evaluation", "env", "pipeline"},
+    "pipeline": {"core", "sim", "perception", "data", "viz", "policies", "learning", "evaluation", "env"},
+    "cli": {"core", "sim", "perception", "data", "viz", "policies", "learning", "evaluation", "env", "pipeline"},
+    "learners": BELOW_LEARNERS,
 }
+MODEL_SIDE = {"core", "perception", "data", "viz", "policies", "evaluation", "learning"}
+"""What a learner's model side (config, data, net, train, policy, plugin, stores, streams) may
+import: the simulator-free floors. Its `jobs/` may use the simulator and the pipeline as well,
+its `commands.py` the CLI's shared options too."""
 
 
 def modules() -> dict[str, Path]:
@@ -32,22 +39,23 @@ def modules() -> dict[str, Path]:
             for p in sorted(PACKAGE.rglob("*.py"))}
 
 
-LEARNER_PARTS = {"jobs": "pipeline", "commands": "cli"}
-"""A learner's folder spans floors: its simulator jobs and tables (`jobs/`) sit on the pipeline
-floor, its command group (`commands.py`) on the CLI's; the rest is the learners floor."""
-
-
 def floor(module: str) -> str | None:
     parts = module.split(".")
-    if len(parts) > 3 and parts[1] == "learners" and parts[3] in LEARNER_PARTS:
-        return LEARNER_PARTS[parts[3]]
     return parts[1] if len(parts) > 1 else None
+
+
+def learner_part(module: str) -> str | None:
+    """'jobs', 'commands' or 'model' for a module of a learner's folder; None for any other."""
+    parts = module.split(".")
+    if len(parts) < 4 or parts[1] != "learners":
+        return None
+    return parts[3] if parts[3] in ("jobs", "commands") else "model"
 
 
 def learner_of(module: str) -> str | None:
     """The learner whose folder holds a module (None: a generic module)."""
     parts = module.split(".")
-    return parts[2] if len(parts) > 3 and parts[1] == "learners" else None
+    return parts[2] if len(parts) > 2 and parts[1] == "learners" else None
 
 
 def _type_only(tree: ast.AST) -> set[int]:
@@ -73,7 +81,7 @@ def imports(path: Path) -> set[str]:
 
 
 def test_the_simulator_free_floors_import_without_pybullet():
-    names = [m for m in modules() if floor(m) in SIMULATOR_FREE]
+    names = [m for m in modules() if floor(m) in SIMULATOR_FREE or learner_part(m) == "model"]
     code = ("import sys\nsys.modules['pybullet'] = None\nsys.modules['pybullet_data'] = None\n"
             "import importlib\n" + "".join(f"importlib.import_module({m!r})\n" for m in names) +
             "assert 'pybullet' not in {k for k, v in sys.modules.items() if v is not None}\nprint(len(sys.argv))")
@@ -92,6 +100,12 @@ def test_imports_only_point_down_the_floors():
             theirs = floor(target)
             if theirs not in (None, mine) and theirs not in FLOORS[mine]:
                 wrong.append(f"{module} -> {target}")
+            part = learner_part(module)
+            allowed = {"model": MODEL_SIDE, "jobs": BELOW_LEARNERS - {"cli"}, "commands": BELOW_LEARNERS}.get(part)
+            if allowed is not None and theirs not in allowed and learner_of(target) != learner_of(module):
+                wrong.append(f"{module} ({part} side) -> {target}")
+            if part == "model" and learner_part(target) in ("jobs", "commands"):
+                wrong.append(f"{module} (model side) -> {target}")
     assert not wrong, "imports that run up or sideways: " + ", ".join(wrong)
 
 
@@ -131,7 +145,7 @@ def test_no_module_over_400_lines():
 
 
 def learner_names() -> list[str]:
-    from selfsup_grasp.learners.registry import learners
+    from selfsup_grasp.learning.registry import learners
 
     return sorted(learners())
 
@@ -156,7 +170,7 @@ def test_no_module_outside_a_learner_names_it():
     assert not wrong, "modules that name a learner: " + "; ".join(sorted(set(wrong)))
 
 
-STRING_LOADERS = {"selfsup_grasp.core.plugins", "selfsup_grasp.learners.registry", "selfsup_grasp.policies.registry",
+STRING_LOADERS = {"selfsup_grasp.core.plugins", "selfsup_grasp.learning.registry", "selfsup_grasp.policies.registry",
                   "selfsup_grasp.pipeline.tables", "selfsup_grasp.cli"}
 """The only modules that import by string: each loads what the registries hold (checked below)."""
 
@@ -184,7 +198,7 @@ def test_every_string_the_registries_import_resolves_on_its_floor():
     from importlib.metadata import entry_points
 
     from selfsup_grasp.core.plugins import LEARNER_PLUGINS
-    from selfsup_grasp.learners.registry import learners
+    from selfsup_grasp.learning.registry import learners
     from selfsup_grasp.policies.registry import policies
 
     plugins = {e.name: e.value for e in entry_points(group=LEARNER_PLUGINS)}
@@ -195,24 +209,25 @@ def test_every_string_the_registries_import_resolves_on_its_floor():
         nonlocal checked
         module, obj = _resolve(reference)
         checked += 1
-        if floor(module) not in floors:
-            wrong.append(f"{what} {reference} is on floor {floor(module)}, not {sorted(floors)}")
+        where = learner_part(module) or floor(module)
+        if where not in floors:
+            wrong.append(f"{what} {reference} is on floor {where}, not {sorted(floors)}")
         if owner is not None and learner_of(module) != owner:
             wrong.append(f"{what} {reference} is not {owner}'s")
         if ":" in reference and not callable(obj):
             wrong.append(f"{what} {reference} is not callable")
 
     for name, value in plugins.items():
-        check(value, name, {"learners"}, "plugin")
+        check(value, name, {"model"}, "plugin")
     for name, learner in learners().items():
         if learner.tables:
-            check(learner.tables, name, {"pipeline"}, "table module")
+            check(learner.tables, name, {"jobs"}, "table module")
         if learner.commands:
-            check(learner.commands, name, {"cli"}, "command module")
+            check(learner.commands, name, {"commands"}, "command module")
             assert callable(getattr(_resolve(learner.commands)[1], "add_commands", None)), learner.commands
         for provider in learner.privileged.values():
-            check(provider, name, {"pipeline"}, "privileged provider")
+            check(provider, name, {"jobs"}, "privileged provider")
     for name, entry in policies().items():
-        check(entry.entry_point, None, {"policies", "learners"}, f"policy {name!r}")
+        check(entry.entry_point, None, {"policies", "model"}, f"policy {name!r}")
     assert not wrong, "; ".join(wrong)
     assert checked > 20

@@ -7,7 +7,7 @@ import torch
 
 from selfsup_grasp.cli import main
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.learners import devices
+from selfsup_grasp.learning import devices
 
 
 @pytest.fixture(autouse=True)

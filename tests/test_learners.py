@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.learners import registry as learners
+from selfsup_grasp.learning import registry as learners
 from selfsup_grasp.policies import registry as policies
 
 FOURTH = Path(__file__).parent / "fourth_learner"

@@ -20,11 +20,15 @@ def installed(tmp_path_factory) -> dict[str, str]:
     """The wheel built from this checkout, installed alone into a fresh folder; an environment
     whose Python finds selfsup_grasp there first (its dependencies come from this venv)."""
     root = tmp_path_factory.mktemp("wheel")
-    # setuptools copies the package into build/lib and leaves there what a move took away: a
-    # stale copy of a moved module would go into the wheel (the folder is ignored, a build artefact)
-    shutil.rmtree(REPO / "build", ignore_errors=True)
+    # Built from a copy: a build in place rewrites the checkout's selfsup_grasp.egg-info, whose
+    # entry points every process started from the checkout reads (a half-written one hides the
+    # learners' plugins from a test running beside this one), and leaves build/lib behind, where a
+    # moved module would linger into the next wheel.
+    source = root / "source"
+    shutil.copytree(REPO, source, symlinks=True, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "runs", "build", "*.egg-info", "__pycache__", ".pytest_cache", ".ruff_cache"))
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                            "-w", str(root / "dist"), str(REPO)], capture_output=True, text=True)
+                            "-w", str(root / "dist"), str(source)], capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
     wheel = next((root / "dist").glob("selfsup_grasp-*.whl"))
     target = root / "site"

@@ -22,7 +22,7 @@ from selfsup_grasp.cli.common import Commands
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.memory import keep_freed_memory
 from selfsup_grasp.data.trial_store import StoreError
-from selfsup_grasp.learners.registry import learners
+from selfsup_grasp.learning.registry import learners
 from selfsup_grasp.pipeline.workers import WorkerDied
 
 
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     threadpool_limits(1, user_api="blas")
     try:
         if getattr(args, "device", None):
-            from selfsup_grasp.learners import devices
+            from selfsup_grasp.learning import devices
 
             devices.use(args.device)
         return args.func(args)

@@ -90,6 +90,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         except sqlite3.Error as exc:
             raise ConfigError(f"--where {args.where!r}: not a valid filter on the trials table ({exc})") from None
         for path in filter(None, (args.csv, args.npz)):
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
             written = (store.export_csv if path == args.csv else store.export_npz)(path, args.where)
             print(f"{written}: {count} trials")
     return 0

@@ -1,1 +1,2 @@
-"""One folder per learner: its net, its data, its training and its policies."""
+"""The learners, one folder each (the top floor): each registers itself through its plugin
+(entry-point group `selfsup_grasp.learners`); nothing below imports them."""

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.learners.registry import privileged_provider
+from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background, observe, random_attempts, settle_scene
 from selfsup_grasp.policies.base import Policy, decide

@@ -27,7 +27,7 @@ from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.records import Trial
 from selfsup_grasp.data.trial_store import SceneRecord, TrialStore
-from selfsup_grasp.learners.registry import privileged_provider
+from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.scene_jobs import run_scene_job
 from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene

@@ -21,7 +21,7 @@ from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
-from selfsup_grasp.learners.registry import data_cost
+from selfsup_grasp.learning.registry import data_cost
 from selfsup_grasp.pipeline import cells
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeJob, EpisodeRule, EpisodeWorker
 from selfsup_grasp.pipeline.workers import Pool, map_tasks

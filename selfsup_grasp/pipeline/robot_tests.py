@@ -20,7 +20,7 @@ from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.env import TabletopGrasp6DoFEnv, TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
-from selfsup_grasp.learners.registry import privileged_provider
+from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background
 from selfsup_grasp.pipeline.workers import Pool, map_tasks

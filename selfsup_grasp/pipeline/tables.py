@@ -27,7 +27,7 @@ from selfsup_grasp.core.resources import resolve, with_variant
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
-from selfsup_grasp.learners.registry import learners
+from selfsup_grasp.learning.registry import learners
 from selfsup_grasp.pipeline import cells
 from selfsup_grasp.pipeline.robot_tests import ORACLE_POINTS, OracleBound
 from selfsup_grasp.pipeline.workers import Pool

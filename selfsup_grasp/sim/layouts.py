@@ -12,19 +12,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pybullet as pb
 
 from selfsup_grasp.sim.objects import ObjectSpec, rest_normal
 
-if TYPE_CHECKING:
-    from selfsup_grasp.sim.scene import World
+World = Any
+"""`sim.scene.World`, which builds its scenes through these families (so not imported here)."""
 
 WALL_THICKNESS = 0.01
 
-Build = Callable[["World", list[ObjectSpec], np.random.Generator, Any], list[ObjectSpec]]
+Build = Callable[[World, list[ObjectSpec], np.random.Generator, Any], list[ObjectSpec]]
 
 
 @dataclass(frozen=True)

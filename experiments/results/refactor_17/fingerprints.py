@@ -35,25 +35,19 @@ def digest(*parts: object) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
-def candidate_digest(folder: Path) -> str:
-    """The candidate labels' content, hashed as it was when each scene was a `scene_<k>.npz`
-    file (in file-name order, its arrays by name): the same digest from either format."""
-    files = sorted(folder.glob("scene_*.npz"))
-    if files:
-        scenes = [(f.name, {k: np.load(f)[k] for k in np.load(f)}) for f in files]
-    else:
-        try:
-            from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
-        except ImportError:  # a tree from before the learners owned their stores
-            from selfsup_grasp.data.candidate_store import CandidateStore
+def data_print(folder: Path, kind: str) -> str:
+    """A folder's training data as its learner fingerprints it (the registry), or, in a tree
+    from before the registry could (1f7a7d2 and older), by the store class of that tree."""
+    try:
+        from selfsup_grasp.learning.registry import data_fingerprint
+    except ImportError:
+        import importlib
 
-        with CandidateStore.open(folder, readonly=True) as store:
-            labels = store.load()
-        scenes = [(f"scene_{k}.npz", {key: labels[key][labels["scene"] == k]
-                                      for key in ("images", "points", "labels", "kinds")})
-                  for k in sorted(set(labels["scene"].tolist()))]
-        scenes.sort(key=lambda item: item[0])
-    return digest(*((name, *(arrays[k].tobytes() for k in sorted(arrays))) for name, arrays in scenes))
+        module, name = {"labels": ("selfsup_grasp.data.label_store", "LabelStore"),
+                        "candidates": ("selfsup_grasp.data.candidate_store", "CandidateStore")}[kind]
+        with getattr(importlib.import_module(module), name).open(folder, readonly=True) as store:
+            return store.fingerprint()
+    return data_fingerprint(folder)
 
 
 def weights(path: Path) -> str:
@@ -72,11 +66,6 @@ def log(path: Path) -> str:
 def main(work: Path, pool: list[str], first: int | None = None) -> dict[str, str]:
     """Every fingerprint (or the `first` few, each made from nothing), in the order below."""
     from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
-
-    try:
-        from selfsup_grasp.learners.s4g.label_store import LabelStore
-    except ImportError:  # a tree from before the learners owned their stores
-        from selfsup_grasp.data.label_store import LabelStore
 
     work.mkdir(parents=True, exist_ok=True)
     prints = {}
@@ -110,8 +99,7 @@ def main(work: Path, pool: list[str], first: int | None = None) -> dict[str, str
         return prints
     (work / "s4g.toml").write_text('name = "tiny"\nscene = "random_train1to10"\nscenes = 4\nseed = 3\n')
     cli("s4g", "labels", str(work / "s4g.toml"), "--out", str(work / "s4g"), *pool, "--quiet")
-    with LabelStore.open(work / "s4g", readonly=True) as store:
-        prints["S4G label set, 4 scenes"] = store.fingerprint()
+    prints["S4G label set, 4 scenes"] = data_print(work / "s4g", "labels")
     if first is not None and len(prints) >= first:
         return prints
     cli("s4g", "train", "--labels", str(work / "s4g"), "--out", str(work / "s4g_net"), "--epochs", "2", "--quiet")
@@ -121,7 +109,7 @@ def main(work: Path, pool: list[str], first: int | None = None) -> dict[str, str
         return prints
     (work / "gpd.toml").write_text('name = "tiny"\nscene = "random_train5"\nscenes = 4\nper_scene = 4\nseed = 0\n')
     cli("gpd", "labels", str(work / "gpd.toml"), "--out", str(work / "gpd"), *pool, "--quiet")
-    prints["candidate labels, 4 scenes"] = candidate_digest(work / "gpd")
+    prints["candidate labels, 4 scenes (the store's fingerprint)"] = data_print(work / "gpd", "candidates")
     if first is not None and len(prints) >= first:
         return prints
     cli("gpd", "train", "--labels", str(work / "gpd"), "--kind", "gpd3", "--out", str(work / "gpd3"), "--epochs", "2")

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from selfsup_grasp.learners.gpd import streams  # noqa: F401  (registers its random streams)
-from selfsup_grasp.learners.registry import DataCost, Learner, register
+from selfsup_grasp.learning.registry import DataCost, Learner, register
 from selfsup_grasp.policies.registry import PolicyEntry
 from selfsup_grasp.policies.registry import register as register_policy
 
@@ -20,15 +20,25 @@ def candidate_labels_cost(folder: Path) -> DataCost | None:
         return DataCost(f"{store.candidates()} executed candidates", store.wall_seconds / 60, store.workers_note)
 
 
+def candidate_labels_fingerprint(folder: Path) -> str | None:
+    from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
+
+    if not (folder / CandidateStore.FILE_NAME).is_file():
+        return None
+    with CandidateStore.open(folder, readonly=True) as store:
+        return store.fingerprint()
+
+
 def model_policy(path: Path) -> str | None:
-    from selfsup_grasp.learners.model_files import model_field
+    from selfsup_grasp.learning.model_files import model_field
 
     kind = model_field(path, "kind")
     return "gpd" if isinstance(kind, str) and kind.startswith("candidates:") else None
 
 
 register(Learner("gpd", "GPD- and PointNetGPD-style classifiers of candidates sampled on the view cloud",
-                 candidate_labels_cost, model_policy, commands="selfsup_grasp.learners.gpd.commands"))
+                 candidate_labels_cost, model_policy, fingerprint=candidate_labels_fingerprint,
+                 commands="selfsup_grasp.learners.gpd.commands"))
 register_policy("gpd", PolicyEntry("selfsup_grasp.learners.gpd.policy:CandidatePolicy.from_model", "model file",
                                    "GPD / PointNetGPD style: candidates on the view cloud, the classifier's best "
                                    "(3 or 12 channel images, or points)"))

@@ -8,7 +8,6 @@ import numpy as np
 import torch
 
 from selfsup_grasp.core.grasps import PoseGrasp
-from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
     candidate_frames,
@@ -19,6 +18,7 @@ from selfsup_grasp.learners.gpd.candidates import (
     local_points,
 )
 from selfsup_grasp.learners.gpd.model import load_classifier
+from selfsup_grasp.learning import devices
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 

@@ -14,11 +14,11 @@ from sklearn.metrics import balanced_accuracy_score
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
-from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.gpd import streams
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, make_net, save_classifier
-from selfsup_grasp.learners.training import TrainingRun, plot_loss_and_accuracy
+from selfsup_grasp.learning import devices
+from selfsup_grasp.learning.training import TrainingRun, plot_loss_and_accuracy
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from selfsup_grasp.learners.pinto_gupta import streams  # noqa: F401  (registers its random streams)
-from selfsup_grasp.learners.registry import DataCost, Learner, register
+from selfsup_grasp.learning.registry import DataCost, Learner, register
 from selfsup_grasp.policies.registry import PolicyEntry
 from selfsup_grasp.policies.registry import register as register_policy
 
@@ -22,14 +22,24 @@ def campaign_cost(folder: Path) -> DataCost | None:
         return DataCost(f"{store.count()} trials", store.wall_seconds / 60, store.workers_note)
 
 
+def campaign_fingerprint(folder: Path) -> str | None:
+    from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
+
+    if not (folder / DB_NAME).is_file():
+        return None
+    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+        return store.fingerprint()
+
+
 def model_policy(path: Path) -> str | None:
-    from selfsup_grasp.learners.model_files import model_field
+    from selfsup_grasp.learning.model_files import model_field
 
     return "cnn" if model_field(path, "format") == "selfsup-grasp-model-1" else None
 
 
 register(Learner("pinto_gupta", "the 18-head patch CNN trained on its own planar trials (Pinto & Gupta 2016)",
-                 campaign_cost, model_policy, tables=f"{HERE}.jobs.tables", commands=f"{HERE}.commands"))
+                 campaign_cost, model_policy, fingerprint=campaign_fingerprint, tables=f"{HERE}.jobs.tables",
+                 commands=f"{HERE}.commands"))
 for name, entry in {
     "cnn": PolicyEntry(f"{HERE}.policy:CnnPolicy.from_model", "model file",
                        "the patch CNN's best (patch, angle) in the reachable ROI"),

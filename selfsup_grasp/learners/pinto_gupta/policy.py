@@ -25,8 +25,8 @@ import torch
 from selfsup_grasp.core.angles import ANGLE_BINS, BIN_WIDTH, bin_centre
 from selfsup_grasp.core.geometry import backproject
 from selfsup_grasp.core.grasps import PlanarGrasp
-from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.pinto_gupta.graspnet import SHARED, GraspNet
+from selfsup_grasp.learning import devices
 from selfsup_grasp.perception.depth import net_image
 from selfsup_grasp.perception.patches import distinct_patches
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy

@@ -20,8 +20,6 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
-from selfsup_grasp.learners import devices
-from selfsup_grasp.learners.model_files import flush_subnormal_weights
 from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.learners.pinto_gupta.dataset import (
     balance_weights,
@@ -39,7 +37,9 @@ from selfsup_grasp.learners.pinto_gupta.graspnet import (
     executed_head_loss,
     load_alexnet_convs,
 )
-from selfsup_grasp.learners.training import TrainingRun, plot_loss_and_accuracy
+from selfsup_grasp.learning import devices
+from selfsup_grasp.learning.model_files import flush_subnormal_weights
+from selfsup_grasp.learning.training import TrainingRun, plot_loss_and_accuracy
 from selfsup_grasp.perception.depth import NetInput
 
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from selfsup_grasp.learners.registry import DataCost, Learner, register
 from selfsup_grasp.learners.s4g import streams  # noqa: F401  (registers its random streams)
+from selfsup_grasp.learning.registry import DataCost, Learner, register
 from selfsup_grasp.policies.registry import PolicyEntry
 from selfsup_grasp.policies.registry import register as register_policy
 
@@ -27,14 +27,24 @@ def label_set_cost(folder: Path) -> DataCost | None:
         return DataCost(f"{len(store)} labelled scenes", store.wall_seconds / 60, store.workers_note)
 
 
+def label_set_fingerprint(folder: Path) -> str | None:
+    from selfsup_grasp.learners.s4g.label_store import LABEL_DB_NAME, LabelStore
+
+    if not (folder / LABEL_DB_NAME).is_file():
+        return None
+    with LabelStore.open(folder, readonly=True) as store:
+        return store.fingerprint()
+
+
 def model_policy(path: Path) -> str | None:
-    from selfsup_grasp.learners.model_files import model_field
+    from selfsup_grasp.learning.model_files import model_field
 
     return "s4g" if model_field(path, "kind") == "s4g" else None
 
 
 register(Learner("s4g", "S4G: a single-view PointNet++ trained on analytic 6-DoF labels of complete scenes",
-                 label_set_cost, model_policy, tables=f"{HERE}.jobs.tables", commands=f"{HERE}.commands",
+                 label_set_cost, model_policy, fingerprint=label_set_fingerprint, tables=f"{HERE}.jobs.tables",
+                 commands=f"{HERE}.commands",
                  privileged={COMPLETE_FRAMES: f"{HERE}.jobs.label_sets:complete_frames_provider",
                              VERDICT: f"{HERE}.jobs.label_sets:verdict_provider"}))
 for name, entry in {

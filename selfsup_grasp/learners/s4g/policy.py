@@ -21,7 +21,6 @@ import torch
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.core.gripper_boxes import Box, GripperBoxes, check_frames, closing_members, rotation_distance
-from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.s4g.labels import LabelSettings, judge_frames, object_grasps
 from selfsup_grasp.learners.s4g.net import (
     S4GNet,
@@ -33,6 +32,7 @@ from selfsup_grasp.learners.s4g.net import (
     voxel_cloud,
 )
 from selfsup_grasp.learners.s4g.surface import Surface
+from selfsup_grasp.learning import devices
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 

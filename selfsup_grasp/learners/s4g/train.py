@@ -20,7 +20,6 @@ from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.gripper_boxes import rotation_distance
 from selfsup_grasp.core.plotting import figure
-from selfsup_grasp.learners import devices
 from selfsup_grasp.learners.s4g import streams
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.net import (
@@ -36,7 +35,8 @@ from selfsup_grasp.learners.s4g.net import (
     voxel_cloud,
 )
 from selfsup_grasp.learners.s4g.physical import add_trials
-from selfsup_grasp.learners.training import TrainingRun
+from selfsup_grasp.learning import devices
+from selfsup_grasp.learning.training import TrainingRun
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from selfsup_grasp.learners.registry import DataCost, Learner, register
+from selfsup_grasp.learning.registry import DataCost, Learner, register
 from selfsup_grasp.policies.registry import PolicyEntry
 from selfsup_grasp.policies.registry import register as register_policy
 

@@ -54,6 +54,9 @@ class Learner:
     commands: str | None = None
     """Its command module (`commands.py`, the CLI floor): its `add_commands(commands)` adds the
     learner's command group (`selfsup-grasp s4g ...`) and any benchmarks."""
+    fingerprint: Callable[[Path], str | None] = lambda folder: None
+    """A digest of the training data a folder holds if it is this learner's (equal digests:
+    the same data, to the bit), else None: what a refactor's check compares."""
     privileged: dict[str, str] = field(default_factory=dict)
     """Simulator truth its oracles ask for: name -> 'module:callable' of the provider (in its
     `jobs/`), which the robot tests build as `callable(scene_name, world)` (the learner's model
@@ -82,6 +85,16 @@ def data_cost(folder: str | Path) -> DataCost:
         cost = learner.data_cost(folder)
         if cost is not None:
             return cost
+    raise ConfigError(f"{folder}: no learner recognises the data here ({', '.join(learners())} know their own)")
+
+
+def data_fingerprint(folder: str | Path) -> str:
+    """The digest of a folder's training data, asked of every learner."""
+    folder = Path(folder)
+    for learner in learners().values():
+        digest = learner.fingerprint(folder)
+        if digest is not None:
+            return digest
     raise ConfigError(f"{folder}: no learner recognises the data here ({', '.join(learners())} know their own)")
 
 
