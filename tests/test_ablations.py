@@ -5,8 +5,14 @@ from pathlib import Path
 import pytest
 
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
-from selfsup_grasp.learners.pinto_gupta.jobs.sections import DataSizeSettings, HeadsSettings, RobotSettings, StageTests
-from selfsup_grasp.pipeline.tables import SECTIONS, AblationSpec, run_table
+from selfsup_grasp.learners.pinto_gupta.jobs.sections import (
+    CnnSettings,
+    DataSizeSettings,
+    HeadsSettings,
+    RobotSettings,
+    StageTests,
+)
+from selfsup_grasp.pipeline.tables import AblationSpec, run_table
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
 
@@ -30,12 +36,12 @@ def out(tmp_path_factory):
     return tmp_path_factory.mktemp("tables")
 
 
-def spec(files: Path, table: str, **extra) -> AblationSpec:
-    """A tiny table; `extra` may name its sections (robot=RobotSettings(...)) as its file would."""
-    sections = {name: extra.pop(name) for name in list(extra) if name in SECTIONS}
-    return AblationSpec(table=table, variant="tiny", stage0=str(files / "s0.toml"), testset=str(files / "novel.toml"),
-                        stages=str(files / "stages.toml"), test_size=20, oracle_points=2, epochs=1,
-                        sections=sections, **extra)
+def spec(files: Path, table: str, shared_head: bool = False, **extra) -> AblationSpec:
+    """A tiny table; `extra` names its other sections (robot=RobotSettings(...)) as its file would."""
+    cnn = CnnSettings(stage0=str(files / "s0.toml"), testset=str(files / "novel.toml"),
+                      stages=str(files / "stages.toml"), test_size=20, oracle_points=2, epochs=1,
+                      shared_head=shared_head)
+    return AblationSpec(table=table, variant="tiny", sections={"cnn": cnn, **extra})
 
 
 def test_methods_and_stages_tables_share_cells(files, out):
@@ -116,7 +122,7 @@ def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tm
     from selfsup_grasp.core.config import ConfigError
     with pytest.raises(ConfigError, match=r"table 'robot' \(tiny\) needs 'robot' in its file"):
         run_table(spec(files, "robot"), tmp_path, progress=False)
-    (tmp_path / "bad.toml").write_text('table = "robot"\nvariant = "small"\nstage0 = "a"\ntestset = "b"\n'
+    (tmp_path / "bad.toml").write_text('table = "robot"\nvariant = "small"\n[cnn]\nstage0 = "a"\ntestset = "b"\n'
                                        '[robot]\nscenes = ["random_test1"]\nseed = 1\nclutter_scene = "c"\n'
                                        'clutter_seed = 2\nours = "rerank=1"\nrobot_trials = 5\n')
     with pytest.raises(ConfigError, match=r"bad.toml.robot: unknown key 'robot_trials'"):
@@ -124,6 +130,19 @@ def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tm
     (tmp_path / "kind.toml").write_text('table = "robots"\nvariant = "small"\n')
     with pytest.raises(ConfigError, match=r"kind.toml: table 'robots' is not a table kind \(aggregation, .*robot,"):
         AblationSpec.load(tmp_path / "kind.toml")
+
+
+def test_a_table_file_names_its_cnn_keys_in_their_section_and_the_command_line_may_set_any(tmp_path):
+    from selfsup_grasp.core.config import ConfigError
+
+    (tmp_path / "old.toml").write_text('table = "methods"\nvariant = "small"\nstage0 = "a.toml"\n')
+    with pytest.raises(ConfigError, match=r"old.toml: 'stage0' is no longer a key: .*\[cnn\] stage0 = "):
+        AblationSpec.load(tmp_path / "old.toml")
+    spec = AblationSpec.load("ablations/methods", "tiny", {"cnn.stage0_dir": "runs/s0", "cnn.test_size": "40"})
+    assert (spec.section("cnn").stage0_dir, spec.section("cnn").test_size, spec.section("cnn").epochs) == (
+        "runs/s0", 40, 1)  # the tiny variant beneath, the command line over it
+    with pytest.raises(ConfigError, match=r"--set nosuch.key=1: name a section's key"):
+        AblationSpec.load("ablations/methods", None, {"nosuch.key": "1"})
 
 
 S4G_LABELS = 'name = "{name}"\nscene = "{scene}"\nscenes = 3\nseed = {seed}\n' \

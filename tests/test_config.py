@@ -99,7 +99,8 @@ def test_every_experiment_file_loads(path):
         assert set(paper_figures()) == set(table_kinds())
     elif path.parent.name == "ablations":
         spec = AblationSpec.load(path)
-        assert spec.variant == "small" and (spec.stage0 is None or CampaignSpec.load(spec.stage0).trials >= 20000)
+        stage0 = spec.section("cnn").stage0
+        assert spec.variant == "small" and (stage0 is None or CampaignSpec.load(stage0).trials >= 20000)
         for variant in load_toml(path).get("variants", {}):
             assert AblationSpec.load(path, variant).variant == variant
     elif path.parent.name == "reproduce" and not path.stem.startswith("stages_"):

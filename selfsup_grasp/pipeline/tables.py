@@ -17,11 +17,11 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from selfsup_grasp.core.config import ConfigError, added, from_dict, load_toml
+from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
 from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.core.resources import resolve, with_variant
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
@@ -52,38 +52,33 @@ class AblationSpec:
     table: str
     """A registered table kind (`table_kinds`)."""
     variant: str
-    """'small' (this laptop) or 'paper' (the paper's scale)."""
-    stage0: str | None = None
-    """Stage-0 campaign TOML (the tables with a stage-0 CNN in them)."""
-    testset: str | None = None
-    """Novel-object campaign TOML for the test set (the tables that score nets on it)."""
-    stages: str | None = None
-    """Stages TOML (tables methods, stages, aggregation)."""
-    stage0_dir: str | None = None
-    """An existing stage-0 campaign folder to reuse instead of out/cells/stage0."""
-    testset_dir: str | None = None
-    """An existing test-set folder to reuse instead of out/cells/testset."""
-    test_size: int = 1000
-    oracle_points: int = 300
-    epochs: int = 12
-    preset: str = "small"
+    """'small' (this laptop), 'paper' (the paper's scale), 'tiny' (CI): the file's [variants]."""
     seed: int = 0
     """Seed of the nets, the test-set draw and the baselines' validation split."""
-    input: str = "rgb"
-    """What the nets read: 'rgb' (the paper's tables) or 'rgbd' (the height channel beside)."""
-    shared_head: bool = added(False)
-    """Tables methods and data_size: the shared-head net (`train --heads shared`) beside the
-    paper's 18 heads, a row and a curve of its own."""
+    name: str | None = None
+    """Its output folder and title under `out/` (default: the table kind)."""
     sections: dict[str, Any] = field(default_factory=dict)
     """The file's registered sections (`SECTIONS`), parsed: name -> settings."""
 
+    RETIRED: ClassVar[dict[str, str]] = {key: f"it is a key of the [cnn] section now ([cnn] {key} = ...)" for key in (
+        "stage0", "testset", "stages", "stage0_dir", "testset_dir", "test_size", "oracle_points", "epochs", "preset",
+        "input", "shared_head")}
+
     @classmethod
-    def load(cls, path: str | Path, variant: str | None = None) -> "AblationSpec":
-        """A table file (with its `[variants.NAME]` laid over it, the variant its name): its
-        registered sections parsed by their own settings, the rest by this class; a table kind no
-        learner registers is an error naming the file and the kinds."""
+    def load(cls, path: str | Path, variant: str | None = None, settings: dict[str, str] | None = None
+             ) -> "AblationSpec":
+        """A table file (with its `[variants.NAME]` laid over it, the variant its name, and any
+        `SECTION.KEY` -> value of `settings` over that): its registered sections parsed by their
+        own settings, the rest by this class; a table kind no learner registers is an error naming
+        the file and the kinds."""
         path = resolve("experiments", path)
         data, kinds = with_variant(load_toml(path), variant, path), table_kinds()
+        for dotted, value in (settings or {}).items():
+            name, _, key = dotted.partition(".")
+            if name not in SECTIONS or not key:
+                raise ConfigError(f"--set {dotted}={value}: name a section's key, SECTION.KEY (sections: "
+                                  f"{', '.join(sorted(SECTIONS))})")
+            data[name] = {**data.get(name, {}), key: _toml_value(value)}
         if variant is not None:
             data["variant"] = variant
         sections = {name: from_dict(SECTIONS[name], data.pop(name), f"{path}.{name}")
@@ -94,9 +89,8 @@ class AblationSpec:
         return replace(spec, sections=sections)
 
     def need(self, name: str) -> Any:
-        """A setting or section this table cannot do without (a clear error naming it when the
-        file lacks it)."""
-        value = self.sections.get(name) if name in SECTIONS else getattr(self, name)
+        """A section this table cannot do without (a clear error naming it when the file lacks it)."""
+        value = self.sections.get(name)
         if value is None:
             raise ConfigError(f"table {self.table!r} ({self.variant}) needs {name!r} in its file")
         return value
@@ -104,6 +98,16 @@ class AblationSpec:
     def section(self, name: str) -> Any:
         """A section that has defaults: the file's, or the defaults where it has none."""
         return self.sections.get(name) or SECTIONS[name]()
+
+
+def _toml_value(text: str) -> Any:
+    """A command-line value as TOML reads it (40, true, [1, 2]), else the text itself (a path)."""
+    import tomllib
+
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text
 
 
 @dataclass
@@ -257,8 +261,8 @@ def run_table(spec: AblationSpec, out: str | Path, progress: bool = True,
     out = Path(out)
     figures = figures_of(spec.table)
     result = table_kinds()[spec.table](spec, Cells(spec, out, progress, pool), figures["paper"])
-    folder = out / (spec.table if spec.input == "rgb" else f"{spec.table}_{spec.input}")
-    title = f"{spec.table} ({spec.variant}{', ' + spec.input.upper() if spec.input != 'rgb' else ''})"
+    folder = out / (spec.name or spec.table)
+    title = f"{spec.name or spec.table} ({spec.variant})"
     write_table(folder, "table", result.header, result.rows, title=title)
     if result.plot:
         result.plot(folder / "plot.png")

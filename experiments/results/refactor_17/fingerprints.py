@@ -37,17 +37,18 @@ def digest(*parts: object) -> str:
 
 def data_print(folder: Path, kind: str) -> str:
     """A folder's training data as its learner fingerprints it (the registry), or, in a tree
-    from before the registry could (1f7a7d2 and older), by the store class of that tree."""
-    try:
-        from selfsup_grasp.learning.registry import data_fingerprint
-    except ImportError:
-        import importlib
+    from before the registry could (1f7a7d2 and older), by the store class of that tree. Which
+    tree is asked of the package on the path (an editable install would lend a missing module)."""
+    import importlib
 
-        module, name = {"labels": ("selfsup_grasp.data.label_store", "LabelStore"),
-                        "candidates": ("selfsup_grasp.data.candidate_store", "CandidateStore")}[kind]
-        with getattr(importlib.import_module(module), name).open(folder, readonly=True) as store:
-            return store.fingerprint()
-    return data_fingerprint(folder)
+    import selfsup_grasp
+
+    if (Path(selfsup_grasp.__file__).parent / "learning" / "registry.py").is_file():
+        return importlib.import_module("selfsup_grasp.learning.registry").data_fingerprint(folder)
+    module, name = {"labels": ("selfsup_grasp.data.label_store", "LabelStore"),
+                    "candidates": ("selfsup_grasp.data.candidate_store", "CandidateStore")}[kind]
+    with getattr(importlib.import_module(module), name).open(folder, readonly=True) as store:
+        return store.fingerprint()
 
 
 def weights(path: Path) -> str:

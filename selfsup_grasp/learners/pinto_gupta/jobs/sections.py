@@ -1,5 +1,5 @@
-"""The sections of Pinto-Gupta's table files (`experiments/ablations/`): what each of its table
-kinds reads beside the shared fields of `AblationSpec`."""
+"""The sections of Pinto-Gupta's table files (`experiments/ablations/`): `[cnn]`, what every
+table with a patch CNN in it reads (stage 0, the test set, the nets), and each kind's own."""
 
 from __future__ import annotations
 
@@ -8,6 +8,39 @@ from typing import Any
 
 from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.pipeline.tables import section
+
+
+@section("cnn")
+@dataclass(frozen=True)
+class CnnSettings:
+    """`[cnn]`: the stage-0 campaign, the test set and the nets of every table with the patch CNN
+    in it (another learner's table naming the CNN as its baseline reads it too)."""
+
+    stage0: str | None = None
+    """Stage-0 campaign TOML."""
+    testset: str | None = None
+    """Novel-object campaign TOML of the test set."""
+    stages: str | None = None
+    """Stages TOML (tables methods, stages, aggregation; '' or none: no staged run)."""
+    stage0_dir: str | None = None
+    """An existing stage-0 campaign folder to reuse instead of out/cells/stage0."""
+    testset_dir: str | None = None
+    """An existing test-set folder to reuse instead of out/cells/testset."""
+    test_size: int = 1000
+    oracle_points: int = 300
+    epochs: int = 12
+    preset: str = "small"
+    input: str = "rgb"
+    """What the nets read: 'rgb' (the paper's tables) or 'rgbd' (the height channel beside)."""
+    shared_head: bool = False
+    """Tables methods, data_size, robot: the shared-head net (`train --heads shared`) beside the
+    paper's 18 heads, a row and a curve of its own."""
+
+    def need(self, name: str, table: str) -> str:
+        value = getattr(self, name)
+        if not value:
+            raise ConfigError(f"table {table!r} needs {name!r} in its [cnn] section")
+        return value
 
 
 @section("data_size")

@@ -18,7 +18,7 @@ from selfsup_grasp.evaluation.stats import PairedComparison, Rate
 from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, load_samples, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.evaluate import ScoreReport, score_model, testset_samples
-from selfsup_grasp.learners.pinto_gupta.jobs.sections import DataSizeSettings, HeadsSettings, RobotSettings
+from selfsup_grasp.learners.pinto_gupta.jobs.sections import CnnSettings, DataSizeSettings, HeadsSettings, RobotSettings
 from selfsup_grasp.learners.pinto_gupta.jobs.stages import StagesSpec, StageSummary, prior_policy, run_stages
 from selfsup_grasp.learners.pinto_gupta.jobs.testset import balanced_draw, build_testset
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
@@ -57,24 +57,29 @@ class TestMetrics:
                    report.correct.astype(int).tolist(), oracle)
 
 
+def cnn(cells: Cells) -> CnnSettings:
+    """The table file's `[cnn]` section (its defaults where the file has none)."""
+    return cells.spec.section("cnn")
+
+
 def stage0_campaign(cells: Cells) -> Path:
-    if cells.spec.stage0_dir:
-        return Path(cells.spec.stage0_dir)
+    if cnn(cells).stage0_dir:
+        return Path(cnn(cells).stage0_dir)
     folder = cells.out / "cells" / "stage0"
-    campaign = CampaignSpec.load(cells.spec.need("stage0"))
+    campaign = CampaignSpec.load(cnn(cells).need("stage0", cells.spec.table))
     cells.cached(folder, {"campaign": campaign.identity(), "trials": campaign.trials},
                 lambda: run_campaign(campaign, folder, progress=cells.progress, pool=cells.pool).total)
     return folder
 
 
 def testset_folder(cells: Cells) -> Path:
-    if cells.spec.testset_dir:
-        return Path(cells.spec.testset_dir)
+    if cnn(cells).testset_dir:
+        return Path(cnn(cells).testset_dir)
     folder = cells.out / "cells" / "testset"
-    campaign = CampaignSpec.load(cells.spec.need("testset"))
-    key = {"campaign": campaign.identity(), "size": cells.spec.test_size, "oracle": cells.spec.oracle_points,
+    campaign = CampaignSpec.load(cnn(cells).need("testset", cells.spec.table))
+    key = {"campaign": campaign.identity(), "size": cnn(cells).test_size, "oracle": cnn(cells).oracle_points,
            "seed": cells.spec.seed}
-    cells.cached(folder, key, lambda: build_testset(campaign, folder, cells.spec.test_size, cells.spec.oracle_points,
+    cells.cached(folder, key, lambda: build_testset(campaign, folder, cnn(cells).test_size, cnn(cells).oracle_points,
                                                    cells.spec.seed, progress=cells.progress,
                                                    pool=cells.pool)["size"])
     return folder
@@ -82,9 +87,9 @@ def testset_folder(cells: Cells) -> Path:
 
 def cnn_model(cells: Cells, name: str, data: list[Path], **options: Any) -> Path:
     """A trained model (cell `cnn_<name>`), resumed or reused."""
-    folder = cells.out / "cells" / (f"cnn_{name}" if cells.spec.input == "rgb" else f"cnn_{name}_{cells.spec.input}")
-    config = TrainConfig(data=tuple(map(str, data)), out=str(folder), preset=cells.spec.preset,
-                         epochs=cells.spec.epochs, seed=cells.spec.seed, input=cells.spec.input, **options)
+    folder = cells.out / "cells" / (f"cnn_{name}" if cnn(cells).input == "rgb" else f"cnn_{name}_{cnn(cells).input}")
+    config = TrainConfig(data=tuple(map(str, data)), out=str(folder), preset=cnn(cells).preset,
+                         epochs=cnn(cells).epochs, seed=cells.spec.seed, input=cnn(cells).input, **options)
     cells.cached(folder, {"config": to_dict(config), "data": [store_key(d) for d in data]},
                 lambda: train(config, progress=cells.progress))
     return folder / "model.pt"
@@ -108,7 +113,7 @@ def test_metrics(cells: Cells, model: Path) -> TestMetrics:
 
 def policy_campaign(cells: Cells, k: int, model: Path) -> Path:
     """Novel-object trials chosen by `model`'s prior; every stage's on the same scenes."""
-    test = CampaignSpec.load(cells.spec.need("testset"))
+    test = CampaignSpec.load(cnn(cells).need("testset", cells.spec.table))
     trials = cells.spec.section("stage_tests").policy_trials
     campaign = replace(test, name=f"{test.name}_policy_stage{k}", trials=trials, stage=k,
                        seed=seeding.policy_test_seed(test.seed), policy=prior_policy(model))
@@ -150,8 +155,8 @@ def chosen_testset(cells: Cells, campaign: Path) -> GraspSamples:
 
 def staged_run(cells: Cells, aggregate: bool = True) -> list[StageSummary]:
     """The staged run (it resumes itself; each of its models is a cell of its own when evaluated)."""
-    spec = StagesSpec.load(cells.spec.need("stages"))
-    spec = replace(spec, stage0=str(stage0_campaign(cells)), aggregate=aggregate, preset=cells.spec.preset)
+    spec = StagesSpec.load(cnn(cells).need("stages", cells.spec.table))
+    spec = replace(spec, stage0=str(stage0_campaign(cells)), aggregate=aggregate, preset=cnn(cells).preset)
     return run_stages(spec, cells.out / "cells" / ("stages" if aggregate else "stages_no_aggregation"),
                       progress=cells.progress, pool=cells.pool)
 
@@ -167,13 +172,13 @@ def methods_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Ta
     rows = [(name, str(Rate(r.correct, r.n)), r.setting, paper[name])
             for name, r in zip(("heuristic", "HoG + kNN", "HoG + SVM"), results)]
     cnn0 = test_metrics(cells, cnn_model(cells, "stage0", [stage0]))
-    rows.append(("CNN stage 0", cnn0.text, spec.preset, paper["CNN stage 0"]))
-    if spec.shared_head:
+    rows.append(("CNN stage 0", cnn0.text, cnn(cells).preset, paper["CNN stage 0"]))
+    if cnn(cells).shared_head:
         shared = test_metrics(cells, cnn_model(cells, "shared", [stage0], heads="shared"))
-        rows.append(("CNN stage 0, one shared head", shared.text, spec.preset, "-"))
-    if spec.stages:
+        rows.append(("CNN stage 0, one shared head", shared.text, cnn(cells).preset, "-"))
+    if cnn(cells).stages:
         last = staged_run(cells)[-1]
-        rows.append((f"CNN after {last.stage} stage(s)", test_metrics(cells, last.model).text, spec.preset,
+        rows.append((f"CNN after {last.stage} stage(s)", test_metrics(cells, last.model).text, cnn(cells).preset,
                      paper["CNN after stages"]))
     return TableResult(["method", "test accuracy (ours)", "setting", "paper"], rows)
 
@@ -184,10 +189,10 @@ def data_size_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> 
     data_size: DataSizeSettings = spec.need("data_size")
     stage0, sizes = stage0_campaign(cells), data_size.sizes
     curves = {"18 heads": [(n, test_metrics(cells, cnn_model(cells, f"n{n}", [stage0], max_train=n))) for n in sizes]}
-    if spec.shared_head:
+    if cnn(cells).shared_head:
         curves["shared head"] = [(n, test_metrics(cells, cnn_model(cells, f"shared_n{n}", [stage0], max_train=n,
                                                                      heads="shared"))) for n in sizes]
-    columns = [f"test accuracy, {name}" if spec.shared_head else "test accuracy (ours)" for name in curves]
+    columns = [f"test accuracy, {name}" if cnn(cells).shared_head else "test accuracy (ours)" for name in curves]
     rows = [(n, *(points[i][1].text for points in curves.values()), paper["every size"])
             for i, n in enumerate(sizes)]
     return TableResult(["training points", *columns, "paper"], rows, plot=lambda path: _plot_curves(curves, path))
@@ -202,10 +207,10 @@ def pretraining_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -
     pre = cells.out / "cells" / "pretrain"
 
     def pretrained() -> str:
-        pretrain([str(stage0)], str(pre), preset=spec.preset, seed=spec.seed)
+        pretrain([str(stage0)], str(pre), preset=cnn(cells).preset, seed=spec.seed)
         return str(pre / "model.pt")
 
-    cells.cached(pre, {"data": store_key(stage0), "preset": spec.preset, "seed": spec.seed}, pretrained)
+    cells.cached(pre, {"data": store_key(stage0), "preset": cnn(cells).preset, "seed": spec.seed}, pretrained)
     rows = [("scratch", test_metrics(cells, cnn_model(cells, "stage0", [stage0])).text, paper["scratch"]),
             ("our pretraining (MOG foreground)",
              test_metrics(cells, cnn_model(cells, "pretrained", [stage0], init_from=str(pre / "model.pt"))).text,
@@ -268,7 +273,7 @@ def robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tabl
     robot: RobotSettings = spec.need("robot")
     options = [robot.paper, robot.ours]
     header = ["robot test", f"paper's choice ({options[0]})", f"ours ({options[1]})", "ours vs paper's (paired)"]
-    if spec.shared_head:
+    if cnn(cells).shared_head:
         models.append(cnn_model(cells, "shared", [stage0], heads="shared"))
         options.append(robot.ours)
         header += [f"shared head, ours ({robot.ours})", "shared vs 18 heads, ours (paired)"]
