@@ -137,3 +137,46 @@ def test_every_preset_lists_its_steps_and_the_small_one_every_committed_table():
     small = Plan.load("small")
     made = {f"{step.name}/{table}" for step in small.steps for table in step.tables}
     assert {"tables/methods/table.md", "comparison/comparison.md", "giga/giga.md"} <= made
+
+
+@pytest.mark.slow
+def test_a_run_killed_mid_step_resumes_to_the_same_result(tmp_path):
+    """SIGKILL to reproduce while a campaign step collects: its command dies with it, the step's
+    folder is kept, the rerun resumes the store and ends with the trials of an unbroken run."""
+    import os
+    import signal
+    import time
+
+    from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
+
+    files = write_inputs(tmp_path / "inputs")
+    files["campaign"].write_text(files["campaign"].read_text().replace("trials = 4\n", "trials = 60\n"))
+    plan_file = tmp_path / "plan.toml"
+    plan_file.write_text(f'name = "killed"\nsummary = ""\n[[steps]]\nname = "trials"\n'
+                         f'run = "collect {files["campaign"]} --out {{out}} --quiet"\npool = true\n'
+                         f'[[steps]]\nname = "export"\nrun = "export {{trials}} --csv {{out}}/trials.csv"\n')
+    out = tmp_path / "out"
+    run = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "reproduce", str(plan_file), "--out", str(out),
+                            "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    store = out / "trials" / DB_NAME
+    deadline = time.time() + 120
+    while time.time() < deadline:  # killed once the store holds some trials and not all
+        if store.is_file():
+            with TrialStore.open(store, readonly=True) as s:
+                if 0 < s.count() < 60:
+                    break
+        time.sleep(0.2)
+    os.kill(run.pid, signal.SIGKILL)
+    run.wait()
+    time.sleep(1.0)  # the step's command follows its parent (PR_SET_PDEATHSIG)
+    with TrialStore.open(store, readonly=True) as s:
+        partial = s.count()
+    assert 0 < partial < 60
+    states = {step.name: state for step, state, _ in Reproduction(Plan.load(plan_file), out).status()}
+    assert states == {"trials": "resumes", "export": "after trials"}
+    cli("reproduce", str(plan_file), "--out", str(out), "--workers", "1")
+    cli("collect", str(files["campaign"]), "--out", str(tmp_path / "unbroken"), "--workers", "1", "--quiet")
+    with TrialStore.open(store, readonly=True) as a, TrialStore.open(tmp_path / "unbroken" / DB_NAME,
+                                                                       readonly=True) as b:
+        assert a.count() == 60 and a.fingerprint() == b.fingerprint()
+    assert (out / "export" / "trials.csv").is_file()

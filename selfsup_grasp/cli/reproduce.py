@@ -19,8 +19,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(markdown_table(["step", "status", "expected (min)", "command"],
                              [(s.name, state, f"{m:.1f}" if m is not None else "-", f"selfsup-grasp {s.run}")
                               for s, state, m in rows]))
-        left = sum(m or 0 for _, state, m in rows if state != "done")
-        print(f"{sum(state != 'done' for _, state, _ in rows)} of {len(rows)} steps to run, about {left:.0f} min")
+        todo = [m for _, state, m in rows if state != "done"]
+        known = [m for m in todo if m is not None]
+        untimed = len(todo) - len(known)
+        print(f"{len(todo)} of {len(rows)} steps to run: about {sum(known):.0f} min for the {len(known)} timed "
+              f"before" + (f"; {untimed} never timed (a first run records each)" if untimed else ""))
         return 0
     try:
         ran = reproduction.run(progress=not args.quiet)
