@@ -34,6 +34,29 @@ def cmd_grasp(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ceiling(args: argparse.Namespace) -> int:
+    """What any planar grasp of this gripper lifts at the start of each round: the dense oracle
+    sweep (points per object x 18 angles, replayed from the round's first scene, labelled by the
+    gripper and checked against the truth), the ceiling of a table's declutter rate."""
+    from selfsup_grasp.evaluation.stats import Rate
+    from selfsup_grasp.evaluation.tables import write_table
+    from selfsup_grasp.pipeline.robot_tests import oracle_bound
+
+    header = ["scene", "rounds (first scene of each)", "objects", "liftable by a planar grasp", "unliftable",
+              "grasps replayed"]
+    rows = []
+    for scene in args.scene:
+        bound = oracle_bound(scene, args.episodes, args.seed, args.points, progress=not args.quiet,
+                             pool=pool_of(args, args.workers))
+        rows.append((scene, f"{args.episodes} from seed {args.seed}", bound.objects,
+                     str(Rate(bound.liftable, bound.objects)), str(bound.unliftable), bound.attempts))
+    title = f"Planar ceiling: {args.points} points per object x 18 angles, replayed from each round's start"
+    print(markdown_table(header, rows))
+    if args.out:
+        write_table(args.out, "ceiling", header, rows, title=title)
+    return 0
+
+
 def cmd_clutter(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.robot_tests import (
         CLUTTER_HEADER,
@@ -75,6 +98,16 @@ def add_commands(commands: Commands) -> None:
     add_pool(p, 1)
     add_quiet(p)
     p.add_argument("--out", help="also write the table here")
+
+    p = commands.add("ceiling", cmd_ceiling, "what any planar grasp lifts at the start of each round: the dense "
+                     "oracle sweep, a table's ceiling")
+    p.add_argument("--scene", action="append", required=True, help="scene TOML or name (repeatable)")
+    p.add_argument("--episodes", type=positive, default=100, help="rounds (GIGA's tables: 5 seeds x 20)")
+    add_seed(p, 9000)
+    p.add_argument("--points", type=positive, default=8, help="points per object, each at the 18 angles")
+    add_pool(p, 2)
+    add_quiet(p)
+    p.add_argument("--out", help="also write ceiling.md/.csv here")
 
     p = commands.add("clutter", cmd_clutter, "clutter removal with a policy: attempts to clear the table")
     add_device(p)
