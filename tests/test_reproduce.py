@@ -27,10 +27,15 @@ def rows(path: Path) -> dict[str, dict[str, str]]:
         return {r[next(iter(r))]: r for r in csv.DictReader(f)}
 
 
-def rate(text: str) -> float:
-    """'55.0% [...] (11/20)' -> 0.55."""
+def counts(text: str) -> tuple[int, int]:
+    """'55.0% [...] (11/20)' -> (11, 20)."""
     k, n = text.rsplit("(", 1)[1].rstrip(")").split("/")
-    return int(k) / int(n)
+    return int(k), int(n)
+
+
+def rate(text: str) -> float:
+    k, n = counts(text)
+    return k / n
 
 
 @pytest.mark.slow
@@ -49,7 +54,7 @@ def test_the_tiny_preset_makes_every_table_from_nothing_and_a_second_run_does_no
     for folder in ("comparison", "giga"):  # one row per method and table, every method with its model
         table = list(csv.DictReader(open(out / folder / "comparison.csv")))
         assert {r["method"] for r in table} == headline and len(table) == 2 * len(headline)
-        assert all(0 <= rate(r["success"]) <= 1 for r in table)
+        assert all(0 <= k <= n for k, n in map(counts, (r["success"] for r in table)))  # 0/0: nothing to grasp
         times = {r["method"]: r["processing ms (median / p90)"] for r in table}
         assert all(t != "-" for t in times.values())  # every method timed by the bench
     assert "decision times: `bench policies`" in (out / "comparison" / "comparison.md").read_text()
