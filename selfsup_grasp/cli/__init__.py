@@ -1,5 +1,6 @@
 """The `selfsup-grasp` command line, in families: one module per family (campaigns, robot tests,
-tables, benchmarks, and one per learner), each declaring its parsers beside its handlers.
+tables, benchmarks, reproduce), each declaring its parsers beside its handlers, then each
+learner's command group.
 
 Every command that produces results writes them under its `--out` folder (tables as
 Markdown + CSV, pictures as PNG) and prints a short summary. Handlers are thin: the work is in

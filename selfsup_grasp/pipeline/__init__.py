@@ -1,2 +1,3 @@
-"""Everything that runs the simulator or chains runs: trials, campaigns, test sets, stages,
-robot tests, benchmarks, the paper's tables."""
+"""What every learner uses to run the simulator or chain runs, naming none: trials, campaigns,
+robot tests and clutter removal, the comparison, the pool and the scene-job driver, the
+benchmarks' timing loop, the table runner and its cells, `reproduce`."""
