@@ -17,6 +17,7 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.plugins import load_plugins
@@ -78,24 +79,25 @@ def learners() -> dict[str, Learner]:
     return LEARNERS
 
 
+def _asked(question: Callable[[Learner], Any]) -> Any | None:
+    """The first learner's answer that is not None (each answers for its own data or files)."""
+    return next((answer for learner in learners().values() if (answer := question(learner)) is not None), None)
+
+
 def data_cost(folder: str | Path) -> DataCost:
     """The training data a folder holds, asked of every learner."""
-    folder = Path(folder)
-    for learner in learners().values():
-        cost = learner.data_cost(folder)
-        if cost is not None:
-            return cost
-    raise ConfigError(f"{folder}: no learner recognises the data here ({', '.join(learners())} know their own)")
+    return _known_data(folder, _asked(lambda learner: learner.data_cost(Path(folder))))
 
 
 def data_fingerprint(folder: str | Path) -> str:
     """The digest of a folder's training data, asked of every learner."""
-    folder = Path(folder)
-    for learner in learners().values():
-        digest = learner.fingerprint(folder)
-        if digest is not None:
-            return digest
-    raise ConfigError(f"{folder}: no learner recognises the data here ({', '.join(learners())} know their own)")
+    return _known_data(folder, _asked(lambda learner: learner.fingerprint(Path(folder))))
+
+
+def _known_data(folder: str | Path, answer: Any | None) -> Any:
+    if answer is None:
+        raise ConfigError(f"{folder}: no learner recognises the data here ({', '.join(learners())} know their own)")
+    return answer
 
 
 def policy_for_model(path: str | Path) -> str:
@@ -103,11 +105,10 @@ def policy_for_model(path: str | Path) -> str:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such model file")
-    for learner in learners().values():
-        name = learner.model_policy(path)
-        if name is not None:
-            return name
-    raise ConfigError(f"{path}: no learner recognises this model file")
+    name = _asked(lambda learner: learner.model_policy(path))
+    if name is None:
+        raise ConfigError(f"{path}: no learner recognises this model file")
+    return name
 
 
 def privileged_provider(what: str) -> Callable:

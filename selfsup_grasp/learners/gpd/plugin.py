@@ -11,21 +11,24 @@ from selfsup_grasp.policies.registry import PolicyEntry
 from selfsup_grasp.policies.registry import register as register_policy
 
 
-def candidate_labels_cost(folder: Path) -> DataCost | None:
+def _candidate_store(folder: Path):
+    """The candidate store in a folder, opened to read, or None where the folder holds none."""
     from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
 
-    if not (folder / CandidateStore.FILE_NAME).is_file():
+    return CandidateStore.open(folder, readonly=True) if (folder / CandidateStore.FILE_NAME).is_file() else None
+
+
+def candidate_labels_cost(folder: Path) -> DataCost | None:
+    if (store := _candidate_store(folder)) is None:
         return None
-    with CandidateStore.open(folder, readonly=True) as store:
+    with store:
         return DataCost(f"{store.candidates()} executed candidates", store.wall_seconds / 60, store.workers_note)
 
 
 def candidate_labels_fingerprint(folder: Path) -> str | None:
-    from selfsup_grasp.learners.gpd.candidate_store import CandidateStore
-
-    if not (folder / CandidateStore.FILE_NAME).is_file():
+    if (store := _candidate_store(folder)) is None:
         return None
-    with CandidateStore.open(folder, readonly=True) as store:
+    with store:
         return store.fingerprint()
 
 

@@ -13,21 +13,24 @@ from selfsup_grasp.policies.registry import register as register_policy
 HERE = "selfsup_grasp.learners.pinto_gupta"
 
 
-def campaign_cost(folder: Path) -> DataCost | None:
+def _trial_store(folder: Path):
+    """The campaign's trial store in a folder, opened to read, or None where the folder holds none."""
     from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 
-    if not (folder / DB_NAME).is_file():
+    return TrialStore.open(folder / DB_NAME, readonly=True) if (folder / DB_NAME).is_file() else None
+
+
+def campaign_cost(folder: Path) -> DataCost | None:
+    if (store := _trial_store(folder)) is None:
         return None
-    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+    with store:
         return DataCost(f"{store.count()} trials", store.wall_seconds / 60, store.workers_note)
 
 
 def campaign_fingerprint(folder: Path) -> str | None:
-    from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
-
-    if not (folder / DB_NAME).is_file():
+    if (store := _trial_store(folder)) is None:
         return None
-    with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+    with store:
         return store.fingerprint()
 
 

@@ -18,21 +18,24 @@ VERDICT = "s4g-verdict"
 """The privileged judge a campaign may name: the labeller's verdict on an executed grasp."""
 
 
-def label_set_cost(folder: Path) -> DataCost | None:
+def _label_store(folder: Path):
+    """The label store in a folder, opened to read, or None where the folder holds none."""
     from selfsup_grasp.learners.s4g.label_store import LABEL_DB_NAME, LabelStore
 
-    if not (folder / LABEL_DB_NAME).is_file():
+    return LabelStore.open(folder, readonly=True) if (folder / LABEL_DB_NAME).is_file() else None
+
+
+def label_set_cost(folder: Path) -> DataCost | None:
+    if (store := _label_store(folder)) is None:
         return None
-    with LabelStore.open(folder, readonly=True) as store:
+    with store:
         return DataCost(f"{len(store)} labelled scenes", store.wall_seconds / 60, store.workers_note)
 
 
 def label_set_fingerprint(folder: Path) -> str | None:
-    from selfsup_grasp.learners.s4g.label_store import LABEL_DB_NAME, LabelStore
-
-    if not (folder / LABEL_DB_NAME).is_file():
+    if (store := _label_store(folder)) is None:
         return None
-    with LabelStore.open(folder, readonly=True) as store:
+    with store:
         return store.fingerprint()
 
 
