@@ -1,9 +1,12 @@
 """Each table from one file, on tiny campaigns: cells are computed once and reused."""
 
+import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta.jobs.sections import (
     CnnSettings,
@@ -119,7 +122,6 @@ def test_robot_table(files, out):
 
 
 def test_every_table_kind_is_registered_and_a_missing_setting_is_named(files, tmp_path):
-    from selfsup_grasp.core.config import ConfigError
     with pytest.raises(ConfigError, match=r"table 'robot' \(tiny\) needs 'robot' in its file"):
         run_table(spec(files, "robot"), tmp_path, progress=False)
     (tmp_path / "bad.toml").write_text('table = "robot"\nvariant = "small"\n[cnn]\nstage0 = "a"\ntestset = "b"\n'
@@ -160,6 +162,7 @@ def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path, out):
                       visible_labels=str(tmp_path / "vis.toml"), ablation_scenes=2, ablation_scene="random_test1",
                       ablation_trials=2)
     header, rows = run_table(spec(files, "s4g_robot", s4g=s4g), out, progress=False)
+    rows_robot = rows
     assert header[1:4] == ["S4G", "random SE(3)", "CNN stage 0"]
     assert all("/2)" in cell for cell in rows[0][1:4]) and "McNemar" in rows[0][4] and "McNemar" in rows[0][5]
     assert "rotation" in rows[1][1] and "translation" in rows[1][1]
@@ -169,3 +172,19 @@ def test_s4g_tables_share_their_label_sets_and_nets(files, tmp_path, out):
     assert main.stat().st_mtime == stamp  # the main net is reused, not retrained
     assert len(rows) == 5 and all("/2)" in r[1] for r in rows) and "McNemar" in rows[1][2]
     assert (out / "cells" / "s4g_visible_2" / "model.pt").exists()
+
+    # made elsewhere (a reproduction's own steps): the same label sets and net, reused, not remade
+    made = tmp_path / "made"
+    for name in ("s4g_labels", "s4g_amodal_3"):
+        shutil.copytree(out / "cells" / name, made / name)
+    (made / "s4g_amodal_3" / "heldout").rename(made / "heldout_made_here")  # a net's folder holds no cell of ours
+    label_sets = {p.name: p for p in (made / "s4g_labels").iterdir()}
+    reused = replace(s4g, labels_dir=str(label_sets["tr"]), val_dir=str(label_sets["val"]),
+                     model=str(made / "s4g_amodal_3" / "model.pt"))
+    before = sorted(p.name for p in (out / "cells").iterdir())
+    _, again = run_table(spec(files, "s4g_robot", s4g=reused), out, progress=False)
+    assert again == rows_robot and not (made / "s4g_amodal_3" / "heldout").exists()
+    assert sorted(p.name for p in (out / "cells").iterdir()) == sorted(before + ["s4g_heldout"])
+    with pytest.raises(ConfigError, match=r"holds 2 scenes of 'val'; the table wants 3 of 'tr'"):
+        run_table(spec(files, "s4g_robot", s4g=replace(reused, labels_dir=str(label_sets["val"]))), out,
+                  progress=False)

@@ -8,11 +8,13 @@ import json
 import re
 import shutil
 import subprocess
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.pipeline.compare import CompareSpec, cell_key, run_comparison, slug
 
@@ -48,6 +50,7 @@ TINY_GIGA = """
 name = "tiny GIGA protocol"
 rule = "giga"
 thumbnails = 2
+ceiling_points = 1
 """ + RANDOM_POLICIES + """
 [[tables]]
 scene = "pile_test"
@@ -99,7 +102,8 @@ def test_giga_rounds_end_as_vgn_ends_them(giga):
 def test_giga_table_pools_each_seed(giga):
     """GSR and DR of each seed pool its rounds (GIGA's code); the table gives mean +- std."""
     _, out = giga
-    rows = {(r["table"].split(" (")[0], r["method"]): r for r in csv.DictReader(open(out / "giga.csv"))}
+    rows = {(r["table"].split(" (")[0], r["method"]): r for r in csv.DictReader(open(out / "giga.csv"))
+            if not r["method"].startswith("ceiling")}
     assert len(rows) == 4
     for (scene, method), row in rows.items():
         episodes = _episodes(out, method, scene)
@@ -116,6 +120,33 @@ def test_giga_table_pools_each_seed(giga):
         assert row["successes from the side (approach tilted > 30 deg)"] == (
             f"{sum(t > 30 for t in tilts)} / {len(tilts)}" if tilts else "-")
     assert (out / "tilt.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_ceiling_is_swept_on_the_rounds_the_methods_met(giga):
+    """Each clutter table's ceiling row sweeps the first scene of the very rounds every method
+    met (the same objects placed), and each method's DR is given as a share of it, seed by seed."""
+    _, out = giga
+    rows = list(csv.DictReader(open(out / "giga.csv")))
+    for scene, rounds in (("pile_test", 4), ("packed_test", 2)):
+        mine = [r for r in rows if r["table"].startswith(scene)]
+        ceiling = [r for r in mine if r["method"].startswith("ceiling")]
+        assert len(ceiling) == 1 and ceiling[0] == mine[-1]
+        swept = [json.loads(c.read_text()) for c in
+                 sorted((out / "cells" / "ceiling").glob(f"{scene}_*_clutter/*.json"), key=lambda c: int(c.stem))]
+        assert len(swept) == rounds and all(0 <= s["liftable"] <= s["objects"] for s in swept)
+        groups = [swept[:rounds // 2], swept[rounds // 2:]]
+        ceiling_dr = np.array([100 * sum(s["liftable"] for s in g) / sum(s["objects"] for s in g) for g in groups])
+        assert ceiling[0]["DR % (mean +- std over seeds)"] == f"{ceiling_dr.mean():.1f} +- {ceiling_dr.std():.1f}"
+        for method in ("random planar", "random SE(3)"):
+            episodes = _episodes(out, method, scene)
+            assert [e["objects"] for e in episodes] == [s["objects"] for s in swept]
+            dr = np.array([100 * sum(e["objects"] - e["objects_left"] - e["fell_off"] for e in g)
+                           / sum(e["objects"] for e in g) for g in (episodes[:rounds // 2], episodes[rounds // 2:])])
+            share = 100 * dr / ceiling_dr
+            row = next(r for r in mine if r["method"] == method)
+            assert row["DR as % of the ceiling (mean +- std over seeds)"] == f"{share.mean():.1f} +- {share.std():.1f}"
+    table = (out / "comparison.md").read_text()
+    assert table.count("ceiling: some planar grasp lifts it") == 2
 
 
 @pytest.fixture(scope="module")
@@ -174,6 +205,18 @@ def test_a_model_refit_in_the_same_place_is_a_new_cell(comparison, tmp_path):
     model.write_bytes(b"second net")
     assert cell_key(spec, f"svm:{folder}", table) != keys[0] and cell_key(spec, f"cnn:{model}", table) != keys[1]
     assert cell_key(spec, "random", table)["files"] == []
+
+
+def test_an_edited_scene_file_is_a_new_cell(comparison, tmp_path):
+    """A cell's key holds its scene file's content, not only its name: an edited scene makes
+    the episodes (and a table's cells) made on it stale."""
+    spec, _ = comparison
+    scene = tmp_path / "scene.toml"
+    scene.write_text(resolve("envs", "random_test1").read_text())
+    table = replace(spec.tables[0], scene=str(scene))
+    before = cell_key(spec, "random", table)
+    scene.write_text(scene.read_text().replace("max_attempts", "# edited\nmax_attempts"))
+    assert cell_key(spec, "random", table) != before
 
 
 def test_a_missing_path_is_named(tmp_path):

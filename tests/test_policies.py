@@ -181,7 +181,7 @@ def test_robot_tests_give_the_same_episodes_on_any_pool(pool, request, robot_tes
 
 @pytest.mark.slow
 def test_the_oracle_sweep_lifts_the_box_and_cylinder_the_same_on_any_pool():
-    from selfsup_grasp.pipeline.robot_tests import oracle_bound
+    from selfsup_grasp.pipeline.ceiling import oracle_bound
 
     here = oracle_bound("exact_box_cylinder", 2, 0, points=2, progress=False)
     assert here.objects == 4 and here.liftable >= 2 and here.attempts >= here.objects

@@ -53,7 +53,13 @@ def test_the_tiny_preset_makes_every_table_from_nothing_and_a_second_run_does_no
     headline = {p["name"] for p in load_toml(EXPERIMENTS / "compare" / "headline.toml")["policies"]}
     for folder in ("comparison", "giga"):  # one row per method and table, every method with its model
         table = list(csv.DictReader(open(out / folder / "comparison.csv")))
+        ceilings = [r for r in table if r["method"].startswith("ceiling")]
+        table = [r for r in table if r not in ceilings]
         assert {r["method"] for r in table} == headline and len(table) == 2 * len(headline)
+        for ceiling in ceilings:  # a clutter table's ceiling swept the objects its methods met
+            placed = {counts(r["completion"])[1] for r in table if r["table"] == ceiling["table"]}
+            assert placed == {counts(ceiling["completion"])[1]}
+        assert len(ceilings) == (1 if folder == "comparison" else 2)
         assert all(0 <= k <= n for k, n in map(counts, (r["success"] for r in table)))  # 0/0: nothing to grasp
         times = {r["method"]: r["processing ms (median / p90)"] for r in table}
         assert all(t != "-" for t in times.values())  # every method timed by the bench

@@ -40,7 +40,7 @@ def cmd_ceiling(args: argparse.Namespace) -> int:
     gripper and checked against the truth), the ceiling of a table's declutter rate."""
     from selfsup_grasp.evaluation.stats import Rate
     from selfsup_grasp.evaluation.tables import write_table
-    from selfsup_grasp.pipeline.robot_tests import oracle_bound
+    from selfsup_grasp.pipeline.ceiling import oracle_bound
 
     header = ["scene", "rounds (first scene of each)", "objects", "liftable by a planar grasp", "unliftable",
               "grasps replayed"]

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from selfsup_grasp.cli.common import Commands, add_out, add_pool, add_quiet, name_and_path, pool_of
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.evaluation.tables import markdown_table
 
 
@@ -13,6 +14,10 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.tables import AblationSpec, run_table
 
     specs = [AblationSpec.load(config, args.variant, dict(args.set or [])) for config in args.config]
+    for dotted, _ in args.set or []:
+        if not any(dotted.partition(".")[0] in spec.sections for spec in specs):
+            raise ConfigError(f"--set {dotted}: none of the table files given has a [{dotted.partition('.')[0]}] "
+                              f"section")
     command = "selfsup-grasp " + " ".join(sys.argv[1:])
     for spec in specs:  # every file checked before any runs
         header, rows = run_table(spec, args.out, progress=not args.quiet, command=command,

@@ -76,6 +76,29 @@ class MethodResult:
         return np.array([r / p if p else 0.0 for r, p in zip(self.removed, self.placed)])
 
 
+@dataclass
+class Ceiling:
+    """What some planar grasp of this gripper lifts at the start of each round of a clutter
+    table (the dense oracle sweep): the table's ceiling, and what each method's DR is a share of."""
+
+    table: str
+    placed: list[int]
+    liftable: list[int]
+    groups: int = 1
+    points: int = 8
+    """Pixels per object, each tried at the 18 angles."""
+
+    @property
+    def method(self) -> str:
+        return f"ceiling: some planar grasp lifts it at the start ({self.points} points x 18 angles)"
+
+    def per_group(self) -> np.ndarray:
+        """The ceiling's DR (%) of each seed group, pooled as a method's."""
+        n = len(self.placed) // self.groups
+        chunks = [slice(g * n, (g + 1) * n) for g in range(self.groups)]
+        return np.array([100 * sum(self.liftable[c]) / max(1, sum(self.placed[c])) for c in chunks])
+
+
 def paired_against(best: MethodResult, other: MethodResult) -> str:
     if other is best:
         return "best"
@@ -104,10 +127,12 @@ HEADER = ["table", "method", "success", "completion", "paired vs best", "process
 
 
 def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]],
-                    reference: str | None = None, timings: dict[str, dict[str, float]] | None = None) -> list[tuple]:
-    """A row per (table, method); the paired test is against `reference` (a method's name), or the
-    table's best method where none is named. The time columns are the episodes' own, or, given
-    `timings` (method -> `bench policies` figures, ms), the controlled bench's."""
+                    reference: str | None = None, timings: dict[str, dict[str, float]] | None = None,
+                    ceilings: list[Ceiling] = ()) -> list[tuple]:
+    """A row per (table, method), and a table's ceiling last where one was swept; the paired test
+    is against `reference` (a method's name), or the table's best method where none is named.
+    The time columns are the episodes' own, or, given `timings` (method -> `bench policies`
+    figures, ms), the controlled bench's."""
     rows = []
     for table in dict.fromkeys(r.table for r in results):
         mine = [r for r in results if r.table == table]
@@ -119,6 +144,8 @@ def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]
             rows.append((table, r.method, str(r.success), str(r.completion) if r.kind == "clutter" else "-",
                          paired, *(_episode_times(r) if timings is None else _bench_times(timings.get(r.method))),
                          cost.get("data", "-"), cost.get("data_time", "-"), cost.get("train_time", "-")))
+        for c in (c for c in ceilings if c.table == table):
+            rows.append((table, c.method, "-", str(Rate(sum(c.liftable), sum(c.placed))), "-", "-", "-", "-", "-", "-"))
     return rows
 
 
@@ -140,19 +167,30 @@ GIGA_HEADER = ["table", "method", "GSR % (mean +- std over seeds)", "DR % (mean 
                "successes from the side (approach tilted > 30 deg)", "median tilt of successes (deg)"]
 
 
-def giga_rows(results: list[MethodResult]) -> list[tuple]:
+CEILING_COLUMN = "DR as % of the ceiling (mean +- std over seeds)"
+
+
+def _spread(values: np.ndarray) -> str:
+    return f"{values.mean():.1f} +- {values.std():.1f}"
+
+
+def giga_rows(results: list[MethodResult], ceilings: list[Ceiling] = ()) -> list[tuple]:
     """GIGA's Table I columns for clutter tables: GSR and DR per seed group, mean +- std
-    (population std, numpy's default), and how steeply each method's successes came in."""
+    (population std, numpy's default), and how steeply each method's successes came in; with
+    `ceilings`, each table's ceiling row and every DR as a share of it, seed group by group."""
     rows = []
-    for r in results:
-        if r.kind != "clutter":
-            continue
-        gsr, dr = r.per_group()
-        tilts = np.array(r.success_tilts)
-        side = f"{int((tilts > 30).sum())} / {len(tilts)}" if len(tilts) else "-"
-        median = f"{np.median(tilts):.0f}" if len(tilts) else "-"
-        rows.append((r.table, r.method, f"{gsr.mean():.1f} +- {gsr.std():.1f}", f"{dr.mean():.1f} +- {dr.std():.1f}",
-                     r.groups, side, median))
+    for table in dict.fromkeys(r.table for r in results if r.kind == "clutter"):
+        ceiling = next((c for c in ceilings if c.table == table), None)
+        for r in (r for r in results if r.table == table):
+            gsr, dr = r.per_group()
+            tilts = np.array(r.success_tilts)
+            side = f"{int((tilts > 30).sum())} / {len(tilts)}" if len(tilts) else "-"
+            median = f"{np.median(tilts):.0f}" if len(tilts) else "-"
+            share = () if not ceilings else ("-",) if ceiling is None else (
+                _spread(100 * dr / np.maximum(ceiling.per_group(), 1e-9)),)
+            rows.append((r.table, r.method, _spread(gsr), _spread(dr), r.groups, side, median, *share))
+        if ceiling is not None:
+            rows.append((table, ceiling.method, "-", _spread(ceiling.per_group()), ceiling.groups, "-", "-", "100"))
     return rows
 
 
@@ -256,14 +294,15 @@ window.addEventListener("load", function () {{
 
 def write_report(title: str, results: list[MethodResult], out: Path, costs: dict[str, dict[str, str]],
                  rule: str, per_seed: bool = False, reference: str | None = None,
-                 timings: dict[str, Any] | None = None) -> Path:
+                 timings: dict[str, Any] | None = None, ceilings: list[Ceiling] = ()) -> Path:
     """comparison.md/.csv, taxonomy.md/.csv, bars.png and report.html under `out`; with
     `per_seed` (GIGA's protocol) also giga.md/.csv and tilt.png. Paired tests are against
     `reference` where one is named, else against each table's best. Given `timings` (a `bench
     policies --out` file's content), the time columns are the bench's, the title says which bench
-    on which machine, and the episodes' own times go to episode_times.md/.csv for the record."""
+    on which machine, and the episodes' own times go to episode_times.md/.csv for the record.
+    `ceilings` (clutter tables' planar ceilings) add a row per table and GIGA's DR as a share."""
     methods = timings["methods"] if timings else None
-    rows = comparison_rows(results, costs, reference, methods)
+    rows = comparison_rows(results, costs, reference, methods, ceilings)
     header = HEADER if reference is None else [h if h != "paired vs best" else f"paired vs {reference}"
                                                for h in HEADER]
     if timings:
@@ -276,12 +315,13 @@ def write_report(title: str, results: list[MethodResult], out: Path, costs: dict
     write_table(out, "taxonomy", tax_header, tax_rows, title=f"{title}: what happened per attempt")
     bar_chart(results, out / "bars.png")
     giga = ""
-    rows_giga = giga_rows(results) if per_seed else []
+    rows_giga = giga_rows(results, ceilings) if per_seed else []
+    giga_header = GIGA_HEADER + [CEILING_COLUMN] * bool(ceilings)
     if rows_giga:
-        write_table(out, "giga", GIGA_HEADER, rows_giga, title=f"{title}: GSR and DR per seed, as GIGA's Table I")
+        write_table(out, "giga", giga_header, rows_giga, title=f"{title}: GSR and DR per seed, as GIGA's Table I")
         tilt_histogram(results, out / "tilt.png")
         giga = ("<h2>As GIGA's Table I: GSR and DR, mean +- std over seeds, and how steep the successes were</h2>"
-                + _html_table(GIGA_HEADER, rows_giga, "giga")
+                + _html_table(giga_header, rows_giga, "giga")
                 + '<img id="tilt" src="tilt.png" alt="approach tilt of each method\'s successful grasps">')
     pictures = []
     for r in results:

@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import binomtest
 
 
 @dataclass(frozen=True)
@@ -33,6 +32,8 @@ def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     """Wilson score interval of a binomial proportion k/n (nan, nan for n = 0)."""
     if n == 0:
         return float("nan"), float("nan")
+    from scipy.stats import binomtest  # here: scipy.stats costs every command ~1.5 s to import
+
     ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
     return float(ci.low), float(ci.high)
 
@@ -72,6 +73,8 @@ class PairedComparison:
     @property
     def p_value(self) -> float:
         """Exact two-sided McNemar test: is the split of the disagreements off 50/50?"""
+        from scipy.stats import binomtest
+
         m = self.b_only + self.a_only
         return float(binomtest(self.b_only, m, 0.5).pvalue) if m else 1.0
 

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from selfsup_grasp.core.files import write_json_atomic
+from selfsup_grasp.core.files import content_hash, write_json_atomic
 
 CELL_FILE = "cell.json"
 
@@ -30,6 +30,14 @@ def store(cell: Path, key: dict[str, Any], **record: Any) -> dict[str, Any]:
     cell.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic(cell, record)
     return record
+
+
+def scene_key(scene: str) -> dict[str, str]:
+    """A scene as a cell's key holds it: its name and its file's content, so an edited scene
+    file makes every cell made on it stale (not only the reproduction's step around them)."""
+    from selfsup_grasp.core.resources import resolve
+
+    return {"scene": scene, "scene_file": content_hash(resolve("envs", scene))}
 
 
 def cached(folder: Path, key: dict[str, Any], compute: Callable[[], Any]) -> Any:

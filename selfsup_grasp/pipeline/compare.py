@@ -20,10 +20,17 @@ from typing import Any, Literal
 from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.core.resources import load_experiment
-from selfsup_grasp.evaluation.compare_report import MethodResult, write_report
+from selfsup_grasp.evaluation.compare_report import Ceiling, MethodResult, write_report
 from selfsup_grasp.learning.registry import data_cost
 from selfsup_grasp.pipeline import cells
-from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode, EpisodeJob, EpisodeRule, EpisodeWorker
+from selfsup_grasp.pipeline.ceiling import OracleSweeper
+from selfsup_grasp.pipeline.robot_tests import (
+    AttemptRecord,
+    Episode,
+    EpisodeJob,
+    EpisodeRule,
+    EpisodeWorker,
+)
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.registry import parse_spec
 
@@ -81,6 +88,10 @@ class CompareSpec:
     """Pictures of the first attempts per policy and table."""
     reference: str | None = added(None)
     """The method every paired test is against (a policy's name); None: each table's best."""
+    ceiling_points: int = added(0)
+    """Clutter tables: the ceiling row - each object of each round's first scene swept from the
+    saved state at this many of its pixels x the 18 angles (the dense planar oracle, labelled
+    by the gripper) - and every method's DR as a share of it; 0: no ceiling."""
 
     def __post_init__(self) -> None:
         names = [p.name for p in self.policies]
@@ -135,9 +146,7 @@ class Run:
         e = self.episodes
         times = [a for ep in e for a in ep.attempts]
         t = self.table
-        runs = f"{t.runs} runs" if t.seeds == 1 else f"{t.runs} rounds x {t.seeds} seeds"
-        return MethodResult(self.policy.name, f"{t.scene} ({t.kind}, {runs})",
-                            t.kind, [x.objects for x in e], [x.removed for x in e],
+        return MethodResult(self.policy.name, table_label(t), t.kind, [x.objects for x in e], [x.removed for x in e],
                             [x.successes for x in e], [len(x.executed) for x in e],
                             [a.processing_ms for a in times], [a.inference_ms for a in times], taxonomy(e),
                             self.thumbnails, self.thumbnail_kinds, groups=t.seeds,
@@ -161,7 +170,8 @@ def table_rule(spec: CompareSpec, table: CompareTable) -> EpisodeRule:
 def cell_key(spec: CompareSpec, policy_spec: str, table: CompareTable) -> dict[str, Any]:
     """What a (policy, table) cell's episodes depend on: the policy, the content of the files or
     folders it loads, the table and the stopping rule."""
-    key = {"policy": policy_spec, "files": [content_hash(f) for f in _model_files(policy_spec)], "scene": table.scene,
+    key = {"policy": policy_spec, "files": [content_hash(f) for f in _model_files(policy_spec)],
+           **cells.scene_key(table.scene),
            "kind": table.kind, "per_object": spec.attempts_per_object, "k": spec.max_consecutive_failures}
     if spec.rule != "cap":  # keys made before the rule existed stay as they were
         key["rule"] = spec.rule
@@ -200,6 +210,29 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
     return Run(policy, table, episodes, thumbs[:spec.thumbnails], kinds[:spec.thumbnails])
 
 
+def ceiling_cells(spec: CompareSpec, out: Path, table: CompareTable, progress: bool = True,
+                  pool: Pool | int = 1) -> Ceiling:
+    """A clutter table's planar ceiling, round by round: from its cells, or swept now on the pool."""
+    from tqdm import tqdm
+
+    folder = out / "cells" / "ceiling" / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
+    key = {"sweep": "planar", "points": spec.ceiling_points, **cells.scene_key(table.scene)}
+    records = {i: r for i in range(table.episodes) if (r := cells.stored(folder / f"{i}.json", key)) is not None}
+    missing = [i for i in range(table.episodes) if i not in records]
+    done = map_tasks(OracleSweeper, (table.scene, table.seed, spec.ceiling_points), missing, pool)
+    for i, objects, liftable, grasps in tqdm(done, total=len(missing), desc=f"ceiling of {table.scene}",
+                                             unit="round", leave=False, disable=not progress, mininterval=1.0):
+        records[i] = cells.store(folder / f"{i}.json", key, objects=objects, liftable=liftable, grasps=grasps)
+    return Ceiling(table_label(table), [records[i]["objects"] for i in range(table.episodes)],
+                   [records[i]["liftable"] for i in range(table.episodes)], table.seeds, spec.ceiling_points)
+
+
+def table_label(table: CompareTable) -> str:
+    """A table as the report names it."""
+    runs = f"{table.runs} runs" if table.seeds == 1 else f"{table.runs} rounds x {table.seeds} seeds"
+    return f"{table.scene} ({table.kind}, {runs})"
+
+
 def _episode(value: dict[str, Any]) -> Episode:
     return Episode(**{**value, "attempts": [AttemptRecord(**a) for a in value["attempts"]]})
 
@@ -218,6 +251,8 @@ def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, po
     out.mkdir(parents=True, exist_ok=True)
     runs = [episode_cells(spec, out, policy, table, progress, pool) for table in spec.tables
             for policy in spec.policies]
+    ceilings = [ceiling_cells(spec, out, table, progress, pool) for table in spec.tables
+                if spec.ceiling_points and table.kind == "clutter"]
     costs = {p.name: training_cost(spec, p) for p in spec.policies}
     clutter = (f"clutter (VGN / GIGA's protocol): a round ends when the table is clear, after "
                f"{GIGA_CONSECUTIVE_FAILURES} failures in a row, or when the policy finds no grasp"
@@ -227,7 +262,7 @@ def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, po
                f"sees nothing to grasp")
     write_report(spec.name, [r.result() for r in runs], out, costs=costs,
                  rule=f"{clutter}; single: one grasp per scene", per_seed=spec.rule == "giga",
-                 reference=spec.reference, timings=bench)
+                 reference=spec.reference, timings=bench, ceilings=ceilings)
     return runs
 
 

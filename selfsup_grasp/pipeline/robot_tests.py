@@ -9,6 +9,7 @@ of how a policy decides (VGN's clutter experiment takes its planner the same way
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.env import TabletopGrasp6DoFEnv, TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
@@ -173,15 +173,34 @@ class EpisodeJob:
     """Attempts pictured in each of the first three episodes (the driver keeps the first few)."""
 
 
+_SHARED_TESTS: OrderedDict[tuple[str, str, int], RobotTest] = OrderedDict()
+SHARED_TESTS = 2
+"""Robot tests a process keeps for the next policy on the same scenes (a planar and a 6-DoF one)."""
+
+
+def shared_robot_test(scene: str, policy_kind: str, seed: int) -> RobotTest:
+    """This process's robot test of (scene, kind, seed), built once and handed to each policy run
+    here in turn: a comparison builds the env and learns the background once per table, not once
+    per method. Every episode resets the scene from its own seed, so sharing moves no outcome
+    (the same episodes on 1 and 2 workers, whose histories differ)."""
+    key = (scene, policy_kind, seed)
+    if key not in _SHARED_TESTS:
+        _SHARED_TESTS[key] = RobotTest(scene, policy_kind, seed=seed)
+        while len(_SHARED_TESTS) > SHARED_TESTS:
+            _SHARED_TESTS.popitem(last=False)[1].close()
+    _SHARED_TESTS.move_to_end(key)
+    return _SHARED_TESTS[key]
+
+
 class EpisodeWorker:
-    """Runs episodes of one job: its policy and the scene's robot test, built once per worker."""
+    """Runs episodes of one job: its policy, and the scene's robot test this process shares."""
 
     def __init__(self, job: EpisodeJob):
         from selfsup_grasp.policies.registry import make_policy
 
         self.job = job
         self.policy = make_policy(job.policy) if isinstance(job.policy, str) else job.policy
-        self.test = RobotTest(job.scene, self.policy.kind, seed=job.seed)
+        self.test = shared_robot_test(job.scene, self.policy.kind, job.seed)
 
     def run(self, index: int) -> tuple[int, Episode, list[tuple[np.ndarray, str]]]:
         """(index, the episode, thumbnails of its first attempts as (image, kind))."""
@@ -205,7 +224,7 @@ class EpisodeWorker:
         return index, episode, shots
 
     def close(self) -> None:
-        self.test.close()
+        """The robot test stays for the next policy (`shared_robot_test` closes the ones it drops)."""
 
 
 def policy_name(policy: str | Policy) -> str:
@@ -257,89 +276,6 @@ def grasp_success(policies: list[str | Policy], scenes: list[str], trials: int, 
         write_table(Path(out), "grasp_success", GRASP_SUCCESS_HEADER, rows,
                     title=f"Grasp success, {trials} trials per scene, seeds {seed}..{seed + trials - 1}")
     return rows
-
-
-@dataclass(frozen=True)
-class OracleBound:
-    """What a dense oracle sweep can lift on a scene set: the upper bound of any planar policy."""
-
-    objects: int
-    liftable: int
-    attempts: int
-    """Grasps the sweep replayed."""
-
-    @property
-    def unliftable(self) -> Rate:
-        return Rate(self.objects - self.liftable, self.objects)
-
-
-class OracleSweeper:
-    """Sweeps the objects of scene draws of one scene kind (a worker of `oracle_bound`)."""
-
-    def __init__(self, job: tuple[str, int, int]):
-        self.scene, self.seed, self.points = job
-        self.env = TabletopGraspEnv(self.scene)
-
-    def run(self, index: int) -> tuple[int, int, int]:
-        """(objects, liftable, grasps tried) of episode `index`'s first scene."""
-        env = self.env
-        env.reset(seed=self.seed + index)
-        state, rng = env.world.save(), seeding.EPISODE_POLICY.rng(self.seed, index)
-        objects = liftable = attempts = 0
-        for obj in list(env.world.objects):
-            lifted, tries = _sweep_object(env, state, obj, self.points, rng)
-            objects, liftable, attempts = objects + 1, liftable + lifted, attempts + tries
-        env.world.restore(state)
-        env.world.discard(state)
-        return objects, liftable, attempts
-
-    def close(self) -> None:
-        self.env.close()
-
-
-ORACLE_POINTS = 8
-"""Points per object of the dense oracle sweep (each tried at the 18 angles)."""
-
-
-def oracle_bound(scene: str, episodes: int, seed: int, points: int = ORACLE_POINTS, progress: bool = True,
-                 pool: Pool | int = 1) -> OracleBound:
-    """For each object of each episode's first scene (seeds as `run_episodes`), replay planar
-    grasps from the saved state at `points` pixels of the object (simulator segmentation) x the
-    18 bin-centre angles, until one lifts it (gripper-sensed, and the truth says it was this
-    object). Objects no such grasp lifts bound every planar policy's completion from above; in
-    clutter it is the bound at the start (an object may become liftable once others are gone)."""
-    from tqdm import tqdm
-
-    sums = np.zeros(3, int)
-    for counts in tqdm(map_tasks(OracleSweeper, (scene, seed, points), list(range(episodes)), pool), total=episodes,
-                       desc=f"oracle sweep: {scene}", unit="scene", disable=not progress, leave=False):
-        sums += counts
-    return OracleBound(*map(int, sums))
-
-
-def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.random.Generator) -> tuple[bool, int]:
-    """(lifted, grasps tried) of the sweep over one object."""
-    from selfsup_grasp.core.geometry import backproject
-    from selfsup_grasp.core.grasps import PlanarGrasp
-    from selfsup_grasp.sim.grasp import execute_action
-
-    frame, camera = env.frame, env.scene_spec.camera
-    rows, cols = np.nonzero(frame.segmentation == obj.body)
-    if len(rows) == 0:
-        return False, 0
-    pick = rng.choice(len(rows), min(points, len(rows)), replace=False)
-    pixels = np.c_[cols[pick], rows[pick]]
-    xyz = backproject(frame.depth, camera.intrinsics, camera.world_from_camera, pixels)
-    tries = 0
-    for (u, v), (x, y, _) in zip(pixels, xyz):
-        for b in range(ANGLE_BINS):
-            env.world.restore(state)
-            grasp = PlanarGrasp(float(u), float(v), float(x), float(y), float(bin_centre(b)))
-            outcome = execute_action(env.world, grasp, frame.depth)
-            tries += 1
-            if outcome.success and outcome.object_index == obj.index:
-                return True, tries
-    return False, tries
 
 
 CLUTTER_HEADER = ["run", "objects", "removed", "attempts", "cleared", "ended by", "fell off", "out of reach"]

@@ -29,7 +29,7 @@ from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learning.registry import learners
 from selfsup_grasp.pipeline import cells
-from selfsup_grasp.pipeline.robot_tests import ORACLE_POINTS, OracleBound
+from selfsup_grasp.pipeline.ceiling import ORACLE_POINTS, OracleBound
 from selfsup_grasp.pipeline.workers import Pool
 
 SECTIONS: dict[str, type] = {}
@@ -78,7 +78,8 @@ class AblationSpec:
             if name not in SECTIONS or not key:
                 raise ConfigError(f"--set {dotted}={value}: name a section's key, SECTION.KEY (sections: "
                                   f"{', '.join(sorted(SECTIONS))})")
-            data[name] = {**data.get(name, {}), key: _toml_value(value)}
+            if name in data or _has_defaults(SECTIONS[name]):  # else this file's table has no use for it
+                data[name] = {**data.get(name, {}), key: _toml_value(value)}
         if variant is not None:
             data["variant"] = variant
         sections = {name: from_dict(SECTIONS[name], data.pop(name), f"{path}.{name}")
@@ -98,6 +99,13 @@ class AblationSpec:
     def section(self, name: str) -> Any:
         """A section that has defaults: the file's, or the defaults where it has none."""
         return self.sections.get(name) or SECTIONS[name]()
+
+
+def _has_defaults(settings: type) -> bool:
+    """Whether a section's settings stand without the file's section (every key has a default)."""
+    from dataclasses import MISSING, fields
+
+    return all(f.default is not MISSING or f.default_factory is not MISSING for f in fields(settings))
 
 
 def _toml_value(text: str) -> Any:
@@ -136,17 +144,19 @@ class Cells:
         from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
 
         folder = self.out / "cells" / "random_grasps" / f"{Path(scene).stem}_{seed}_{trials}"
-        return np.array(self.cached(folder, {"scene": scene, "trials": trials, "seed": seed}, lambda: grasp_outcomes(
+        key = {**cells.scene_key(scene), "trials": trials, "seed": seed}
+        return np.array(self.cached(folder, key, lambda: grasp_outcomes(
             scene, trials, seed, "random", self.progress, self.pool).astype(int).tolist()), bool)
 
     def oracle_bound(self, scene: str, episodes: int, seed: int, points: int = ORACLE_POINTS) -> OracleBound:
         """What the dense oracle sweep (`points` per object x 18 angles) lifts on these scene
         draws (cached)."""
-        from selfsup_grasp.pipeline.robot_tests import oracle_bound
+        from selfsup_grasp.pipeline.ceiling import oracle_bound
 
         name = f"{Path(scene).stem}_{seed}_{episodes}" + (f"_{points}" if points != ORACLE_POINTS else "")
-        key = {"scene": scene, "episodes": episodes, "seed": seed} | ({"points": points} if points != ORACLE_POINTS
-                                                                          else {})  # keys made before stand
+        key = {**cells.scene_key(scene), "episodes": episodes, "seed": seed}
+        if points != ORACLE_POINTS:
+            key["points"] = points
         value = self.cached(self.out / "cells" / "oracle_bound" / name, key, lambda: asdict(oracle_bound(
             scene, episodes, seed, points, progress=self.progress, pool=self.pool)))
         return OracleBound(**value)
@@ -166,7 +176,7 @@ class Cells:
         from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
 
         spec = policy.format(model=model)
-        key = {"policy": policy, "model": content_hash(model), "scene": scene, "trials": trials,
+        key = {"policy": policy, "model": content_hash(model), **cells.scene_key(scene), "trials": trials,
                "seed": seed}
         folder = self.out / "cells" / "policy_grasps" / f"{Path(scene).stem}_{seed}_{trials}_{short_hash(repr(key))}"
         return np.array(self.cached(folder, key, lambda: grasp_outcomes(

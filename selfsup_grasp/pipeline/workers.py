@@ -193,8 +193,7 @@ def map_tasks(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any
     if pool.backend == "ray":
         yield from _map_ray(factory, config, tasks, pool)
         return
-    workers = pool.workers
-    if workers == 1:
+    if pool.workers == 1 or len(tasks) == 1:  # one task: starting a process would cost more than it runs
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(1):  # as a worker would run; restored afterwards

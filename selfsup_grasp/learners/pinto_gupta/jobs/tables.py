@@ -23,6 +23,7 @@ from selfsup_grasp.learners.pinto_gupta.jobs.stages import StagesSpec, StageSumm
 from selfsup_grasp.learners.pinto_gupta.jobs.testset import balanced_draw, build_testset
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.pipeline.cells import scene_key
 from selfsup_grasp.pipeline.robot_tests import AttemptRecord, Episode
 from selfsup_grasp.pipeline.tables import (
     AblationSpec,
@@ -130,7 +131,7 @@ def cnn_grasps(cells: Cells, model: Path, scene: str, trials: int, seed: int, op
     the best patch and angle), cached beside the model."""
     from selfsup_grasp.pipeline.robot_tests import grasp_outcomes
 
-    key = {"model": content_hash(model), "scene": scene, "trials": trials, "seed": seed, "options": options}
+    key = {"model": content_hash(model), **scene_key(scene), "trials": trials, "seed": seed, "options": options}
     name = f"grasps_{Path(scene).stem}_{seed}_{trials}" + (f"_{short_hash(options)}" if options else "")
     return np.array(cells.cached(model.parent / name, key, lambda: grasp_outcomes(
         scene, trials, seed, f"cnn:{model}?{options}", cells.progress, cells.pool).astype(int).tolist()), bool)
@@ -140,7 +141,7 @@ def cnn_clutter(cells: Cells, model: Path, options: str, scene: str, runs: int, 
     """Clutter-removal episodes of `model`'s CNN policy with `options`, cached beside the model."""
     from selfsup_grasp.pipeline.robot_tests import clutter_removal
 
-    key = {"model": content_hash(model), "scene": scene, "runs": runs, "seed": seed, "options": options}
+    key = {"model": content_hash(model), **scene_key(scene), "runs": runs, "seed": seed, "options": options}
     folder = model.parent / f"clutter_{Path(scene).stem}_{seed}_{runs}_{short_hash(options)}"
     value = cells.cached(folder, key, lambda: [asdict(e) for e in clutter_removal(
         f"cnn:{model}?{options}", scene, runs, seed, progress=cells.progress, pool=cells.pool)])

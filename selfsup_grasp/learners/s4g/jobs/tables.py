@@ -55,6 +55,14 @@ class S4GSettings:
     """Table s4g_ablations: scenes both label kinds train their nets on."""
     ablation_scene: str = "random_test5"
     ablation_trials: int = 200
+    labels_dir: str | None = None
+    """An existing label-set folder of `labels` (at least `scenes` scenes) to reuse instead of
+    out/cells/s4g_labels/ (a reproduction's own step: `--set s4g.labels_dir=DIR`)."""
+    val_dir: str | None = None
+    """An existing label-set folder of `val` to reuse, as `labels_dir`."""
+    model: str | None = None
+    """An S4G net (model.pt) trained on `labels` to reuse as the robot test's net instead of
+    training one in out/cells/ (the ablations' nets are still trained)."""
 
     def need_visible(self) -> str:
         if self.visible_labels is None:
@@ -62,10 +70,13 @@ class S4GSettings:
         return self.visible_labels
 
 
-def s4g_label_set(cells: Cells, config: str, scenes: int) -> Path:
-    """A label set (cell `s4g_labels/<name>`), labelled or resumed to `scenes` scenes."""
+def s4g_label_set(cells: Cells, config: str, scenes: int, made: str | None = None) -> Path:
+    """A label set (cell `s4g_labels/<name>`), labelled or resumed to `scenes` scenes; or the
+    folder `made` where one is named (made elsewhere, e.g. by a reproduction's step)."""
     from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, run_labels
 
+    if made is not None:
+        return _made_label_set(Path(made), LabelSetSpec.load(config), scenes)
     labels = replace(LabelSetSpec.load(config), scenes=scenes)
     folder = cells.out / "cells" / "s4g_labels" / labels.name
     cells.cached(folder, {"labels": labels.identity(), "scenes": scenes},
@@ -83,16 +94,45 @@ def s4g_model(cells: Cells, name: str, labels: list[Path], val: Path, scenes: in
     folder = cells.out / "cells" / f"s4g_{name}"
     config = S4GTrainConfig(labels=tuple(map(str, labels)), val=str(val), out=str(folder), preset=s4g.preset,
                             epochs=s4g.epochs, batch_size=s4g.batch_size, seed=cells.spec.seed, scenes=scenes)
-    key = {"config": to_dict(config), "labels": [json.loads((f / CELL_FILE).read_text())["key"]["labels"]
-                                                 for f in labels]}
+    key = {"config": to_dict(config), "labels": [_label_key(f) for f in labels]}
     cells.cached(folder, key, lambda: train_s4g(config, progress=cells.progress))
     return folder / "model.pt"
 
 
+def _label_key(folder: Path) -> object:
+    """What a net's cell keys a label set by: the cell's own key where the tables made it (as
+    before), the folder's content where it was made elsewhere."""
+    cell = folder / CELL_FILE
+    return json.loads(cell.read_text())["key"]["labels"] if cell.is_file() else content_hash(folder)
+
+
+def _made_label_set(folder: Path, wanted, scenes: int) -> Path:
+    """A label set made elsewhere, checked to be the one the table names, with enough scenes."""
+    from selfsup_grasp.core.config import from_dict
+    from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec
+
+    config = folder / "config.json"
+    if not config.is_file():
+        raise ConfigError(f"[s4g]: {folder} is not a label-set folder (no config.json)")
+    made = from_dict(LabelSetSpec, json.loads(config.read_text()), where=str(config))
+    if made.identity() != wanted.identity() or made.scenes < scenes:
+        raise ConfigError(f"[s4g]: {folder} holds {made.scenes} scenes of {made.name!r}; the table wants "
+                          f"{scenes} of {wanted.name!r} made alike")
+    return folder
+
+
+def _existing(path: str, what: str) -> Path:
+    if not Path(path).exists():
+        raise ConfigError(f"[s4g]: {path!r} is not {what} (no such file or folder)")
+    return Path(path)
+
+
 def _s4g_main(spec: AblationSpec, cells: Cells) -> tuple[S4GSettings, Path, Path]:
     s4g = spec.need("s4g")
-    val = s4g_label_set(cells, s4g.val, s4g.val_scenes)
-    labels = s4g_label_set(cells, s4g.labels, s4g.scenes)
+    val = s4g_label_set(cells, s4g.val, s4g.val_scenes, s4g.val_dir)
+    labels = s4g_label_set(cells, s4g.labels, s4g.scenes, s4g.labels_dir)
+    if s4g.model is not None:
+        return s4g, _existing(s4g.model, "an S4G model file"), val
     return s4g, s4g_model(cells, f"amodal_{s4g.scenes}", [labels], val, s4g.scenes), val
 
 
@@ -116,7 +156,9 @@ def s4g_robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> 
         rows.append((f"{scene}: one grasp per scene, {s4g.robot_trials} scenes", rate_text(a), rate_text(r),
                      rate_text(c),
                      str(PairedComparison.of(r, a)), str(PairedComparison.of(c, a)), paper.get(scene, "-")))
-    metrics = cells.cached(model.parent / "heldout", {"model": content_hash(model), "val": str(val)},
+    own = model.resolve().is_relative_to(cells.out.resolve())  # a net made elsewhere: its folder is not ours
+    metrics = cells.cached(model.parent / "heldout" if own else cells.out / "cells" / "s4g_heldout",
+                           {"model": content_hash(model), "val": str(val)},
                            lambda: _s4g_heldout(model, val, spec.seed))
     rows.append((f"S4G net on held-out novel-object labels ({s4g.val_scenes} scenes)",
                  f"score class {100 * metrics['class_accuracy']:.1f}%, feasible-or-not "
@@ -142,7 +184,8 @@ def s4g_ablations_table(spec: AblationSpec, cells: Cells, paper: dict[str, str])
     s4g, model, val = _s4g_main(spec, cells)
     scene, trials, seed = s4g.ablation_scene, s4g.ablation_trials, s4g.robot_seed
     n = s4g.ablation_scenes
-    amodal = s4g_model(cells, f"amodal_{n}", [s4g_label_set(cells, s4g.labels, max(n, s4g.scenes))], val, n)
+    labels = s4g_label_set(cells, s4g.labels, max(n, s4g.scenes), s4g.labels_dir)
+    amodal = s4g_model(cells, f"amodal_{n}", [labels], val, n)
     visible = s4g_model(cells, f"visible_{n}", [s4g_label_set(cells, s4g.need_visible(), n)], val, n)
     policy = _s4g_spec(s4g.options)
     with_amodal = cells.policy_grasps(policy, amodal, scene, trials, seed)
