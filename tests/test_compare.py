@@ -51,6 +51,7 @@ name = "tiny GIGA protocol"
 rule = "giga"
 thumbnails = 2
 ceiling_points = 1
+ceiling_tilted = 4
 """ + RANDOM_POLICIES + """
 [[tables]]
 scene = "pile_test"
@@ -123,30 +124,37 @@ def test_giga_table_pools_each_seed(giga):
 
 
 def test_the_ceiling_is_swept_on_the_rounds_the_methods_met(giga):
-    """Each clutter table's ceiling row sweeps the first scene of the very rounds every method
-    met (the same objects placed), and each method's DR is given as a share of it, seed by seed."""
+    """Each clutter table's ceiling rows (planar, then SE(3): planar or tilted) sweep the first
+    scene of the very rounds every method met (the same objects placed), and each method's DR is
+    given as a share of the widest, seed by seed."""
     _, out = giga
     rows = list(csv.DictReader(open(out / "giga.csv")))
+    share_column = "DR as % of the ceiling (the widest swept; mean +- std over seeds)"
     for scene, rounds in (("pile_test", 4), ("packed_test", 2)):
         mine = [r for r in rows if r["table"].startswith(scene)]
-        ceiling = [r for r in mine if r["method"].startswith("ceiling")]
-        assert len(ceiling) == 1 and ceiling[0] == mine[-1]
+        planar, se3 = [r for r in mine if r["method"].startswith("ceiling")]
+        assert (planar, se3) == tuple(mine[-2:]) and "planar" in planar["method"] and "SE(3)" in se3["method"]
         swept = [json.loads(c.read_text()) for c in
                  sorted((out / "cells" / "ceiling").glob(f"{scene}_*_clutter/*.json"), key=lambda c: int(c.stem))]
-        assert len(swept) == rounds and all(0 <= s["liftable"] <= s["objects"] for s in swept)
+        assert len(swept) == rounds and all(0 <= s["planar"] <= s["any_pose"] <= s["objects"] for s in swept)
         groups = [swept[:rounds // 2], swept[rounds // 2:]]
-        ceiling_dr = np.array([100 * sum(s["liftable"] for s in g) / sum(s["objects"] for s in g) for g in groups])
-        assert ceiling[0]["DR % (mean +- std over seeds)"] == f"{ceiling_dr.mean():.1f} +- {ceiling_dr.std():.1f}"
+
+        def ceiling_dr(which: str) -> np.ndarray:
+            return np.array([100 * sum(s[which] for s in g) / sum(s["objects"] for s in g) for g in groups])
+
+        for row, which in ((planar, "planar"), (se3, "any_pose")):
+            dr = ceiling_dr(which)
+            assert row["DR % (mean +- std over seeds)"] == f"{dr.mean():.1f} +- {dr.std():.1f}"
         for method in ("random planar", "random SE(3)"):
             episodes = _episodes(out, method, scene)
             assert [e["objects"] for e in episodes] == [s["objects"] for s in swept]
             dr = np.array([100 * sum(e["objects"] - e["objects_left"] - e["fell_off"] for e in g)
                            / sum(e["objects"] for e in g) for g in (episodes[:rounds // 2], episodes[rounds // 2:])])
-            share = 100 * dr / ceiling_dr
+            share = 100 * dr / ceiling_dr("any_pose")
             row = next(r for r in mine if r["method"] == method)
-            assert row["DR as % of the ceiling (mean +- std over seeds)"] == f"{share.mean():.1f} +- {share.std():.1f}"
+            assert row[share_column] == f"{share.mean():.1f} +- {share.std():.1f}"
     table = (out / "comparison.md").read_text()
-    assert table.count("ceiling: some planar grasp lifts it") == 2
+    assert table.count("ceiling, planar") == 2 and table.count("ceiling, SE(3)") == 2
 
 
 @pytest.fixture(scope="module")

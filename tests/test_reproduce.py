@@ -59,7 +59,7 @@ def test_the_tiny_preset_makes_every_table_from_nothing_and_a_second_run_does_no
         for ceiling in ceilings:  # a clutter table's ceiling swept the objects its methods met
             placed = {counts(r["completion"])[1] for r in table if r["table"] == ceiling["table"]}
             assert placed == {counts(ceiling["completion"])[1]}
-        assert len(ceilings) == (1 if folder == "comparison" else 2)
+        assert len(ceilings) == 2 * (1 if folder == "comparison" else 2)  # planar and SE(3) per clutter table
         assert all(0 <= k <= n for k, n in map(counts, (r["success"] for r in table)))  # 0/0: nothing to grasp
         times = {r["method"]: r["processing ms (median / p90)"] for r in table}
         assert all(t != "-" for t in times.values())  # every method timed by the bench

@@ -43,14 +43,17 @@ def cmd_ceiling(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.ceiling import oracle_bound
 
     header = ["scene", "rounds (first scene of each)", "objects", "liftable by a planar grasp", "unliftable",
-              "grasps replayed"]
+              "grasps replayed"] + [f"liftable by a planar or one of {args.tilted} tilted grasps"] * bool(args.tilted)
     rows = []
     for scene in args.scene:
         bound = oracle_bound(scene, args.episodes, args.seed, args.points, progress=not args.quiet,
-                             pool=pool_of(args, args.workers))
+                             pool=pool_of(args, args.workers), tilted=args.tilted)
         rows.append((scene, f"{args.episodes} from seed {args.seed}", bound.objects,
-                     str(Rate(bound.liftable, bound.objects)), str(bound.unliftable), bound.attempts))
-    title = f"Planar ceiling: {args.points} points per object x 18 angles, replayed from each round's start"
+                     str(Rate(bound.liftable, bound.objects)), str(bound.unliftable), bound.attempts)
+                    + ((str(Rate(bound.liftable_any_pose, bound.objects)),) if args.tilted else ()))
+    title = (f"Ceiling: {args.points} points per object x 18 angles"
+             + (f", then {args.tilted} tilted grasps (up to 60 deg) where none lifted it" if args.tilted else "")
+             + ", replayed from each round's start")
     print(markdown_table(header, rows))
     if args.out:
         write_table(args.out, "ceiling", header, rows, title=title)
@@ -105,6 +108,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--episodes", type=positive, default=100, help="rounds (GIGA's tables: 5 seeds x 20)")
     add_seed(p, 9000)
     p.add_argument("--points", type=positive, default=8, help="points per object, each at the 18 angles")
+    p.add_argument("--tilted", type=int, default=0, help="then this many tilted grasps per object none lifted "
+                   "(approach up to 60 degrees from vertical): the SE(3) ceiling")
     add_pool(p, 2)
     add_quiet(p)
     p.add_argument("--out", help="also write ceiling.md/.csv here")

@@ -78,25 +78,35 @@ class MethodResult:
 
 @dataclass
 class Ceiling:
-    """What some planar grasp of this gripper lifts at the start of each round of a clutter
-    table (the dense oracle sweep): the table's ceiling, and what each method's DR is a share of."""
+    """What some grasp of this gripper lifts at the start of each round of a clutter table (the
+    dense oracle sweep): planar, and where swept SE(3) (planar or tilted); each method's DR is
+    given as a share of the widest one."""
 
     table: str
     placed: list[int]
-    liftable: list[int]
+    planar: list[int]
+    any_pose: list[int] | None = None
+    """Objects some planar or tilted grasp lifts (None: no tilted sweep)."""
     groups: int = 1
     points: int = 8
     """Pixels per object, each tried at the 18 angles."""
+    tilted: int = 0
+    """Tilted grasps per object no planar grasp lifts."""
 
-    @property
-    def method(self) -> str:
-        return f"ceiling: some planar grasp lifts it at the start ({self.points} points x 18 angles)"
+    def rows(self) -> list[tuple[str, list[int]]]:
+        """(name, objects liftable per round) of each ceiling swept, the widest last."""
+        rows = [(f"ceiling, planar: some planar grasp lifts it at the start ({self.points} points x 18 angles)",
+                 self.planar)]
+        if self.any_pose is not None:
+            rows.append((f"ceiling, SE(3): ... or one of {self.tilted} tilted grasps (up to 60 deg)", self.any_pose))
+        return rows
 
-    def per_group(self) -> np.ndarray:
-        """The ceiling's DR (%) of each seed group, pooled as a method's."""
+    def per_group(self, liftable: list[int] | None = None) -> np.ndarray:
+        """A ceiling's DR (%) of each seed group, pooled as a method's (default: the widest)."""
+        liftable = self.rows()[-1][1] if liftable is None else liftable
         n = len(self.placed) // self.groups
         chunks = [slice(g * n, (g + 1) * n) for g in range(self.groups)]
-        return np.array([100 * sum(self.liftable[c]) / max(1, sum(self.placed[c])) for c in chunks])
+        return np.array([100 * sum(liftable[c]) / max(1, sum(self.placed[c])) for c in chunks])
 
 
 def paired_against(best: MethodResult, other: MethodResult) -> str:
@@ -145,7 +155,8 @@ def comparison_rows(results: list[MethodResult], costs: dict[str, dict[str, str]
                          paired, *(_episode_times(r) if timings is None else _bench_times(timings.get(r.method))),
                          cost.get("data", "-"), cost.get("data_time", "-"), cost.get("train_time", "-")))
         for c in (c for c in ceilings if c.table == table):
-            rows.append((table, c.method, "-", str(Rate(sum(c.liftable), sum(c.placed))), "-", "-", "-", "-", "-", "-"))
+            rows += [(table, name, "-", str(Rate(sum(liftable), sum(c.placed))), "-", "-", "-", "-", "-", "-")
+                     for name, liftable in c.rows()]
     return rows
 
 
@@ -167,7 +178,7 @@ GIGA_HEADER = ["table", "method", "GSR % (mean +- std over seeds)", "DR % (mean 
                "successes from the side (approach tilted > 30 deg)", "median tilt of successes (deg)"]
 
 
-CEILING_COLUMN = "DR as % of the ceiling (mean +- std over seeds)"
+CEILING_COLUMN = "DR as % of the ceiling (the widest swept; mean +- std over seeds)"
 
 
 def _spread(values: np.ndarray) -> str:
@@ -190,7 +201,9 @@ def giga_rows(results: list[MethodResult], ceilings: list[Ceiling] = ()) -> list
                 _spread(100 * dr / np.maximum(ceiling.per_group(), 1e-9)),)
             rows.append((r.table, r.method, _spread(gsr), _spread(dr), r.groups, side, median, *share))
         if ceiling is not None:
-            rows.append((table, ceiling.method, "-", _spread(ceiling.per_group()), ceiling.groups, "-", "-", "100"))
+            rows += [(table, name, "-", _spread(ceiling.per_group(liftable)), ceiling.groups, "-", "-",
+                      _spread(100 * ceiling.per_group(liftable) / np.maximum(ceiling.per_group(), 1e-9)))
+                     for name, liftable in ceiling.rows()]
     return rows
 
 

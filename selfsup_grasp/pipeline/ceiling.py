@@ -1,22 +1,57 @@
-"""The planar ceiling: what some planar grasp of this gripper lifts at the start of a scene.
+"""The ceiling: what some grasp of this gripper lifts at the start of a scene.
 
 Every object of a scene draw's first, settled scene is swept from the saved state at some of its
 pixels x the 18 bin-centre angles until a grasp lifts it (labelled by the gripper, checked
 against the truth that it was this object). The objects none lifts bound every planar policy's
 declutter rate; the robot tests put this bound beside each number, the comparison a ceiling row.
+Where asked, an object no planar grasp lifts is then tried with sampled tilted grasps (approach
+up to 60 degrees from vertical, the random SE(3) policy's geometry): the SE(3) ceiling.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
+from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.env import TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.policies.random_policy import rotation_about
+
+TILTED_SWEEP = seeding.stream("tilted_sweep", 14, "episode")
+"""The SE(3) sweep's draws (its own stream: the planar sweep's picks stay as they were)."""
+MAX_TILT_DEG = 60.0
+"""The SE(3) sweep's steepest approach from vertical."""
+TILTED_DEPTH = 0.02
+"""How far past the surface along the approach the TCP goes (the random SE(3) policy's)."""
+
+
+@dataclass(frozen=True)
+class SweepJob:
+    """What a sweeper sweeps: scene draws `seed + index` of `scene`, `points` pixels per object at
+    the 18 angles, then `tilted` sampled tilted grasps per object none of those lifted."""
+
+    scene: str
+    seed: int
+    points: int
+    tilted: int = 0
+
+
+@dataclass(frozen=True)
+class SweptScene:
+    """One scene draw's sweep: objects, those some planar grasp lifts, those some planar or
+    tilted grasp lifts (equal where no tilted grasp was tried), and the grasps replayed."""
+
+    index: int
+    objects: int
+    planar: int
+    any_pose: int
+    grasps: int
 
 
 @dataclass(frozen=True)
@@ -27,6 +62,8 @@ class OracleBound:
     liftable: int
     attempts: int
     """Grasps the sweep replayed."""
+    liftable_any_pose: int | None = None
+    """Objects some planar or tilted grasp lifts (None: no tilted sweep)."""
 
     @property
     def unliftable(self) -> Rate:
@@ -34,24 +71,32 @@ class OracleBound:
 
 
 class OracleSweeper:
-    """Sweeps the objects of scene draws of one scene kind (a worker of `oracle_bound`)."""
+    """Sweeps the objects of scene draws of one scene kind (a worker of `oracle_bound` and of the
+    comparison's ceiling)."""
 
-    def __init__(self, job: tuple[str, int, int]):
-        self.scene, self.seed, self.points = job
-        self.env = TabletopGraspEnv(self.scene)
+    def __init__(self, job: SweepJob):
+        self.job = job
+        self.env = TabletopGraspEnv(job.scene)
 
-    def run(self, index: int) -> tuple[int, int, int, int]:
-        """(index, objects, liftable, grasps tried) of episode `index`'s first scene."""
-        env = self.env
-        env.reset(seed=self.seed + index)
-        state, rng = env.world.save(), seeding.EPISODE_POLICY.rng(self.seed, index)
-        objects = liftable = attempts = 0
+    def run(self, index: int) -> SweptScene:
+        """The sweep of episode `index`'s first scene."""
+        env, job = self.env, self.job
+        env.reset(seed=job.seed + index)
+        state = env.world.save()
+        rng, tilted_rng = seeding.EPISODE_POLICY.rng(job.seed, index), TILTED_SWEEP.rng(job.seed, index)
+        objects = planar = any_pose = grasps = 0
         for obj in list(env.world.objects):
-            lifted, tries = _sweep_object(env, state, obj, self.points, rng)
-            objects, liftable, attempts = objects + 1, liftable + lifted, attempts + tries
+            lifted, tries = _sweep_object(env, state, obj, job.points, rng)
+            if not lifted and job.tilted:
+                lifted_tilted, more = _sweep_tilted(env, state, obj, job.tilted, tilted_rng)
+                tries += more
+            else:
+                lifted_tilted = lifted
+            objects, planar, any_pose, grasps = (objects + 1, planar + lifted, any_pose + lifted_tilted,
+                                                 grasps + tries)
         env.world.restore(state)
         env.world.discard(state)
-        return index, objects, liftable, attempts
+        return SweptScene(index, objects, planar, any_pose, grasps)
 
     def close(self) -> None:
         self.env.close()
@@ -62,19 +107,21 @@ ORACLE_POINTS = 8
 
 
 def oracle_bound(scene: str, episodes: int, seed: int, points: int = ORACLE_POINTS, progress: bool = True,
-                 pool: Pool | int = 1) -> OracleBound:
+                 pool: Pool | int = 1, tilted: int = 0) -> OracleBound:
     """For each object of each episode's first scene (seeds as `run_episodes`), replay planar
     grasps from the saved state at `points` pixels of the object (simulator segmentation) x the
     18 bin-centre angles, until one lifts it (gripper-sensed, and the truth says it was this
     object). Objects no such grasp lifts bound every planar policy's completion from above; in
-    clutter it is the bound at the start (an object may become liftable once others are gone)."""
+    clutter it is the bound at the start (an object may become liftable once others are gone).
+    `tilted` > 0: each object none lifts is tried with that many tilted grasps (the SE(3) bound)."""
     from tqdm import tqdm
 
-    sums = np.zeros(3, int)
-    for counts in tqdm(map_tasks(OracleSweeper, (scene, seed, points), list(range(episodes)), pool), total=episodes,
-                       desc=f"oracle sweep: {scene}", unit="scene", disable=not progress, leave=False):
-        sums += counts[1:]
-    return OracleBound(*map(int, sums))
+    sums = np.zeros(4, int)
+    for swept in tqdm(map_tasks(OracleSweeper, SweepJob(scene, seed, points, tilted), list(range(episodes)), pool),
+                      total=episodes, desc=f"oracle sweep: {scene}", unit="scene", disable=not progress, leave=False):
+        sums += (swept.objects, swept.planar, swept.grasps, swept.any_pose)
+    objects, planar, grasps, any_pose = map(int, sums)
+    return OracleBound(objects, planar, grasps, any_pose if tilted else None)
 
 
 def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.random.Generator) -> tuple[bool, int]:
@@ -99,4 +146,33 @@ def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.r
             tries += 1
             if outcome.success and outcome.object_index == obj.index:
                 return True, tries
+    return False, tries
+
+
+def _sweep_tilted(env: TabletopGraspEnv, state: int, obj, tries: int, rng: np.random.Generator) -> tuple[bool, int]:
+    """(lifted, grasps tried) of up to `tries` tilted grasps at the object's pixels: approach
+    uniform on the cap up to MAX_TILT_DEG, random heading and closing direction, the TCP
+    TILTED_DEPTH past the surface, its pads off the table."""
+    from selfsup_grasp.core.geometry import backproject
+    from selfsup_grasp.core.grasps import PoseGrasp
+    from selfsup_grasp.sim.grasp import execute_action
+
+    frame, camera = env.frame, env.scene_spec.camera
+    rows, cols = np.nonzero(frame.segmentation == obj.body)
+    if len(rows) == 0:
+        return False, 0
+    cap = 1 - math.cos(math.radians(MAX_TILT_DEG))
+    for k in range(tries):
+        i = rng.integers(len(rows))
+        pixel = np.array([[cols[i], rows[i]]])
+        surface = backproject(frame.depth, camera.intrinsics, camera.world_from_camera, pixel)[0]
+        tilt = math.acos(1 - rng.uniform(0, 1) * cap)
+        heading, yaw = rng.uniform(-math.pi, math.pi, 2)
+        approach = np.array([math.sin(tilt) * math.cos(heading), math.sin(tilt) * math.sin(heading), -math.cos(tilt)])
+        position = surface + approach * TILTED_DEPTH
+        position[2] = max(position[2], BAXTER.pad_height + 0.005)
+        env.world.restore(state)
+        outcome = execute_action(env.world, PoseGrasp(position, rotation_about(approach, yaw)), frame.depth)
+        if outcome.success and outcome.object_index == obj.index:
+            return True, k + 1
     return False, tries

@@ -23,7 +23,7 @@ from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.compare_report import Ceiling, MethodResult, write_report
 from selfsup_grasp.learning.registry import data_cost
 from selfsup_grasp.pipeline import cells
-from selfsup_grasp.pipeline.ceiling import OracleSweeper
+from selfsup_grasp.pipeline.ceiling import OracleSweeper, SweepJob
 from selfsup_grasp.pipeline.robot_tests import (
     AttemptRecord,
     Episode,
@@ -92,6 +92,9 @@ class CompareSpec:
     """Clutter tables: the ceiling row - each object of each round's first scene swept from the
     saved state at this many of its pixels x the 18 angles (the dense planar oracle, labelled
     by the gripper) - and every method's DR as a share of it; 0: no ceiling."""
+    ceiling_tilted: int = added(0)
+    """With `ceiling_points`: sampled tilted grasps per object no planar grasp lifts (approach up
+    to 60 degrees from vertical): the SE(3) ceiling, a row of its own; 0: planar only."""
 
     def __post_init__(self) -> None:
         names = [p.name for p in self.policies]
@@ -216,15 +219,17 @@ def ceiling_cells(spec: CompareSpec, out: Path, table: CompareTable, progress: b
     from tqdm import tqdm
 
     folder = out / "cells" / "ceiling" / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
-    key = {"sweep": "planar", "points": spec.ceiling_points, **cells.scene_key(table.scene)}
+    job = SweepJob(table.scene, table.seed, spec.ceiling_points, spec.ceiling_tilted)
+    key = {"points": job.points, "tilted": job.tilted, **cells.scene_key(table.scene)}
     records = {i: r for i in range(table.episodes) if (r := cells.stored(folder / f"{i}.json", key)) is not None}
     missing = [i for i in range(table.episodes) if i not in records]
-    done = map_tasks(OracleSweeper, (table.scene, table.seed, spec.ceiling_points), missing, pool)
-    for i, objects, liftable, grasps in tqdm(done, total=len(missing), desc=f"ceiling of {table.scene}",
-                                             unit="round", leave=False, disable=not progress, mininterval=1.0):
-        records[i] = cells.store(folder / f"{i}.json", key, objects=objects, liftable=liftable, grasps=grasps)
-    return Ceiling(table_label(table), [records[i]["objects"] for i in range(table.episodes)],
-                   [records[i]["liftable"] for i in range(table.episodes)], table.seeds, spec.ceiling_points)
+    swept_scenes = map_tasks(OracleSweeper, job, missing, pool)
+    for swept in tqdm(swept_scenes, total=len(missing), desc=f"ceiling of {table.scene}", unit="round", leave=False,
+                      disable=not progress, mininterval=1.0):
+        records[swept.index] = cells.store(folder / f"{swept.index}.json", key, **asdict(swept))
+    column = [records[i] for i in range(table.episodes)]
+    return Ceiling(table_label(table), [r["objects"] for r in column], [r["planar"] for r in column],
+                   [r["any_pose"] for r in column] if job.tilted else None, table.seeds, job.points, job.tilted)
 
 
 def table_label(table: CompareTable) -> str:
