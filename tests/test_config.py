@@ -112,7 +112,7 @@ def test_every_experiment_file_loads(path):
         assert len(spec.trials) == 3 and sum(spec.trials) <= 15000  # the budget of physical attempts
     elif path.stem.startswith("stages_"):
         assert len(StagesSpec.load(path).trials) >= 2
-    elif path.parent.name == "compare":
+    elif path.parent.name == "compare" or path.name == "compare.toml":  # the latter: a result's own, beside it
         from dataclasses import replace
 
         from selfsup_grasp.pipeline.compare import CompareSpec
@@ -123,7 +123,8 @@ def test_every_experiment_file_loads(path):
             spec = replace(spec, paths={**spec.paths, **{name: f"runs/{name}" for name in given}})
         # s4g_small: the S4G rows and their ceilings only
         full = path.stem in ("quick", "small", "paper", "headline", "headline_giga")
-        least = 9 if full else 1 if path.stem.endswith("_remade") else 4  # *_remade: rows of another, remade
+        least = 9 if full else 1 if path.stem.endswith("_remade") or path.parent.name != "compare" else 4
+        # *_remade: rows of another, remade; a result's own file: the rows it adds
         if spec.rule == "giga":  # GIGA's protocol: 5 seeds of rounds on the pile and packed families, novel objects
             assert {t.scene for t in spec.tables} == {"pile_test", "packed_test"} and all(
                 t.seeds == 5 and t.kind == "clutter" for t in spec.tables)
