@@ -17,11 +17,10 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
-from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.env import TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
-from selfsup_grasp.policies.random_policy import rotation_about
+from selfsup_grasp.policies.random_policy import tilted_grasp
 
 TILTED_SWEEP = seeding.stream("tilted_sweep", 14, "episode")
 """The SE(3) sweep's draws (its own stream: the planar sweep's picks stay as they were)."""
@@ -154,25 +153,19 @@ def _sweep_tilted(env: TabletopGraspEnv, state: int, obj, tries: int, rng: np.ra
     uniform on the cap up to MAX_TILT_DEG, random heading and closing direction, the TCP
     TILTED_DEPTH past the surface, its pads off the table."""
     from selfsup_grasp.core.geometry import backproject
-    from selfsup_grasp.core.grasps import PoseGrasp
     from selfsup_grasp.sim.grasp import execute_action
 
     frame, camera = env.frame, env.scene_spec.camera
     rows, cols = np.nonzero(frame.segmentation == obj.body)
     if len(rows) == 0:
         return False, 0
-    cap = 1 - math.cos(math.radians(MAX_TILT_DEG))
     for k in range(tries):
         i = rng.integers(len(rows))
         pixel = np.array([[cols[i], rows[i]]])
         surface = backproject(frame.depth, camera.intrinsics, camera.world_from_camera, pixel)[0]
-        tilt = math.acos(1 - rng.uniform(0, 1) * cap)
-        heading, yaw = rng.uniform(-math.pi, math.pi, 2)
-        approach = np.array([math.sin(tilt) * math.cos(heading), math.sin(tilt) * math.sin(heading), -math.cos(tilt)])
-        position = surface + approach * TILTED_DEPTH
-        position[2] = max(position[2], BAXTER.pad_height + 0.005)
+        grasp = tilted_grasp(rng, surface, math.radians(MAX_TILT_DEG), TILTED_DEPTH)
         env.world.restore(state)
-        outcome = execute_action(env.world, PoseGrasp(position, rotation_about(approach, yaw)), frame.depth)
+        outcome = execute_action(env.world, grasp, frame.depth)
         if outcome.success and outcome.object_index == obj.index:
             return True, k + 1
     return False, tries

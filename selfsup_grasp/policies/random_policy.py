@@ -83,13 +83,19 @@ class RandomPosePolicy(Policy):
             return Decision(None, reason="no foreground region in reach")
         surface = backproject(observation.depth, observation.intrinsics, observation.extrinsics,
                               np.array([[grasp.u, grasp.v]]))[0]
-        tilt = math.acos(1 - self.rng.uniform(0, 1) * (1 - math.cos(self.max_tilt)))  # uniform on the cap
-        heading, yaw = self.rng.uniform(-math.pi, math.pi), self.rng.uniform(-math.pi, math.pi)
-        approach = np.array([math.sin(tilt) * math.cos(heading), math.sin(tilt) * math.sin(heading), -math.cos(tilt)])
-        rotation = rotation_about(approach, yaw)
-        position = surface + approach * self.depth
-        position[2] = max(position[2], BAXTER.pad_height + 0.005)
-        return Decision(PoseGrasp(position, rotation))
+        return Decision(tilted_grasp(self.rng, surface, self.max_tilt, self.depth))
+
+
+def tilted_grasp(rng: np.random.Generator, surface: np.ndarray, max_tilt: float, depth: float) -> PoseGrasp:
+    """A grasp at a surface point: approach uniform on the cap within `max_tilt` (radians) of
+    straight down, random heading and closing direction, the TCP `depth` past the surface along
+    the approach, its pads kept off the table (the random SE(3) policy's, and the SE(3) ceiling's)."""
+    tilt = math.acos(1 - rng.uniform(0, 1) * (1 - math.cos(max_tilt)))  # uniform on the cap
+    heading, yaw = rng.uniform(-math.pi, math.pi), rng.uniform(-math.pi, math.pi)
+    approach = np.array([math.sin(tilt) * math.cos(heading), math.sin(tilt) * math.sin(heading), -math.cos(tilt)])
+    position = surface + approach * depth
+    position[2] = max(position[2], BAXTER.pad_height + 0.005)
+    return PoseGrasp(position, rotation_about(approach, yaw))
 
 
 def rotation_about(approach: np.ndarray, yaw: float) -> np.ndarray:
