@@ -66,6 +66,28 @@ def test_staged_run_aggregates_and_resumes(tmp_path):
     assert again[1].model == summaries[1].model
 
 
+def test_a_stage_on_two_families_splits_its_trials_and_weights_each_campaign(tmp_path):
+    families = ["random_train1", "random_train5"]  # stand-ins for pile_train and packed_train
+    stage0 = []
+    for i, scene in enumerate(families):
+        run_campaign(CampaignSpec(name=f"f{i}", scene=scene, trials=20, trials_per_scene=10, seed=0),
+                     tmp_path / scene, progress=False)
+        stage0.append(str(tmp_path / scene))
+    spec = StagesSpec(name="fam", scene=families, trials=[40, 21], epochs=[1, 1], stage0=stage0)
+    summaries = run_stages(spec, tmp_path / "run", progress=False)
+    stage1 = tmp_path / "run" / "stage1"
+    assert summaries[1].campaigns == (stage1 / "campaign_random_train1", stage1 / "campaign_random_train5")
+    counts = []
+    for folder, objects in zip(summaries[1].campaigns, (1, 5)):
+        with TrialStore.open(folder / DB_NAME, readonly=True) as store:
+            counts.append(store.count())
+            assert len(store.scene(0).objects) == objects and set(store.trials()["stage"]) == {1}
+    assert counts == [11, 10] and summaries[1].valid_trials == 21  # the odd trial to the first family
+    assert 0 <= summaries[1].successes <= 21 and summaries[0].valid_trials == 40
+    meta = load_model(stage1 / "model" / "model.pt")[1]
+    assert meta["data_weights"] == [1.0, 1.0, 3.0, 3.0] and len(meta["trained_on"]) == 4
+
+
 def test_stages_refuse_the_novel_test_objects(tmp_path):
     for spec in (StagesSpec(name="s", scene="random_test1", trials=[20], epochs=[1]),
                  StagesSpec(name="s", scene="random_train1", trials=[20, 20], epochs=[1, 1],

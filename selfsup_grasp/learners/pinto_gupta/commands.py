@@ -66,11 +66,11 @@ def cmd_stage(args: argparse.Namespace) -> int:
 
     spec = StagesSpec.load(args.config)
     if args.stage0:
-        spec = replace(spec, stage0=args.stage0)
+        spec = replace(spec, stage0=args.stage0[0] if len(args.stage0) == 1 else args.stage0)
     summaries = run_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
-    header = ["stage", "trials (valid)", "hard negatives", "val balanced acc", "model"]
-    rows = [(s.stage, s.valid_trials or "-", s.hard_negatives if s.stage else "-", f"{s.val_balanced_accuracy:.3f}",
-             s.model) for s in summaries]
+    header = ["stage", "trials (valid)", "success (gripper-sensed)", "hard negatives", "val balanced acc", "model"]
+    rows = [(s.stage, s.valid_trials or "-", str(Rate(s.successes, s.valid_trials)),
+             s.hard_negatives if s.stage else "-", f"{s.val_balanced_accuracy:.3f}", s.model) for s in summaries]
     write_table(args.out, "stages", header, rows, title=f"Stages of {spec.name}")
     print(markdown_table(header, rows))
     return 0
@@ -180,7 +180,8 @@ def add_commands(root: Commands) -> None:
 
     p = commands.add("stage", cmd_stage, "multi-stage learning: random stage 0, then stages chosen by the net")
     p.add_argument("config", help="stages TOML (experiments/stages_small.toml)")
-    p.add_argument("--stage0", help="an existing stage-0 campaign folder, in place of the file's")
+    p.add_argument("--stage0", action="append",
+                   help="an existing stage-0 campaign folder, in place of the file's (repeatable: one per family)")
     add_out(p)
     add_pool(p, 2)
     add_quiet(p)

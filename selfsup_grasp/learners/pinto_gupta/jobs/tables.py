@@ -248,7 +248,7 @@ def stages_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> Tab
             wins = cnn_grasps(cells, s.model, scene, tests.grasps, seed)
             row += [str(Rate(int(wins.sum()), len(wins))),
                     str(PairedComparison.of(first_grasps, wins)) if s.stage else "-"]
-        rows.append(tuple(row + [str(campaign_success(s.campaign)) if s.stage else "random",
+        rows.append(tuple(row + [str(Rate(s.successes, s.valid_trials)) if s.stage else "random",
                                  s.hard_negatives if s.stage else "-", paper.get(str(s.stage), "-")]))
     return TableResult(header, rows)
 

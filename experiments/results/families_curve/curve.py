@@ -1,0 +1,97 @@
+"""The families' data-size curve from the committed GIGA tables: pile / packed GSR and DR of the
+patch CNN against the random family trials it saw, beside the SE(3) ceiling of the same rounds,
+and the 40K net after one stage of prior-sampled trials (a point of its own, not on the curve).
+
+    python experiments/results/families_curve/curve.py    # writes curve.md / .csv / .png here
+
+Each point is a row of a committed `giga.csv` (mean +- std over GIGA's 5 seed groups); the
+ceiling is `experiments/results/ceiling/ceiling_se3.csv`. Nothing is measured here.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from pathlib import Path
+
+from selfsup_grasp.core.plotting import figure
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE.parent
+POINTS = [  # (family trials, the giga.csv that holds the row, the row's method)
+    (10000, RESULTS / "giga_small" / "giga.csv", "CNN stage 0 (families' training scenes)"),
+    (20000, HERE / "giga.csv", "CNN stage 0 (10000 pile_train + 10000 packed_train trials)"),
+    (40000, HERE / "giga.csv", "CNN stage 0 (20000 pile_train + 20000 packed_train trials)"),
+]
+STAGED = (46000, HERE / "giga.csv", "CNN stage 1 (+ 3000 + 3000 prior-sampled family trials, Gamma = 3)")
+SCENES = ("pile_test", "packed_test")
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _mean_std(text: str) -> tuple[float, float]:
+    mean, std = (float(x) for x in text.split("+-"))
+    return mean, std
+
+
+def _ceiling() -> dict[str, float]:
+    """Each scene's SE(3) ceiling: the share of its objects some grasp lifts at the start, %."""
+    rows = _rows(RESULTS / "ceiling" / "ceiling_se3.csv")
+    column = next(c for c in rows[0] if c.startswith("liftable by a planar or"))
+    return {row["scene"]: float(re.match(r"([\d.]+)%", row[column]).group(1)) for row in rows}
+
+
+def curve() -> list[dict[str, object]]:
+    """One row per (trials, scene): GSR and DR (mean, std over seed groups) and DR as % of the ceiling."""
+    ceiling, out = _ceiling(), []
+    for trials, path, method in [*POINTS, STAGED]:
+        for scene in SCENES:
+            row = next(r for r in _rows(path) if r["method"] == method and r["table"].startswith(scene))
+            gsr, dr = _mean_std(row["GSR % (mean +- std over seeds)"]), _mean_std(row["DR % (mean +- std over seeds)"])
+            out.append({"family trials": trials, "staged": method == STAGED[2], "scene": scene,
+                        "GSR %": gsr[0], "GSR std": gsr[1], "DR %": dr[0], "DR std": dr[1],
+                        "DR % of the SE(3) ceiling": round(100 * dr[0] / ceiling[scene], 1),
+                        "source": f"{path.parent.name}/{path.name}"})
+    return out
+
+
+def main() -> None:
+    rows = curve()
+    with (HERE / "curve.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = ["| family trials (pile + packed) | pile GSR / DR | packed GSR / DR | pile DR, % of the SE(3) ceiling "
+             "| packed DR, % of it |", "|---|---|---|---|---|"]
+    for trials, _, method in [*POINTS, STAGED]:
+        pile, packed = (next(r for r in rows if r["family trials"] == trials and r["scene"] == s) for s in SCENES)
+        label = f"{trials // 2} + {trials // 2}" if method != STAGED[2] else "20000 + 20000, + 3000 + 3000 by the prior"
+        lines.append(f"| {label} | {pile['GSR %']:.1f} / {pile['DR %']:.1f} "
+                     f"| {packed['GSR %']:.1f} / {packed['DR %']:.1f} | {pile['DR % of the SE(3) ceiling']} "
+                     f"| {packed['DR % of the SE(3) ceiling']} |")
+    (HERE / "curve.md").write_text("\n".join(lines) + "\n")
+    ceiling = _ceiling()
+    with figure(HERE / "curve.png", 1, 2, figsize=(9, 3.6)) as (fig, axes):
+        for ax, metric in zip(axes, ("GSR", "DR")):
+            for scene, colour in zip(SCENES, ("tab:orange", "tab:blue")):
+                points = [r for r in rows if r["scene"] == scene and not r["staged"]]
+                staged = next(r for r in rows if r["scene"] == scene and r["staged"])
+                ax.errorbar([staged["family trials"]], [staged[f"{metric} %"]], yerr=[staged[f"{metric} std"]],
+                            fmt="s", capsize=3, color=colour, mfc="none", label=f"{scene}, after one stage")
+                ax.errorbar([r["family trials"] for r in points], [r[f"{metric} %"] for r in points],
+                            yerr=[r[f"{metric} std"] for r in points], fmt="o-", capsize=3, color=colour, label=scene)
+                if metric == "DR":
+                    ax.axhline(ceiling[scene], color=colour, ls="--", lw=1, label=f"{scene} SE(3) ceiling")
+            ax.set_xscale("log")
+            ax.set_xlabel("random family trials (pile + packed)")
+            ax.set_ylabel(f"{metric} % (mean +- std over 5 seed groups)")
+            ax.legend(fontsize=7)
+        fig.suptitle("the patch CNN against the family trials it saw (GIGA's protocol)")
+    print((HERE / "curve.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
