@@ -234,6 +234,12 @@ def test_a_missing_path_is_named(tmp_path):
         run_comparison(spec, tmp_path / "out", progress=False)
 
 
+def test_ceiling_frames_name_where_they_come_from(tmp_path):
+    (tmp_path / "frames.toml").write_text(TINY.replace('name = ', 'ceiling_points = 1\nceiling_frames = 4\nname = ', 1))
+    with pytest.raises(ConfigError, match="ceiling_frames = 4 needs ceiling_frames_from"):
+        CompareSpec.load(tmp_path / "frames.toml")
+
+
 def _chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 

@@ -189,6 +189,22 @@ def test_the_oracle_sweep_lifts_the_box_and_cylinder_the_same_on_any_pool():
 
 
 @pytest.mark.slow
+def test_the_labellers_frames_lift_what_a_sparse_planar_sweep_misses():
+    """The SE(3) ceiling's candidate frames: S4G's labeller on the complete scene, best first."""
+    from selfsup_grasp.core.config import ConfigError
+    from selfsup_grasp.pipeline.ceiling import SweepJob, oracle_bound
+
+    bound = oracle_bound("clutter_test5", 1, 7000, points=1, progress=False, frames=8, frames_from="s4g-frames")
+    assert bound.objects == 5 and bound.liftable < 5  # one pixel x 18 angles misses some of the five
+    assert bound.by_frames > 0 and bound.liftable_any_pose == bound.liftable + bound.by_frames
+    assert bound.attempts > bound.liftable
+    with pytest.raises(ConfigError, match="no learner provides privileged 'nope'"):
+        oracle_bound("clutter_test5", 1, 7000, points=1, progress=False, frames=1, frames_from="nope")
+    with pytest.raises(ValueError, match="needs frames_from"):
+        SweepJob("clutter_test5", 7000, 1, frames=2)
+
+
+@pytest.mark.slow
 def test_the_first_grasps_sheet_draws_each_policy_on_the_same_scenes(tmp_path):
     from PIL import Image
 

@@ -18,6 +18,7 @@ from selfsup_grasp.cli.common import (
     pool_of,
     positive,
 )
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.evaluation.tables import markdown_table
 from selfsup_grasp.policies.registry import check_spec
 
@@ -42,18 +43,26 @@ def cmd_ceiling(args: argparse.Namespace) -> int:
     from selfsup_grasp.evaluation.tables import write_table
     from selfsup_grasp.pipeline.ceiling import oracle_bound
 
+    if args.frames and not args.frames_from:
+        raise ConfigError(f"--frames {args.frames} needs --frames-from (the learner's frames, e.g. s4g-frames)")
+    tried = ([f"one of {args.tilted} tilted grasps"] * bool(args.tilted)
+             + [f"one of {args.frames} {args.frames_from} frames"] * bool(args.frames))
     header = ["scene", "rounds (first scene of each)", "objects", "liftable by a planar grasp", "unliftable",
-              "grasps replayed"] + [f"liftable by a planar or one of {args.tilted} tilted grasps"] * bool(args.tilted)
+              "grasps replayed"] + [f"liftable by a planar or {' or '.join(tried)}"] * bool(tried)
+    header += ["only a candidate frame lifts it"] * bool(args.frames)
     rows = []
     for scene in args.scene:
         bound = oracle_bound(scene, args.episodes, args.seed, args.points, progress=not args.quiet,
-                             pool=pool_of(args, args.workers), tilted=args.tilted)
+                             pool=pool_of(args, args.workers), tilted=args.tilted, frames=args.frames,
+                             frames_from=args.frames_from)
         rows.append((scene, f"{args.episodes} from seed {args.seed}", bound.objects,
                      str(Rate(bound.liftable, bound.objects)), str(bound.unliftable), bound.attempts)
-                    + ((str(Rate(bound.liftable_any_pose, bound.objects)),) if args.tilted else ()))
+                    + ((str(Rate(bound.liftable_any_pose, bound.objects)),) if tried else ())
+                    + ((bound.by_frames,) if args.frames else ()))
     title = (f"Ceiling: {args.points} points per object x 18 angles"
-             + (f", then {args.tilted} tilted grasps (up to 60 deg) where none lifted it" if args.tilted else "")
-             + ", replayed from each round's start")
+             + (f", then {args.tilted} tilted grasps (up to 60 deg)" if args.tilted else "")
+             + (f", then up to {args.frames} {args.frames_from} frames (best score first)" if args.frames else "")
+             + (" where none lifted it" if tried else "") + ", replayed from each round's start")
     print(markdown_table(header, rows))
     if args.out:
         write_table(args.out, "ceiling", header, rows, title=title)
@@ -110,6 +119,10 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--points", type=positive, default=8, help="points per object, each at the 18 angles")
     p.add_argument("--tilted", type=int, default=0, help="then this many tilted grasps per object none lifted "
                    "(approach up to 60 degrees from vertical): the SE(3) ceiling")
+    p.add_argument("--frames", type=int, default=0, help="then up to this many of a learner's candidate frames "
+                   "per object none lifted, best score first (with --frames-from)")
+    p.add_argument("--frames-from", dest="frames_from", default="",
+                   help="the privileged frames to sweep, e.g. s4g-frames (S4G's labeller on the complete scene)")
     add_pool(p, 2)
     add_quiet(p)
     p.add_argument("--out", help="also write ceiling.md/.csv here")

@@ -86,19 +86,23 @@ class Ceiling:
     placed: list[int]
     planar: list[int]
     any_pose: list[int] | None = None
-    """Objects some planar or tilted grasp lifts (None: no tilted sweep)."""
+    """Objects some planar, tilted or candidate-frame grasp lifts (None: planar sweep only)."""
     groups: int = 1
     points: int = 8
     """Pixels per object, each tried at the 18 angles."""
     tilted: int = 0
     """Tilted grasps per object no planar grasp lifts."""
+    frames: int = 0
+    """A learner's candidate frames per object no planar or tilted grasp lifts."""
 
     def rows(self) -> list[tuple[str, list[int]]]:
         """(name, objects liftable per round) of each ceiling swept, the widest last."""
         rows = [(f"ceiling, planar: some planar grasp lifts it at the start ({self.points} points x 18 angles)",
                  self.planar)]
         if self.any_pose is not None:
-            rows.append((f"ceiling, SE(3): ... or one of {self.tilted} tilted grasps (up to 60 deg)", self.any_pose))
+            tried = ([f"one of {self.tilted} tilted grasps (up to 60 deg)"] * bool(self.tilted)
+                     + [f"one of {self.frames} labeller frames"] * bool(self.frames))
+            rows.append((f"ceiling, SE(3): ... or {' or '.join(tried)}", self.any_pose))
         return rows
 
     def per_group(self, liftable: list[int] | None = None) -> np.ndarray:

@@ -5,7 +5,9 @@ pixels x the 18 bin-centre angles until a grasp lifts it (labelled by the grippe
 against the truth that it was this object). The objects none lifts bound every planar policy's
 declutter rate; the robot tests put this bound beside each number, the comparison a ceiling row.
 Where asked, an object no planar grasp lifts is then tried with sampled tilted grasps (approach
-up to 60 degrees from vertical, the random SE(3) policy's geometry): the SE(3) ceiling.
+up to 60 degrees from vertical, the random SE(3) policy's geometry), and then with a learner's
+candidate frames on the complete scene (privileged truth, e.g. S4G's labeller: its best-scored
+feasible frames on the object): the SE(3) ceiling.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.env import TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.random_policy import tilted_grasp
 
@@ -33,24 +36,45 @@ TILTED_DEPTH = 0.02
 @dataclass(frozen=True)
 class SweepJob:
     """What a sweeper sweeps: scene draws `seed + index` of `scene`, `points` pixels per object at
-    the 18 angles, then `tilted` sampled tilted grasps per object none of those lifted."""
+    the 18 angles, then `tilted` sampled tilted grasps per object none of those lifted, then up
+    to `frames` candidate frames of the privileged truth `frames_from` on it, best score first."""
 
     scene: str
     seed: int
     points: int
     tilted: int = 0
+    frames: int = 0
+    frames_from: str = ""
+    """A kind of privileged truth that a learner provides as candidate frames on the complete
+    scene (rotations, positions, score, object_index), e.g. S4G's labeller frames."""
+
+    def __post_init__(self) -> None:
+        if self.frames and not self.frames_from:
+            raise ValueError(f"frames = {self.frames} needs frames_from: the learner's frames to sweep")
+
+    @property
+    def se3(self) -> bool:
+        """Whether anything but planar grasps is swept."""
+        return bool(self.tilted or self.frames)
+
+    def key(self) -> dict[str, object]:
+        """What a ceiling cell is made from (the frames only where swept: older cells stay valid)."""
+        return {"points": self.points, "tilted": self.tilted,
+                **({"frames": self.frames, "frames_from": self.frames_from} if self.frames else {})}
 
 
 @dataclass(frozen=True)
 class SweptScene:
-    """One scene draw's sweep: objects, those some planar grasp lifts, those some planar or
-    tilted grasp lifts (equal where no tilted grasp was tried), and the grasps replayed."""
+    """One scene draw's sweep: objects, those some planar grasp lifts, those some planar, tilted
+    or candidate-frame grasp lifts (equal where none was tried), and the grasps replayed."""
 
     index: int
     objects: int
     planar: int
     any_pose: int
     grasps: int
+    by_frames: int = 0
+    """Objects only a candidate frame lifted."""
 
 
 @dataclass(frozen=True)
@@ -62,7 +86,9 @@ class OracleBound:
     attempts: int
     """Grasps the sweep replayed."""
     liftable_any_pose: int | None = None
-    """Objects some planar or tilted grasp lifts (None: no tilted sweep)."""
+    """Objects some planar, tilted or candidate-frame grasp lifts (None: planar sweep only)."""
+    by_frames: int = 0
+    """Objects only a candidate frame lifted."""
 
     @property
     def unliftable(self) -> Rate:
@@ -76,6 +102,7 @@ class OracleSweeper:
     def __init__(self, job: SweepJob):
         self.job = job
         self.env = TabletopGraspEnv(job.scene)
+        self.frames_of = privileged_provider(job.frames_from)(job.scene, self.env.world) if job.frames else None
 
     def run(self, index: int) -> SweptScene:
         """The sweep of episode `index`'s first scene."""
@@ -83,19 +110,25 @@ class OracleSweeper:
         env.reset(seed=job.seed + index)
         state = env.world.save()
         rng, tilted_rng = seeding.EPISODE_POLICY.rng(job.seed, index), TILTED_SWEEP.rng(job.seed, index)
-        objects = planar = any_pose = grasps = 0
+        objects = planar = any_pose = grasps = by_frames = 0
+        frames = None  # the candidate frames of the complete scene, made once where first needed
         for obj in list(env.world.objects):
             lifted, tries = _sweep_object(env, state, obj, job.points, rng)
-            if not lifted and job.tilted:
-                lifted_tilted, more = _sweep_tilted(env, state, obj, job.tilted, tilted_rng)
+            lifted_any = lifted
+            if not lifted_any and job.tilted:
+                lifted_any, more = _sweep_tilted(env, state, obj, job.tilted, tilted_rng)
                 tries += more
-            else:
-                lifted_tilted = lifted
-            objects, planar, any_pose, grasps = (objects + 1, planar + lifted, any_pose + lifted_tilted,
+            if not lifted_any and job.frames:
+                if frames is None:
+                    env.world.restore(state)
+                    frames = self.frames_of()
+                lifted_any, more = _sweep_frames(env, state, obj, frames, job.frames)
+                tries, by_frames = tries + more, by_frames + lifted_any
+            objects, planar, any_pose, grasps = (objects + 1, planar + lifted, any_pose + lifted_any,
                                                  grasps + tries)
         env.world.restore(state)
         env.world.discard(state)
-        return SweptScene(index, objects, planar, any_pose, grasps)
+        return SweptScene(index, objects, planar, any_pose, grasps, by_frames)
 
     def close(self) -> None:
         self.env.close()
@@ -106,21 +139,23 @@ ORACLE_POINTS = 8
 
 
 def oracle_bound(scene: str, episodes: int, seed: int, points: int = ORACLE_POINTS, progress: bool = True,
-                 pool: Pool | int = 1, tilted: int = 0) -> OracleBound:
+                 pool: Pool | int = 1, tilted: int = 0, frames: int = 0, frames_from: str = "") -> OracleBound:
     """For each object of each episode's first scene (seeds as `run_episodes`), replay planar
     grasps from the saved state at `points` pixels of the object (simulator segmentation) x the
     18 bin-centre angles, until one lifts it (gripper-sensed, and the truth says it was this
     object). Objects no such grasp lifts bound every planar policy's completion from above; in
     clutter it is the bound at the start (an object may become liftable once others are gone).
-    `tilted` > 0: each object none lifts is tried with that many tilted grasps (the SE(3) bound)."""
+    `tilted` > 0: each object none lifts is tried with that many tilted grasps, `frames` > 0: then
+    with up to that many of the `frames_from` candidate frames on it (the SE(3) bound)."""
     from tqdm import tqdm
 
-    sums = np.zeros(4, int)
-    for swept in tqdm(map_tasks(OracleSweeper, SweepJob(scene, seed, points, tilted), list(range(episodes)), pool),
+    job = SweepJob(scene, seed, points, tilted, frames, frames_from)
+    sums = np.zeros(5, int)
+    for swept in tqdm(map_tasks(OracleSweeper, job, list(range(episodes)), pool),
                       total=episodes, desc=f"oracle sweep: {scene}", unit="scene", disable=not progress, leave=False):
-        sums += (swept.objects, swept.planar, swept.grasps, swept.any_pose)
-    objects, planar, grasps, any_pose = map(int, sums)
-    return OracleBound(objects, planar, grasps, any_pose if tilted else None)
+        sums += (swept.objects, swept.planar, swept.grasps, swept.any_pose, swept.by_frames)
+    objects, planar, grasps, any_pose, by_frames = map(int, sums)
+    return OracleBound(objects, planar, grasps, any_pose if job.se3 else None, by_frames)
 
 
 def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.random.Generator) -> tuple[bool, int]:
@@ -169,3 +204,19 @@ def _sweep_tilted(env: TabletopGraspEnv, state: int, obj, tries: int, rng: np.ra
         if outcome.success and outcome.object_index == obj.index:
             return True, k + 1
     return False, tries
+
+
+def _sweep_frames(env: TabletopGraspEnv, state: int, obj, frames, tries: int) -> tuple[bool, int]:
+    """(lifted, grasps tried) of up to `tries` of the object's feasible candidate frames (score > 0),
+    best score first, each executed from the saved state as a pose grasp."""
+    from selfsup_grasp.core.grasps import PoseGrasp
+    from selfsup_grasp.sim.grasp import execute_action
+
+    mine = np.flatnonzero((frames.object_index == obj.index) & (frames.score > 0))
+    best = mine[np.argsort(-frames.score[mine], kind="stable")][:tries]
+    for k, i in enumerate(best):
+        env.world.restore(state)
+        outcome = execute_action(env.world, PoseGrasp(frames.positions[i], frames.rotations[i]), env.frame.depth)
+        if outcome.success and outcome.object_index == obj.index:
+            return True, k + 1
+    return False, len(best)

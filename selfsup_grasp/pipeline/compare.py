@@ -95,8 +95,17 @@ class CompareSpec:
     ceiling_tilted: int = added(0)
     """With `ceiling_points`: sampled tilted grasps per object no planar grasp lifts (approach up
     to 60 degrees from vertical): the SE(3) ceiling, a row of its own; 0: planar only."""
+    ceiling_frames: int = added(0)
+    """With `ceiling_points`: then up to this many of a learner's candidate frames per object
+    none lifted (`ceiling_frames_from`; best score first): part of the SE(3) ceiling."""
+    ceiling_frames_from: str = added("")
+    """The privileged truth the frames come from, e.g. "s4g-frames" (S4G's labeller frames on
+    the complete scene)."""
 
     def __post_init__(self) -> None:
+        if self.ceiling_frames and not self.ceiling_frames_from:
+            raise ConfigError(f"comparison {self.name!r}: ceiling_frames = {self.ceiling_frames} needs "
+                              f"ceiling_frames_from (the learner's frames to sweep, e.g. \"s4g-frames\")")
         names = [p.name for p in self.policies]
         if len(set(names)) != len(names):
             raise ConfigError(f"comparison {self.name!r}: policy names repeat: {names}")
@@ -219,8 +228,9 @@ def ceiling_cells(spec: CompareSpec, out: Path, table: CompareTable, progress: b
     from tqdm import tqdm
 
     folder = out / "cells" / "ceiling" / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
-    job = SweepJob(table.scene, table.seed, spec.ceiling_points, spec.ceiling_tilted)
-    key = {"points": job.points, "tilted": job.tilted, **cells.scene_key(table.scene)}
+    job = SweepJob(table.scene, table.seed, spec.ceiling_points, spec.ceiling_tilted, spec.ceiling_frames,
+                   spec.ceiling_frames_from)
+    key = {**job.key(), **cells.scene_key(table.scene)}
     records = {i: r for i in range(table.episodes) if (r := cells.stored(folder / f"{i}.json", key)) is not None}
     missing = [i for i in range(table.episodes) if i not in records]
     swept_scenes = map_tasks(OracleSweeper, job, missing, pool)
@@ -229,7 +239,8 @@ def ceiling_cells(spec: CompareSpec, out: Path, table: CompareTable, progress: b
         records[swept.index] = cells.store(folder / f"{swept.index}.json", key, **asdict(swept))
     column = [records[i] for i in range(table.episodes)]
     return Ceiling(table_label(table), [r["objects"] for r in column], [r["planar"] for r in column],
-                   [r["any_pose"] for r in column] if job.tilted else None, table.seeds, job.points, job.tilted)
+                   [r["any_pose"] for r in column] if job.se3 else None, table.seeds, job.points, job.tilted,
+                   job.frames)
 
 
 def table_label(table: CompareTable) -> str:
