@@ -46,7 +46,7 @@ def cmd_ceiling(args: argparse.Namespace) -> int:
     if args.frames and not args.frames_from:
         raise ConfigError(f"--frames {args.frames} needs --frames-from (the learner's frames, e.g. s4g-frames)")
     tried = ([f"one of {args.tilted} tilted grasps"] * bool(args.tilted)
-             + [f"one of {args.frames} {args.frames_from} frames"] * bool(args.frames))
+             + [f"one of {args.frames} candidate frames ({args.frames_from})"] * bool(args.frames))
     header = ["scene", "rounds (first scene of each)", "objects", "liftable by a planar grasp", "unliftable",
               "grasps replayed"] + [f"liftable by a planar or {' or '.join(tried)}"] * bool(tried)
     header += ["only a candidate frame lifts it"] * bool(args.frames)
@@ -61,7 +61,8 @@ def cmd_ceiling(args: argparse.Namespace) -> int:
                     + ((bound.by_frames,) if args.frames else ()))
     title = (f"Ceiling: {args.points} points per object x 18 angles"
              + (f", then {args.tilted} tilted grasps (up to 60 deg)" if args.tilted else "")
-             + (f", then up to {args.frames} {args.frames_from} frames (best score first)" if args.frames else "")
+             + (f", then up to {args.frames} candidate frames of {args.frames_from} (best score first)"
+                if args.frames else "")
              + (" where none lifted it" if tried else "") + ", replayed from each round's start")
     print(markdown_table(header, rows))
     if args.out:
