@@ -15,4 +15,5 @@ $S pinto-gupta stage stages_families_small --stage0 $F/stage0_pile --stage0 $F/s
 mkdir -p $OUT/compare && cp -rn $F/compare/cells $OUT/compare/   # the 20K net's episodes, as they were
 $S compare experiments/results/families_curve/compare.toml --path cnn20k=$F/cnn0/model.pt --path stages=$OUT \
     --out $OUT/compare --workers 2 --quiet
+cp $OUT/compare/{giga,comparison,taxonomy}.{md,csv} $OUT/stages.{md,csv} experiments/results/families_curve/
 python experiments/results/families_curve/curve.py
