@@ -1,6 +1,6 @@
 """The families' data-size curve from the committed GIGA tables: pile / packed GSR and DR of the
-patch CNN against the random family trials it saw, beside the SE(3) ceiling of the same rounds,
-and the 40K net after one stage of prior-sampled trials (a point of its own, not on the curve).
+patch CNN against the random family trials it saw, beside the SE(3) ceiling of the same rounds;
+beside the curve, the 40K net after one stage of prior-sampled trials and the shared head on 40K.
 
     python experiments/results/families_curve/curve.py    # writes curve.md / .csv / .png here
 
@@ -23,7 +23,12 @@ POINTS = [  # (family trials, the giga.csv that holds the row, the row's method)
     (20000, HERE / "giga.csv", "CNN stage 0 (10000 pile_train + 10000 packed_train trials)"),
     (40000, HERE / "giga.csv", "CNN stage 0 (20000 pile_train + 20000 packed_train trials)"),
 ]
-STAGED = (46000, HERE / "giga.csv", "CNN stage 1 (+ 3000 + 3000 prior-sampled family trials, Gamma = 3)")
+BESIDE = [  # (plotted at, the row's method, its label, its marker): points off the curve
+    (46000, "CNN stage 1 (+ 3000 + 3000 prior-sampled family trials, Gamma = 3)",
+     "20000 + 20000, + 3000 + 3000 by the prior (stage 1)", "s"),
+    (40000, "CNN stage 0, one shared head (20000 pile_train + 20000 packed_train trials)",
+     "20000 + 20000, one shared head", "D"),
+]
 SCENES = ("pile_test", "packed_test")
 
 
@@ -45,13 +50,15 @@ def _ceiling() -> dict[str, float]:
 
 
 def curve() -> list[dict[str, object]]:
-    """One row per (trials, scene): GSR and DR (mean, std over seed groups) and DR as % of the ceiling."""
+    """One row per (point, scene): GSR and DR (mean, std over seed groups) and DR as % of the ceiling."""
     ceiling, out = _ceiling(), []
-    for trials, path, method in [*POINTS, STAGED]:
+    entries = [(trials, path, method, f"{trials // 2} + {trials // 2}", True) for trials, path, method in POINTS]
+    entries += [(trials, HERE / "giga.csv", method, label, False) for trials, method, label, _ in BESIDE]
+    for trials, path, method, label, on_curve in entries:
         for scene in SCENES:
             row = next(r for r in _rows(path) if r["method"] == method and r["table"].startswith(scene))
             gsr, dr = _mean_std(row["GSR % (mean +- std over seeds)"]), _mean_std(row["DR % (mean +- std over seeds)"])
-            out.append({"family trials": trials, "staged": method == STAGED[2], "scene": scene,
+            out.append({"point": label, "family trials": trials, "on the curve": on_curve, "scene": scene,
                         "GSR %": gsr[0], "GSR std": gsr[1], "DR %": dr[0], "DR std": dr[1],
                         "DR % of the SE(3) ceiling": round(100 * dr[0] / ceiling[scene], 1),
                         "source": f"{path.parent.name}/{path.name}"})
@@ -66,9 +73,8 @@ def main() -> None:
         writer.writerows(rows)
     lines = ["| family trials (pile + packed) | pile GSR / DR | packed GSR / DR | pile DR, % of the SE(3) ceiling "
              "| packed DR, % of it |", "|---|---|---|---|---|"]
-    for trials, _, method in [*POINTS, STAGED]:
-        pile, packed = (next(r for r in rows if r["family trials"] == trials and r["scene"] == s) for s in SCENES)
-        label = f"{trials // 2} + {trials // 2}" if method != STAGED[2] else "20000 + 20000, + 3000 + 3000 by the prior"
+    for label in dict.fromkeys(r["point"] for r in rows):
+        pile, packed = (next(r for r in rows if r["point"] == label and r["scene"] == s) for s in SCENES)
         lines.append(f"| {label} | {pile['GSR %']:.1f} / {pile['DR %']:.1f} "
                      f"| {packed['GSR %']:.1f} / {packed['DR %']:.1f} | {pile['DR % of the SE(3) ceiling']} "
                      f"| {packed['DR % of the SE(3) ceiling']} |")
@@ -77,10 +83,11 @@ def main() -> None:
     with figure(HERE / "curve.png", 1, 2, figsize=(9, 3.6)) as (fig, axes):
         for ax, metric in zip(axes, ("GSR", "DR")):
             for scene, colour in zip(SCENES, ("tab:orange", "tab:blue")):
-                points = [r for r in rows if r["scene"] == scene and not r["staged"]]
-                staged = next(r for r in rows if r["scene"] == scene and r["staged"])
-                ax.errorbar([staged["family trials"]], [staged[f"{metric} %"]], yerr=[staged[f"{metric} std"]],
-                            fmt="s", capsize=3, color=colour, mfc="none", label=f"{scene}, after one stage")
+                points = [r for r in rows if r["scene"] == scene and r["on the curve"]]
+                for _, _, label, marker in BESIDE:
+                    r = next(r for r in rows if r["scene"] == scene and r["point"] == label)
+                    ax.errorbar([r["family trials"]], [r[f"{metric} %"]], yerr=[r[f"{metric} std"]], fmt=marker,
+                                capsize=3, color=colour, mfc="none", label=f"{scene}, {label.split(', ', 1)[1]}")
                 ax.errorbar([r["family trials"] for r in points], [r[f"{metric} %"] for r in points],
                             yerr=[r[f"{metric} std"] for r in points], fmt="o-", capsize=3, color=colour, label=scene)
                 if metric == "DR":
