@@ -80,7 +80,7 @@ def main() -> None:
                      f"| {packed['DR % of the SE(3) ceiling']} |")
     (HERE / "curve.md").write_text("\n".join(lines) + "\n")
     ceiling = _ceiling()
-    with figure(HERE / "curve.png", 1, 2, figsize=(9, 3.6)) as (fig, axes):
+    with figure(HERE / "curve.png", 1, 2, figsize=(9, 4.8), tight=False) as (fig, axes):
         for ax, metric in zip(axes, ("GSR", "DR")):
             for scene, colour in zip(SCENES, ("tab:orange", "tab:blue")):
                 points = [r for r in rows if r["scene"] == scene and r["on the curve"]]
@@ -95,8 +95,9 @@ def main() -> None:
             ax.set_xscale("log")
             ax.set_xlabel("random family trials (pile + packed)")
             ax.set_ylabel(f"{metric} % (mean +- std over 5 seed groups)")
-            ax.legend(fontsize=7)
         fig.suptitle("the patch CNN against the family trials it saw (GIGA's protocol)")
+        fig.legend(*axes[1].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=7)
+        fig.subplots_adjust(bottom=0.36, wspace=0.3)
     print((HERE / "curve.md").read_text())
 
 
