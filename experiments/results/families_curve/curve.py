@@ -5,7 +5,8 @@ beside the curve, the 40K net after one stage of prior-sampled trials and the sh
     python experiments/results/families_curve/curve.py    # writes curve.md / .csv / .png here
 
 Each point is a row of a committed `giga.csv` (mean +- std over GIGA's 5 seed groups); the
-ceiling is `experiments/results/ceiling/ceiling_se3.csv`. Nothing is measured here.
+ceiling is the widest measured, `experiments/results/ceiling/ceiling_frames.csv`. Nothing is
+measured here.
 """
 
 from __future__ import annotations
@@ -43,9 +44,10 @@ def _mean_std(text: str) -> tuple[float, float]:
 
 
 def _ceiling() -> dict[str, float]:
-    """Each scene's SE(3) ceiling: the share of its objects some grasp lifts at the start, %."""
-    rows = _rows(RESULTS / "ceiling" / "ceiling_se3.csv")
-    column = next(c for c in rows[0] if c.startswith("liftable by a planar or"))
+    """Each scene's widest SE(3) ceiling: the share of its objects some planar, tilted or labeller
+    grasp lifts at the start, %."""
+    rows = _rows(RESULTS / "ceiling" / "ceiling_frames.csv")
+    column = next(c for c in rows[0] if c.startswith("by a planar or tilted grasp or one of"))
     return {row["scene"]: float(re.match(r"([\d.]+)%", row[column]).group(1)) for row in rows}
 
 
