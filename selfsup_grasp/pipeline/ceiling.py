@@ -162,7 +162,6 @@ def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.r
     """(lifted, grasps tried) of the sweep over one object."""
     from selfsup_grasp.core.geometry import backproject
     from selfsup_grasp.core.grasps import PlanarGrasp
-    from selfsup_grasp.sim.grasp import execute_action
 
     frame, camera = env.frame, env.scene_spec.camera
     rows, cols = np.nonzero(frame.segmentation == obj.body)
@@ -174,11 +173,8 @@ def _sweep_object(env: TabletopGraspEnv, state: int, obj, points: int, rng: np.r
     tries = 0
     for (u, v), (x, y, _) in zip(pixels, xyz):
         for b in range(ANGLE_BINS):
-            env.world.restore(state)
-            grasp = PlanarGrasp(float(u), float(v), float(x), float(y), float(bin_centre(b)))
-            outcome = execute_action(env.world, grasp, frame.depth)
             tries += 1
-            if outcome.success and outcome.object_index == obj.index:
+            if _lifts(env, state, obj, PlanarGrasp(float(u), float(v), float(x), float(y), float(bin_centre(b)))):
                 return True, tries
     return False, tries
 
@@ -188,7 +184,6 @@ def _sweep_tilted(env: TabletopGraspEnv, state: int, obj, tries: int, rng: np.ra
     uniform on the cap up to MAX_TILT_DEG, random heading and closing direction, the TCP
     TILTED_DEPTH past the surface, its pads off the table."""
     from selfsup_grasp.core.geometry import backproject
-    from selfsup_grasp.sim.grasp import execute_action
 
     frame, camera = env.frame, env.scene_spec.camera
     rows, cols = np.nonzero(frame.segmentation == obj.body)
@@ -198,10 +193,7 @@ def _sweep_tilted(env: TabletopGraspEnv, state: int, obj, tries: int, rng: np.ra
         i = rng.integers(len(rows))
         pixel = np.array([[cols[i], rows[i]]])
         surface = backproject(frame.depth, camera.intrinsics, camera.world_from_camera, pixel)[0]
-        grasp = tilted_grasp(rng, surface, math.radians(MAX_TILT_DEG), TILTED_DEPTH)
-        env.world.restore(state)
-        outcome = execute_action(env.world, grasp, frame.depth)
-        if outcome.success and outcome.object_index == obj.index:
+        if _lifts(env, state, obj, tilted_grasp(rng, surface, math.radians(MAX_TILT_DEG), TILTED_DEPTH)):
             return True, k + 1
     return False, tries
 
@@ -210,13 +202,20 @@ def _sweep_frames(env: TabletopGraspEnv, state: int, obj, frames, tries: int) ->
     """(lifted, grasps tried) of up to `tries` of the object's feasible candidate frames (score > 0),
     best score first, each executed from the saved state as a pose grasp."""
     from selfsup_grasp.core.grasps import PoseGrasp
-    from selfsup_grasp.sim.grasp import execute_action
 
     mine = np.flatnonzero((frames.object_index == obj.index) & (frames.score > 0))
     best = mine[np.argsort(-frames.score[mine], kind="stable")][:tries]
     for k, i in enumerate(best):
-        env.world.restore(state)
-        outcome = execute_action(env.world, PoseGrasp(frames.positions[i], frames.rotations[i]), env.frame.depth)
-        if outcome.success and outcome.object_index == obj.index:
+        if _lifts(env, state, obj, PoseGrasp(frames.positions[i], frames.rotations[i])):
             return True, k + 1
     return False, len(best)
+
+
+def _lifts(env: TabletopGraspEnv, state: int, obj, grasp) -> bool:
+    """Whether `grasp`, replayed from the saved state, lifts this object (gripper-sensed, and the
+    truth says it was this object)."""
+    from selfsup_grasp.sim.grasp import execute_action
+
+    env.world.restore(state)
+    outcome = execute_action(env.world, grasp, env.frame.depth)
+    return bool(outcome.success and outcome.object_index == obj.index)

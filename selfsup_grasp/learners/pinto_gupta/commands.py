@@ -66,7 +66,7 @@ def cmd_stage(args: argparse.Namespace) -> int:
 
     spec = StagesSpec.load(args.config)
     if args.stage0:
-        spec = replace(spec, stage0=args.stage0[0] if len(args.stage0) == 1 else args.stage0)
+        spec = replace(spec, stage0=args.stage0)
     summaries = run_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     header = ["stage", "trials (valid)", "success (gripper-sensed)", "hard negatives", "val balanced acc", "model"]
     rows = [(s.stage, s.valid_trials or "-", str(Rate(s.successes, s.valid_trials)),

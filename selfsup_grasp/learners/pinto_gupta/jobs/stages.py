@@ -89,7 +89,7 @@ def stage_campaigns(spec: StagesSpec, k: int, model: str | None) -> dict[str, Ca
     return campaigns
 
 
-def hard_negatives(folders: list[Path], threshold: float = 0.5) -> tuple[int, int, int]:
+def stage_counts(folders: list[Path], threshold: float = 0.5) -> tuple[int, int, int]:
     """(failed trials the chooser scored above `threshold`, successes, valid trials) of campaigns."""
     counts = []
     for folder in folders:
@@ -102,7 +102,7 @@ def hard_negatives(folders: list[Path], threshold: float = 0.5) -> tuple[int, in
 
 @dataclass(frozen=True)
 class StageSummary:
-    """What one stage made: its campaign, its model and the figures of both."""
+    """What one stage made: its campaigns, its model and the figures of both."""
 
     stage: int
     campaigns: tuple[Path, ...]
@@ -145,7 +145,7 @@ def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True, pool: P
                              preset=spec.preset, epochs=spec.epochs[k], seed=spec.seed, init_from=model)
         metrics = train(config, progress=progress)
         model = str(stage_dir / "model" / "model.pt")
-        hard, successes, valid = hard_negatives(folders)
+        hard, successes, valid = stage_counts(folders)
         summaries.append(StageSummary(k, tuple(folders), Path(model), hard, successes, valid,
                                       float(metrics.get("val_balanced_accuracy", float("nan")))))
     return summaries
