@@ -1,5 +1,6 @@
 """Stage k: trials drawn from the previous net's prior; staged runs resume and aggregate."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -86,6 +87,16 @@ def test_a_stage_on_two_families_splits_its_trials_and_weights_each_campaign(tmp
     assert 0 <= summaries[1].successes <= 21 and summaries[0].valid_trials == 40
     meta = load_model(stage1 / "model" / "model.pt")[1]
     assert meta["data_weights"] == [1.0, 1.0, 3.0, 3.0] and len(meta["trained_on"]) == 4
+
+    trained = str(tmp_path / "run" / "stage0" / "model" / "model.pt")  # a stage 0 trained elsewhere, given
+    reused = run_stages(replace(spec, trials=[40], epochs=[1], stage0_model=trained), tmp_path / "again",
+                        progress=False)
+    assert reused[0].model == Path(trained) and not (tmp_path / "again" / "stage0" / "model").exists()
+    assert reused[0].val_balanced_accuracy == load_model(trained)[1]["val"]["balanced_accuracy"]
+    with pytest.raises(ConfigError, match=r"stage0_model .*trained on .*not on the stage0 campaigns"):
+        run_stages(replace(spec, stage0=stage0[:1], stage0_model=trained), tmp_path / "wrong", progress=False)
+    with pytest.raises(ValueError, match="needs the stage0 campaigns"):
+        replace(spec, stage0=None, stage0_model=trained)
 
 
 def test_stages_refuse_the_novel_test_objects(tmp_path):

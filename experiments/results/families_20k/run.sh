@@ -1,6 +1,8 @@
 #!/bin/bash
 # The family data point of issue 38: 10K + 10K random planar trials on GIGA's training families,
 # the small preset's 18-head CNN on both, GIGA's protocol on the novel-object test rounds.
+# families_curve/run.sh and families_100k/run.sh grow the same stores (to 20000, then 50000
+# trials each) and train on all of them: run the three in that order.
 set -euo pipefail
 S=${SELFSUP:-selfsup-grasp}
 OUT=${1:-runs/families_20k}

@@ -5,7 +5,8 @@
 # Gamma = 3); the shared head on the same 40K; then GIGA's protocol on the novel-object rounds for
 # the 20K net, the 40K net, stage 1 and the shared head, paired on the same rounds (the 20K
 # net's episode cells reused from families_20k).
-# Run experiments/results/families_20k/run.sh first: its net is the 20K point.
+# Run experiments/results/families_20k/run.sh first: its net is the 20K point; and this one before
+# experiments/results/families_100k/run.sh, which grows the same stores to 50000 trials each.
 set -euo pipefail
 S=${SELFSUP:-selfsup-grasp}
 F=${FAMILIES:-runs/families_20k}

@@ -67,6 +67,8 @@ def cmd_stage(args: argparse.Namespace) -> int:
     spec = StagesSpec.load(args.config)
     if args.stage0:
         spec = replace(spec, stage0=args.stage0)
+    if args.stage0_model:
+        spec = replace(spec, stage0_model=args.stage0_model)
     summaries = run_stages(spec, args.out, progress=not args.quiet, pool=pool_of(args, args.workers))
     header = ["stage", "trials (valid)", "success (gripper-sensed)", "hard negatives", "val balanced acc", "model"]
     rows = [(s.stage, s.valid_trials or "-", str(Rate(s.successes, s.valid_trials)),
@@ -182,6 +184,7 @@ def add_commands(root: Commands) -> None:
     p.add_argument("config", help="stages TOML (experiments/stages_small.toml)")
     p.add_argument("--stage0", action="append",
                    help="an existing stage-0 campaign folder, in place of the file's (repeatable: one per family)")
+    p.add_argument("--stage0-model", help="a model trained on exactly the stage-0 campaigns: stage 1 starts from it")
     add_out(p)
     add_pool(p, 2)
     add_quiet(p)

@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
-from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, train
+from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, load_model, train
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.workers import Pool
@@ -44,8 +44,13 @@ class StagesSpec:
     stage_scenes: list[str | list[str]] | None = None
     """A scene (or scenes) per stage (e.g. new training objects in later stages); default: `scene`."""
     roi: RoiSettings = field(default_factory=RoiSettings)
+    stage0_model: str | None = added(None)
+    """A model already trained on exactly the `stage0` campaigns (e.g. by `pinto-gupta train`):
+    stage 1 starts from it instead of training stage 0 again."""
 
     def __post_init__(self) -> None:
+        if self.stage0_model and not self.stage0:
+            raise ValueError(f"stage0_model {self.stage0_model!r} needs the stage0 campaigns it was trained on")
         if not self.trials or len(self.trials) != len(self.epochs):
             raise ValueError(f"trials and epochs need one entry per stage, got {self.trials} and {self.epochs}")
         if self.stage_scenes is not None and len(self.stage_scenes) != len(self.trials):
@@ -139,13 +144,27 @@ def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True, pool: P
                 folders.append(stage_dir / name)
         data += [(folder, k) for folder in folders]
         used = data if spec.aggregate else [(folder, k) for folder in folders]
-        config = TrainConfig(data=tuple(str(folder) for folder, _ in used), out=str(stage_dir / "model"),
-                             data_weights=tuple(1.0 if stage == 0 or not spec.aggregate else spec.gamma
-                                                for _, stage in used),
-                             preset=spec.preset, epochs=spec.epochs[k], seed=spec.seed, init_from=model)
-        metrics = train(config, progress=progress)
-        model = str(stage_dir / "model" / "model.pt")
+        if k == 0 and spec.stage0_model:
+            model, accuracy = spec.stage0_model, _trained_stage0(spec.stage0_model, folders)
+        else:
+            config = TrainConfig(data=tuple(str(folder) for folder, _ in used), out=str(stage_dir / "model"),
+                                 data_weights=tuple(1.0 if stage == 0 or not spec.aggregate else spec.gamma
+                                                    for _, stage in used),
+                                 preset=spec.preset, epochs=spec.epochs[k], seed=spec.seed, init_from=model)
+            metrics = train(config, progress=progress)
+            model, accuracy = str(stage_dir / "model" / "model.pt"), metrics.get("val_balanced_accuracy")
         hard, successes, valid = stage_counts(folders)
         summaries.append(StageSummary(k, tuple(folders), Path(model), hard, successes, valid,
-                                      float(metrics.get("val_balanced_accuracy", float("nan")))))
+                                      float(accuracy if accuracy is not None else float("nan"))))
     return summaries
+
+
+def _trained_stage0(model: str, folders: list[Path]) -> float | None:
+    """The given stage-0 model's validation balanced accuracy (its saved epoch), once it is known
+    to be trained on exactly the stage-0 campaigns."""
+    meta = load_model(model)[1]
+    trained_on = [Path(folder) for folder in meta.get("trained_on", [])]
+    if [f.resolve() for f in trained_on] != [f.resolve() for f in folders]:
+        raise ConfigError(f"stage0_model {model}: trained on {[str(f) for f in trained_on]}, not on the stage0 "
+                          f"campaigns {[str(f) for f in folders]}")
+    return meta.get("val", {}).get("balanced_accuracy")
