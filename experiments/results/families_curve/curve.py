@@ -107,7 +107,7 @@ def main() -> None:
                 for _, _, _, label, marker in BESIDE:
                     r = next(r for r in rows if r["scene"] == scene and r["point"] == label)
                     ax.errorbar([r["family trials"]], [r[f"{metric} %"]], yerr=[r[f"{metric} std"]], fmt=marker,
-                                capsize=3, color=colour, mfc="none", label=f"{scene}, {label.split(', ', 1)[1]}")
+                                capsize=3, color=colour, mfc="none", label=f"{scene}, {label}")
                 if metric == "DR":
                     ax.axhline(ceiling[scene], color=colour, ls="--", lw=1, label=f"{scene} SE(3) ceiling")
             ax.set_xscale("log")
