@@ -10,6 +10,7 @@ Every step is resumable: a finished campaign or model is reused, a partial one c
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -152,14 +153,13 @@ def run_stages(spec: StagesSpec, out: str | Path, progress: bool = True, pool: P
                                                     for _, stage in used),
                                  preset=spec.preset, epochs=spec.epochs[k], seed=spec.seed, init_from=model)
             metrics = train(config, progress=progress)
-            model, accuracy = str(stage_dir / "model" / "model.pt"), metrics.get("val_balanced_accuracy")
+            model, accuracy = str(stage_dir / "model" / "model.pt"), metrics.get("val_balanced_accuracy", math.nan)
         hard, successes, valid = stage_counts(folders)
-        summaries.append(StageSummary(k, tuple(folders), Path(model), hard, successes, valid,
-                                      float(accuracy if accuracy is not None else float("nan"))))
+        summaries.append(StageSummary(k, tuple(folders), Path(model), hard, successes, valid, float(accuracy)))
     return summaries
 
 
-def _trained_stage0(model: str, folders: list[Path]) -> float | None:
+def _trained_stage0(model: str, folders: list[Path]) -> float:
     """The given stage-0 model's validation balanced accuracy (its saved epoch), once it is known
     to be trained on exactly the stage-0 campaigns."""
     meta = load_model(model)[1]
@@ -167,4 +167,4 @@ def _trained_stage0(model: str, folders: list[Path]) -> float | None:
     if [f.resolve() for f in trained_on] != [f.resolve() for f in folders]:
         raise ConfigError(f"stage0_model {model}: trained on {[str(f) for f in trained_on]}, not on the stage0 "
                           f"campaigns {[str(f) for f in folders]}")
-    return meta.get("val", {}).get("balanced_accuracy")
+    return meta.get("val", {}).get("balanced_accuracy", math.nan)
