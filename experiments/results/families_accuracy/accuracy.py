@@ -3,10 +3,10 @@ family test sets (balanced test accuracy, ROC AUC, and at the oracle points how 
 angle lifts), paired along the curves; each net's training log set against the committed one.
 
     python experiments/results/families_accuracy/accuracy.py runs/families_accuracy
-    # writes accuracy.md / .csv / .png, paired.md / .csv and fingerprints.md here
+    # writes accuracy.md / .csv / .png, paired.md / .csv and repeat.md / .csv here
 
-GSR / DR beside each net come from the committed GIGA tables (families_curve/curve.csv, and this
-folder's giga.csv for the net first made here); nothing of them is measured here.
+GSR / DR beside each net are this folder's giga.csv (run.sh's compare, the same nets); the committed
+nets' (families_curve/curve.csv) beside them in repeat.md. Nothing of them is measured here.
 """
 
 from __future__ import annotations
@@ -39,22 +39,28 @@ class Net:
     curve: str
     log: Path | None
     """The committed training log of the net this one makes again (None: first made here)."""
-    point: str
-    """Its row in families_curve/curve.csv, or its method in this folder's giga.csv."""
+    committed: str | None
+    """The committed net's row in families_curve/curve.csv (None: first made here)."""
+
+    @property
+    def method(self) -> str:
+        """Its row in this folder's giga.csv (compare.toml)."""
+        half = f"{self.trials // 2} pile_train + {self.trials // 2} packed_train trials"
+        head = {"18 heads": "", "one shared head": ", one shared head", "18 heads, RGB-D": ", RGB-D",
+                "one shared head, RGB-D": ", one shared head, RGB-D"}[self.curve]
+        return f"CNN stage 0{head} ({half})"
 
 
+CURVE, BIG = RESULTS / "families_curve", RESULTS / "families_100k"
 NETS = (
     Net("cnn10k", 10000, "18 heads", None, "5000 + 5000"),
     Net("cnn20k", 20000, "18 heads", RESULTS / "families_20k" / "cnn0_log.csv", "10000 + 10000"),
-    Net("cnn40k", 40000, "18 heads", RESULTS / "families_curve" / "stage0_log.csv", "20000 + 20000"),
-    Net("cnn100k", 100000, "18 heads", RESULTS / "families_100k" / "cnn100k_log.csv", "50000 + 50000"),
-    Net("shared40k", 40000, "one shared head", RESULTS / "families_curve" / "shared40k_log.csv",
-        "20000 + 20000, one shared head"),
-    Net("shared100k", 100000, "one shared head", RESULTS / "families_100k" / "shared100k_log.csv",
-        "50000 + 50000, one shared head"),
-    Net("cnn100k_rgbd", 100000, "18 heads, RGB-D", None,
-        "CNN stage 0, RGB-D (50000 pile_train + 50000 packed_train trials)"),
-    Net("shared100k_rgbd", 100000, "one shared head, RGB-D", RESULTS / "families_100k" / "shared100k_rgbd_log.csv",
+    Net("cnn40k", 40000, "18 heads", CURVE / "stage0_log.csv", "20000 + 20000"),
+    Net("cnn100k", 100000, "18 heads", BIG / "cnn100k_log.csv", "50000 + 50000"),
+    Net("shared40k", 40000, "one shared head", CURVE / "shared40k_log.csv", "20000 + 20000, one shared head"),
+    Net("shared100k", 100000, "one shared head", BIG / "shared100k_log.csv", "50000 + 50000, one shared head"),
+    Net("cnn100k_rgbd", 100000, "18 heads, RGB-D", None, None),
+    Net("shared100k_rgbd", 100000, "one shared head, RGB-D", BIG / "shared100k_rgbd_log.csv",
         "50000 + 50000, one shared head, RGB-D"),
 )
 PAIRS = (  # (A, B): B against A on the same test points
@@ -100,39 +106,41 @@ def fingerprint(net_folder: Path, committed: Path | None) -> str:
     return f"differs from {where} from epoch {k + 1}"
 
 
-def giga_figures() -> dict[str, dict[str, str]]:
-    """net point -> {family: 'GSR / DR'} from the committed tables."""
-    out: dict[str, dict[str, str]] = {}
-    with (RESULTS / "families_curve" / "curve.csv").open(newline="") as f:
+def _gsr_dr(gsr: str, dr: str) -> str:
+    return f"{float(gsr.split('+-')[0]):.1f} / {float(dr.split('+-')[0]):.1f}"
+
+
+def giga_figures() -> tuple[dict[str, dict[str, str]], dict[str, dict[str, str]]]:
+    """(these nets: method -> {family: 'GSR / DR'} from this folder's giga.csv, the committed nets:
+    point -> the same from families_curve/curve.csv)."""
+    here: dict[str, dict[str, str]] = {}
+    with (HERE / "giga.csv").open(newline="") as f:
         for r in csv.DictReader(f):
-            gsr_dr = f"{float(r['GSR %']):.1f} / {float(r['DR %']):.1f}"
-            out.setdefault(r["point"], {})[r["scene"].split("_")[0]] = gsr_dr
-    giga = HERE / "giga.csv"
-    if giga.exists():
-        with giga.open(newline="") as f:
-            for r in csv.DictReader(f):
-                gsr, dr = (r[c].split("+-")[0].strip() for c in ("GSR % (mean +- std over seeds)",
-                                                                  "DR % (mean +- std over seeds)"))
-                out.setdefault(r["method"], {})[r["table"].split("_")[0]] = f"{gsr} / {dr}"
-    return out
+            here.setdefault(r["method"], {})[r["table"].split("_")[0]] = _gsr_dr(
+                r["GSR % (mean +- std over seeds)"], r["DR % (mean +- std over seeds)"])
+    committed: dict[str, dict[str, str]] = {}
+    with (CURVE / "curve.csv").open(newline="") as f:
+        for r in csv.DictReader(f):
+            committed.setdefault(r["point"], {})[r["scene"].split("_")[0]] = _gsr_dr(r["GSR %"], r["DR %"])
+    return here, committed
 
 
 def main(run: Path) -> None:
     tests = {family: run / f"test_{family}" for family in FAMILIES}
     scores = {(net.name, family): score(run / "nets" / net.name, tests[family])
               for net in NETS for family in FAMILIES}
-    giga = giga_figures()
+    here, committed = giga_figures()
     header = ["net", "family trials", *(f"{family}: {what}" for family in FAMILIES
                                         for what in ("test accuracy", "ROC AUC", "best angle lifts (oracle points)",
-                                                     "GSR / DR")), "training log"]
+                                                     "GSR / DR"))]
     rows = []
     for net in NETS:
         row: list[object] = [f"{net.curve}, {net.trials // 1000}K", net.trials]
         for family in FAMILIES:
             s = scores[net.name, family]
             lifts = Rate(int(s.best_angle.sum()), len(s.best_angle))
-            row += [str(s.accuracy), f"{s.auc:.3f}", str(lifts), giga.get(net.point, {}).get(family, "-")]
-        rows.append((*row, fingerprint(run / "nets" / net.name, net.log)))
+            row += [str(s.accuracy), f"{s.auc:.3f}", str(lifts), here[net.method][family]]
+        rows.append(row)
     bounds = []
     for family in FAMILIES:
         oracle = load_testset(tests[family])[1]
@@ -153,9 +161,14 @@ def main(run: Path) -> None:
     write_table(HERE, "paired", ["nets", *(f"{family}: {what}" for family in FAMILIES
                                            for what in ("test accuracy", "best angle lifts"))], paired,
                 title="Paired on the same test points and oracle points (exact McNemar on the disagreements).")
-    (HERE / "fingerprints.md").write_text("\n".join(
-        ["| net | its training log against the committed one |", "|---|---|",
-         *(f"| {net.name} | {fingerprint(run / 'nets' / net.name, net.log)} |" for net in NETS)]) + "\n")
+    write_table(HERE, "repeat", ["net", *(f"{family} GSR / DR: {which}" for family in FAMILIES
+                                          for which in ("committed", "made again")), "training log"],
+                [(f"{net.curve}, {net.trials // 1000}K",
+                  *(x for family in FAMILIES for x in (committed[net.committed][family] if net.committed else "-",
+                                                       here[net.method][family])),
+                  fingerprint(run / "nets" / net.name, net.log)) for net in NETS],
+                title="The same recipe twice: the committed nets' GIGA figures and those of the nets made again "
+                      "here (the same trials and command, another processor).")
     with figure(HERE / "accuracy.png", 1, 2, figsize=(9, 4.2)) as (fig, axes):
         for ax, what in zip(axes, ("test accuracy", "best angle lifts")):
             for family, colour in zip(FAMILIES, ("tab:orange", "tab:blue")):
