@@ -172,7 +172,8 @@ def main(run: Path) -> None:
     with figure(HERE / "accuracy.png", 1, 2, figsize=(9, 4.2)) as (fig, axes):
         for ax, what in zip(axes, ("test accuracy", "best angle lifts")):
             for family, colour in zip(FAMILIES, ("tab:orange", "tab:blue")):
-                for curve, style in (("18 heads", "o-"), ("one shared head", "D--")):
+                for curve, style in (("18 heads", "o-"), ("one shared head", "D--"), ("18 heads, RGB-D", "X"),
+                                     ("one shared head, RGB-D", "P")):
                     points = [n for n in NETS if n.curve == curve]
                     values = [100 * (scores[n.name, family].accuracy.value if what == "test accuracy"
                                      else scores[n.name, family].best_angle.mean()) for n in points]

@@ -2,12 +2,13 @@
 # The families' data-size curve in test accuracy (issue 38): a balanced novel-object test set on
 # each family (pile_test, packed_test: 1000 points, 300 of them replayed at all 18 angles), and every
 # net of the GSR / DR curve (families_curve/curve.md) made again the way it was made - the two random
-# family campaigns grown in place to 5000, 10000, 20000 and 50000 trials each, the same train
-# command on all of them at each point - then scored on both test sets. Each net's training log is
-# set against the committed one (fingerprints.md): equal logs, equal nets, so its test accuracy
-# belongs beside the GSR / DR committed for it. New here: the 18 heads on RGB-D at 100K, and under
-# GIGA's protocol paired against the 18 heads on RGB (compare.toml). ~100 min on 2 cores.
-# Resumable: a campaign resumes by itself, a net already made is kept.
+# family campaigns grown in place to 5000, 10000, 20000 and 50000 trials each (the stores of
+# families_20k/, families_curve/ and families_100k/, from nothing), the same train command on all of
+# them at each point - then scored on both test sets. Each net's training log is set against the
+# committed one (repeat.md): on another processor torch's kernels give other weights, so every net
+# also runs GIGA's protocol again (compare.toml), with random planar as the simulation's fingerprint.
+# New here: the 18 heads on RGB-D at 100K. 91 min on 2 cores (AMD EPYC, 2026-12-23).
+# Resumable: a campaign resumes by itself, a net cut short resumes from its checkpoint.
 set -euo pipefail
 S=${SELFSUP:-selfsup-grasp}
 F=${FAMILIES:-runs/families_20k}
@@ -19,8 +20,9 @@ for family in pile packed; do
 done
 net() {  # net NAME [train options]: the train command of the curve's points, on all of both stores
   local name=$1; shift
-  [ -f $OUT/nets/$name/model.pt ] || $S pinto-gupta train --data $F/stage0_pile --data $F/stage0_packed \
-      --out $OUT/nets/$name --quiet "$@"
+  # trained to its end: kept (train refuses a run folder once its stores have grown); cut short: resumed
+  [ -f $OUT/nets/$name/trained ] || { $S pinto-gupta train --data $F/stage0_pile --data $F/stage0_packed \
+      --out $OUT/nets/$name --quiet "$@" && touch $OUT/nets/$name/trained; }
 }
 grow() {  # grow N: both family campaigns to N random trials each
   for family in pile packed; do
