@@ -39,3 +39,8 @@ $S compare $HERE/compare.toml --path nets=$OUT/nets --out $OUT/compare --workers
 cp $OUT/compare/{giga,comparison,taxonomy}.{md,csv} $HERE/
 cp $OUT/nets/cnn100k_rgbd/log.csv $HERE/cnn100k_rgbd_log.csv; cp $OUT/nets/cnn100k_rgbd/curve.png $HERE/cnn100k_rgbd_curve.png
 python $HERE/accuracy.py $OUT
+# the best method's spread over training seeds (seed 0 is shared100k_rgbd; its episodes reused)
+for seed in 1 2; do net shared100k_rgbd_seed$seed --heads shared --input rgbd --seed $seed; done
+mkdir -p $OUT/compare_seeds && cp -rn $OUT/compare/cells $OUT/compare_seeds/
+$S compare $HERE/compare.toml --variant seeds --path nets=$OUT/nets --out $OUT/compare_seeds --workers 2 --quiet
+for f in md csv; do cp $OUT/compare_seeds/comparison.$f $HERE/comparison_seeds.$f; cp $OUT/compare_seeds/giga.$f $HERE/giga_seeds.$f; done
