@@ -76,16 +76,18 @@ LOGGED = ("epoch", "train_loss", "val_accuracy", "val_balanced_accuracy")
 class Score:
     correct: np.ndarray
     """Per test point: the executed angle's head right at 0.5."""
-    accuracy: Rate
     auc: float
     best_angle: np.ndarray
     """Per oracle point: the net's best angle lifted."""
 
+    @property
+    def accuracy(self) -> Rate:
+        return Rate(int(self.correct.sum()), len(self.correct))
 
-def score(net_folder: Path, test: Path) -> Score:
+
+def score(net_folder: Path, test: Path, oracle: dict[int, np.ndarray]) -> Score:
     report, scores, samples, _ = score_model(net_folder / "model.pt", test)
-    oracle = load_testset(test)[1]
-    return Score(report.correct, report.accuracy, report.auc, oracle_correct(scores, samples, oracle))
+    return Score(report.correct, report.auc, oracle_correct(scores, samples, oracle))
 
 
 def fingerprint(net_folder: Path, committed: Path | None) -> str:
@@ -127,7 +129,8 @@ def giga_figures() -> tuple[dict[str, dict[str, str]], dict[str, dict[str, str]]
 
 def main(run: Path) -> None:
     tests = {family: run / f"test_{family}" for family in FAMILIES}
-    scores = {(net.name, family): score(run / "nets" / net.name, tests[family])
+    oracles = {family: load_testset(tests[family])[1] for family in FAMILIES}
+    scores = {(net.name, family): score(run / "nets" / net.name, tests[family], oracles[family])
               for net in NETS for family in FAMILIES}
     here, committed = giga_figures()
     header = ["net", "family trials", *(f"{family}: {what}" for family in FAMILIES
@@ -143,8 +146,7 @@ def main(run: Path) -> None:
         rows.append(row)
     bounds = []
     for family in FAMILIES:
-        oracle = load_testset(tests[family])[1]
-        outcomes = np.array(list(oracle.values()))
+        outcomes = np.array(list(oracles[family].values()))
         bounds.append(f"{family}: any angle lifts at {Rate(int(outcomes.any(axis=1).sum()), len(outcomes))} of the "
                       f"oracle points, a random angle at {100 * outcomes.mean():.1f}%")
     title = ("The families' data-size curve in test accuracy: balanced novel-object test sets (1000 points each, "
