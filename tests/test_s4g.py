@@ -21,11 +21,19 @@ from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.core.gripper_boxes import GripperBoxes, check_frames, flip, rotation_distance
 from selfsup_grasp.data.trial_store import StoreError
-from selfsup_grasp.learners.s4g.jobs.agreement import run_agreement
+from selfsup_grasp.learners.s4g.jobs.agreement import run_agreement, run_tolerance, tolerance_tables
 from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, SceneLabeller, object_identity, run_labels
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import LabelSettings, object_grasps, scene_frames
-from selfsup_grasp.learners.s4g.net import LOSS_WEIGHTS, PRESETS, S4GNet, gram_schmidt, s4g_loss
+from selfsup_grasp.learners.s4g.net import (
+    DEPTH_BINS,
+    LOSS_WEIGHTS,
+    PRESETS,
+    S4GNet,
+    anchored_offsets,
+    gram_schmidt,
+    s4g_loss,
+)
 from selfsup_grasp.learners.s4g.policy import S4GPolicy
 from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_clouds, load_model, save_model, train
@@ -205,6 +213,10 @@ def test_wrong_model_files_are_clear_errors(tmp_path):
     assert load_model(tmp_path / "model.pt")[0].preset.name == "small"
     with pytest.raises(ConfigError, match="preset 'small', asked for preset 'paper'"):
         load_model(tmp_path / "model.pt", preset="paper")
+    with pytest.raises(ConfigError, match="'anchored' grasp head, asked for the 'free' head"):
+        load_model(tmp_path / "model.pt", head="free")
+    save_model(S4GNet("small", head="free"), tmp_path / "free.pt", {})
+    assert load_model(tmp_path / "free.pt")[0].head == "free"
     torch.save({"state": {}}, tmp_path / "other.pt")
     with pytest.raises(ConfigError, match="not an S4G model"):
         load_model(tmp_path / "other.pt")
@@ -227,6 +239,36 @@ def test_rotation_head_and_loss():
     # 1 cm on each axis, in cm^2, times its weight
     assert parts["translation"] == pytest.approx(3.0 * LOSS_WEIGHTS["translation"], rel=1e-5)
     assert rotation_distance(rotations[:n].numpy(), flipped[0].numpy()).max() < 1e-3
+
+
+def test_the_anchored_head_places_the_centre_from_the_point_in_the_grasps_frame():
+    """The anchored grasp: TCP = point + depth along the approach + offset along the closing
+    line. A prediction that equals a label costs nothing, in either of the gripper's flips (the
+    closing offset changes sign with the flip); the depth is a class, the closing offset cm^2."""
+    torch.manual_seed(0)
+    n = 6
+    rotations = gram_schmidt(torch.randn(1, n, 6))
+    along = torch.as_tensor(DEPTH_BINS[[0, 2, 4, 5, 7, 9]], dtype=torch.float32)[None]
+    closing = torch.linspace(-0.02, 0.02, n)[None]
+    offsets = anchored_offsets(rotations, along, closing)
+    local = torch.einsum("bnji,bnj->bni", rotations, offsets)  # the offset in the grasp's own frame
+    assert torch.allclose(local, torch.stack([along, closing, torch.zeros_like(along)], -1), atol=1e-6)
+    depth = torch.full((1, n, len(DEPTH_BINS)), -20.0)
+    depth[0, torch.arange(n), torch.tensor([0, 2, 4, 5, 7, 9])] = 20.0
+    out = {"logits": torch.zeros(1, n, 4), "rotations": rotations, "depth_logits": depth, "closing": closing,
+           "offsets": offsets}
+    classes, scores = torch.full((1, n), 3), torch.ones(1, n)
+    flipped = torch.from_numpy(flip(rotations[0].numpy())).float()[None]
+    for truth in (rotations, flipped):  # the same grasp, whichever flip the label holds
+        _, parts = s4g_loss(out, classes, scores, truth, offsets)
+        assert parts["rotation"] < 1e-8 and parts["translation"] < 1e-8 and parts["depth"] < 1e-6
+    moved = anchored_offsets(rotations, along, closing + 0.01)  # 1 cm further along the closing line
+    _, parts = s4g_loss(out, classes, scores, rotations, moved)
+    assert parts["translation"] == pytest.approx(LOSS_WEIGHTS["translation"], rel=1e-4)
+    net = S4GNet("small")
+    assert net.head == "anchored" and not hasattr(net, "offset")
+    with pytest.raises(ValueError, match="head must be one of"):
+        S4GNet("small", head="nowhere")
 
 
 def test_algorithm_1_keeps_grasps_apart_unless_told_not_to():
@@ -271,6 +313,16 @@ def test_analytic_labels_meet_physics(labels):
     positives, negatives = [r for r in rows if r.analytic_score > 0], [r for r in rows if r.analytic_score <= 0]
     assert all(r.success for r in positives), [(r.analytic_score, r.kind) for r in positives]
     assert sum(r.success for r in negatives) < len(negatives) / 2
+
+
+def test_the_executors_tolerance_is_measured_on_shifted_feasible_frames(labels, tmp_path):
+    rows = run_tolerance(labels / "labels", frames=2, shifts_mm=(15,), per_scene=1, progress=False)
+    assert len(rows) == 2 * (1 + 3 * 2) and {r.axis for r in rows} == {"none", "approach", "closing", "normal"}
+    assert all(r.success for r in rows if r.axis == "none")  # as labelled, every one lifts
+    # 15 mm out along the closing line puts a pad on the object: not every shifted grasp holds
+    assert not all(r.success for r in rows if r.axis == "closing")
+    md = tolerance_tables(rows, tmp_path, "tolerance")
+    assert "| closing | +15 |" in md.read_text() and (tmp_path / "tolerance.png").stat().st_size > 0
 
 
 def test_presets_are_the_papers_and_ours():

@@ -25,7 +25,7 @@ from selfsup_grasp.cli.common import (
     positive,
 )
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.learners.s4g.settings import TARGETS
+from selfsup_grasp.learners.s4g.settings import HEADS, TARGETS
 
 
 def cmd_s4g_labels(args: argparse.Namespace) -> int:
@@ -68,9 +68,9 @@ def cmd_s4g_train(args: argparse.Namespace) -> int:
     from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train
 
     config = S4GTrainConfig(labels=tuple(args.labels), out=args.out, val=args.val, preset=args.preset,
-                            epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, step_epochs=args.step_epochs,
-                            seed=args.seed, augment=not args.no_augment, scenes=args.scenes,
-                            threads=args.threads, choices=args.choices)
+                            head=args.head, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                            step_epochs=args.step_epochs, seed=args.seed, augment=not args.no_augment,
+                            scenes=args.scenes, threads=args.threads, choices=args.choices)
     final = train(config, progress=not args.quiet, keep_epochs=tuple(args.keep_epochs))
     print(f"model: {args.out}/model.pt, log: {args.out}/log.csv, curve: {args.out}/curve.png")
     print(json.dumps(final))
@@ -169,6 +169,19 @@ def cmd_s4g_agreement(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_s4g_tolerance(args: argparse.Namespace) -> int:
+    """How far a grasp centre may miss: labeller-feasible frames executed shifted along each axis."""
+    from selfsup_grasp.learners.s4g.jobs.agreement import run_tolerance, tolerance_tables
+
+    rows = run_tolerance(args.labels, args.frames, tuple(args.shifts), args.per_scene, args.seed,
+                         progress=not args.quiet)
+    frames = sum(r.axis == "none" for r in rows)
+    md = tolerance_tables(rows, args.out, f"The executor's tolerance: {frames} labeller-feasible frames of "
+                                          f"{args.labels}, each executed with its TCP shifted along its own axes")
+    print(md.read_text())
+    return 0
+
+
 def cmd_s4g_stage(args: argparse.Namespace) -> int:
     """Stage 0 on analytic labels, then stages of physical trials chosen by the net, and the
     physical-only contrast (resumable step by step)."""
@@ -223,6 +236,9 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--val", help="held-out label set measured every epoch")
     add_out(p)
     p.add_argument("--preset", choices=["small", "small-normals", "paper"], default="small")
+    p.add_argument("--head", choices=list(HEADS), default="anchored",
+                   help="anchored: the grasp centre from the point, in the grasp's frame (default); free: the "
+                        "TCP offset regressed in the table's frame (the net before issue 47)")
     p.add_argument("--epochs", type=positive, default=80)
     p.add_argument("--batch-size", type=positive, default=2)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -270,6 +286,17 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("labels")
     p.add_argument("--attempts", type=positive, default=1000)
     p.add_argument("--per-scene", type=positive, default=8)
+    add_seed(p)
+    add_out(p)
+    add_quiet(p)
+
+    p = s4g.add("tolerance", cmd_s4g_tolerance,
+                "execute feasible frames with the TCP shifted along each axis: success against shift")
+    p.add_argument("labels")
+    p.add_argument("--frames", type=positive, default=40, help="feasible frames to shift (default %(default)s)")
+    p.add_argument("--shifts", type=float, nargs="+", default=[3, 6, 10, 15], help="shift sizes in mm, each "
+                                                                                  "tried + and - (default %(default)s)")
+    p.add_argument("--per-scene", type=positive, default=2)
     add_seed(p)
     add_out(p)
     add_quiet(p)

@@ -1,5 +1,12 @@
 """S4G's network: PointNet++ set abstraction and feature propagation to every point, with
-per-point heads for the score class, the rotation (6-D, Gram-Schmidt) and the TCP offset.
+per-point heads for the score class, the rotation (6-D, Gram-Schmidt) and where the grasp
+centre (TCP) lies from the point.
+
+Two grasp heads (`HEADS`). `anchored` (the default) places the TCP from the observed point in
+the grasp's own frame: a class over back-off depths along the approach (S4G's released
+formulation) and a bounded offset along the closing line, nothing along the pads' width, so a
+rotation error cannot carry the centre off the point. `free` regresses the TCP minus the point
+in the table's frame (the net before issue 47), kept so that both rows can be shown.
 
 Sampling and grouping run on the CPU outside the net (`cloud_indices`: farthest point
 sampling by `fpsample`, neighbours and interpolation weights by `scipy.spatial.cKDTree`), so
@@ -18,6 +25,7 @@ from torch import nn
 
 from selfsup_grasp.core.geometry import voxel_keys
 from selfsup_grasp.learners.s4g.labels import SCORE_CLASSES, farthest_points
+from selfsup_grasp.learners.s4g.settings import HEADS
 
 
 @dataclass(frozen=True)
@@ -181,11 +189,28 @@ def _mlp(widths: tuple[int, ...], inputs: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+DEPTH_BINS = np.arange(-20.0, 20.0, 4.0) / 1000 + 0.002
+"""Centres (m) of the anchored head's depth classes: the TCP this far along the approach from
+the point, in 4 mm steps over [-20, 20] mm (the labels' 5-95 % span is -12 to +9 mm)."""
+
+MAX_CLOSING = 0.0375
+"""The anchored head's closing offset is bounded by half the open gripper's width."""
+
+
+def depth_class(along: torch.Tensor) -> torch.Tensor:
+    """The depth class of TCP offsets along the approach (m): the nearest bin centre."""
+    edges = torch.as_tensor((DEPTH_BINS[1:] + DEPTH_BINS[:-1]) / 2, dtype=along.dtype, device=along.device)
+    return torch.bucketize(along.contiguous(), edges)
+
+
 class S4GNet(nn.Module):
     """PointNet++ (3 set abstraction levels, 3 feature propagation levels) with per-point heads."""
 
-    def __init__(self, preset: str | PointNetPreset = "small"):
+    def __init__(self, preset: str | PointNetPreset = "small", head: str = "anchored"):
         super().__init__()
+        if head not in HEADS:
+            raise ValueError(f"head must be one of {', '.join(HEADS)}, got {head!r}")
+        self.head = head
         self.preset = PRESETS[preset] if isinstance(preset, str) else preset
         p = self.preset
         inputs = 6 if p.normals else 3
@@ -201,12 +226,17 @@ class S4GNet(nn.Module):
             channels = widths[-1]
         self.score = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, SCORE_CLASSES))
         self.rotation = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, 6))
-        self.offset = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, 3))
+        if head == "free":
+            self.offset = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, 3))
+        else:  # depth classes and the closing offset, in the grasp's frame
+            self.anchor = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, len(DEPTH_BINS) + 1))
 
     def forward(self, xyz: torch.Tensor, idx: dict[str, list[torch.Tensor]],
                 normals: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """xyz B x N x 3 (m, table frame). Returns score logits B x N x 4, rotations B x N x 3 x 3,
-        offsets B x N x 3 (m, TCP minus point)."""
+        offsets B x N x 3 (m, TCP minus point); the anchored head also its depth logits
+        (B x N x len(DEPTH_BINS)) and closing offsets (B x N, m), from which `offsets` follow
+        (the most likely depth)."""
         if self.preset.normals and normals is None:
             raise ValueError(f"preset {self.preset.name!r} needs the points' normals")
         positions, features = [xyz], [torch.cat([xyz, normals], dim=-1) if self.preset.normals else xyz]
@@ -222,8 +252,21 @@ class S4GNet(nn.Module):
             weights = idx["up_weight"][level].unsqueeze(-1)
             interpolated = (_gather(up, idx["up_index"][level]) * weights).sum(dim=2)
             up = mlp(torch.cat([interpolated, features[level]], dim=-1))
-        return {"logits": self.score(up), "rotations": gram_schmidt(self.rotation(up)),
-                "offsets": self.offset(up) * OFFSET_UNIT}
+        out = {"logits": self.score(up), "rotations": gram_schmidt(self.rotation(up))}
+        if self.head == "free":
+            out["offsets"] = self.offset(up) * OFFSET_UNIT
+            return out
+        anchor = self.anchor(up)
+        out["depth_logits"], out["closing"] = anchor[..., :-1], MAX_CLOSING * torch.tanh(anchor[..., -1])
+        along = torch.as_tensor(DEPTH_BINS, dtype=xyz.dtype, device=xyz.device)[out["depth_logits"].argmax(-1)]
+        out["offsets"] = anchored_offsets(out["rotations"], along, out["closing"])
+        return out
+
+
+def anchored_offsets(rotations: torch.Tensor, along: torch.Tensor, closing: torch.Tensor) -> torch.Tensor:
+    """TCP minus point (... x 3) of grasps `along` their approach and `closing` along their
+    closing line from the point (both ..., m): the anchored head's centre."""
+    return rotations[..., :, 0] * along.unsqueeze(-1) + rotations[..., :, 1] * closing.unsqueeze(-1)
 
 
 OFFSET_UNIT = 0.01
@@ -238,10 +281,11 @@ def gram_schmidt(six: torch.Tensor) -> torch.Tensor:
     return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
 
 
-LOSS_WEIGHTS = {"feasible": 1.0, "class": 0.5, "rotation": 1.0, "translation": 0.5}
+LOSS_WEIGHTS = {"feasible": 1.0, "class": 0.5, "rotation": 1.0, "translation": 0.5, "depth": 0.5}
 """Weights of the loss terms. S4G's (1 x score, 5 x rotation, 20 x translation in its units)
 left 80% of the loss to translation and under 2% to the score, whose head then hardly trained;
-these give each term a share of the same order (`s4g train` prints the shares per epoch)."""
+these give each term a share of the same order (`s4g train` prints the shares per epoch). The
+anchored head's translation is its closing offset (squared, cm), its depth a cross-entropy."""
 
 
 def feasible_logit(logits: torch.Tensor) -> torch.Tensor:
@@ -255,17 +299,21 @@ def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.
     """Over the real (not repeated) points: balanced binary cross-entropy of feasibility (the
     positives and the negatives weigh half each), the score class's cross-entropy on positives,
     and on positives the rotation (squared Frobenius, the smaller over the gripper's two
-    symmetric flips, weighted by the label score, as S4G) and the translation (squared error, cm).
+    symmetric flips, weighted by the label score, as S4G) and the centre: the free head's
+    translation (squared error, cm), or the anchored head's closing offset (squared error, cm,
+    in the flip nearest the prediction) and depth class (cross-entropy).
     `rotations` B x N x 3 x 3 and `offsets` B x N x 3, or B x N x K x ... with each point's K
-    choices: the rotation and translation terms then take the choice nearest the prediction.
+    choices: the rotation and centre terms then take the choice nearest the prediction.
     `weights` (per point, optional) scale each point's feasibility term (Gamma for a hard
     negative); a point of weight 0 is one no label speaks for and is left out of every term."""
+    anchored = "depth_logits" in out
+    terms = ("class", "rotation", "translation") + (("depth",) if anchored else ())
     real = torch.ones_like(classes, dtype=torch.bool) if real is None else real
     if weights is not None:
         real = real & (weights > 0)
         if not real.any():
             zero = out["logits"].sum() * 0
-            return zero, {k: 0.0 for k in LOSS_WEIGHTS}
+            return zero, {k: 0.0 for k in ("feasible",) + terms}
     logits, classes = out["logits"][real], classes[real]
     target = (classes > 0).to(logits.dtype)
     share = target.mean().clamp(1e-3, 1 - 1e-3)
@@ -283,15 +331,26 @@ def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.
             truth, shift = truth.unsqueeze(1), shift.unsqueeze(1)
         pred = out["rotations"][real][positive].unsqueeze(1)
         flipped = truth * truth.new_tensor([1.0, -1.0, -1.0])
-        error = torch.minimum(((pred - truth) ** 2).sum((-1, -2)), ((pred - flipped) ** 2).sum((-1, -2)))
-        moved = (((out["offsets"][real][positive].unsqueeze(1) - shift) / OFFSET_UNIT) ** 2).sum(-1)
+        straight = ((pred - truth) ** 2).sum((-1, -2))
+        error = torch.minimum(straight, ((pred - flipped) ** 2).sum((-1, -2)))
+        if anchored:  # the label's centre in its own frame, flipped to the predicted rotation's side
+            local = torch.einsum("pkji,pkj->pki", truth, shift)
+            sign = torch.where(straight <= error, 1.0, -1.0)
+            along, across = local[..., 0], local[..., 1] * sign
+            closing = out["closing"][real][positive].unsqueeze(1)
+            moved = ((closing - across) / OFFSET_UNIT) ** 2
+        else:
+            moved = (((out["offsets"][real][positive].unsqueeze(1) - shift) / OFFSET_UNIT) ** 2).sum(-1)
         nearest = (LOSS_WEIGHTS["rotation"] * error + LOSS_WEIGHTS["translation"] * moved).argmin(1, keepdim=True)
         error, moved = error.gather(1, nearest)[:, 0], moved.gather(1, nearest)[:, 0]
         w = scores[real][positive]
         parts["rotation"] = (error * w).sum() / w.sum().clamp_min(1e-6)
         parts["translation"] = moved.mean()
+        if anchored:
+            depth = depth_class(along.gather(1, nearest)[:, 0])
+            parts["depth"] = nn.functional.cross_entropy(out["depth_logits"][real][positive], depth)
     else:
-        parts.update({k: logits.sum() * 0 for k in ("class", "rotation", "translation")})
+        parts.update({k: logits.sum() * 0 for k in terms})
     total = sum(LOSS_WEIGHTS[k] * v for k, v in parts.items())
     return total, {k: LOSS_WEIGHTS[k] * v.item() for k, v in parts.items()}
 

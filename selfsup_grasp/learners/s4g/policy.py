@@ -51,7 +51,9 @@ class S4GPolicy(Policy):
     closing axis, else it closes on nothing; default the closed gripper's width + 1 mm, 0: no
     test; it lifted 9.0 / 4.5 points more of one / five novel objects, paired),
     `surface_mm` (the TCP moved along its approach to this far past the first observed surface
-    the fingertips meet, as a planar grasp's height comes from the depth image; 0: as predicted)."""
+    the fingertips meet, as a planar grasp's height comes from the depth image; 0: as predicted),
+    `centre` (1: each grasp considered moved along its closing line to the middle of the observed
+    points between its pads, so the pads meet the object as the view shows it; 0: as predicted)."""
 
     kind = "pose"
     name = "s4g"
@@ -59,7 +61,8 @@ class S4GPolicy(Policy):
     def __init__(self, net: S4GNet, top: int = 10, min_score: float = 0.2, epsilon_mm: float = 20.0,
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
                  collision: bool = True, min_closing: int = 10, max_candidates: int = 64,
-                 min_width_mm: float | None = None, surface_mm: float = 0.0, spec: GripperSpec = BAXTER):
+                 min_width_mm: float | None = None, surface_mm: float = 0.0, centre: bool = False,
+                 spec: GripperSpec = BAXTER):
         super().__init__()
         if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
             raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
@@ -76,6 +79,7 @@ class S4GPolicy(Policy):
         self.nms, self.collision, self.max_tilt = bool(nms), bool(collision), math.radians(max_tilt)
         self.min_closing = int(min_closing)
         self.min_width, self.surface_depth = min_width_mm / 1000, surface_mm / 1000
+        self.centre = bool(centre)
         settings = LabelSettings(rules="s4g")  # S4G's clearance above the table
         self.boxes = GripperBoxes.of(spec, settings.approach_distance)
         self.table_clearance = settings.table_clearance
@@ -127,6 +131,9 @@ class S4GPolicy(Policy):
         positions = points[:distinct] + out["offsets"][0, :distinct].numpy()
         if self.surface_depth:
             positions = self.to_surface(rotations, positions, cloud)
+        if self.centre:  # only the grasps Algorithm 1 may consider pay for it
+            considered = np.argsort(-scores, kind="stable")[:self.max_candidates]
+            positions[considered] = self.to_centre(rotations[considered], positions[considered], cloud)
         kept = self.choose(scores, rotations, positions, cloud)
         lap("choice (collision, NMS, sampling)")
         return scores, rotations, positions, kept
@@ -170,6 +177,21 @@ class S4GPolicy(Policy):
         np.minimum.at(first, frame, local[:, 0])
         shift = np.where(np.isfinite(first), first + self.surface_depth - self.boxes.closing.high[0], 0.0)
         return positions + rotations[:, :, 0] * shift[:, None]
+
+    def to_centre(self, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray,
+                  passes: int = 2) -> np.ndarray:
+        """Each TCP moved along its closing axis to the middle of the observed points between its
+        pads (unchanged where none is); a second pass takes in the points the first move brought
+        between them."""
+        positions = positions.copy()
+        for _ in range(passes):
+            frame, _, local = closing_members(rotations, positions, cloud, self.boxes)
+            low, high = np.full(len(rotations), np.inf), np.full(len(rotations), -np.inf)
+            np.minimum.at(low, frame, local[:, 1])
+            np.maximum.at(high, frame, local[:, 1])
+            shift = np.where(np.isfinite(low), (low + high) / 2, 0.0)
+            positions += rotations[:, :, 1] * shift[:, None]
+        return positions
 
     def _near(self, kept: list[int], k: int, rotations: np.ndarray, positions: np.ndarray) -> bool:
         close = np.linalg.norm(positions[kept] - positions[k], axis=1) < self.epsilon_t

@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass
 from selfsup_grasp.core.config import added
 
 RULES = ("executor", "s4g")
+HEADS = ("anchored", "free")
+"""How the net places the grasp centre (`net.py`): from the point in the grasp's frame, or free."""
 TARGETS = ("normal", "vertical", "best")
 S4G_DEFAULTS = dict(depths=(0.0, 0.01), perturbation=0.005, table_clearance=0.005, width_margin=0.004,
                     target="vertical")

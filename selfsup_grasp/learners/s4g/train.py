@@ -35,6 +35,7 @@ from selfsup_grasp.learners.s4g.net import (
     voxel_cloud,
 )
 from selfsup_grasp.learners.s4g.physical import add_trials
+from selfsup_grasp.learners.s4g.settings import HEADS
 from selfsup_grasp.learning import devices
 from selfsup_grasp.learning.training import TrainingRun
 
@@ -47,6 +48,9 @@ class S4GTrainConfig:
     val: str | None = None
     """A held-out label set (novel objects) measured after every epoch."""
     preset: str = "small"
+    head: str = "anchored"
+    """How the net places the grasp centre: 'anchored' (from the point, in the grasp's frame) or
+    'free' (regressed in the table's frame, the net before issue 47; `net.HEADS`)."""
     epochs: int = 80
     """An epoch of 400 scenes is 200 steps at batch 2, ~18 s on 2 cores: the curve still falls at 40."""
     batch_size: int = 2
@@ -77,6 +81,8 @@ class S4GTrainConfig:
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise ConfigError(f"preset {self.preset!r} is not one of {', '.join(PRESETS)}")
+        if self.head not in HEADS:
+            raise ConfigError(f"head {self.head!r} is not one of {', '.join(HEADS)}")
         if not self.labels:
             raise ConfigError("train needs at least one label set (--labels)")
         if self.epochs <= 0 or self.batch_size <= 0 or self.lr <= 0 or self.step_epochs <= 0:
@@ -232,14 +238,15 @@ def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator
 def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[str, float]:
     """On every real point: score-class accuracy, feasible-vs-not accuracy, and the ranking of
     P(feasible) (ROC AUC, average precision) beside the base rate; on labelled positives the
-    median rotation error (degrees, flip-symmetric) and grasp-centre error (mm), to the nearest
-    of the point's choices and to its target (the first choice; the same where a set keeps one)."""
+    median rotation error (degrees, flip-symmetric) and grasp-centre error (mm; also its 90th
+    percentile and the median along each of the label frame's axes), to the nearest of the
+    point's choices and to its target (the first choice; the same where a set keeps one)."""
     from sklearn.metrics import average_precision_score, roc_auc_score
 
     net.eval()
     device = next(net.parameters()).device
     truth, predicted, feasible = [], [], []
-    rot_err, trans_err, target_rot, target_trans = [], [], [], []
+    rot_err, trans_err, target_rot, target_trans, axis_err = [], [], [], [], []
     for b in range(0, len(samples), batch_size):
         pick = np.arange(b, min(len(samples), b + batch_size))
         xyz, idx, classes, _, rotations, offsets, real, normals, _ = make_batch(samples, pick, None)
@@ -257,6 +264,9 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
             nearest = np.argmin(turn, axis=1)[:, None]  # the choice the net's rotation is nearest
             rot_err.append(np.take_along_axis(turn, nearest, 1)[:, 0])
             trans_err.append(np.take_along_axis(shift, nearest, 1)[:, 0])
+            miss = (out["offsets"].numpy()[real][positive] - np.take_along_axis(truth_t, nearest[..., None], 1)[:, 0])
+            frame = np.take_along_axis(truth_r, nearest[..., None, None], 1)[:, 0]
+            axis_err.append(1000 * np.abs(np.einsum("pji,pj->pi", frame, miss)))
             target_rot.append(turn[:, 0]), target_trans.append(shift[:, 0])
     truth, predicted, feasible = np.concatenate(truth), np.concatenate(predicted), np.concatenate(feasible)
     both = 0 < (truth > 0).sum() < len(truth)
@@ -266,20 +276,29 @@ def evaluate(net: S4GNet, samples: CloudSamples, batch_size: int = 8) -> dict[st
             "feasible_auc": float(roc_auc_score(truth > 0, feasible)) if both else float("nan"),
             "feasible_ap": float(average_precision_score(truth > 0, feasible)) if both else float("nan"),
             "rotation_error_deg": _median(rot_err), "translation_error_mm": _median(trans_err),
+            "translation_error_p90_mm": _percentile(trans_err, 90),
+            **{f"translation_error_{axis}_mm": _median([e[:, i] for e in axis_err])
+               for i, axis in enumerate(("approach", "closing", "normal"))},
             "target_rotation_error_deg": _median(target_rot), "target_translation_error_mm": _median(target_trans)}
 
 
 def _median(parts: list[np.ndarray]) -> float:
-    return float(np.median(np.concatenate(parts))) if parts else float("nan")
+    return _percentile(parts, 50)
+
+
+def _percentile(parts: list[np.ndarray], q: float) -> float:
+    return float(np.percentile(np.concatenate(parts), q)) if parts else float("nan")
 
 
 def save_model(net: S4GNet, path: Path, extra: dict) -> None:
     with atomic_path(path) as tmp:
-        torch.save({"kind": "s4g", "preset": net.preset.as_dict(), "state": net.state_dict(), **extra}, tmp)
+        torch.save({"kind": "s4g", "preset": net.preset.as_dict(), "head": net.head, "state": net.state_dict(),
+                    **extra}, tmp)
 
 
-def load_model(path: str | Path, preset: str | None = None) -> tuple[S4GNet, dict]:
-    """An S4G model file; `preset` (if given) must be the one it was trained at."""
+def load_model(path: str | Path, preset: str | None = None, head: str | None = None) -> tuple[S4GNet, dict]:
+    """An S4G model file; `preset` and `head` (if given) must be the ones it was trained with
+    (a file without a head is a free-offset net, as every net before issue 47)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such S4G model file")
@@ -297,7 +316,12 @@ def load_model(path: str | Path, preset: str | None = None) -> tuple[S4GNet, dic
     if stored not in PRESETS or PRESETS[stored].as_dict() != _tuples(blob["preset"]):
         raise ConfigError(f"{path}: preset {stored!r} of this model differs from this selfsup-grasp's {stored!r} "
                           f"preset; retrain it")
-    net = S4GNet(stored)
+    stored_head = blob.get("head", "free")
+    if head is not None and head != stored_head:
+        raise ConfigError(f"{path}: an S4G model with the {stored_head!r} grasp head, asked for the {head!r} head")
+    if stored_head not in HEADS:
+        raise ConfigError(f"{path}: grasp head {stored_head!r} is not one of {', '.join(HEADS)}")
+    net = S4GNet(stored, stored_head)
     net.load_state_dict(blob["state"])
     net.eval()
     return net, blob
@@ -323,7 +347,8 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
     physical = add_trials(data, config.labels[0], config) if config.trials else None
     val = load_clouds([config.val], config.preset) if config.val else None
     device = devices.current()
-    net = (S4GNet(config.preset) if config.init is None else load_model(config.init, config.preset)[0]).to(device)
+    net = (S4GNet(config.preset, config.head) if config.init is None
+           else load_model(config.init, config.preset, config.head)[0]).to(device)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, config.step_epochs, 0.5)
     state = {"model": net, "optimiser": optimiser, "schedule": schedule}

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g import streams
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import REJECTS, score_class
-from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
+from selfsup_grasp.pipeline.trials import SettledScene, attempt_from_state, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 POSE_TOLERANCE = 0.002
@@ -54,63 +55,172 @@ class Agreement:
     """(scene index, largest position difference in m) of scenes that did not rebuild."""
 
 
+def rebuilt_scenes(folder: str | Path, skipped: list[tuple[int, float]]) -> Iterator[tuple[int, object, World,
+                                                                                          SettledScene]]:
+    """Each scene of a label set rebuilt from its seed, in index order: (index, stored scene,
+    world, settled state), the world reset after each. A scene whose objects do not rest at
+    the stored poses is left out and appended to `skipped` (index, largest difference in m)."""
+    with LabelStore.open(folder, readonly=True) as store:
+        identity = store.identity
+        spec = from_dict(SceneSpec, identity["scene"], where=f"{folder}: its scene")  # as it was labelled
+        label_seed = identity["seed"]
+        world = World(spec)
+        try:
+            for k in store.scene_indices():
+                scene = store.scene(k)
+                settled = settle_scene(world, label_seed, k)
+                poses = world.object_poses()
+                stored = np.array([o["pose"] for o in scene.objects]).reshape(-1, 7)
+                moved = (float(np.abs(poses[:, :3] - stored[:, :3]).max(initial=0)) if poses.shape == stored.shape
+                         else float("inf"))
+                if moved > POSE_TOLERANCE:
+                    skipped.append((k, moved))
+                else:
+                    yield k, scene, world, settled
+                world.discard(settled.state)
+        finally:
+            world.close()
+
+
+def _check_rebuilt(folder: str | Path, used: int, skipped: list[tuple[int, float]]) -> None:
+    if len(skipped) > max(3, used // 4):
+        raise StoreError(f"{folder}: {len(skipped)} of {len(skipped) + used} scenes do not rebuild to their stored "
+                         f"poses (another simulator build or scene file?)")
+
+
+def _tilt_deg(rotation: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(-rotation[2, 0], -1, 1))))
+
+
 def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: int = 0,
                   progress: bool = True) -> Agreement:
     """Execute about `attempts` stored candidate frames, half analytic positives and half
     negatives (`per_scene` per scene, drawn by `seed`), scene by scene in index order."""
     from tqdm import tqdm
 
-    with LabelStore.open(folder, readonly=True) as store:
-        identity = store.identity
-        spec = from_dict(SceneSpec, identity["scene"], where=f"{folder}: its scene")  # as it was labelled
-        label_seed = identity["seed"]
-        world = World(spec)
-        rows: list[Executed] = []
-        skipped: list[tuple[int, float]] = []
-        used = 0
-        bar = tqdm(total=attempts, unit="grasp", desc="analytic vs physical", disable=not progress, mininterval=1.0)
-        try:
-            for k in store.scene_indices():
-                if len(rows) >= attempts:
-                    break
-                scene = store.scene(k)
-                settled = settle_scene(world, label_seed, k)
-                poses = world.object_poses()
-                stored = np.array([o["pose"] for o in scene.objects]).reshape(-1, 7)
-                if poses.shape != stored.shape:
-                    skipped.append((k, float("inf")))
-                    world.discard(settled.state)
-                    continue
-                moved = float(np.abs(poses[:, :3] - stored[:, :3]).max(initial=0))
-                if moved > POSE_TOLERANCE:
-                    skipped.append((k, moved))
-                    world.discard(settled.state)
-                    continue
-                used += 1
-                a = scene.arrays
-                rng = streams.S4G_REJECTS.rng(seed, k)
-                positive, negative = np.flatnonzero(a["frame_scores"] > 0), np.flatnonzero(a["frame_scores"] <= 0)
-                half = per_scene // 2
-                chosen = [*rng.choice(positive, min(half, len(positive)), replace=False),
-                          *rng.choice(negative, min(per_scene - min(half, len(positive)), len(negative)),
-                                      replace=False)]
-                for f in chosen:
-                    action = PoseGrasp(a["frame_positions"][f].astype(float), a["frame_rotations"][f].astype(float))
-                    outcome = attempt_from_state(world, settled, action)
-                    score = float(a["frame_scores"][f])
-                    rows.append(Executed(k, score, int(score_class(np.array([score]))[0]),
-                                         REJECTS[int(a["frame_rejects"][f])], outcome.success, outcome.lifted_truth,
-                                         outcome.kind,
-                                         float(np.degrees(np.arccos(np.clip(-action.rotation[2, 0], -1, 1))))))
-                    bar.update()
-                world.discard(settled.state)
-        finally:
-            bar.close()
-            world.close()
-    if len(skipped) > max(3, used // 4):
-        raise StoreError(f"{folder}: {len(skipped)} of {len(skipped) + used} scenes do not rebuild to their stored "
-                         f"poses (another simulator build or scene file?)")
+    rows: list[Executed] = []
+    skipped: list[tuple[int, float]] = []
+    used = 0
+    bar = tqdm(total=attempts, unit="grasp", desc="analytic vs physical", disable=not progress, mininterval=1.0)
+    scenes = rebuilt_scenes(folder, skipped)
+    try:
+        for k, scene, world, settled in scenes:
+            if len(rows) >= attempts:
+                break
+            used += 1
+            a = scene.arrays
+            rng = streams.S4G_REJECTS.rng(seed, k)
+            positive, negative = np.flatnonzero(a["frame_scores"] > 0), np.flatnonzero(a["frame_scores"] <= 0)
+            half = per_scene // 2
+            chosen = [*rng.choice(positive, min(half, len(positive)), replace=False),
+                      *rng.choice(negative, min(per_scene - min(half, len(positive)), len(negative)),
+                                  replace=False)]
+            for f in chosen:
+                action = PoseGrasp(a["frame_positions"][f].astype(float), a["frame_rotations"][f].astype(float))
+                outcome = attempt_from_state(world, settled, action)
+                score = float(a["frame_scores"][f])
+                rows.append(Executed(k, score, int(score_class(np.array([score]))[0]),
+                                     REJECTS[int(a["frame_rejects"][f])], outcome.success, outcome.lifted_truth,
+                                     outcome.kind, _tilt_deg(action.rotation)))
+                bar.update()
+    finally:
+        scenes.close()
+        bar.close()
+    _check_rebuilt(folder, used, skipped)
     return Agreement(rows, used, skipped)
+
+
+AXES = ("approach", "closing", "normal")
+"""The gripper frame's axes (columns of a grasp's rotation), as `core.gripper` names them."""
+
+
+@dataclass(frozen=True)
+class Shifted:
+    """One labeller-feasible frame executed with its TCP moved along one of its own axes."""
+
+    scene_index: int
+    frame: int
+    axis: str
+    shift_mm: float
+    """Signed: + along the axis (deeper, for the approach), - against it."""
+    success: bool
+    kind: str
+    approach_tilt_deg: float
+
+
+def run_tolerance(folder: str | Path, frames: int, shifts_mm: tuple[float, ...] = (3, 6, 10, 15),
+                  per_scene: int = 2, seed: int = 0, progress: bool = True) -> list[Shifted]:
+    """The executor's tolerance to a misplaced grasp centre: about `frames` stored frames the
+    labeller judged feasible (`per_scene` per scene, drawn by `seed`), each executed as labelled
+    and with its TCP moved by +-each of `shifts_mm` along each of its axes."""
+    from tqdm import tqdm
+
+    moves = [("none", 0.0)] + [(axis, sign * m) for axis in AXES for m in shifts_mm for sign in (-1, 1)]
+    rows: list[Shifted] = []
+    skipped: list[tuple[int, float]] = []
+    used = done = 0
+    bar = tqdm(total=frames * len(moves), unit="grasp", desc="tolerance", disable=not progress, mininterval=1.0)
+    scenes = rebuilt_scenes(folder, skipped)
+    try:
+        for k, scene, world, settled in scenes:
+            if done >= frames:
+                break
+            used += 1
+            a = scene.arrays
+            positive = np.flatnonzero(a["frame_scores"] > 0)
+            rng = streams.S4G_REJECTS.rng(seed, k)
+            for f in rng.choice(positive, min(per_scene, len(positive), frames - done), replace=False):
+                rotation = a["frame_rotations"][f].astype(float)
+                for axis, shift in moves:
+                    position = a["frame_positions"][f].astype(float)
+                    if axis != "none":
+                        position = position + shift / 1000 * rotation[:, AXES.index(axis)]
+                    outcome = attempt_from_state(world, settled, PoseGrasp(position, rotation))
+                    rows.append(Shifted(k, int(f), axis, shift, outcome.success, outcome.kind, _tilt_deg(rotation)))
+                    bar.update()
+                done += 1
+    finally:
+        scenes.close()
+        bar.close()
+    _check_rebuilt(folder, used, skipped)
+    return rows
+
+
+def tolerance_tables(rows: list[Shifted], out: str | Path, title: str) -> Path:
+    """Success against shift, per axis (Markdown + CSV), a plot, and every attempt as CSV."""
+    from selfsup_grasp.core.plotting import figure
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = [r for r in rows if r.axis == "none"]
+    shifts = sorted({abs(r.shift_mm) for r in rows if r.axis != "none"})
+    header = ["axis", "shift (mm)", "grasps", "lifted (gripper-sensed)", "of the unshifted's lifts"]
+    table = [("none", 0, len(base), str(Rate(sum(r.success for r in base), len(base))), "")]
+    lifted_base = {(r.scene_index, r.frame) for r in base if r.success}
+    curves: dict[str, list[tuple[float, float]]] = {}
+    for axis in AXES:
+        for shift in sorted({r.shift_mm for r in rows if r.axis == axis}):
+            mine = [r for r in rows if r.axis == axis and r.shift_mm == shift]
+            kept = [r for r in mine if (r.scene_index, r.frame) in lifted_base]
+            table.append((axis, f"{shift:+g}", len(mine), str(Rate(sum(r.success for r in mine), len(mine))),
+                          str(Rate(sum(r.success for r in kept), len(kept)))))
+            curves.setdefault(axis, []).append((shift, float(np.mean([r.success for r in mine]))))
+    md, _ = write_table(out, "tolerance", header, table, title=title)
+    with (out / "tolerance_attempts.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(list(Shifted.__dataclass_fields__))
+        for r in rows:
+            writer.writerow([getattr(r, k) for k in Shifted.__dataclass_fields__])
+    with figure(out / "tolerance.png", 1, 1, figsize=(6, 4)) as (fig, ax):
+        rate = float(np.mean([r.success for r in base])) if base else float("nan")
+        for axis, points in curves.items():
+            ax.plot(*zip(*points), "o-", label=axis)
+        ax.axhline(rate, color="k", ls=":", label="as labelled")
+        ax.set_xlabel("TCP shift along the grasp's own axis (mm)")
+        ax.set_ylabel("lifted")
+        ax.set_title(f"executor tolerance ({len(base)} feasible frames, up to {max(shifts, default=0):g} mm)")
+        ax.legend(fontsize=8)
+    return md
 
 
 def agreement_tables(agreement: Agreement, out: str | Path, title: str) -> Path:
