@@ -31,6 +31,8 @@ from selfsup_grasp.learners.s4g.net import (
     PRESETS,
     S4GNet,
     anchored_offsets,
+    batch_indices,
+    cloud_indices,
     gram_schmidt,
     s4g_loss,
 )
@@ -242,33 +244,51 @@ def test_rotation_head_and_loss():
 
 
 def test_the_anchored_head_places_the_centre_from_the_point_in_the_grasps_frame():
-    """The anchored grasp: TCP = point + depth along the approach + offset along the closing
-    line. A prediction that equals a label costs nothing, in either of the gripper's flips (the
-    closing offset changes sign with the flip); the depth is a class, the closing offset cm^2."""
+    """The anchored grasp: TCP = point + depth along the approach + offsets along the closing
+    line and across the pads. A prediction that equals a label costs nothing, in either of the
+    gripper's flips (both offsets change sign with it); the depth is a class, the offsets cm^2."""
     torch.manual_seed(0)
     n = 6
     rotations = gram_schmidt(torch.randn(1, n, 6))
     along = torch.as_tensor(DEPTH_BINS[[0, 2, 4, 5, 7, 9]], dtype=torch.float32)[None]
-    closing = torch.linspace(-0.02, 0.02, n)[None]
-    offsets = anchored_offsets(rotations, along, closing)
+    across = torch.stack([torch.linspace(-0.02, 0.02, n), torch.linspace(0.008, -0.008, n)], -1)[None]
+    offsets = anchored_offsets(rotations, along, across)
     local = torch.einsum("bnji,bnj->bni", rotations, offsets)  # the offset in the grasp's own frame
-    assert torch.allclose(local, torch.stack([along, closing, torch.zeros_like(along)], -1), atol=1e-6)
+    assert torch.allclose(local, torch.cat([along.unsqueeze(-1), across], -1), atol=1e-6)
     depth = torch.full((1, n, len(DEPTH_BINS)), -20.0)
     depth[0, torch.arange(n), torch.tensor([0, 2, 4, 5, 7, 9])] = 20.0
-    out = {"logits": torch.zeros(1, n, 4), "rotations": rotations, "depth_logits": depth, "closing": closing,
+    out = {"logits": torch.zeros(1, n, 4), "rotations": rotations, "depth_logits": depth, "across": across,
            "offsets": offsets}
     classes, scores = torch.full((1, n), 3), torch.ones(1, n)
     flipped = torch.from_numpy(flip(rotations[0].numpy())).float()[None]
     for truth in (rotations, flipped):  # the same grasp, whichever flip the label holds
         _, parts = s4g_loss(out, classes, scores, truth, offsets)
         assert parts["rotation"] < 1e-8 and parts["translation"] < 1e-8 and parts["depth"] < 1e-6
-    moved = anchored_offsets(rotations, along, closing + 0.01)  # 1 cm further along the closing line
+    moved = anchored_offsets(rotations, along, across + torch.tensor([0.01, 0.0]))  # 1 cm along the closing line
     _, parts = s4g_loss(out, classes, scores, rotations, moved)
     assert parts["translation"] == pytest.approx(LOSS_WEIGHTS["translation"], rel=1e-4)
     net = S4GNet("small")
     assert net.head == "anchored" and not hasattr(net, "offset")
+    xyz = 0.05 * torch.randn(1, 64, 3)
+    idx = batch_indices([cloud_indices(xyz[0].numpy(), net.preset)])
+    local = torch.einsum("bnji,bnj->bni", *(net(xyz, idx)[k] for k in ("rotations", "offsets")))
+    assert (local[..., 1].abs() <= BAXTER.open_width / 2).all()  # the point between the pads
+    assert (local[..., 2].abs() <= BAXTER.finger_width / 2).all()
     with pytest.raises(ValueError, match="head must be one of"):
         S4GNet("small", head="nowhere")
+
+
+def test_a_grasp_is_centred_between_the_observed_points_under_its_pads():
+    """`centre=1`: a TCP 12 mm off the middle of a 50 mm block along its closing line is moved
+    onto it; along the other axes it stays; a grasp with nothing between its pads is left alone."""
+    grid = np.stack(np.meshgrid(np.linspace(-0.01, 0.01, 5), np.linspace(-0.025, 0.025, 26),
+                                np.linspace(-0.008, 0.008, 5), indexing="ij"), -1).reshape(-1, 3)
+    policy = S4GPolicy(S4GNet("small"), centre=True)
+    rotations = np.stack([np.eye(3), flip(np.eye(3)), np.eye(3)])
+    positions = np.array([[0.002, 0.012, 0.001], [0.0, -0.012, 0.0], [0.5, 0.5, 0.5]])
+    centred = policy.to_centre(rotations, positions, grid)
+    assert np.allclose(centred[:2, 1], 0.0, atol=1e-6) and np.allclose(centred[:2, [0, 2]], positions[:2, [0, 2]])
+    assert np.array_equal(centred[2], positions[2])
 
 
 def test_algorithm_1_keeps_grasps_apart_unless_told_not_to():

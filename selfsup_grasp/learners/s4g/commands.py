@@ -173,11 +173,12 @@ def cmd_s4g_tolerance(args: argparse.Namespace) -> int:
     """How far a grasp centre may miss: labeller-feasible frames executed shifted along each axis."""
     from selfsup_grasp.learners.s4g.jobs.agreement import run_tolerance, tolerance_tables
 
-    rows = run_tolerance(args.labels, args.frames, tuple(args.shifts), args.per_scene, args.seed,
+    rows = run_tolerance(args.labels, args.frames, tuple(args.shifts), args.per_scene, args.seed, args.min_score,
                          progress=not args.quiet)
     frames = sum(r.axis == "none" for r in rows)
     md = tolerance_tables(rows, args.out, f"The executor's tolerance: {frames} labeller-feasible frames of "
-                                          f"{args.labels}, each executed with its TCP shifted along its own axes")
+                                          f"{args.labels} (score > {args.min_score:.2f}), each executed with its "
+                                          f"TCP shifted along its own axes")
     print(md.read_text())
     return 0
 
@@ -297,6 +298,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--shifts", type=float, nargs="+", default=[3, 6, 10, 15], help="shift sizes in mm, each "
                                                                                   "tried + and - (default %(default)s)")
     p.add_argument("--per-scene", type=positive, default=2)
+    p.add_argument("--min-score", type=float, default=2 / 3, help="frames of a score above this (default: the top "
+                                                                   "class, what a policy aims at; 0: any feasible)")
     add_seed(p)
     add_out(p)
     add_quiet(p)

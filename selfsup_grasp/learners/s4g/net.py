@@ -4,9 +4,10 @@ centre (TCP) lies from the point.
 
 Two grasp heads (`HEADS`). `anchored` (the default) places the TCP from the observed point in
 the grasp's own frame: a class over back-off depths along the approach (S4G's released
-formulation) and a bounded offset along the closing line, nothing along the pads' width, so a
-rotation error cannot carry the centre off the point. `free` regresses the TCP minus the point
-in the table's frame (the net before issue 47), kept so that both rows can be shown.
+formulation) and offsets along the closing line and across the pads, each bounded so that the
+point always lies between the pads of its own grasp; a rotation error turns the grasp about
+its point instead of carrying the centre off it. `free` regresses the TCP minus the point in
+the table's frame (the net before issue 47), kept so that both rows can be shown.
 
 Sampling and grouping run on the CPU outside the net (`cloud_indices`: farthest point
 sampling by `fpsample`, neighbours and interpolation weights by `scipy.spatial.cKDTree`), so
@@ -24,6 +25,7 @@ from scipy.spatial import cKDTree
 from torch import nn
 
 from selfsup_grasp.core.geometry import voxel_keys
+from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.s4g.labels import SCORE_CLASSES, farthest_points
 from selfsup_grasp.learners.s4g.settings import HEADS
 
@@ -193,8 +195,9 @@ DEPTH_BINS = np.arange(-20.0, 20.0, 4.0) / 1000 + 0.002
 """Centres (m) of the anchored head's depth classes: the TCP this far along the approach from
 the point, in 4 mm steps over [-20, 20] mm (the labels' 5-95 % span is -12 to +9 mm)."""
 
-MAX_CLOSING = 0.0375
-"""The anchored head's closing offset is bounded by half the open gripper's width."""
+ANCHOR_BOUNDS = (BAXTER.open_width / 2, BAXTER.finger_width / 2)
+"""The anchored head's offsets along the closing line and across the pads (m) are bounded by
+half the open gripper's width and half the pads' width: the point stays between the pads."""
 
 
 def depth_class(along: torch.Tensor) -> torch.Tensor:
@@ -229,14 +232,14 @@ class S4GNet(nn.Module):
         if head == "free":
             self.offset = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, 3))
         else:  # depth classes and the closing offset, in the grasp's frame
-            self.anchor = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, len(DEPTH_BINS) + 1))
+            self.anchor = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, len(DEPTH_BINS) + 2))
 
     def forward(self, xyz: torch.Tensor, idx: dict[str, list[torch.Tensor]],
                 normals: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """xyz B x N x 3 (m, table frame). Returns score logits B x N x 4, rotations B x N x 3 x 3,
         offsets B x N x 3 (m, TCP minus point); the anchored head also its depth logits
-        (B x N x len(DEPTH_BINS)) and closing offsets (B x N, m), from which `offsets` follow
-        (the most likely depth)."""
+        (B x N x len(DEPTH_BINS)) and its offsets along the closing line and across the pads
+        (`across`, B x N x 2, m), from which `offsets` follow (at the most likely depth)."""
         if self.preset.normals and normals is None:
             raise ValueError(f"preset {self.preset.name!r} needs the points' normals")
         positions, features = [xyz], [torch.cat([xyz, normals], dim=-1) if self.preset.normals else xyz]
@@ -257,16 +260,17 @@ class S4GNet(nn.Module):
             out["offsets"] = self.offset(up) * OFFSET_UNIT
             return out
         anchor = self.anchor(up)
-        out["depth_logits"], out["closing"] = anchor[..., :-1], MAX_CLOSING * torch.tanh(anchor[..., -1])
+        bounds = torch.as_tensor(ANCHOR_BOUNDS, dtype=xyz.dtype, device=xyz.device)
+        out["depth_logits"], out["across"] = anchor[..., :-2], bounds * torch.tanh(anchor[..., -2:])
         along = torch.as_tensor(DEPTH_BINS, dtype=xyz.dtype, device=xyz.device)[out["depth_logits"].argmax(-1)]
-        out["offsets"] = anchored_offsets(out["rotations"], along, out["closing"])
+        out["offsets"] = anchored_offsets(out["rotations"], along, out["across"])
         return out
 
 
-def anchored_offsets(rotations: torch.Tensor, along: torch.Tensor, closing: torch.Tensor) -> torch.Tensor:
-    """TCP minus point (... x 3) of grasps `along` their approach and `closing` along their
-    closing line from the point (both ..., m): the anchored head's centre."""
-    return rotations[..., :, 0] * along.unsqueeze(-1) + rotations[..., :, 1] * closing.unsqueeze(-1)
+def anchored_offsets(rotations: torch.Tensor, along: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
+    """TCP minus point (... x 3) of grasps `along` their approach (...) and `across` (... x 2:
+    along the closing line, across the pads) from the point, m: the anchored head's centre."""
+    return torch.einsum("...ij,...j->...i", rotations, torch.cat([along.unsqueeze(-1), across], dim=-1))
 
 
 OFFSET_UNIT = 0.01
@@ -300,8 +304,9 @@ def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.
     positives and the negatives weigh half each), the score class's cross-entropy on positives,
     and on positives the rotation (squared Frobenius, the smaller over the gripper's two
     symmetric flips, weighted by the label score, as S4G) and the centre: the free head's
-    translation (squared error, cm), or the anchored head's closing offset (squared error, cm,
-    in the flip nearest the prediction) and depth class (cross-entropy).
+    translation (squared error, cm), or the anchored head's offsets along the closing line and
+    across the pads (squared error, cm, in the flip nearest the prediction) and its depth class
+    (cross-entropy).
     `rotations` B x N x 3 x 3 and `offsets` B x N x 3, or B x N x K x ... with each point's K
     choices: the rotation and centre terms then take the choice nearest the prediction.
     `weights` (per point, optional) scale each point's feasibility term (Gamma for a hard
@@ -335,10 +340,9 @@ def s4g_loss(out: dict[str, torch.Tensor], classes: torch.Tensor, scores: torch.
         error = torch.minimum(straight, ((pred - flipped) ** 2).sum((-1, -2)))
         if anchored:  # the label's centre in its own frame, flipped to the predicted rotation's side
             local = torch.einsum("pkji,pkj->pki", truth, shift)
-            sign = torch.where(straight <= error, 1.0, -1.0)
-            along, across = local[..., 0], local[..., 1] * sign
-            closing = out["closing"][real][positive].unsqueeze(1)
-            moved = ((closing - across) / OFFSET_UNIT) ** 2
+            sign = torch.where(straight <= error, 1.0, -1.0).unsqueeze(-1)
+            along, across = local[..., 0], local[..., 1:] * sign
+            moved = (((out["across"][real][positive].unsqueeze(1) - across) / OFFSET_UNIT) ** 2).sum(-1)
         else:
             moved = (((out["offsets"][real][positive].unsqueeze(1) - shift) / OFFSET_UNIT) ** 2).sum(-1)
         nearest = (LOSS_WEIGHTS["rotation"] * error + LOSS_WEIGHTS["translation"] * moved).argmin(1, keepdim=True)

@@ -53,7 +53,10 @@ class S4GPolicy(Policy):
     `surface_mm` (the TCP moved along its approach to this far past the first observed surface
     the fingertips meet, as a planar grasp's height comes from the depth image; 0: as predicted),
     `centre` (1: each grasp considered moved along its closing line to the middle of the observed
-    points between its pads, so the pads meet the object as the view shows it; 0: as predicted)."""
+    points between its pads, so the pads meet the object as the view shows it; 0: as predicted),
+    `deeper_mm` (every TCP moved this far along its approach: the guarded descent stops on
+    contact, so a grasp 10 mm too deep lifts 98 % as often as the labelled one, 3 mm too shallow
+    93 % - `s4g tolerance`; 0: as predicted)."""
 
     kind = "pose"
     name = "s4g"
@@ -62,7 +65,7 @@ class S4GPolicy(Policy):
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
                  collision: bool = True, min_closing: int = 10, max_candidates: int = 64,
                  min_width_mm: float | None = None, surface_mm: float = 0.0, centre: bool = False,
-                 spec: GripperSpec = BAXTER):
+                 deeper_mm: float = 0.0, spec: GripperSpec = BAXTER):
         super().__init__()
         if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
             raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
@@ -79,7 +82,7 @@ class S4GPolicy(Policy):
         self.nms, self.collision, self.max_tilt = bool(nms), bool(collision), math.radians(max_tilt)
         self.min_closing = int(min_closing)
         self.min_width, self.surface_depth = min_width_mm / 1000, surface_mm / 1000
-        self.centre = bool(centre)
+        self.centre, self.deeper = bool(centre), deeper_mm / 1000
         settings = LabelSettings(rules="s4g")  # S4G's clearance above the table
         self.boxes = GripperBoxes.of(spec, settings.approach_distance)
         self.table_clearance = settings.table_clearance
@@ -128,7 +131,7 @@ class S4GPolicy(Policy):
         lap("inference")
         scores = expected_score(out["logits"])[0, :distinct].numpy()
         rotations = out["rotations"][0, :distinct].numpy().astype(np.float64)
-        positions = points[:distinct] + out["offsets"][0, :distinct].numpy()
+        positions = points[:distinct] + out["offsets"][0, :distinct].numpy() + self.deeper * rotations[:, :, 0]
         if self.surface_depth:
             positions = self.to_surface(rotations, positions, cloud)
         if self.centre:  # only the grasps Algorithm 1 may consider pay for it

@@ -149,10 +149,13 @@ class Shifted:
 
 
 def run_tolerance(folder: str | Path, frames: int, shifts_mm: tuple[float, ...] = (3, 6, 10, 15),
-                  per_scene: int = 2, seed: int = 0, progress: bool = True) -> list[Shifted]:
+                  per_scene: int = 2, seed: int = 0, min_score: float = 2 / 3,
+                  progress: bool = True) -> list[Shifted]:
     """The executor's tolerance to a misplaced grasp centre: about `frames` stored frames the
-    labeller judged feasible (`per_scene` per scene, drawn by `seed`), each executed as labelled
-    and with its TCP moved by +-each of `shifts_mm` along each of its axes."""
+    labeller judged feasible with a score above `min_score` (the top class, the frames a policy
+    aims at: 89 % of them lift as labelled, 59 % of the middle class), `per_scene` per scene
+    drawn by `seed`, each executed as labelled and with its TCP moved by +-each of `shifts_mm`
+    along each of its axes."""
     from tqdm import tqdm
 
     moves = [("none", 0.0)] + [(axis, sign * m) for axis in AXES for m in shifts_mm for sign in (-1, 1)]
@@ -167,7 +170,7 @@ def run_tolerance(folder: str | Path, frames: int, shifts_mm: tuple[float, ...] 
                 break
             used += 1
             a = scene.arrays
-            positive = np.flatnonzero(a["frame_scores"] > 0)
+            positive = np.flatnonzero(a["frame_scores"] > min_score)
             rng = streams.S4G_REJECTS.rng(seed, k)
             for f in rng.choice(positive, min(per_scene, len(positive), frames - done), replace=False):
                 rotation = a["frame_rotations"][f].astype(float)
