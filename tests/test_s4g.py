@@ -280,14 +280,17 @@ def test_the_anchored_head_places_the_centre_from_the_point_in_the_grasps_frame(
 
 def test_a_grasp_is_centred_between_the_observed_points_under_its_pads():
     """`centre=1`: a TCP 12 mm off the middle of a 50 mm block along its closing line is moved
-    onto it; along the other axes it stays; a grasp with nothing between its pads is left alone."""
+    onto it, one whose pads hang 14 mm off the block's end is moved onto the block; along the
+    approach it stays; a grasp with nothing between its pads is left alone."""
     grid = np.stack(np.meshgrid(np.linspace(-0.01, 0.01, 5), np.linspace(-0.025, 0.025, 26),
                                 np.linspace(-0.008, 0.008, 5), indexing="ij"), -1).reshape(-1, 3)
     policy = S4GPolicy(S4GNet("small"), centre=True)
     rotations = np.stack([np.eye(3), flip(np.eye(3)), np.eye(3)])
-    positions = np.array([[0.002, 0.012, 0.001], [0.0, -0.012, 0.0], [0.5, 0.5, 0.5]])
+    positions = np.array([[0.002, 0.012, 0.001], [0.0, -0.012, 0.012], [0.5, 0.5, 0.5]])
     centred = policy.to_centre(rotations, positions, grid)
-    assert np.allclose(centred[:2, 1], 0.0, atol=1e-6) and np.allclose(centred[:2, [0, 2]], positions[:2, [0, 2]])
+    assert np.allclose(centred[:2, 1], 0.0, atol=1e-6) and np.allclose(centred[:2, 0], positions[:2, 0])
+    assert centred[0, 2] == pytest.approx(0.0, abs=1e-6)  # the 16 mm block in the middle of the 20 mm pads
+    assert centred[1, 2] <= 0.004 + 1e-6  # from 4 mm of the block between the pads to 12 mm of it
     assert np.array_equal(centred[2], positions[2])
 
 

@@ -52,8 +52,9 @@ class S4GPolicy(Policy):
     test; it lifted 9.0 / 4.5 points more of one / five novel objects, paired),
     `surface_mm` (the TCP moved along its approach to this far past the first observed surface
     the fingertips meet, as a planar grasp's height comes from the depth image; 0: as predicted),
-    `centre` (1: each grasp considered moved along its closing line to the middle of the observed
-    points between its pads, so the pads meet the object as the view shows it; 0: as predicted),
+    `centre` (1: each grasp considered moved along its closing line and across its pads to the
+    middle of the observed points between them, so the pads meet the object as the view shows
+    it; 0: as predicted),
     `deeper_mm` (every TCP moved this far along its approach: the guarded descent stops on
     contact, so a grasp 10 mm too deep lifts 98 % as often as the labelled one, 3 mm too shallow
     93 % - `s4g tolerance`; 0: as predicted)."""
@@ -183,17 +184,18 @@ class S4GPolicy(Policy):
 
     def to_centre(self, rotations: np.ndarray, positions: np.ndarray, cloud: np.ndarray,
                   passes: int = 2) -> np.ndarray:
-        """Each TCP moved along its closing axis to the middle of the observed points between its
-        pads (unchanged where none is); a second pass takes in the points the first move brought
-        between them."""
+        """Each TCP moved to the middle of the observed points between its pads, along its
+        closing axis and across the pads (unchanged where none is): the pads meet the object
+        evenly and as much of it as they can. A second pass takes in the points the first move
+        brought between them."""
         positions = positions.copy()
         for _ in range(passes):
             frame, _, local = closing_members(rotations, positions, cloud, self.boxes)
-            low, high = np.full(len(rotations), np.inf), np.full(len(rotations), -np.inf)
-            np.minimum.at(low, frame, local[:, 1])
-            np.maximum.at(high, frame, local[:, 1])
+            low, high = np.full((len(rotations), 2), np.inf), np.full((len(rotations), 2), -np.inf)
+            np.minimum.at(low, frame, local[:, 1:])
+            np.maximum.at(high, frame, local[:, 1:])
             shift = np.where(np.isfinite(low), (low + high) / 2, 0.0)
-            positions += rotations[:, :, 1] * shift[:, None]
+            positions += np.einsum("fij,fj->fi", rotations[:, :, 1:], shift)
         return positions
 
     def _near(self, kept: list[int], k: int, rotations: np.ndarray, positions: np.ndarray) -> bool:
