@@ -136,6 +136,26 @@ def test_a_points_choices_hold_the_other_samplers_target(box_surface):
     assert scene_labels(stored, 0.005).rotations.shape[1] == 8
 
 
+def test_anchored_targets_put_each_point_on_its_pads_mid_plane(box_surface):
+    """`anchor`: a point's frame is slid across its pads onto the point and kept where the
+    executor model says the slid frame still holds: on the top of a box most are (the pads cover
+    the box's 9 cm length anywhere), the rest as the sampler left them; the rotations, classes
+    and which points are positive do not change."""
+    plain = labels_with_pair_seed(box_surface, LabelSettings(choices=4), 1)
+    anchored = labels_with_pair_seed(box_surface, LabelSettings(choices=4, anchor=True), 1)
+    assert np.array_equal(plain.rotation_choices, anchored.rotation_choices)
+    assert np.array_equal(plain.classes > 0, anchored.classes > 0)
+    positive = plain.classes > 0
+
+    def across(labels):
+        return 1000 * np.abs(np.einsum("nkj,nkj->nk", labels.offset_choices, labels.rotation_choices[..., :, 2]))
+
+    assert np.median(across(plain)[positive]) > 2.0  # the sampler spreads the pads across the point
+    assert np.mean(across(anchored)[positive] < 0.01) > 0.6  # anchored, most lie on the mid-plane
+    with pytest.raises(ValueError, match="anchor needs the executor rules"):
+        LabelSettings(rules="s4g", anchor=True)
+
+
 def test_the_loss_takes_the_choice_nearest_the_prediction():
     """A prediction equal to any of a point's choices costs no rotation or translation; with one
     choice the loss is the single-target loss exactly."""

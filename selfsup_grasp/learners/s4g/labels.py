@@ -149,6 +149,10 @@ class SceneFrames:
     """Frames below the table whose points test was left out."""
     judge: Callable[[np.ndarray], np.ndarray] = field(repr=False, compare=False)
     """The reject codes of the frames at some indices, by the scene's full check."""
+    execute: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = field(
+        default=None, repr=False, compare=False)
+    """The executor model on any frames (rotations, TCPs) in this scene (`executor` rules): each
+    one's reject code, stopped TCP and score."""
 
     def rejects(self, indices: np.ndarray) -> np.ndarray:
         """The reject codes of the frames at `indices`, each as the full check gives it."""
@@ -183,6 +187,23 @@ class ViewLabels:
     rotation_choices: np.ndarray | None = None
     """V x K x 3 x 3 (K = `settings.choices` > 1), else None."""
     offset_choices: np.ndarray | None = None
+
+
+def _anchored(frames: SceneFrames, rotations: np.ndarray, offsets: np.ndarray, points: np.ndarray,
+              score: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's frames (m x k) slid across their pads onto the point and judged again by the
+    executor model: where the slid frame holds, it replaces the frame (its stopped TCP, its
+    score); elsewhere the frame stays as it was."""
+    if frames.execute is None:
+        raise ValueError("anchored targets need the executor rules (the executor model judges the slid frames)")
+    m, k = score.shape
+    across = np.einsum("mkj,mkj->mk", offsets, rotations[..., :, 2])
+    slid = (points[:, None] + offsets - across[..., None] * rotations[..., :, 2]).reshape(-1, 3)
+    reject, stopped, new_score = frames.execute(rotations.reshape(-1, 3, 3).astype(float), slid.astype(float))
+    holds = (reject == 0).reshape(m, k)
+    moved = stopped.reshape(m, k, 3) - points[:, None]
+    return (np.where(holds[..., None], moved, offsets).astype(np.float32),
+            np.where(holds, new_score.reshape(m, k), score))
 
 
 def score_class(score: np.ndarray) -> np.ndarray:
@@ -250,8 +271,13 @@ def scene_frames(objects: list[tuple[int, ObjectGrasps, np.ndarray]], view_point
     def judge(indices: np.ndarray) -> np.ndarray:
         return judge_frames(rotations[indices], positions[indices], points, point_owners, spec, settings)[0]
 
+    def execute(frame_rotations: np.ndarray, frame_positions: np.ndarray) -> tuple[np.ndarray, ...]:
+        verdict = execute_frames(frame_rotations, frame_positions, points, point_normals, point_owners, spec, settings)
+        quality = np.where(verdict.reject == 0, verdict.quality * _occupancy(verdict.closing_points, settings), 0.0)
+        return verdict.reject, verdict.positions, quality
+
     frames = SceneFrames(rotations, positions, score, np.concatenate(obj) if obj else np.zeros(0, int), reject,
-                         widths, untested, judge)
+                         widths, untested, judge, execute if settings.rules == "executor" else None)
     return frames, complete
 
 
@@ -353,12 +379,15 @@ def view_labels(frames: SceneFrames, complete: Surface, view_points: np.ndarray,
         chosen[hit] = best[nearest[hit]]
     has = chosen[:, 0] >= 0
     f = chosen[has]
-    scores[has] = frames.score[f[:, 0]]
-    classes[has] = score_class(frames.score[f[:, 0]])
+    score = frames.score[f]
     rotations = np.tile(np.eye(3, dtype=np.float32), (n, k, 1, 1))
     offsets = np.zeros((n, k, 3), np.float32)
     rotations[has] = frames.rotations[f]
     offsets[has] = frames.positions[f] - view_points[has][:, None]
+    if settings.anchor and len(f):
+        offsets[has], score = _anchored(frames, rotations[has], offsets[has], view_points[has], score)
+    scores[has] = score[:, 0]
+    classes[has] = score_class(score[:, 0])
     if k == 1:
         return ViewLabels(view_points.astype(np.float32), classes, scores, rotations[:, 0], offsets[:, 0])
     return ViewLabels(view_points.astype(np.float32), classes, scores, rotations[:, 0], offsets[:, 0],

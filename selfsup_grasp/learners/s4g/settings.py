@@ -94,6 +94,11 @@ class LabelSettings:
     """Feasible frames kept per point, the target first and then the next by the target rule:
     a point that several grasps hold has several right answers, and the net is taught the one
     nearest its own guess (`s4g_loss`), not the mean of them."""
+    anchor: bool = added(False)
+    """`executor` rules: each point's frames slid across the pads onto the point (the point on the
+    pads' mid-plane, as the anchored net places it) and judged again; where the slid frame holds
+    it replaces the frame, score and stopped TCP. The pair sampler spreads a frame's pads
+    anywhere across a point (+-9 mm, uniform), which no net can learn from the point."""
     tilt_bin: float = 15.0
     """Degrees that count as one step of the 'normal' and 'vertical' rules."""
     width_bin: float = 0.005
@@ -109,6 +114,8 @@ class LabelSettings:
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         object.__setattr__(self, "depths", tuple(float(d) for d in self.depths))
+        if self.anchor and self.rules != "executor":
+            raise ValueError("anchor needs the executor rules (the executor model judges the slid frames)")
         if self.geometry not in ("amodal", "visible"):
             raise ValueError(f"geometry must be 'amodal' or 'visible', got {self.geometry!r}")
         if self.target not in TARGETS:
