@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# S4G's grasp anchored to the observed surface (issue 47): every command of README.md, in order.
+# About 3 h on 2 cores (AMD EPYC); the trainings run two at a time with one thread each.
+set -euo pipefail
+G=${SELFSUP_GRASP:-selfsup-grasp}
+R=${RUNS:-runs/s4g}
+O=experiments/results/s4g_anchored
+# label sets: training mix (400 and 1000 scenes), validation, held-out tests; the same with anchored targets
+for set in mix_small novel novel1 novel_test novel1_test; do
+    $G s4g labels experiments/s4g/labels_$set.toml --out $R/$set --quiet
+done
+cp -r $R/mix_small $R/mix1000 && $G s4g labels experiments/s4g/labels_mix_small.toml --out $R/mix1000 --scenes 1000 --quiet
+for set in mix_small novel novel_test novel1_test; do
+    $G s4g labels experiments/s4g/labels_${set}_anchored.toml --out $R/${set}_anchored --quiet
+done
+# how far a grasp centre may miss
+$G s4g tolerance $R/novel1 --frames 100 --out $O/tolerance --quiet
+# the nets: the two heads on the same labels, the anchored head on anchored targets, on 1000 scenes at the same steps
+$G s4g train --labels $R/mix_small --val $R/novel --out $R/net_anchored --head anchored --threads 1 --quiet &
+$G s4g train --labels $R/mix_small --val $R/novel --out $R/net_free --head free --threads 1 --quiet
+wait
+$G s4g train --labels $R/mix_small_anchored --val $R/novel_anchored --out $R/net_anchored_targets --threads 1 --quiet &
+$G s4g train --labels $R/mix1000 --val $R/novel --out $R/net_anchored_1000 --epochs 32 --step-epochs 10 --threads 1 --quiet
+wait
+for net in net_anchored net_free net_anchored_1000; do
+    for t in novel_test novel1_test; do
+        $G s4g evaluate $R/$net/model.pt --labels $R/$t --out $O/$net/heldout_$t
+    done
+done
+for t in novel_test novel1_test; do
+    $G s4g evaluate $R/net_anchored_targets/model.pt --labels $R/${t}_anchored --out $O/net_anchored_targets/heldout_$t
+done
