@@ -294,6 +294,22 @@ def test_a_grasp_is_centred_between_the_observed_points_under_its_pads():
     assert np.array_equal(centred[2], positions[2])
 
 
+def test_a_grasp_into_the_table_rests_on_it():
+    """`table_mm`: a grasp from above whose fingertips would reach 7.5 mm into the table is
+    backed off along its approach until they rest at 1 mm, as the guarded descent stops them;
+    one above it and a horizontal one are left alone; the table check asks that clearance."""
+    down = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])  # approach -z, closing +x
+    side = np.eye(3)  # approach +x
+    policy = S4GPolicy(S4GNet("small"), table_mm=1.0)
+    rotations = np.stack([down, down, side])
+    positions = np.array([[0.0, 0.0, 0.005], [0.0, 0.0, 0.05], [0.0, 0.0, 0.005]])
+    rested = policy.to_table(rotations, positions)
+    assert rested[0, 2] == pytest.approx(0.001 + BAXTER.pad_height) and np.allclose(rested[0, :2], 0.0)
+    assert np.array_equal(rested[1:], positions[1:])
+    assert policy.table_clearance == pytest.approx(0.001)
+    assert S4GPolicy(S4GNet("small")).table_clearance == pytest.approx(0.005)  # S4G's, by default
+
+
 def test_algorithm_1_keeps_grasps_apart_unless_told_not_to():
     policy = S4GPolicy(S4GNet("small"), top=5, collision=False, min_score=0.0)
     base = np.eye(3)

@@ -21,6 +21,7 @@ import torch
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 from selfsup_grasp.core.gripper_boxes import Box, GripperBoxes, check_frames, closing_members, rotation_distance
+from selfsup_grasp.learners.s4g.executor_model import execute_frames
 from selfsup_grasp.learners.s4g.labels import LabelSettings, judge_frames, object_grasps
 from selfsup_grasp.learners.s4g.net import (
     S4GNet,
@@ -35,6 +36,9 @@ from selfsup_grasp.learners.s4g.surface import Surface
 from selfsup_grasp.learning import devices
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
+
+EXECUTOR_RULES = LabelSettings()
+"""The labeller's executor model, as `check` applies it to the view."""
 
 MIN_POINTS = 32
 """Fewer viewed points above the table than this: nothing to grasp."""
@@ -55,9 +59,13 @@ class S4GPolicy(Policy):
     `centre` (1: each grasp considered moved along its closing line and across its pads to the
     middle of the observed points between them, so the pads meet the object as the view shows
     it; 0: as predicted),
-    `deeper_mm` (every TCP moved this far along its approach: the guarded descent stops on
-    contact, so a grasp 10 mm too deep lifts 98 % as often as the labelled one, 3 mm too shallow
-    93 % - `s4g tolerance`; 0: as predicted)."""
+    `table_mm` (each grasp considered whose fingers would reach below this height is backed off
+    along its approach until they rest at it, as the guarded descent stops them on the table,
+    and the table check asks the same clearance; default S4G's: a 5 mm clearance, nothing backed
+    off, which rejects every executor label that stops on the table),
+    `check` (1: the grasps considered judged by the executor model - the labeller's model of the
+    guarded descent, the pads' closing and the contacts' friction - against the observed cloud
+    with the view's normals, and those it rejects dropped while any it accepts remain)."""
 
     kind = "pose"
     name = "s4g"
@@ -66,7 +74,7 @@ class S4GPolicy(Policy):
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
                  collision: bool = True, min_closing: int = 10, max_candidates: int = 64,
                  min_width_mm: float | None = None, surface_mm: float = 0.0, centre: bool = False,
-                 deeper_mm: float = 0.0, spec: GripperSpec = BAXTER):
+                 check: bool = False, table_mm: float | None = None, spec: GripperSpec = BAXTER):
         super().__init__()
         if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
             raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
@@ -83,10 +91,11 @@ class S4GPolicy(Policy):
         self.nms, self.collision, self.max_tilt = bool(nms), bool(collision), math.radians(max_tilt)
         self.min_closing = int(min_closing)
         self.min_width, self.surface_depth = min_width_mm / 1000, surface_mm / 1000
-        self.centre, self.deeper = bool(centre), deeper_mm / 1000
+        self.centre, self.check, self.spec = bool(centre), bool(check), spec
         settings = LabelSettings(rules="s4g")  # S4G's clearance above the table
         self.boxes = GripperBoxes.of(spec, settings.approach_distance)
-        self.table_clearance = settings.table_clearance
+        self.table_clearance = settings.table_clearance if table_mm is None else table_mm / 1000
+        self.rest_on_table = table_mm is not None
 
     @classmethod
     def from_model(cls, path: str | Path, preset: str | None = None, **options) -> "S4GPolicy":
@@ -102,7 +111,7 @@ class S4GPolicy(Policy):
         if len(cloud) < MIN_POINTS:
             return Decision(None, reason=f"{len(cloud)} points above the table in reach")
         lap("view cloud")
-        scores, rotations, positions, kept = self.grasps(cloud, lap)
+        scores, rotations, positions, kept = self.grasps(cloud, lap, observation.extrinsics[:3, 3])
         if not kept:
             return Decision(None, reason="no collision-free grasp predicted", inference_ms=stages["inference"],
                             candidates=positions, candidate_scores=scores, stages_ms=stages)
@@ -111,9 +120,11 @@ class S4GPolicy(Policy):
         return Decision(PoseGrasp(positions[k], rotations[k]), score=float(scores[k]), inference_ms=stages["inference"],
                         candidates=positions[kept], candidate_scores=scores[kept], stages_ms=stages)
 
-    def grasps(self, cloud: np.ndarray, lap=lambda name: None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+    def grasps(self, cloud: np.ndarray, lap=lambda name: None,
+               viewpoint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
         """The net's grasp at every voxel point of the view cloud (expected scores, rotations,
-        TCP positions) and the indices Algorithm 1 keeps, best first."""
+        TCP positions) and the indices Algorithm 1 keeps, best first; `viewpoint` (the camera's
+        position) turns the view's normals for `check`."""
         preset = self.net.preset
         points = voxel_cloud(cloud, preset.voxel).points
         normals = torch.from_numpy(view_normals(points)[None]) if preset.normals else None
@@ -132,12 +143,19 @@ class S4GPolicy(Policy):
         lap("inference")
         scores = expected_score(out["logits"])[0, :distinct].numpy()
         rotations = out["rotations"][0, :distinct].numpy().astype(np.float64)
-        positions = points[:distinct] + out["offsets"][0, :distinct].numpy() + self.deeper * rotations[:, :, 0]
+        positions = points[:distinct] + out["offsets"][0, :distinct].numpy()
         if self.surface_depth:
             positions = self.to_surface(rotations, positions, cloud)
-        if self.centre:  # only the grasps Algorithm 1 may consider pay for it
-            considered = np.argsort(-scores, kind="stable")[:self.max_candidates]
+        considered = np.argsort(-scores, kind="stable")[:self.max_candidates]  # what Algorithm 1 may look at
+        if self.rest_on_table:
+            positions[considered] = self.to_table(rotations[considered], positions[considered])
+        if self.centre:
             positions[considered] = self.to_centre(rotations[considered], positions[considered], cloud)
+        if self.check:
+            scores = scores.copy()
+            held = self.holds(rotations[considered], positions[considered], points, viewpoint)
+            if held.any():
+                scores[considered[~held]] = -1.0
         kept = self.choose(scores, rotations, positions, cloud)
         lap("choice (collision, NMS, sampling)")
         return scores, rotations, positions, kept
@@ -197,6 +215,26 @@ class S4GPolicy(Policy):
             shift = np.where(np.isfinite(low), (low + high) / 2, 0.0)
             positions += np.einsum("fij,fj->fi", rotations[:, :, 1:], shift)
         return positions
+
+    def to_table(self, rotations: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """Each TCP whose gripper would reach below the table clearance backed off along its
+        approach until its lowest corner is at it (where the approach points down at all)."""
+        corners = np.array([(x, y, z) for b in self.boxes.solids for x in (b.low[0], b.high[0])
+                            for y in (b.low[1], b.high[1]) for z in (b.low[2], b.high[2])])
+        lowest = (positions[:, 2:3] + np.einsum("mk,ck->mc", rotations[:, 2, :], corners)).min(axis=1)
+        down = -rotations[:, 2, 0]
+        back = np.where((lowest < self.table_clearance) & (down > 0.1),
+                        (self.table_clearance - lowest) / np.maximum(down, 0.1), 0.0)
+        return positions - rotations[:, :, 0] * back[:, None]
+
+    def holds(self, rotations: np.ndarray, positions: np.ndarray, points: np.ndarray,
+              viewpoint: np.ndarray | None) -> np.ndarray:
+        """Which grasps the executor model says hold, judged on the observed (voxel) points and
+        their normals from the view: what the labeller asks of the complete scene, on what the
+        camera sees."""
+        normals = view_normals(points, viewpoint=viewpoint)
+        reject = execute_frames(rotations, positions, points, normals, None, self.spec, EXECUTOR_RULES).reject
+        return reject == 0
 
     def _near(self, kept: list[int], k: int, rotations: np.ndarray, positions: np.ndarray) -> bool:
         close = np.linalg.norm(positions[kept] - positions[k], axis=1) < self.epsilon_t
