@@ -21,6 +21,7 @@ from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.core.gripper_boxes import GripperBoxes, check_frames, flip, rotation_distance
 from selfsup_grasp.data.trial_store import StoreError
+from selfsup_grasp.learners.s4g.data import load_clouds
 from selfsup_grasp.learners.s4g.jobs.agreement import run_agreement, run_tolerance, tolerance_tables
 from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, SceneLabeller, object_identity, run_labels
 from selfsup_grasp.learners.s4g.label_store import LabelStore
@@ -38,7 +39,7 @@ from selfsup_grasp.learners.s4g.net import (
 )
 from selfsup_grasp.learners.s4g.policy import S4GPolicy
 from selfsup_grasp.learners.s4g.surface import sample_surface
-from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_clouds, load_model, save_model, train
+from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_model, save_model, train
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.workers import KILL_TASK
 from selfsup_grasp.policies.base import Observation

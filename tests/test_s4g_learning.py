@@ -12,6 +12,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.core.gripper_boxes import rotation_distance
+from selfsup_grasp.learners.s4g.data import scene_labels
 from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, run_labels
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import (
@@ -34,7 +35,6 @@ from selfsup_grasp.learners.s4g.net import (
 from selfsup_grasp.learners.s4g.offline import settings_of, top_grasp_feasibility
 from selfsup_grasp.learners.s4g.policy import AnalyticViewPolicy, OraclePolicy, S4GPolicy
 from selfsup_grasp.learners.s4g.surface import sample_surface
-from selfsup_grasp.learners.s4g.train import scene_labels
 from selfsup_grasp.pipeline.robot_tests import RobotTest
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.registry import make_policy

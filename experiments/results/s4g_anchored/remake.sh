@@ -30,3 +30,21 @@ done
 for t in novel_test novel1_test; do
     $G s4g evaluate $R/net_anchored_targets/model.pt --labels $R/${t}_anchored --out $O/net_anchored_targets/heldout_$t
 done
+# robot tests on the tuning seeds (5000: the committed scenes): the heads and the decision met on the view
+A=$R/net_anchored/model.pt; F=$R/net_free/model.pt
+$G grasp --policy s4g:$F --policy s4g:$A --policy "s4g:$A?centre=1" --policy "s4g:$A?deeper_mm=8" \
+    --policy "s4g:$A?centre=1&deeper_mm=8" --policy "s4g:$F?centre=1" --scene random_test1 --scene random_test5 \
+    --trials 200 --seed 5000 --workers 2 --quiet --out $O/robot_tuning_5000   # deeper_mm was dropped after this run
+$G grasp --policy "s4g:$A?centre=1" --policy "s4g:$A?centre=1&check=1" --policy "s4g:$A?check=1" \
+    --policy "s4g:$F?centre=1&check=1" --scene random_test1 --scene random_test5 --trials 200 --seed 5000 \
+    --workers 2 --quiet --out $O/robot_tuning_5000_check
+$G grasp --policy "s4g:$A?centre=1" --policy "s4g:$A?centre=1&table_mm=1" --policy "s4g:$A?centre=1&table_mm=2" \
+    --policy "s4g:$A?table_mm=1" --policy "s4g:$F?centre=1&table_mm=1" --scene random_test1 --scene random_test5 \
+    --trials 200 --seed 5000 --workers 2 --quiet --out $O/robot_tuning_5000_table
+# seeds nobody tuned on: clutter of 5 and 10 (7000), 200 single objects (11000); pile and packed (GIGA's rounds)
+$G compare experiments/compare/s4g_heads_small.toml --path s4g_labels=$R/mix_small --path anchored=$A --path free=$F \
+    --out $R/compare_heads --workers 2 --quiet
+cp $R/compare_heads/{comparison,taxonomy}.{md,csv} $O/compare_heads/
+$G compare experiments/compare/giga_s4g_heads_small.toml --path anchored=$A --path free=$F --out $R/giga_heads \
+    --workers 2 --quiet
+cp $R/giga_heads/{giga,comparison,taxonomy}.{md,csv} $O/giga_heads/

@@ -82,7 +82,8 @@ def cmd_s4g_evaluate(args: argparse.Namespace) -> int:
     import torch
 
     from selfsup_grasp.evaluation.tables import write_table
-    from selfsup_grasp.learners.s4g.train import evaluate, load_clouds, load_model
+    from selfsup_grasp.learners.s4g.data import load_clouds
+    from selfsup_grasp.learners.s4g.train import evaluate, load_model
 
     torch.set_num_threads(2)
     net, meta = load_model(args.model)

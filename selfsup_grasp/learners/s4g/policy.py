@@ -212,7 +212,9 @@ class S4GPolicy(Policy):
             low, high = np.full((len(rotations), 2), np.inf), np.full((len(rotations), 2), -np.inf)
             np.minimum.at(low, frame, local[:, 1:])
             np.maximum.at(high, frame, local[:, 1:])
-            shift = np.where(np.isfinite(low), (low + high) / 2, 0.0)
+            seen = np.isfinite(low)
+            shift = np.zeros_like(low)
+            shift[seen] = (low[seen] + high[seen]) / 2
             positions += np.einsum("fij,fj->fi", rotations[:, :, 1:], shift)
         return positions
 

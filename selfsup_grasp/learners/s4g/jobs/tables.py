@@ -170,7 +170,8 @@ def s4g_robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> 
 
 
 def _s4g_heldout(model: Path, val: Path, seed: int) -> dict[str, float]:
-    from selfsup_grasp.learners.s4g.train import evaluate, load_clouds
+    from selfsup_grasp.learners.s4g.data import load_clouds
+    from selfsup_grasp.learners.s4g.train import evaluate
     from selfsup_grasp.learners.s4g.train import load_model as load_s4g
 
     net, _ = load_s4g(model)
