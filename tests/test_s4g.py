@@ -285,7 +285,7 @@ def test_a_grasp_is_centred_between_the_observed_points_under_its_pads():
     approach it stays; a grasp with nothing between its pads is left alone."""
     grid = np.stack(np.meshgrid(np.linspace(-0.01, 0.01, 5), np.linspace(-0.025, 0.025, 26),
                                 np.linspace(-0.008, 0.008, 5), indexing="ij"), -1).reshape(-1, 3)
-    policy = S4GPolicy(S4GNet("small"), centre=True)
+    policy = S4GPolicy(S4GNet("small"))  # centre=1 is the default
     rotations = np.stack([np.eye(3), flip(np.eye(3)), np.eye(3)])
     positions = np.array([[0.002, 0.012, 0.001], [0.0, -0.012, 0.012], [0.5, 0.5, 0.5]])
     centred = policy.to_centre(rotations, positions, grid)
@@ -296,19 +296,20 @@ def test_a_grasp_is_centred_between_the_observed_points_under_its_pads():
 
 
 def test_a_grasp_into_the_table_rests_on_it():
-    """`table_mm`: a grasp from above whose fingertips would reach 7.5 mm into the table is
-    backed off along its approach until they rest at 1 mm, as the guarded descent stops them;
-    one above it and a horizontal one are left alone; the table check asks that clearance."""
+    """`rest` (the default): a grasp from above whose fingertips would reach 7.5 mm into the
+    table is backed off along its approach until they rest at `table_mm` (1 mm), as the guarded
+    descent stops them; one above it and a horizontal one are left alone; the table check asks
+    that clearance."""
     down = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])  # approach -z, closing +x
     side = np.eye(3)  # approach +x
-    policy = S4GPolicy(S4GNet("small"), table_mm=1.0)
+    policy = S4GPolicy(S4GNet("small"))
     rotations = np.stack([down, down, side])
     positions = np.array([[0.0, 0.0, 0.005], [0.0, 0.0, 0.05], [0.0, 0.0, 0.005]])
     rested = policy.to_table(rotations, positions)
     assert rested[0, 2] == pytest.approx(0.001 + BAXTER.pad_height) and np.allclose(rested[0, :2], 0.0)
     assert np.array_equal(rested[1:], positions[1:])
     assert policy.table_clearance == pytest.approx(0.001)
-    assert S4GPolicy(S4GNet("small")).table_clearance == pytest.approx(0.005)  # S4G's, by default
+    assert not S4GPolicy(S4GNet("small"), table_mm=5, rest=False).rest_on_table  # as S4G decides
 
 
 def test_algorithm_1_keeps_grasps_apart_unless_told_not_to():

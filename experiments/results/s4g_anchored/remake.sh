@@ -45,6 +45,5 @@ $G grasp --policy "s4g:$A?centre=1" --policy "s4g:$A?centre=1&table_mm=1" --poli
 $G compare experiments/compare/s4g_heads_small.toml --path s4g_labels=$R/mix_small --path anchored=$A --path free=$F \
     --out $R/compare_heads --workers 2 --quiet
 cp $R/compare_heads/{comparison,taxonomy}.{md,csv} $O/compare_heads/
-$G compare experiments/compare/giga_s4g_heads_small.toml --path anchored=$A --path free=$F --out $R/giga_heads \
-    --workers 2 --quiet
+$G compare experiments/compare/giga_s4g_heads_small.toml --path free=$F --out $R/giga_heads --workers 2 --quiet
 cp $R/giga_heads/{giga,comparison,taxonomy}.{md,csv} $O/giga_heads/

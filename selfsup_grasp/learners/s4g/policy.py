@@ -56,16 +56,18 @@ class S4GPolicy(Policy):
     test; it lifted 9.0 / 4.5 points more of one / five novel objects, paired),
     `surface_mm` (the TCP moved along its approach to this far past the first observed surface
     the fingertips meet, as a planar grasp's height comes from the depth image; 0: as predicted),
-    `centre` (1: each grasp considered moved along its closing line and across its pads to the
-    middle of the observed points between them, so the pads meet the object as the view shows
-    it; 0: as predicted),
-    `table_mm` (each grasp considered whose fingers would reach below this height is backed off
-    along its approach until they rest at it, as the guarded descent stops them on the table,
-    and the table check asks the same clearance; default S4G's: a 5 mm clearance, nothing backed
-    off, which rejects every executor label that stops on the table),
-    `check` (1: the grasps considered judged by the executor model - the labeller's model of the
-    guarded descent, the pads' closing and the contacts' friction - against the observed cloud
-    with the view's normals, and those it rejects dropped while any it accepts remain)."""
+    `centre` (1, the default: each grasp considered moved along its closing line and across its
+    pads to the middle of the observed points between them, so the pads meet the object as the
+    view shows it; 0: as predicted), `table_mm` (the clearance the table check asks of the
+    gripper, default 1; S4G's 5 mm rejects every executor label that stops on the table) and
+    `rest` (1, the default: each grasp considered whose fingers would reach below that
+    clearance backed off along its approach until they rest at it, as the guarded descent
+    stops them on the table). Met on the view so (issue 47), S4G lifted 71.5 % of 200 single
+    novel objects against 58.5 % as S4G decides (`centre=0&table_mm=5&rest=0`, the policy before
+    it), paired; `check` (1: the grasps considered judged by the executor model - the labeller's
+    model of the guarded descent, the pads' closing and the contacts' friction - against the
+    observed cloud with the view's normals, and those it rejects dropped while any it accepts
+    remain; no gain measured, off by default)."""
 
     kind = "pose"
     name = "s4g"
@@ -73,18 +75,19 @@ class S4GPolicy(Policy):
     def __init__(self, net: S4GNet, top: int = 10, min_score: float = 0.2, epsilon_mm: float = 20.0,
                  epsilon_deg: float = 30.0, beta: float = 5.0, nms: bool = True, max_tilt: float = 180.0,
                  collision: bool = True, min_closing: int = 10, max_candidates: int = 64,
-                 min_width_mm: float | None = None, surface_mm: float = 0.0, centre: bool = False,
-                 check: bool = False, table_mm: float | None = None, spec: GripperSpec = BAXTER):
+                 min_width_mm: float | None = None, surface_mm: float = 0.0,
+                 centre: bool = True, table_mm: float = 1.0, rest: bool = True, check: bool = False,
+                 spec: GripperSpec = BAXTER):
         super().__init__()
         if top < 1 or epsilon_mm < 0 or epsilon_deg < 0 or not 0 <= max_tilt <= 180:
             raise ValueError(f"need top >= 1, epsilons >= 0 and 0 <= max_tilt <= 180, got top={top} "
                              f"epsilon_mm={epsilon_mm} epsilon_deg={epsilon_deg} max_tilt={max_tilt}")
         if min_width_mm is None:
             min_width_mm = 1000 * spec.closed_width + 1.0
-        if min_closing < 0 or max_candidates < top or min_width_mm < 0 or surface_mm < 0:
+        if min_closing < 0 or max_candidates < top or min_width_mm < 0 or surface_mm < 0 or table_mm < 0:
             raise ValueError(f"need min_closing >= 0, max_candidates >= top, min_width_mm >= 0 and surface_mm >= 0, "
                              f"got min_closing={min_closing} max_candidates={max_candidates} top={top} "
-                             f"min_width_mm={min_width_mm} surface_mm={surface_mm}")
+                             f"min_width_mm={min_width_mm} surface_mm={surface_mm} table_mm={table_mm}")
         self.max_candidates = int(max_candidates)
         self.net, self.top, self.min_score, self.beta = net, int(top), float(min_score), float(beta)
         self.epsilon_t, self.epsilon_r = epsilon_mm / 1000, math.radians(epsilon_deg)
@@ -92,10 +95,8 @@ class S4GPolicy(Policy):
         self.min_closing = int(min_closing)
         self.min_width, self.surface_depth = min_width_mm / 1000, surface_mm / 1000
         self.centre, self.check, self.spec = bool(centre), bool(check), spec
-        settings = LabelSettings(rules="s4g")  # S4G's clearance above the table
-        self.boxes = GripperBoxes.of(spec, settings.approach_distance)
-        self.table_clearance = settings.table_clearance if table_mm is None else table_mm / 1000
-        self.rest_on_table = table_mm is not None
+        self.boxes = GripperBoxes.of(spec, LabelSettings().approach_distance)
+        self.table_clearance, self.rest_on_table = table_mm / 1000, bool(rest)
 
     @classmethod
     def from_model(cls, path: str | Path, preset: str | None = None, **options) -> "S4GPolicy":
