@@ -216,10 +216,11 @@ def test_wrong_model_files_are_clear_errors(tmp_path):
     assert load_model(tmp_path / "model.pt")[0].preset.name == "small"
     with pytest.raises(ConfigError, match="preset 'small', asked for preset 'paper'"):
         load_model(tmp_path / "model.pt", preset="paper")
+    assert "head" not in torch.load(tmp_path / "model.pt", weights_only=False)  # a free net's file as before
+    save_model(S4GNet("small", head="anchored"), tmp_path / "anchored.pt", {})
+    assert load_model(tmp_path / "anchored.pt")[0].head == "anchored"
     with pytest.raises(ConfigError, match="'anchored' grasp head, asked for the 'free' head"):
-        load_model(tmp_path / "model.pt", head="free")
-    save_model(S4GNet("small", head="free"), tmp_path / "free.pt", {})
-    assert load_model(tmp_path / "free.pt")[0].head == "free"
+        load_model(tmp_path / "anchored.pt", head="free")
     torch.save({"state": {}}, tmp_path / "other.pt")
     with pytest.raises(ConfigError, match="not an S4G model"):
         load_model(tmp_path / "other.pt")
@@ -268,8 +269,8 @@ def test_the_anchored_head_places_the_centre_from_the_point_in_the_grasps_frame(
     moved = anchored_offsets(rotations, along, across + torch.tensor([0.01, 0.0]))  # 1 cm along the closing line
     _, parts = s4g_loss(out, classes, scores, rotations, moved)
     assert parts["translation"] == pytest.approx(LOSS_WEIGHTS["translation"], rel=1e-4)
-    net = S4GNet("small")
-    assert net.head == "anchored" and not hasattr(net, "offset")
+    net = S4GNet("small", head="anchored")
+    assert not hasattr(net, "offset") and S4GNet("small").head == "free"
     xyz = 0.05 * torch.randn(1, 64, 3)
     idx = batch_indices([cloud_indices(xyz[0].numpy(), net.preset)])
     local = torch.einsum("bnji,bnj->bni", *(net(xyz, idx)[k] for k in ("rotations", "offsets")))

@@ -19,8 +19,8 @@ $G s4g tolerance $R/novel1 --frames 100 --out $O/tolerance --quiet
 $G s4g train --labels $R/mix_small --val $R/novel --out $R/net_anchored --head anchored --threads 1 --quiet &
 $G s4g train --labels $R/mix_small --val $R/novel --out $R/net_free --head free --threads 1 --quiet
 wait
-$G s4g train --labels $R/mix_small_anchored --val $R/novel_anchored --out $R/net_anchored_targets --threads 1 --quiet &
-$G s4g train --labels $R/mix1000 --val $R/novel --out $R/net_anchored_1000 --epochs 32 --step-epochs 10 --threads 1 --quiet
+$G s4g train --labels $R/mix_small_anchored --val $R/novel_anchored --out $R/net_anchored_targets --head anchored --threads 1 --quiet &
+$G s4g train --labels $R/mix1000 --val $R/novel --out $R/net_anchored_1000 --head anchored --epochs 32 --step-epochs 10 --threads 1 --quiet
 wait
 for net in net_anchored net_free net_anchored_1000; do
     for t in novel_test novel1_test; do
@@ -47,3 +47,9 @@ $G compare experiments/compare/s4g_heads_small.toml --path s4g_labels=$R/mix_sma
 cp $R/compare_heads/{comparison,taxonomy}.{md,csv} $O/compare_heads/
 $G compare experiments/compare/giga_s4g_heads_small.toml --path free=$F --out $R/giga_heads --workers 2 --quiet
 cp $R/giga_heads/{giga,comparison,taxonomy}.{md,csv} $O/giga_heads/
+# the anchored head on anchored targets and on 1000 scenes, against the free head, both met on the view (default policy)
+$G grasp --policy s4g:$F --policy s4g:$R/net_anchored_targets/model.pt --policy s4g:$R/net_anchored_1000/model.pt \
+    --scene random_test1 --scene random_test5 --trials 200 --seed 11000 --workers 2 --quiet --out $O/robot_11000
+# decision time, one process, one policy at a time (quiet machine)
+$G bench policies --policy s4g:$F --policy "s4g:$F?centre=0&table_mm=5&rest=0" --policy s4g:$A --decisions 30 \
+    --out $O/decision_time

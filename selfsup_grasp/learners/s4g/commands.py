@@ -238,9 +238,9 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--val", help="held-out label set measured every epoch")
     add_out(p)
     p.add_argument("--preset", choices=["small", "small-normals", "paper"], default="small")
-    p.add_argument("--head", choices=list(HEADS), default="anchored",
-                   help="anchored: the grasp centre from the point, in the grasp's frame (default); free: the "
-                        "TCP offset regressed in the table's frame (the net before issue 47)")
+    p.add_argument("--head", choices=list(HEADS), default="free",
+                   help="free: the TCP offset regressed in the table's frame (default); anchored: the grasp "
+                        "centre from the point, in the grasp's frame (issue 47)")
     p.add_argument("--epochs", type=positive, default=80)
     p.add_argument("--batch-size", type=positive, default=2)
     p.add_argument("--lr", type=float, default=1e-3)

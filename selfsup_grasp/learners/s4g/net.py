@@ -2,12 +2,13 @@
 per-point heads for the score class, the rotation (6-D, Gram-Schmidt) and where the grasp
 centre (TCP) lies from the point.
 
-Two grasp heads (`HEADS`). `anchored` (the default) places the TCP from the observed point in
+Two grasp heads (`HEADS`). `anchored` places the TCP from the observed point in
 the grasp's own frame: a class over back-off depths along the approach (S4G's released
 formulation) and offsets along the closing line and across the pads, each bounded so that the
 point always lies between the pads of its own grasp; a rotation error turns the grasp about
-its point instead of carrying the centre off it. `free` regresses the TCP minus the point in
-the table's frame (the net before issue 47), kept so that both rows can be shown.
+its point instead of carrying the centre off it. `free` (the default) regresses the TCP minus
+the point in the table's frame. Measured side by side (issue 47), the two learn the same: what
+is left of the centre error is the labels' own spread about the point.
 
 Sampling and grouping run on the CPU outside the net (`cloud_indices`: farthest point
 sampling by `fpsample`, neighbours and interpolation weights by `scipy.spatial.cKDTree`), so
@@ -209,7 +210,7 @@ def depth_class(along: torch.Tensor) -> torch.Tensor:
 class S4GNet(nn.Module):
     """PointNet++ (3 set abstraction levels, 3 feature propagation levels) with per-point heads."""
 
-    def __init__(self, preset: str | PointNetPreset = "small", head: str = "anchored"):
+    def __init__(self, preset: str | PointNetPreset = "small", head: str = "free"):
         super().__init__()
         if head not in HEADS:
             raise ValueError(f"head must be one of {', '.join(HEADS)}, got {head!r}")

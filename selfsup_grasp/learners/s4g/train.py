@@ -36,9 +36,10 @@ class S4GTrainConfig:
     val: str | None = None
     """A held-out label set (novel objects) measured after every epoch."""
     preset: str = "small"
-    head: str = "anchored"
-    """How the net places the grasp centre: 'anchored' (from the point, in the grasp's frame) or
-    'free' (regressed in the table's frame, the net before issue 47; `net.HEADS`)."""
+    head: str = added("free")
+    """How the net places the grasp centre: 'free' (regressed in the table's frame) or 'anchored'
+    (from the point, in the grasp's frame; `net.HEADS`). Measured level on every held-out figure
+    and behind on the robot at 400 scenes (issue 47), so not the default."""
     epochs: int = 80
     """An epoch of 400 scenes is 200 steps at batch 2, ~18 s on 2 cores: the curve still falls at 40."""
     batch_size: int = 2
@@ -141,8 +142,8 @@ def _percentile(parts: list[np.ndarray], q: float) -> float:
 
 def save_model(net: S4GNet, path: Path, extra: dict) -> None:
     with atomic_path(path) as tmp:
-        torch.save({"kind": "s4g", "preset": net.preset.as_dict(), "head": net.head, "state": net.state_dict(),
-                    **extra}, tmp)
+        head = {} if net.head == "free" else {"head": net.head}  # a free net's file as before issue 47
+        torch.save({"kind": "s4g", "preset": net.preset.as_dict(), **head, "state": net.state_dict(), **extra}, tmp)
 
 
 def load_model(path: str | Path, preset: str | None = None, head: str | None = None) -> tuple[S4GNet, dict]:
