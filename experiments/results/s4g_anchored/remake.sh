@@ -42,10 +42,10 @@ $G grasp --policy "s4g:$A?centre=1" --policy "s4g:$A?centre=1&table_mm=1" --poli
     --policy "s4g:$A?table_mm=1" --policy "s4g:$F?centre=1&table_mm=1" --scene random_test1 --scene random_test5 \
     --trials 200 --seed 5000 --workers 2 --quiet --out $O/robot_tuning_5000_table
 # seeds nobody tuned on: clutter of 5 and 10 (7000), 200 single objects (11000); pile and packed (GIGA's rounds)
-$G compare experiments/compare/s4g_heads_small.toml --path s4g_labels=$R/mix_small --path anchored=$A --path free=$F \
+$G compare experiments/results/s4g_anchored/compare_heads/compare.toml --path s4g_labels=$R/mix_small --path anchored=$A --path free=$F \
     --out $R/compare_heads --workers 2 --quiet
 cp $R/compare_heads/{comparison,taxonomy}.{md,csv} $O/compare_heads/
-$G compare experiments/compare/giga_s4g_heads_small.toml --path free=$F --out $R/giga_heads --workers 2 --quiet
+$G compare experiments/results/s4g_anchored/giga_heads/compare.toml --path free=$F --out $R/giga_heads --workers 2 --quiet
 cp $R/giga_heads/{giga,comparison,taxonomy}.{md,csv} $O/giga_heads/
 # the anchored head on anchored targets and on 1000 scenes, against the free head, both met on the view (default policy)
 $G grasp --policy s4g:$F --policy s4g:$R/net_anchored_targets/model.pt --policy s4g:$R/net_anchored_1000/model.pt \
