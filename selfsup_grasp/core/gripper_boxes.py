@@ -65,10 +65,11 @@ class GripperBoxes:
         closing = Box("closing region", np.array([-spec.pad_height, -half_open, -zf]), np.array([tip, half_open, zf]))
         return cls(tuple(solids), closing, approach_distance)
 
-    def corners(self) -> np.ndarray:
+    def corners(self, swept: bool = True) -> np.ndarray:
         """Corners of every solid box, at the grasp pose and at the pre-grasp pose (K x 3, read
-        only): all above a plane means the whole swept gripper is above it (the boxes are convex)."""
-        return self._corners
+        only): all above a plane means the whole swept gripper is above it (the boxes are convex).
+        Not `swept`: at the grasp pose only."""
+        return self._corners if swept else self._corners.reshape(len(self.solids), 2, 8, 3)[:, 0].reshape(-1, 3)
 
 
 @dataclass

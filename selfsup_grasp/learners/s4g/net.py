@@ -232,7 +232,7 @@ class S4GNet(nn.Module):
         self.rotation = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, 6))
         if head == "free":
             self.offset = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, 3))
-        else:  # depth classes and the closing offset, in the grasp's frame
+        else:  # depth classes and the offsets along the closing line and across the pads, in the grasp's frame
             self.anchor = nn.Sequential(_mlp((p.head_width,), channels), nn.Linear(p.head_width, len(DEPTH_BINS) + 2))
 
     def forward(self, xyz: torch.Tensor, idx: dict[str, list[torch.Tensor]],
@@ -290,7 +290,7 @@ LOSS_WEIGHTS = {"feasible": 1.0, "class": 0.5, "rotation": 1.0, "translation": 0
 """Weights of the loss terms. S4G's (1 x score, 5 x rotation, 20 x translation in its units)
 left 80% of the loss to translation and under 2% to the score, whose head then hardly trained;
 these give each term a share of the same order (`s4g train` prints the shares per epoch). The
-anchored head's translation is its closing offset (squared, cm), its depth a cross-entropy."""
+anchored head's translation is its two offsets (squared, cm), its depth a cross-entropy."""
 
 
 def feasible_logit(logits: torch.Tensor) -> torch.Tensor:

@@ -222,8 +222,7 @@ class S4GPolicy(Policy):
     def to_table(self, rotations: np.ndarray, positions: np.ndarray) -> np.ndarray:
         """Each TCP whose gripper would reach below the table clearance backed off along its
         approach until its lowest corner is at it (where the approach points down at all)."""
-        corners = np.array([(x, y, z) for b in self.boxes.solids for x in (b.low[0], b.high[0])
-                            for y in (b.low[1], b.high[1]) for z in (b.low[2], b.high[2])])
+        corners = self.boxes.corners(swept=False)
         lowest = (positions[:, 2:3] + np.einsum("mk,ck->mc", rotations[:, 2, :], corners)).min(axis=1)
         down = -rotations[:, 2, 0]
         back = np.where((lowest < self.table_clearance) & (down > 0.1),
