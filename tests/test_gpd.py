@@ -27,6 +27,7 @@ from selfsup_grasp.learners.gpd.jobs.candidate_labels import CandidateLabelSpec,
 from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, load_classifier, make_net
 from selfsup_grasp.learners.gpd.policy import CandidatePolicy
 from selfsup_grasp.learners.gpd.train import CandidateTrainConfig, train
+from selfsup_grasp.learning import model_files
 from selfsup_grasp.pipeline.trials import observe, settle_scene
 from selfsup_grasp.sim.scene import SceneSpec, World
 
@@ -122,7 +123,7 @@ def test_labels_resume_train_and_grasp(tmp_path):
 
 
 def test_a_foreign_model_file_is_refused(tmp_path):
-    torch.save({"kind": "s4g"}, tmp_path / "m.pt")
+    model_files.write(tmp_path / "m.pt", {"kind": "s4g"})
     with pytest.raises(ConfigError, match="not a GPD/PointNetGPD-style classifier"):
         load_classifier(tmp_path / "m.pt")
     with pytest.raises(ConfigError, match="not one of"):
@@ -155,7 +156,7 @@ def test_a_killed_classifier_run_resumes_to_the_same_model(tmp_path):
     train(killed, progress=False)
     read = [(tmp_path / d / "log.csv").read_text().splitlines() for d in ("whole", "killed")]
     assert [r.rsplit(",", 1)[0] for r in read[0]] == [r.rsplit(",", 1)[0] for r in read[1]]  # all but seconds
-    a, b = (torch.load(tmp_path / d / "model.pt", weights_only=False)["state"] for d in ("whole", "killed"))
+    a, b = (model_files.read(tmp_path / d / "model.pt")["state"] for d in ("whole", "killed"))
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert (tmp_path / "killed" / "curve.png").is_file()
     with pytest.raises(ConfigError, match="another config"):

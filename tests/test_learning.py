@@ -6,8 +6,10 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import save_file
 
 from selfsup_grasp.core.angles import angle_bin
+from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 from selfsup_grasp.perception.patches import distinct_patches, extract_patch, patches
@@ -116,12 +118,15 @@ def test_alexnet_state_dict_loads_from_a_local_file(tmp_path):
         state[f"features.{pos}.weight"] = torch.full_like(conv.weight, 0.5)
         state[f"features.{pos}.bias"] = torch.zeros_like(conv.bias)
     state["classifier.1.weight"] = torch.zeros(4096, 9216)
-    path = tmp_path / "alexnet.pth"
-    torch.save(state, path)
+    path = tmp_path / "alexnet.safetensors"  # torchvision's state dict as a user saves it with safetensors
+    save_file(state, str(path))
     assert load_alexnet_convs(net, str(path)) == 5
     assert torch.all(convs[2].weight == 0.5)
     with pytest.raises(ValueError, match="use --preset paper"):
         load_alexnet_convs(GraspNet("small"), str(path))
+    torch.save(state, tmp_path / "alexnet.pth")  # torchvision's own file is a pickle: refused, with the way out
+    with pytest.raises(ConfigError, match="alexnet.pth: an AlexNet weights file in the old pickle.*convert-model"):
+        load_alexnet_convs(net, str(tmp_path / "alexnet.pth"))
 
 
 def test_heuristic_finds_the_smallest_width_axis():

@@ -40,6 +40,7 @@ from selfsup_grasp.learners.s4g.net import (
 from selfsup_grasp.learners.s4g.policy import S4GPolicy
 from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.learners.s4g.train import S4GTrainConfig, load_model, save_model, train
+from selfsup_grasp.learning import model_files
 from selfsup_grasp.perception.depth import view_cloud
 from selfsup_grasp.pipeline.workers import KILL_TASK
 from selfsup_grasp.policies.base import Observation
@@ -216,16 +217,16 @@ def test_wrong_model_files_are_clear_errors(tmp_path):
     assert load_model(tmp_path / "model.pt")[0].preset.name == "small"
     with pytest.raises(ConfigError, match="preset 'small', asked for preset 'paper'"):
         load_model(tmp_path / "model.pt", preset="paper")
-    assert "head" not in torch.load(tmp_path / "model.pt", weights_only=False)  # a free net's file as before
+    assert "head" not in model_files.read(tmp_path / "model.pt")  # a free net's file as before
     save_model(S4GNet("small", head="anchored"), tmp_path / "anchored.pt", {})
     assert load_model(tmp_path / "anchored.pt")[0].head == "anchored"
     with pytest.raises(ConfigError, match="'anchored' grasp head, asked for the 'free' head"):
         load_model(tmp_path / "anchored.pt", head="free")
-    torch.save({"state": {}}, tmp_path / "other.pt")
+    model_files.write(tmp_path / "other.pt", {"state": {}})
     with pytest.raises(ConfigError, match="not an S4G model"):
         load_model(tmp_path / "other.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a model")
-    with pytest.raises(ConfigError, match="not a readable model file"):
+    with pytest.raises(ConfigError, match="junk.pt: not a readable S4G model file"):
         load_model(tmp_path / "junk.pt")
 
 

@@ -12,7 +12,7 @@ from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.geometry import pose_matrix
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.core.gripper_boxes import rotation_distance
-from selfsup_grasp.learners.s4g.data import scene_labels
+from selfsup_grasp.learners.s4g.data import CloudSamples, SceneLabels, make_batch, scene_labels
 from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, run_labels
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import (
@@ -197,6 +197,46 @@ def test_grouping_reaches_its_radius_whatever_the_density():
     assert torch.allclose(features(tiled, n), features(shuffled, n), atol=1e-5)
     # counting the repeats as points (the old grouping) changes what a point's group holds
     assert not torch.allclose(features(tiled, n), features(shuffled, None), atol=1e-3)
+
+
+def test_a_level_groups_as_pointnet_does_and_a_batch_is_as_wide_as_its_largest_cloud():
+    """The set abstraction's first layer, computed per point and gathered, is PointNet++'s MLP
+    over each neighbour's [(p - c) / r, f(p)]; and a batch cut to its largest cloud gives its
+    real points the outputs of the batch padded to the net's rows."""
+    rng = np.random.default_rng(1)
+    preset = PRESETS["small"]
+    torch.manual_seed(0)
+    net = S4GNet("small", "anchored").eval()
+    clouds = [voxel_cloud(rng.uniform([-0.1, -0.1, 0.0], [0.1, 0.1, 0.04], (n, 3)).astype(np.float32),
+                          preset.voxel).points for n in (400, 900)]
+    idx = batch_indices([cloud_indices(clouds[1], preset)])
+    xyz = torch.from_numpy(clouds[1][None])
+    centres = torch.gather(xyz, 1, idx["centroids"][0][..., None].expand(-1, -1, 3))
+    near = xyz[0][idx["neighbours"][0][0]][None]
+    rows = torch.cat([(near - centres.unsqueeze(2)) / preset.radii[0], near], dim=-1)
+    with torch.no_grad():
+        textbook = net.sa[0](rows).max(dim=2).values
+        assert torch.allclose(net.set_abstraction(0, xyz, xyz, centres, idx["neighbours"][0]), textbook, atol=1e-5)
+
+    def labelled(points):
+        n = len(points)
+        return SceneLabels(points, rng.integers(0, 4, n), rng.uniform(0, 1, n).astype(np.float32),
+                           np.tile(np.eye(3, dtype=np.float32), (n, 1, 1, 1)), np.zeros((n, 1, 3), np.float32),
+                           np.tile(np.float32([0, 0, 1]), (n, 1)))
+
+    samples = CloudSamples([labelled(c) for c in clouds], "small", {})
+    samples.draw(None)
+    cut = make_batch(samples, np.array([0, 1]), None)
+    assert cut[0].shape[1] == max(len(c) for c in clouds) < preset.points
+    with torch.no_grad():
+        out = net(cut[0], cut[1])
+        for k, cloud in enumerate(clouds):  # each cloud alone, padded to the net's rows by repeats
+            rows = samples.rows[k]
+            alone = net(torch.from_numpy(cloud[rows][None]), batch_indices([samples.indices[k]]))
+            real = cut[6][k]
+            assert real.sum() == len(cloud)
+            for key in ("logits", "rotations", "offsets"):
+                assert torch.allclose(out[key][k][real], alone[key][0][:len(cloud)], atol=1e-4), key
 
 
 def test_the_ceilings_on_a_tiny_scene():

@@ -10,6 +10,7 @@ import torch
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.learners.pinto_gupta.dataset import load_samples, split_by_scene
 from selfsup_grasp.learners.pinto_gupta.train import TrainConfig, load_model, train
+from selfsup_grasp.learning import model_files
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 
 pytestmark = pytest.mark.slow  # physics, training or subprocesses: `make test-fast` leaves it out
@@ -49,12 +50,12 @@ def test_training_is_deterministic_and_resumes(data, tmp_path):
         return TrainConfig(data=(str(data / "train"),), out=str(tmp_path / name), epochs=3, batch_size=32)
 
     def weights(name):
-        return torch.load(tmp_path / name / "checkpoint.pt", weights_only=False)["model"]
+        return model_files.read(tmp_path / name / "checkpoint.pt")["model"]
 
     train(config("straight"), progress=False)
     train(config("same"), progress=False)
     train(config("killed"), progress=False, stop_after=2)  # as if killed after epoch 2
-    assert torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=False)["epoch"] == 2
+    assert model_files.read(tmp_path / "killed" / "checkpoint.pt")["epoch"] == 2
     train(config("killed"), progress=False)  # resumes at epoch 3
     a, b, c = weights("straight"), weights("same"), weights("killed")
     assert all(torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]) for k in a)
@@ -101,11 +102,15 @@ def test_testset_evaluate_and_grasp_commands(data, tmp_path, cli):
     assert result.returncode == 0, result.stderr
     for name in (f"cnn:{model}?rerank=1", f"svm:{baselines}", f"knn:{baselines}?samples=100"):
         assert f"| {name} |" in result.stdout, name
-    from selfsup_grasp.learners.pinto_gupta.baselines import SvmPolicy
+    from selfsup_grasp.learners.pinto_gupta.baselines import HogModels, SvmPolicy, svm_fit
 
-    svm, features = SvmPolicy(baselines), np.random.default_rng(0).uniform(0, 0.4, (50, 900)).astype(np.float32)
-    one_by_one = np.array([[float(m) if isinstance(m := svm.models.svms.get(b, False), bool)
-                            else 1 / (1 + np.exp(-m.decision_function(features[i:i + 1])[0])) for b in range(18)]
+    m = SvmPolicy(baselines).models  # scikit-learn's SVMs, stacked into the file's arrays, score as they do
+    fits = svm_fit(m.features, m.labels, m.bins, m.c)
+    HogModels.fitted(m.patch_px, m.k, m.c, m.features, m.labels, m.bins, fits).save(tmp_path / "refit")
+    svm = SvmPolicy(tmp_path / "refit")
+    features = np.random.default_rng(0).uniform(0, 0.4, (50, 900)).astype(np.float32)
+    one_by_one = np.array([[float(f) if isinstance(f := fits.get(b, False), bool)
+                            else 1 / (1 + np.exp(-f.decision_function(features[i:i + 1])[0])) for b in range(18)]
                            for i in range(50)])
     assert np.allclose(svm.scores(features), one_by_one, rtol=0, atol=1e-12)  # stacked: the same scores
 
@@ -119,7 +124,7 @@ def test_bad_model_file_is_a_clear_error(tmp_path, cli):
     bad = tmp_path / "model.pt"
     bad.write_bytes(b"not a model")
     result = cli("evaluate", "--model", str(bad), "--test", str(tmp_path))
-    assert result.returncode == 2 and "not a readable model file" in result.stderr
+    assert result.returncode == 2 and f"{bad}: not a readable" in result.stderr
 
 
 def test_the_shared_head_scores_every_angle_on_turned_patches(data, tmp_path):

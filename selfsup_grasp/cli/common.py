@@ -161,3 +161,15 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.astype(int).tolist() if value.dtype == bool else value.tolist()
     return value
+
+
+def check_policy(spec: str) -> None:
+    """A policy spec read whole (`check_spec`) and, where it names a model file, that file's
+    header read (never its pickle): a bad spec or file is one named error before any scene is
+    simulated."""
+    from selfsup_grasp.learning import model_files
+    from selfsup_grasp.policies.registry import POLICIES, check_spec
+
+    _, (name, target, _), _ = check_spec(spec)
+    if target is not None and POLICIES[name].target == "model file":
+        model_files.header(target)

@@ -14,13 +14,13 @@ from selfsup_grasp.cli.common import (
     add_pool,
     add_quiet,
     add_seed,
+    check_policy,
     name_and_path,
     pool_of,
     positive,
 )
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.evaluation.tables import markdown_table
-from selfsup_grasp.policies.registry import check_spec
 
 
 def cmd_grasp(args: argparse.Namespace) -> int:
@@ -28,7 +28,7 @@ def cmd_grasp(args: argparse.Namespace) -> int:
     from selfsup_grasp.pipeline.robot_tests import GRASP_SUCCESS_HEADER, grasp_success
 
     for spec in args.policy:
-        check_spec(spec)  # a bad spec is an error here, before any scene is simulated (built once per worker)
+        check_policy(spec)  # a bad spec is an error here, before any scene is simulated (built once per worker)
     rows = grasp_success(args.policy, args.scene, args.trials, args.seed, out=args.out, progress=not args.quiet,
                          pool=pool_of(args, args.workers))
     print(markdown_table(GRASP_SUCCESS_HEADER, rows))
@@ -80,7 +80,7 @@ def cmd_clutter(args: argparse.Namespace) -> int:
     )
 
     rule = episode_rule(args.scene, args.max_attempts, args.max_failures)
-    check_spec(args.policy)  # a bad spec is an error here, before any scene is simulated
+    check_policy(args.policy)  # a bad spec is an error here, before any scene is simulated
     episodes = clutter_removal(args.policy, args.scene, args.runs, args.seed, rule, out=args.out,
                                progress=not args.quiet, pool=pool_of(args, args.workers))
     print(markdown_table(CLUTTER_HEADER, clutter_rows(episodes)))

@@ -1,20 +1,236 @@
-"""Peeking into a saved model file (a torch pickle of a dict) without building its net."""
+"""Model files that hold only data, so that opening a stranger's file can run nothing.
+
+Every model and checkpoint this package writes is one safetensors file: the tensors (and numpy
+arrays) by name, and everything else (format, preset, heads, training provenance, optimiser
+settings, history) as JSON in its header. A blob is the nested dict a learner saves; `write`
+stores its tensors by their path in it (`state/conv1.weight`) and `read` rebuilds it.
+
+The older files were Python pickles (`torch.save`, `joblib.dump`), and unpickling runs whatever
+the file says. They are refused by name; `convert-model OLD NEW --trust` (`convert_legacy`) is
+the one place that unpickles, and only when the user vouches for the file.
+"""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 
-def model_field(path: Path, key: str) -> Any:
-    """The value of `key` in a model file's top-level dict (None if absent or not a model file)."""
+from selfsup_grasp.core.config import ConfigError
+from selfsup_grasp.core.files import atomic_path
+
+FORMAT = "selfsup-grasp-data-1"
+HEADER_KEY = "selfsup_grasp"
+_PICKLE_STARTS = (b"PK\x03\x04", b"\x80")
+"""How a pickle begins: torch's zip archive, or a raw pickle (joblib's and torch's legacy form)."""
+
+
+class LegacyModelFile(ConfigError):
+    """A model file in the old pickle format: named, with how to convert it."""
+
+
+def write(path: str | Path, blob: dict[str, Any]) -> None:
+    """`blob` (dicts, lists, tuples, numbers, strings, torch tensors, numpy arrays) as one
+    safetensors file, written whole or not at all."""
+    from safetensors.torch import save_file
+
+    tensors: dict[str, Any] = {}
+    tree = _encode(blob, "", tensors)
+    with atomic_path(Path(path)) as tmp:
+        save_file(tensors, str(tmp), metadata={HEADER_KEY: json.dumps({"format": FORMAT, "data": tree})})
+
+
+def read(path: str | Path, what: str = "model file") -> dict[str, Any]:
+    """The blob `write` stored; a missing, empty, truncated, foreign or pickled file is a
+    `ConfigError` that names it (a pickle is never opened)."""
+    from safetensors import safe_open
+
+    tree, path = _header(path, what)
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            tensors = {key: f.get_tensor(key) for key in f.keys()}  # noqa: SIM118 - safe_open is no dict
+    except Exception as exc:  # noqa: BLE001 - a damaged file is the same error to the user
+        raise ConfigError(f"{path}: not a readable {what} ({type(exc).__name__}: {exc})") from None
+    return _decode(tree, tensors, path)
+
+
+def read_tensors(path: str | Path, what: str = "weights file") -> dict[str, Any]:
+    """The tensors of any safetensors file, ours or another tool's (torchvision's AlexNet saved
+    with `safetensors.torch.save_file`): a pickle is refused by name, as in `read`."""
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    try:
+        return read(path, what)
+    except LegacyModelFile:
+        raise
+    except ConfigError:
+        if not path.is_file() or path.stat().st_size == 0:
+            raise
+    try:
+        return load_file(str(path))
+    except Exception as exc:  # noqa: BLE001
+        raise ConfigError(f"{path}: not a readable {what} ({type(exc).__name__}: {exc})") from None
+
+
+def header(path: str | Path, what: str = "model file") -> dict[str, Any]:
+    """The blob's fields other than its tensors (each tensor left as its reference), read from
+    the file's header alone: which learner a file belongs to, without loading its weights."""
+    tree, _ = _header(path, what)
+    return tree if isinstance(tree, dict) else {}
+
+
+def require(blob: dict[str, Any], path: str | Path, **fields: type | tuple[type, ...]) -> None:
+    """Each named field present in `blob` and of its type, else a `ConfigError` naming the file,
+    the field and what was expected."""
+    for name, kind in fields.items():
+        if name not in blob:
+            raise ConfigError(f"{path}: the model file has no field {name!r}")
+        if not isinstance(blob[name], kind):
+            expected = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+            raise ConfigError(f"{path}: field {name!r} is a {type(blob[name]).__name__}, expected {expected}")
+
+
+def load_weights(net: Any, state: Any, path: str | Path, what: str) -> None:
+    """`state` into `net`; weights of another shape or with other names are a `ConfigError`
+    naming the file and the first tensor that does not fit."""
+    if not isinstance(state, dict):
+        raise ConfigError(f"{path}: its weights are a {type(state).__name__}, expected a dict of tensors")
+    own = net.state_dict()
+    missing = [k for k in own if k not in state]
+    extra = [k for k in state if k not in own]
+    wrong = [k for k in own if k in state and tuple(getattr(state[k], "shape", ())) != tuple(own[k].shape)]
+    if missing or extra or wrong:
+        first = (f"no tensor {missing[0]!r}" if missing else f"an unknown tensor {extra[0]!r}" if extra else
+                 f"{wrong[0]!r} of shape {tuple(state[wrong[0]].shape)}, the net's is {tuple(own[wrong[0]].shape)}")
+        raise ConfigError(f"{path}: its weights do not fit {what} ({first}; {len(missing)} missing, {len(extra)} "
+                          f"unknown, {len(wrong)} of another shape)")
+    net.load_state_dict(state)
+
+
+def field_of(path: str | Path, key: str) -> Any:
+    """The value of `key` in a model file's header, or None where the file is none of ours (a
+    pickle is still refused by name: it may be ours from before, and is never opened)."""
+    try:
+        return header(path).get(key)
+    except LegacyModelFile:
+        raise
+    except ConfigError:
+        return None
+
+
+def _header(path: str | Path, what: str) -> tuple[Any, Path]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such {what}")
+    with open(path, "rb") as f:
+        start = f.read(8)
+    if not start:
+        raise ConfigError(f"{path}: an empty file, not a {what}")
+    if start.startswith(_PICKLE_STARTS):
+        raise LegacyModelFile(
+            f"{path}: {_article(what)} in the old pickle format, which can run code when it is opened, so it is not; "
+            f"if you trust where it came from, convert it once: selfsup-grasp convert-model {path} NEW --trust")
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+    except Exception as exc:  # noqa: BLE001
+        raise ConfigError(f"{path}: not a readable {what} ({type(exc).__name__}: {exc})") from None
+    if HEADER_KEY not in meta:
+        raise ConfigError(f"{path}: a safetensors file without selfsup-grasp's header, not a {what} of this package")
+    try:
+        stored = json.loads(meta[HEADER_KEY])
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path}: its header is not JSON ({exc})") from None
+    if not isinstance(stored, dict) or stored.get("format") != FORMAT:
+        found = stored.get("format") if isinstance(stored, dict) else None
+        raise ConfigError(f"{path}: header format {found!r}, expected {FORMAT!r}")
+    return stored.get("data"), path
+
+
+def _encode(value: Any, where: str, tensors: dict[str, Any]) -> Any:
+    import torch
+
+    if isinstance(value, torch.Tensor):
+        tensors[where] = value.detach().cpu().contiguous().clone()
+        return {"$tensor": where}
+    if isinstance(value, np.ndarray):
+        if value.dtype == object:
+            raise TypeError(f"model file field {where!r}: an array of Python objects")
+        tensors[where] = torch.from_numpy(np.ascontiguousarray(value).copy())
+        return {"$array": where}
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        if all(isinstance(k, str) and not k.startswith("$") for k in value):
+            return {k: _encode(v, f"{where}/{k}" if where else k, tensors) for k, v in value.items()}
+        return {"$items": [[k, _encode(v, f"{where}/{k}", tensors)] for k, v in value.items()]}
+    if isinstance(value, tuple):
+        return {"$tuple": [_encode(v, f"{where}/{i}", tensors) for i, v in enumerate(value)]}
+    if isinstance(value, list):
+        return [_encode(v, f"{where}/{i}", tensors) for i, v in enumerate(value)]
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise TypeError(f"model file field {where!r}: {type(value).__name__} is not data a model file holds")
+
+
+def _decode(value: Any, tensors: dict[str, Any], path: Path) -> Any:
+    if isinstance(value, list):
+        return [_decode(v, tensors, path) for v in value]
+    if not isinstance(value, dict):
+        return value
+    for tag in ("$tensor", "$array"):
+        if tag in value:
+            if value[tag] not in tensors:
+                raise ConfigError(f"{path}: its header names tensor {value[tag]!r}, which the file does not hold")
+            tensor = tensors[value[tag]]
+            return tensor.numpy() if tag == "$array" else tensor
+    if "$tuple" in value:
+        return tuple(_decode(v, tensors, path) for v in value["$tuple"])
+    if "$items" in value:
+        return {k: _decode(v, tensors, path) for k, v in value["$items"]}
+    return {k: _decode(v, tensors, path) for k, v in value.items()}
+
+
+def convert_legacy(old: str | Path, new: str | Path, trust: bool) -> str:
+    """Rewrite a pickled model file (`torch.save` of a dict, or the HoG baselines' joblib) as a
+    data-only file; this unpickles `old`, so it runs only with `trust`. Every tensor keeps its
+    bits. Returns what was converted."""
+    old, new = Path(old), Path(new)
+    if not trust:
+        raise ConfigError(f"{old}: converting unpickles the file, which runs any code it holds; say --trust if you "
+                          f"trust where it came from")
+    if not old.is_file():
+        raise ConfigError(f"{old}: no such model file")
+    if new.exists():
+        raise ConfigError(f"{new}: exists already; convert into a new file")
+    with open(old, "rb") as f:
+        start = f.read(8)
+    if not start.startswith(_PICKLE_STARTS):
+        raise ConfigError(f"{old}: not a pickled model file (nothing to convert)")
+    blob = _unpickle(old)
+    converted = getattr(blob, "as_blob", None)
+    blob = converted() if callable(converted) else blob
+    if not isinstance(blob, dict):
+        raise ConfigError(f"{old}: holds a {type(blob).__name__}, not a selfsup-grasp model")
+    write(new, blob)
+    return f"{old} -> {new}: {len(blob)} fields"
+
+
+def _unpickle(path: Path) -> Any:
+    """The one unpickling in the package (`convert_legacy`, behind --trust)."""
     import torch
 
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception:  # noqa: BLE001 - not a torch file: not this learner's
-        return None
-    return blob.get(key) if isinstance(blob, dict) else None
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:  # noqa: BLE001 - not torch's: the HoG baselines' joblib
+        import joblib
+
+        return joblib.load(path)
 
 
 def flush_subnormal_weights(net: Any) -> int:
@@ -33,3 +249,7 @@ def flush_subnormal_weights(net: Any) -> int:
                 flushed += int(tiny.sum())
                 tensor[tiny] = 0
     return flushed
+
+
+def _article(what: str) -> str:
+    return f"{'an' if what[:1].lower() in 'aeiou' else 'a'} {what}"

@@ -23,8 +23,9 @@ from typing import Any
 import torch
 
 from selfsup_grasp.core.config import ConfigError, to_dict
-from selfsup_grasp.core.files import atomic_path, write_text_atomic
+from selfsup_grasp.core.files import write_text_atomic
 from selfsup_grasp.core.plotting import figure
+from selfsup_grasp.learning import model_files
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -60,7 +61,7 @@ class TrainingRun:
         if not path.exists():
             write_text_atomic(self.out / "config.json", self.config_json)
             return self.history
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        ckpt = model_files.read(path, "training checkpoint")
         if not self._same_config(json.loads(ckpt["config"]), json.loads(self.config_json)):
             raise ConfigError(f"{self.out} holds {self._what} with another config; use another --out")
         for key, value in (identity or {}).items():
@@ -90,9 +91,9 @@ class TrainingRun:
         the last whole epoch) and `log.csv`."""
         self.history.append(row)
         state = {name: obj.state_dict() for name, obj in stateful.items()}
-        with atomic_path(self.out / CHECKPOINT) as tmp:
-            torch.save({**state, "epoch": epoch + 1, "history": self.history, "config": self.config_json,
-                        "torch_rng": torch.get_rng_state(), **(extra or {})}, tmp)
+        model_files.write(self.out / CHECKPOINT, {**state, "epoch": epoch + 1, "history": self.history,
+                                                  "config": self.config_json, "torch_rng": torch.get_rng_state(),
+                                                  **(extra or {})})
         write_log(self.out / "log.csv", self.history)
 
 

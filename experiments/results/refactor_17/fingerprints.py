@@ -52,7 +52,10 @@ def data_print(folder: Path, kind: str) -> str:
 
 
 def weights(path: Path) -> str:
-    blob = torch.load(path, map_location="cpu", weights_only=False)
+    try:  # a data-only model file (issue 48); this script also checks commits from before it
+        blob = importlib.import_module("selfsup_grasp.learning.model_files").read(path)
+    except (ImportError, AttributeError, ValueError):  # our own file, just made, in the old pickle format
+        blob = torch.load(path, map_location="cpu", weights_only=False)
     state = blob.get("state_dict") or blob.get("state")
     return digest(*((k, v.numpy().tobytes()) for k, v in sorted(state.items())))
 

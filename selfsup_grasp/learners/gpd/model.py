@@ -12,8 +12,8 @@ from torch import nn
 
 from selfsup_grasp.core.arrays import distinct_rows
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.learners.gpd.candidates import IMAGE_PX
+from selfsup_grasp.learning import model_files
 
 Kind = Literal["gpd3", "gpd12", "pointnet"]
 KINDS: tuple[str, ...] = ("gpd3", "gpd12", "pointnet")
@@ -72,22 +72,19 @@ def make_net(kind: str) -> nn.Module:
 
 
 def save_classifier(net: nn.Module, kind: str, path: Path, extra: dict) -> None:
-    with atomic_path(path) as tmp:
-        torch.save({"kind": f"candidates:{kind}", "state": net.state_dict(), **extra}, tmp)
+    model_files.write(path, {"kind": f"candidates:{kind}", "state": net.state_dict(), **extra})
 
 
 def load_classifier(path: str | Path) -> tuple[nn.Module, str]:
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such classifier model file")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:
-        raise ConfigError(f"{path}: not a readable model file ({type(exc).__name__})") from None
-    kind = str(blob.get("kind", "")) if isinstance(blob, dict) else ""
+    blob = model_files.read(path, "GPD-style classifier file")
+    kind = str(blob.get("kind", ""))
     if not kind.startswith("candidates:"):
-        raise ConfigError(f"{path}: not a GPD/PointNetGPD-style classifier")
+        raise ConfigError(f"{path}: not a GPD/PointNetGPD-style classifier (field 'kind' is {blob.get('kind')!r}, "
+                          f"expected 'candidates:<{'|'.join(KINDS)}>')")
+    if kind.split(":", 1)[1] not in KINDS:
+        raise ConfigError(f"{path}: classifier kind {kind.split(':', 1)[1]!r} is not one of {', '.join(KINDS)}")
+    model_files.require(blob, path, state=dict)
     net = make_net(kind.split(":", 1)[1])
-    net.load_state_dict(blob["state"])
+    model_files.load_weights(net, blob["state"], path, f"the {kind.split(':', 1)[1]} classifier")
     net.eval()
     return net, kind.split(":", 1)[1]

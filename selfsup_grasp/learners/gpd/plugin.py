@@ -33,9 +33,9 @@ def candidate_labels_fingerprint(folder: Path) -> str | None:
 
 
 def model_policy(path: Path) -> str | None:
-    from selfsup_grasp.learning.model_files import model_field
+    from selfsup_grasp.learning.model_files import field_of
 
-    kind = model_field(path, "kind")
+    kind = field_of(path, "kind")
     return "gpd" if isinstance(kind, str) and kind.startswith("candidates:") else None
 
 

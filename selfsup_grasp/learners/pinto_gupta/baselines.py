@@ -23,9 +23,9 @@ from sklearn.svm import LinearSVC
 
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre, wrap_angle
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.gripper import BAXTER
 from selfsup_grasp.learners.pinto_gupta.dataset import GraspSamples, split_by_scene
+from selfsup_grasp.learning import model_files
 from selfsup_grasp.perception.patches import PATCH_CONTEXT, distinct_patches, extract_patch, fingertip_span, in_parallel
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 
@@ -77,7 +77,9 @@ def hog_of_patches(rgb_patches: np.ndarray) -> np.ndarray:
     return out
 
 
-HOG_MODELS = "hog_models.joblib"
+HOG_MODELS = "hog_models.safetensors"
+LEGACY_HOG_MODELS = "hog_models.joblib"
+"""The pickle the HoG baselines were saved in before model files held only data."""
 
 
 @dataclass
@@ -91,28 +93,63 @@ class HogModels:
     """Training HoG features (kNN keeps its data)."""
     labels: np.ndarray
     bins: np.ndarray
-    svms: dict[int, LinearSVC | bool]
+    svm_weights: np.ndarray
+    """The 18 SVMs' weights (18 x features; a row of zeros for a bin without one) and biases."""
+    svm_bias: np.ndarray
+    svm_constant: np.ndarray
+    """A bin's score where its training data had one class only (NaN where an SVM scores it)."""
+
+    @classmethod
+    def fitted(cls, patch_px: float, k: int, c: float, features: np.ndarray, labels: np.ndarray, bins: np.ndarray,
+               svms: dict[int, LinearSVC | bool]) -> "HogModels":
+        """The fitted SVMs as arrays: their weights stacked once, so all 18 margins are one product."""
+        fits = [svms.get(b, False) for b in range(ANGLE_BINS)]
+        return cls(patch_px, k, c, features, labels, bins,
+                   np.stack([np.zeros(features.shape[1]) if isinstance(m, bool) else m.coef_[0] for m in fits]),
+                   np.array([0.0 if isinstance(m, bool) else m.intercept_[0] for m in fits]),
+                   np.array([float(m) if isinstance(m, bool) else np.nan for m in fits]))
+
+    def as_blob(self) -> dict:
+        """The model file's fields (also of a baseline unpickled from its old joblib, which kept
+        scikit-learn's SVM objects: `convert-model --trust`)."""
+        if "svms" in vars(self):  # the old pickle's instance
+            old = vars(self)
+            return HogModels.fitted(old["patch_px"], old["k"], old["c"], old["features"], old["labels"], old["bins"],
+                                    old["svms"]).as_blob()
+        return {"kind": "hog-baselines", **{f: getattr(self, f) for f in self.__dataclass_fields__}}
 
     def save(self, folder: str | Path) -> Path:
-        import joblib
-
         path = Path(folder) / HOG_MODELS
         path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(path) as tmp:
-            joblib.dump(self, tmp)
+        model_files.write(path, self.as_blob())
         return path
 
     @classmethod
     def load(cls, folder: str | Path) -> "HogModels":
-        import joblib
-
         path = Path(folder) / HOG_MODELS
+        legacy = Path(folder) / LEGACY_HOG_MODELS
+        if not path.is_file() and legacy.is_file():
+            raise model_files.LegacyModelFile(
+                f"{legacy}: HoG baselines in the old pickle format, which can run code when it is opened, so it is "
+                f"not; if you trust where it came from, convert it once: selfsup-grasp convert-model {legacy} "
+                f"{path} --trust")
         if not path.is_file():
             raise ConfigError(f"{folder}: no fitted HoG baselines here ({HOG_MODELS}); make them with "
                               f"'selfsup-grasp baselines --out {folder}'")
-        models = joblib.load(path)
-        if not isinstance(models, cls):
-            raise ConfigError(f"{path}: not the HoG baselines of this selfsup-grasp")
+        blob = model_files.read(path, "HoG baselines file")
+        if blob.get("kind") != "hog-baselines":
+            raise ConfigError(f"{path}: not the HoG baselines (field 'kind' is {blob.get('kind')!r}, expected "
+                              f"'hog-baselines')")
+        fields = cls.__dataclass_fields__
+        model_files.require(blob, path, patch_px=(int, float), k=int, c=(int, float),
+                            **{f: np.ndarray for f in fields if f not in ("patch_px", "k", "c")})
+        models = cls(**{f: blob[f] for f in fields})
+        n, width = len(models.features), models.features.shape[-1]
+        if models.features.ndim != 2 or len(models.labels) != n or len(models.bins) != n or \
+                models.svm_weights.shape != (ANGLE_BINS, width):
+            raise ConfigError(f"{path}: its arrays disagree in size (features {models.features.shape}, labels "
+                              f"{models.labels.shape}, bins {models.bins.shape}, svm_weights "
+                              f"{models.svm_weights.shape})")
         return models
 
 
@@ -186,7 +223,7 @@ def hog_baselines(train: GraspSamples, test: GraspSamples, seed: int = 0,
     t2 = time.perf_counter()
     results.append(BaselineResult("HoG + 18 linear SVMs", int((pred == y_test).sum()), len(y_test),
                                   f"C = {best_c}", features + t1 - t0, t2 - t1))
-    return results, HogModels(train.patch_px, best_k, best_c, x_all, y_all, bins_all, models)
+    return results, HogModels.fitted(train.patch_px, best_k, best_c, x_all, y_all, bins_all, models)
 
 
 def heuristic_axis(mask: np.ndarray, u: float, v: float, metres_per_px: float,
@@ -318,14 +355,10 @@ class SvmPolicy(HogPolicy):
     def scores(self, features: np.ndarray) -> np.ndarray:
         """All 18 margins in one product (the SVMs' weights stacked once), not 18 calls that
         each copy the features: the same scores, a fraction of the time."""
-        if not hasattr(self, "_weights"):
-            svms = [self.models.svms.get(b, False) for b in range(ANGLE_BINS)]
-            self._constant = np.array([float(m) if isinstance(m, bool) else np.nan for m in svms])
-            self._weights = np.stack([np.zeros(features.shape[1]) if isinstance(m, bool) else m.coef_[0] for m in svms])
-            self._bias = np.array([0.0 if isinstance(m, bool) else m.intercept_[0] for m in svms])
-        out = 1 / (1 + np.exp(-(features.astype(np.float64) @ self._weights.T + self._bias)))
-        fixed = ~np.isnan(self._constant)
-        out[:, fixed] = self._constant[fixed]
+        m = self.models
+        out = 1 / (1 + np.exp(-(features.astype(np.float64) @ m.svm_weights.T + m.svm_bias)))
+        fixed = ~np.isnan(m.svm_constant)
+        out[:, fixed] = m.svm_constant[fixed]
         return out
 
 

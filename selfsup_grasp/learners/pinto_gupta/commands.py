@@ -139,7 +139,7 @@ def cmd_baselines(args: argparse.Namespace) -> int:
                 f"samples), test {args.test} ({len(test)} points)")
     models.save(out)
     print(markdown_table(header, rows))
-    print(f"written: {out}/baselines.md (+ .csv), {out}/hog_models.joblib (policies knn:{out}, svm:{out})")
+    print(f"written: {out}/baselines.md (+ .csv), {out}/hog_models.safetensors (policies knn:{out}, svm:{out})")
     return 0
 
 

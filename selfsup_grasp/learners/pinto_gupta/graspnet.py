@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from selfsup_grasp.core.angles import ANGLE_BINS
+from selfsup_grasp.learning import model_files
 
 
 @dataclass(frozen=True)
@@ -185,9 +186,10 @@ def executed_head_loss(logits: torch.Tensor, angle_bins: torch.Tensor, labels: t
 
 
 def load_alexnet_convs(net: GraspNet, path: str) -> int:
-    """Copy conv weights from a local torchvision-format AlexNet state dict (nothing is
-    downloaded); returns the number of conv layers loaded. Needs the 'paper' preset's widths."""
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    """Copy conv weights from a local torchvision-format AlexNet state dict in a safetensors
+    file (nothing is downloaded; torchvision's own `.pth` is a pickle: `convert-model` makes it
+    data); returns the number of conv layers loaded. Needs the 'paper' preset's widths."""
+    state = model_files.read_tensors(path, "AlexNet weights file")
     convs = [m for m in net.features if isinstance(m, nn.Conv2d)]
     keys = sorted({k.rsplit(".", 1)[0] for k in state if k.startswith("features.") and k.endswith("weight")},
                   key=lambda k: int(k.split(".")[1]))

@@ -35,9 +35,9 @@ def campaign_fingerprint(folder: Path) -> str | None:
 
 
 def model_policy(path: Path) -> str | None:
-    from selfsup_grasp.learning.model_files import model_field
+    from selfsup_grasp.learning.model_files import field_of
 
-    return "cnn" if model_field(path, "format") == "selfsup-grasp-model-1" else None
+    return "cnn" if field_of(path, "format") == "selfsup-grasp-model-1" else None
 
 
 register(Learner("pinto_gupta", "the 18-head patch CNN trained on its own planar trials (Pinto & Gupta 2016)",

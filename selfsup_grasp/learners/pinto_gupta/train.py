@@ -19,7 +19,6 @@ from sklearn.metrics import balanced_accuracy_score
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.core.config import ConfigError, added
-from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.learners.pinto_gupta.dataset import (
     balance_weights,
@@ -37,7 +36,7 @@ from selfsup_grasp.learners.pinto_gupta.graspnet import (
     executed_head_loss,
     load_alexnet_convs,
 )
-from selfsup_grasp.learning import devices
+from selfsup_grasp.learning import devices, model_files
 from selfsup_grasp.learning.model_files import flush_subnormal_weights
 from selfsup_grasp.learning.training import TrainingRun, plot_loss_and_accuracy
 from selfsup_grasp.perception.depth import NetInput
@@ -98,30 +97,33 @@ def model_version(net: GraspNet) -> str:
 
 def save_model(net: GraspNet, path: Path, patch_px: float, extra: dict) -> str:
     version = model_version(net)
-    with atomic_path(path) as tmp:
-        heads = {"heads": net.heads} if net.heads != "18" else {}  # the paper's files stay as they were
-        torch.save({"format": "selfsup-grasp-model-1", "preset": asdict(net.preset), "outputs": net.fc8.out_features,
-                    "input": "rgbd" if net.channels == 4 else "rgb", **heads, "state_dict": net.state_dict(),
-                    "patch_px": patch_px, "version": version, **extra}, tmp)
+    heads = {"heads": net.heads} if net.heads != "18" else {}  # the paper's files stay as they were
+    model_files.write(path, {"format": "selfsup-grasp-model-1", "preset": asdict(net.preset),
+                             "outputs": net.fc8.out_features, "input": "rgbd" if net.channels == 4 else "rgb", **heads,
+                             "state_dict": net.state_dict(), "patch_px": patch_px, "version": version, **extra})
     return version
 
 
 def load_model(path: str | Path) -> tuple[GraspNet, dict]:
     """A model saved by `save_model`, in eval mode, and its metadata."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such model file")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same error to the user
-        raise ConfigError(f"{path}: not a readable model file ({exc.__class__.__name__})") from None
-    if not isinstance(data, dict) or data.get("format") != "selfsup-grasp-model-1":
-        raise ConfigError(f"{path}: not a selfsup-grasp model (no 'format' field)")
-    preset = NetPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
+    data = model_files.read(path, "planar CNN model file")
+    if data.get("kind") == "s4g" or str(data.get("kind", "")).startswith("candidates:"):
+        raise ConfigError(f"{path}: a model of another learner ({data['kind']}), not a planar CNN: use it with its "
+                          f"own policy ({'s4g' if data['kind'] == 's4g' else 'gpd'}:{path})")
+    if data.get("format") != "selfsup-grasp-model-1":
+        raise ConfigError(f"{path}: not a planar CNN model (field 'format' is {data.get('format')!r}, expected "
+                          f"'selfsup-grasp-model-1')")
+    model_files.require(data, path, preset=dict, state_dict=dict, patch_px=(int, float))
     data.setdefault("input", "rgb")  # models before RGB-D
-    net = GraspNet(preset, outputs=data.get("outputs", ANGLE_BINS), channels=4 if data["input"] == "rgbd" else 3,
-                   heads=data.get("heads", "18"))
-    net.load_state_dict(data["state_dict"])
+    if data["input"] not in ("rgb", "rgbd"):
+        raise ConfigError(f"{path}: field 'input' is {data['input']!r}, expected 'rgb' or 'rgbd'")
+    try:
+        preset = NetPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
+        net = GraspNet(preset, outputs=data.get("outputs", ANGLE_BINS), channels=4 if data["input"] == "rgbd" else 3,
+                       heads=data.get("heads", "18"))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: field 'preset' or 'heads' does not describe a planar CNN ({exc})") from None
+    model_files.load_weights(net, data["state_dict"], path, "the planar CNN its header describes")
     data["subnormal_weights_flushed"] = flush_subnormal_weights(net)
     net.eval()
     return net, data
@@ -129,8 +131,8 @@ def load_model(path: str | Path) -> tuple[GraspNet, dict]:
 
 def initialise(net: GraspNet, path: str) -> str:
     """Weights from `path`: our model file (all layers that fit) or a torchvision AlexNet."""
-    data = torch.load(path, map_location="cpu", weights_only=False)
-    if isinstance(data, dict) and data.get("format") == "selfsup-grasp-model-1":
+    if model_files.field_of(path, "format") == "selfsup-grasp-model-1":
+        data = model_files.read(path)
         own = net.state_dict()
         fits = {k: v for k, v in data["state_dict"].items() if k in own and own[k].shape == v.shape}
         net.load_state_dict(fits, strict=False)

@@ -25,7 +25,7 @@ from selfsup_grasp.cli.common import (
     positive,
 )
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.learners.s4g.settings import HEADS, TARGETS
+from selfsup_grasp.learners.s4g.settings import HEADS, PRECISIONS, TARGETS
 
 
 def cmd_s4g_labels(args: argparse.Namespace) -> int:
@@ -70,7 +70,8 @@ def cmd_s4g_train(args: argparse.Namespace) -> int:
     config = S4GTrainConfig(labels=tuple(args.labels), out=args.out, val=args.val, preset=args.preset,
                             head=args.head, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                             step_epochs=args.step_epochs, seed=args.seed, augment=not args.no_augment,
-                            scenes=args.scenes, threads=args.threads, choices=args.choices)
+                            scenes=args.scenes, threads=args.threads, choices=args.choices,
+                            precision=args.precision)
     final = train(config, progress=not args.quiet, keep_epochs=tuple(args.keep_epochs))
     print(f"model: {args.out}/model.pt, log: {args.out}/log.csv, curve: {args.out}/curve.png")
     print(json.dumps(final))
@@ -204,7 +205,8 @@ def cmd_s4g_stage(args: argparse.Namespace) -> int:
 def cmd_bench_s4g(args: argparse.Namespace) -> int:
     from selfsup_grasp.learners.s4g.jobs.bench import bench_s4g
 
-    for line in bench_s4g(args.config, args.scenes, args.workers, args.model, args.decisions):
+    for line in bench_s4g(args.config, args.scenes, args.workers, args.model, args.decisions, args.train,
+                          args.steps):
         print(line)
     return 0
 
@@ -241,6 +243,8 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--head", choices=list(HEADS), default="free",
                    help="free: the TCP offset regressed in the table's frame (default); anchored: the grasp "
                         "centre from the point, in the grasp's frame (issue 47)")
+    p.add_argument("--precision", choices=list(PRECISIONS), default="float32",
+                   help="bfloat16: the net's layers in bfloat16 while training (weights, heads and loss float32)")
     p.add_argument("--epochs", type=positive, default=80)
     p.add_argument("--batch-size", type=positive, default=2)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -335,3 +339,5 @@ def add_commands(commands: Commands) -> None:
     add_workers(p, 2)
     p.add_argument("--model", help="an S4G model.pt: also time its decisions")
     p.add_argument("--decisions", type=positive, default=20)
+    p.add_argument("--train", metavar="LABELS", help="a label-set folder: also time training steps at each precision")
+    p.add_argument("--steps", type=positive, default=60, help="training steps a round (default %(default)s)")

@@ -141,24 +141,27 @@ def rotate_about_z(angle: np.ndarray) -> np.ndarray:
 
 def make_batch(samples: CloudSamples, pick: np.ndarray, rng: np.random.Generator | None):
     """Tensors of a batch (points, indices, labels, which rows are real, not repeats, and the
-    normals); with `rng`, each cloud turned about the vertical (labels and normals with it)."""
-    n = PRESETS[samples.preset].points
-    rows = [samples.rows[i] for i in pick]
+    normals); with `rng`, each cloud turned about the vertical (labels and normals with it).
+    The batch is as wide as its largest cloud: the repeats beyond it, which change no feature
+    (`cloud_indices`), are left out."""
+    width = max(samples.distinct[i] for i in pick)
+    rows = [samples.rows[i][:width] for i in pick]
     scenes = [samples.scenes[i] for i in pick]
     xyz, rotations, offsets, classes, scores, normals = (
         np.stack([getattr(s, name)[r] for s, r in zip(scenes, rows)])
         for name in ("points", "rotations", "offsets", "classes", "scores", "normals"))
     weights = None if scenes[0].weights is None else torch.from_numpy(np.stack([s.weights[r] for s, r in
                                                                                zip(scenes, rows)]))
-    real = np.arange(n)[None, :] < np.array([samples.distinct[i] for i in pick])[:, None]
+    real = np.arange(width)[None, :] < np.array([samples.distinct[i] for i in pick])[:, None]
     if rng is not None:
         turn = rotate_about_z(rng.uniform(-math.pi, math.pi, len(pick)))
-        xyz = np.einsum("bij,bnj->bni", turn, xyz)
-        offsets = np.einsum("bij,bnqj->bnqi", turn, offsets)
-        rotations = np.einsum("bij,bnqjk->bnqik", turn, rotations)
-        normals = np.einsum("bij,bnj->bni", turn, normals)
+        xyz = xyz @ turn.transpose(0, 2, 1)
+        offsets = offsets @ turn[:, None].transpose(0, 1, 3, 2)
+        rotations = turn[:, None, None] @ rotations
+        normals = normals @ turn.transpose(0, 2, 1)
+    idx = batch_indices([samples.indices[i] for i in pick])
+    idx["up_index"][0], idx["up_weight"][0] = idx["up_index"][0][:, :width], idx["up_weight"][0][:, :width]
     t = torch.from_numpy
-    return (t(np.ascontiguousarray(xyz, np.float32)), batch_indices([samples.indices[i] for i in pick]),
-            t(classes), t(scores), t(np.ascontiguousarray(rotations, np.float32)),
-            t(np.ascontiguousarray(offsets, np.float32)), t(real), t(np.ascontiguousarray(normals, np.float32)),
-            weights)
+    return (t(np.ascontiguousarray(xyz, np.float32)), idx, t(classes), t(scores),
+            t(np.ascontiguousarray(rotations, np.float32)), t(np.ascontiguousarray(offsets, np.float32)), t(real),
+            t(np.ascontiguousarray(normals, np.float32)), weights)

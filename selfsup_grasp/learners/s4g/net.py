@@ -244,28 +244,39 @@ class S4GNet(nn.Module):
         if self.preset.normals and normals is None:
             raise ValueError(f"preset {self.preset.name!r} needs the points' normals")
         positions, features = [xyz], [torch.cat([xyz, normals], dim=-1) if self.preset.normals else xyz]
-        for level, (mlp, radius) in enumerate(zip(self.sa, self.preset.radii)):
-            here, feats = positions[-1], features[-1]
-            centres = _gather(here, idx["centroids"][level])
-            grouped = _gather(here, idx["neighbours"][level]) - centres.unsqueeze(2)
-            grouped = torch.cat([grouped / radius, _gather(feats, idx["neighbours"][level])], dim=-1)
-            features.append(mlp(grouped).max(dim=2).values)
+        for level in range(len(self.sa)):
+            centres = _gather(positions[-1], idx["centroids"][level])
+            features.append(self.set_abstraction(level, positions[-1], features[-1], centres,
+                                                 idx["neighbours"][level]))
             positions.append(centres)
         up = features[-1]
         for mlp, level in zip(self.fp, (2, 1, 0)):
             weights = idx["up_weight"][level].unsqueeze(-1)
             interpolated = (_gather(up, idx["up_index"][level]) * weights).sum(dim=2)
             up = mlp(torch.cat([interpolated, features[level]], dim=-1))
-        out = {"logits": self.score(up), "rotations": gram_schmidt(self.rotation(up))}
+        # the heads' outputs in float32 also where the trunk ran in bfloat16 (`s4g train --precision`)
+        out = {"logits": self.score(up).float(), "rotations": gram_schmidt(self.rotation(up).float())}
         if self.head == "free":
-            out["offsets"] = self.offset(up) * OFFSET_UNIT
+            out["offsets"] = self.offset(up).float() * OFFSET_UNIT
             return out
-        anchor = self.anchor(up)
+        anchor = self.anchor(up).float()
         bounds = torch.as_tensor(ANCHOR_BOUNDS, dtype=xyz.dtype, device=xyz.device)
         out["depth_logits"], out["across"] = anchor[..., :-2], bounds * torch.tanh(anchor[..., -2:])
         along = torch.as_tensor(DEPTH_BINS, dtype=xyz.dtype, device=xyz.device)[out["depth_logits"].argmax(-1)]
         out["offsets"] = anchored_offsets(out["rotations"], along, out["across"])
         return out
+
+    def set_abstraction(self, level: int, points: torch.Tensor, features: torch.Tensor, centres: torch.Tensor,
+                        neighbours: torch.Tensor) -> torch.Tensor:
+        """A level's feature per centre: its MLP over each neighbour's [(p - c) / r, f(p)], max-pooled.
+        The first layer of those rows is W_x p / r + W_f f(p) - W_x c / r + b: its point part is
+        computed once per point and gathered, not once per group the point is in."""
+        mlp, radius = self.sa[level], self.preset.radii[level]
+        first = mlp[0]
+        reach = first.weight[:, :3].T / radius
+        per_point = points @ reach + features @ first.weight[:, 3:].T
+        grouped = _gather(per_point, neighbours) - (centres @ reach - first.bias).unsqueeze(2)
+        return mlp[1:](grouped).max(dim=2).values
 
 
 def anchored_offsets(rotations: torch.Tensor, along: torch.Tensor, across: torch.Tensor) -> torch.Tensor:

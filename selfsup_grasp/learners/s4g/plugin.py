@@ -40,9 +40,9 @@ def label_set_fingerprint(folder: Path) -> str | None:
 
 
 def model_policy(path: Path) -> str | None:
-    from selfsup_grasp.learning.model_files import model_field
+    from selfsup_grasp.learning.model_files import field_of
 
-    return "s4g" if model_field(path, "kind") == "s4g" else None
+    return "s4g" if field_of(path, "kind") == "s4g" else None
 
 
 register(Learner("s4g", "S4G: a single-view PointNet++ trained on analytic 6-DoF labels of complete scenes",

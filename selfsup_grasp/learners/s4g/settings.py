@@ -18,6 +18,9 @@ from selfsup_grasp.core.config import added
 RULES = ("executor", "s4g")
 HEADS = ("anchored", "free")
 """How the net places the grasp centre (`net.py`): from the point in the grasp's frame, or free."""
+PRECISIONS = ("float32", "bfloat16")
+"""What the net's layers compute in while training (`s4g train --precision`); its heads, loss,
+weights and every decision stay float32."""
 TARGETS = ("normal", "vertical", "best")
 S4G_DEFAULTS = dict(depths=(0.0, 0.01), perturbation=0.005, table_clearance=0.005, width_margin=0.004,
                     target="vertical")

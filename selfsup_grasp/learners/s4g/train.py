@@ -16,15 +16,14 @@ import numpy as np
 import torch
 
 from selfsup_grasp.core.config import ConfigError, added
-from selfsup_grasp.core.files import atomic_path
 from selfsup_grasp.core.gripper_boxes import rotation_distance
 from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.learners.s4g import streams
 from selfsup_grasp.learners.s4g.data import CloudSamples, load_clouds, make_batch
 from selfsup_grasp.learners.s4g.net import PRESETS, S4GNet, feasible_logit, s4g_loss
 from selfsup_grasp.learners.s4g.physical import add_trials
-from selfsup_grasp.learners.s4g.settings import HEADS
-from selfsup_grasp.learning import devices
+from selfsup_grasp.learners.s4g.settings import HEADS, PRECISIONS
+from selfsup_grasp.learning import devices, model_files
 from selfsup_grasp.learning.training import TrainingRun
 
 
@@ -40,6 +39,9 @@ class S4GTrainConfig:
     """How the net places the grasp centre: 'free' (regressed in the table's frame) or 'anchored'
     (from the point, in the grasp's frame; `net.HEADS`). Measured level on every held-out figure
     and behind on the robot at 400 scenes (issue 47), so not the default."""
+    precision: str = added("float32")
+    """'bfloat16': the net's matrix products in bfloat16 while training (autocast; this processor's
+    AVX-512 BF16 units), the weights, heads and loss float32 (`settings.PRECISIONS`)."""
     epochs: int = 80
     """An epoch of 400 scenes is 200 steps at batch 2, ~18 s on 2 cores: the curve still falls at 40."""
     batch_size: int = 2
@@ -72,6 +74,8 @@ class S4GTrainConfig:
             raise ConfigError(f"preset {self.preset!r} is not one of {', '.join(PRESETS)}")
         if self.head not in HEADS:
             raise ConfigError(f"head {self.head!r} is not one of {', '.join(HEADS)}")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"precision {self.precision!r} is not one of {', '.join(PRECISIONS)}")
         if not self.labels:
             raise ConfigError("train needs at least one label set (--labels)")
         if self.epochs <= 0 or self.batch_size <= 0 or self.lr <= 0 or self.step_epochs <= 0:
@@ -141,23 +145,19 @@ def _percentile(parts: list[np.ndarray], q: float) -> float:
 
 
 def save_model(net: S4GNet, path: Path, extra: dict) -> None:
-    with atomic_path(path) as tmp:
-        head = {} if net.head == "free" else {"head": net.head}  # a free net's file as before issue 47
-        torch.save({"kind": "s4g", "preset": net.preset.as_dict(), **head, "state": net.state_dict(), **extra}, tmp)
+    head = {} if net.head == "free" else {"head": net.head}  # a free net's file as before issue 47
+    model_files.write(path, {"kind": "s4g", "preset": net.preset.as_dict(), **head, "state": net.state_dict(), **extra})
 
 
 def load_model(path: str | Path, preset: str | None = None, head: str | None = None) -> tuple[S4GNet, dict]:
     """An S4G model file; `preset` and `head` (if given) must be the ones it was trained with
     (a file without a head is a free-offset net, as every net before issue 47)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such S4G model file")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # a truncated or foreign file
-        raise ConfigError(f"{path}: not a readable model file ({type(exc).__name__}: {exc})") from None
-    if not isinstance(blob, dict) or blob.get("kind") != "s4g":
-        raise ConfigError(f"{path}: not an S4G model (a Pinto-Gupta model? use it as cnn:{path})")
+    blob = model_files.read(path, "S4G model file")
+    if blob.get("kind") != "s4g":
+        hint = f" (a planar CNN: use it as cnn:{path})" if blob.get("format") == "selfsup-grasp-model-1" else ""
+        raise ConfigError(f"{path}: not an S4G model (field 'kind' is {blob.get('kind')!r}, expected 's4g'){hint}")
+    model_files.require(blob, path, preset=dict, state=dict)
+    model_files.require(blob["preset"], path, name=str)
     stored = blob["preset"]["name"]
     if stored in PRESETS:  # fields added since the model was saved take their defaults
         blob["preset"] = {**PRESETS[stored].as_dict(), "normals": False, **blob["preset"]}
@@ -172,7 +172,7 @@ def load_model(path: str | Path, preset: str | None = None, head: str | None = N
     if stored_head not in HEADS:
         raise ConfigError(f"{path}: grasp head {stored_head!r} is not one of {', '.join(HEADS)}")
     net = S4GNet(stored, stored_head)
-    net.load_state_dict(blob["state"])
+    model_files.load_weights(net, blob["state"], path, f"S4G's {stored} net with the {stored_head} head")
     net.eval()
     return net, blob
 
@@ -223,7 +223,9 @@ def train(config: S4GTrainConfig, progress: bool = True, stop_after: int | None 
         for b in run.batches(range(0, scenes, config.batch_size), epoch, config.epochs):
             xyz, idx, classes, scores, rotations, offsets, real, normals, weights = devices.to(make_batch(
                 data, order[b:b + config.batch_size], rng if config.augment else None), device)
-            loss, parts = s4g_loss(net(xyz, idx, normals), classes, scores, rotations, offsets, real, weights)
+            with torch.autocast(device.type, torch.bfloat16, enabled=config.precision == "bfloat16"):
+                predicted = net(xyz, idx, normals)
+            loss, parts = s4g_loss(predicted, classes, scores, rotations, offsets, real, weights)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
