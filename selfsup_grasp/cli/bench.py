@@ -16,9 +16,11 @@ from selfsup_grasp.cli.common import (
     POLICY_HELP,
     Commands,
     add_device,
+    add_pool,
     add_scene,
     add_seed,
     name_and_path,
+    pool_of,
     positive,
 )
 from selfsup_grasp.core.config import ConfigError
@@ -116,6 +118,15 @@ def cmd_bench_policies(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_workers(args: argparse.Namespace) -> int:
+    from selfsup_grasp.pipeline.bench import bench_worker_death
+
+    pool = pool_of(args, args.workers)
+    figures = bench_worker_death(pool)
+    print(f"{pool.backend} pool of {pool.workers}: " + ", ".join(f"{k} {v:.1f}" for k, v in figures.items()))
+    return 0
+
+
 def cmd_bench_soak(args: argparse.Namespace) -> int:
     """Runs any selfsup-grasp command and samples the resident memory of its driver and of every
     local worker below it (from its first worker to its last), so that a leak shows as a rising
@@ -169,6 +180,10 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--config", default="demo", help="campaign TOML, or a shipped name (default %(default)s)")
     p.add_argument("--trials", type=positive, default=400)
     p.add_argument("--workers", type=positive, nargs="+", default=[1, 2])
+    p = bench.add("workers", cmd_bench_workers, "how fast the worker pool gets over a worker killed mid-task "
+                  "(local processes or Ray actors)")
+    add_pool(p, 2)
+
     p = bench.add("soak", cmd_bench_soak, "run a command, sampling the memory of its driver and each worker "
                   "(start, middle, end, peak)")
     p.add_argument("--every", type=float, default=5.0, help="seconds between samples (default %(default)s)")

@@ -62,6 +62,11 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
             f"{where}: unknown key {unknown[0]!r} (known keys: {', '.join(sorted(fields))})"
         )
     kwargs = {name: _coerce(hints[name], value, f"{where}.{name}") for name, value in data.items()}
+    missing = [name for name, f in fields.items() if name not in data and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ConfigError(f"{where}: no key {missing[0]!r}" + (f" (also missing: {', '.join(missing[1:])})"
+                                                                if missing[1:] else ""))
     try:
         return cls(**kwargs)
     except TypeError as exc:  # a required field is missing

@@ -35,8 +35,7 @@ class TrainingRun:
 
     def __init__(self, out: str | Path, config: Any, seed: int, threads: int, progress: bool = True,
                  same_config: Callable[[dict, dict], bool] | None = None, what: str = "a training run") -> None:
-        self.out = Path(out)
-        self.out.mkdir(parents=True, exist_ok=True)
+        self.out = Path(out)  # made by `resume`, once the data has loaded: a bad input writes nothing
         self.progress = progress
         self.config_json = json.dumps(to_dict(config), indent=2)
         self._same_config = same_config or (lambda stored, mine: stored == mine)
@@ -59,6 +58,7 @@ class TrainingRun:
         other data (`identity`), is an error naming the folder. Returns the history so far."""
         path = self.out / CHECKPOINT
         if not path.exists():
+            self.out.mkdir(parents=True, exist_ok=True)
             write_text_atomic(self.out / "config.json", self.config_json)
             return self.history
         ckpt = model_files.read(path, "training checkpoint")

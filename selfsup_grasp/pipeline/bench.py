@@ -132,3 +132,45 @@ def bench_policies(specs: list[str], scene: str = "random_test5", frames: int = 
     policies = [make_policy(text) for text in specs]
     bench = bench_frames(scene, frames, seed, frozenset(p.privileged for p in policies if p.privileged))
     return [{"policy": text, **decision_times(policy, bench, decisions, seed)} for text, policy in zip(specs, policies)]
+
+
+class _Stopwatch:
+    """A worker whose task `(n, doomed, mark)` returns the wall time it started; the doomed task
+    writes that time to `mark` and kills its own process, once (its retry finds the mark)."""
+
+    def __init__(self, config: Any) -> None:
+        pass
+
+    def run(self, task: tuple[int, bool, str]) -> tuple[int, float]:
+        import os
+        import signal
+        from pathlib import Path
+
+        n, doomed, mark = task
+        now = time.time()
+        if doomed and not Path(mark).exists():
+            Path(mark).write_text(repr(now))
+            os.kill(os.getpid(), signal.SIGKILL)
+        time.sleep(0.2)
+        return n, now
+
+    def close(self) -> None:
+        pass
+
+
+def bench_worker_death(pool: Any, tasks: int = 8) -> dict[str, float]:
+    """How fast the pool gets over a worker killed mid-task (SIGKILL): seconds from the death to
+    the rerun's start on a new worker, and what a new worker's start costs alone (the first
+    answer of a fresh job), so that the noticing is the difference."""
+    import tempfile
+    from pathlib import Path
+
+    from selfsup_grasp.pipeline.workers import map_tasks
+
+    with tempfile.TemporaryDirectory() as tmp:
+        mark = str(Path(tmp) / "died")
+        start = time.time()
+        first = min(t for _, t in map_tasks(_Stopwatch, None, [(n, False, mark) for n in range(2)], pool))
+        answers = dict(map_tasks(_Stopwatch, None, [(n, n == 1, mark) for n in range(tasks)], pool))
+        died = float(Path(mark).read_text())
+    return {"worker start (s)": first - start, "death to rerun (s)": answers[1] - died}

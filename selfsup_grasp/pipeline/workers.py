@@ -302,9 +302,14 @@ class _RayWorker:
             _die()
         return self.worker.run(task)
 
+    def ready(self) -> None:
+        """Answered once the actor is built: a replacement gets work only then."""
+
 
 def _map_ray(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any], pool: Pool) -> Iterator[Any]:
-    """As `_map_processes`, on Ray actors: an actor that dies is replaced and its task rerun."""
+    """As `_map_processes`, on Ray actors: an actor that dies is replaced and its task rerun by
+    whichever actor is free first (Ray tells of the death in under a second; a new actor takes
+    10-20 s to start on 2 busy cores, so the rerun does not wait for it)."""
     try:
         import ray
         from ray.exceptions import RayActorError
@@ -316,7 +321,7 @@ def _map_ray(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any]
                  num_cpus=None if pool.ray_address else pool.workers)
     doomed = _doomed()
     todo, tries, failed = deque(range(len(tasks))), [0] * len(tasks), []
-    running: dict[Any, tuple[Any, int]] = {}  # result ref -> (actor, index of its task)
+    running: dict[Any, tuple[Any, int | None]] = {}  # result ref -> (actor, index of its task; None: starting)
     actor_class = ray.remote(num_cpus=1)(_RayWorker)
 
     def give(actor: Any) -> None:
@@ -331,14 +336,17 @@ def _map_ray(factory: Callable[[Any], Worker], config: Any, tasks: Sequence[Any]
             actor, index = running.pop(done)
             try:
                 value = ray.get(done)
-            except RayActorError as exc:  # the actor died holding `index`
-                _lost(index, f"actor died ({type(exc).__name__})", tasks, tries, todo, failed, pool.retries)
+            except RayActorError as exc:  # the actor died holding `index` (or while starting)
+                if index is not None:
+                    _lost(index, f"actor died ({type(exc).__name__})", tasks, tries, todo, failed, pool.retries)
                 if todo:
-                    give(actor_class.remote(factory, config))
+                    replacement = actor_class.remote(factory, config)
+                    running[replacement.ready.remote()] = (replacement, None)
                 continue
             if todo:
                 give(actor)
-            yield value
+            if index is not None:
+                yield value
         if failed:
             raise WorkerDied(sorted(failed, key=lambda f: f.index))
     finally:
