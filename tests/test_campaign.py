@@ -125,6 +125,18 @@ def test_sigkill_then_rerun_loses_and_duplicates_nothing(tmp_path, kind, request
         assert resumed_fingerprint == fingerprint
 
 
+def test_two_processes_on_one_store_finish_with_each_trial_once(tmp_path, reference):
+    """Two `collect` commands started together on the same folder (a user's second terminal):
+    both end well and the store holds the reference's trials, each once."""
+    cfg, out = config(tmp_path), tmp_path / "shared"
+    procs = [subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "collect", str(cfg), "--out", str(out),
+                               "--workers", "1", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    errors = [proc.communicate(timeout=300)[1] for proc in procs]
+    assert [proc.returncode for proc in procs] == [0, 0], errors
+    assert_same(stored(out), reference)
+
+
 def test_sigterm_stops_the_workers_and_keeps_every_whole_scene(tmp_path, reference, cli):
     """SIGTERM to the driver of a two-worker campaign (what a scheduler sends): it ends with 130,
     its workers gone with it, the scenes stored so far whole; a rerun completes the reference."""

@@ -182,6 +182,35 @@ def test_labels_are_identical_after_kill_9_and_for_any_worker_count(labels, tmp_
         run_labels(replace(other, name="tiny"), out, progress=False)
 
 
+def test_two_processes_on_one_label_set_store_each_scene_once(labels, tmp_path):
+    cfg, out = label_config(labels), tmp_path / "shared"
+    procs = [subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "s4g", "labels", str(cfg), "--out", str(out),
+                               "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    errors = [proc.communicate(timeout=300)[1] for proc in procs]
+    assert [proc.returncode for proc in procs] == [0, 0], errors
+    with LabelStore.open(out, readonly=True) as both, LabelStore.open(labels / "labels", readonly=True) as one:
+        assert both.scene_indices() == [0, 1, 2, 3] and both.fingerprint() == one.fingerprint()
+
+
+def test_portable_training_gives_the_same_weights_on_other_kernel_paths(labels, tmp_path):
+    """`--portable` trains on the one kernel path: a user's environment asking for AVX2 kernels
+    (ATen's and MKL's, as on an older processor) changes no weight bit."""
+    weights = []
+    for name, env in (("here", {}), ("avx2", {"ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"})):
+        result = subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", "s4g", "train", "--labels",
+                                 str(labels / "labels"), "--out", str(tmp_path / name), "--epochs", "1", "--portable",
+                                 "--quiet"], capture_output=True, text=True, env={**os.environ, **env})
+        assert result.returncode == 0, result.stderr
+        weights.append(model_files.read(tmp_path / name / "model.pt")["state"])
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    if torch.backends.cpu.get_cpu_capability() != "DEFAULT":  # this process's torch took a faster path
+        with pytest.raises(ConfigError, match="portable training needs torch loaded with ATEN_CPU_CAPABILITY"):
+            train(S4GTrainConfig(labels=(str(labels / "labels"),), out=str(tmp_path / "late"), epochs=1,
+                                 portable=True), progress=False)
+        assert not (tmp_path / "late").exists()
+
+
 def test_labels_are_identical_on_ray(labels, tmp_path, ray_local, monkeypatch):
     """The same pool, on Ray actors instead of local processes, one actor killed on the third
     scene: the same label set to the bit."""

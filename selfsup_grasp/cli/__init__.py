@@ -58,6 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     # from the torch pass that follows (an S4G pass after `view_cloud`: 39-107 ms against 12).
     threadpool_limits(1, user_api="blas")
     try:
+        if getattr(args, "portable", False):  # before any handler loads torch
+            from selfsup_grasp.learning import devices
+
+            devices.portable()
         if getattr(args, "device", None):
             from selfsup_grasp.learning import devices
 

@@ -173,3 +173,9 @@ def check_policy(spec: str) -> None:
     _, (name, target, _), _ = check_spec(spec)
     if target is not None and POLICIES[name].target == "model file":
         model_files.header(target)
+
+
+def add_portable(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--portable", action="store_true",
+                   help="train on the one kernel path every x86 processor takes: the same weights on another machine, "
+                        "at ~1.3x the time")

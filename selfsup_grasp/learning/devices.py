@@ -54,3 +54,26 @@ def to(value: Any, device: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return type(value)(to(v, device) for v in value)
     return value
+
+
+PORTABLE_ENV = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "COMPATIBLE"}
+"""One kernel path on any x86 processor: ATen's baseline kernels (no AVX2 / AVX-512 variants)
+and MKL's conditional-reproducibility path; with oneDNN off (`portable`)."""
+
+
+def portable() -> None:
+    """Train on the one kernel path every x86 processor takes, so that a run gives the same
+    weights on another machine (at ~1.3x the time on this one; `bench s4g --train`). The
+    environment is set where torch has not loaded yet (the CLI calls this on `--portable`);
+    a torch already loaded on another path is a clear error."""
+    import sys
+
+    if "torch" not in sys.modules:
+        os.environ.update(PORTABLE_ENV)
+    import torch
+
+    if torch.backends.cpu.get_cpu_capability() != "DEFAULT" or os.environ.get("MKL_CBWR") != "COMPATIBLE":
+        raise ConfigError("portable training needs torch loaded with ATEN_CPU_CAPABILITY=default and "
+                          "MKL_CBWR=COMPATIBLE: run it as a command of its own with --portable, or set both before "
+                          "Python starts")
+    torch.backends.mkldnn.enabled = False

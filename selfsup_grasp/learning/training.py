@@ -25,7 +25,7 @@ import torch
 from selfsup_grasp.core.config import ConfigError, to_dict
 from selfsup_grasp.core.files import write_text_atomic
 from selfsup_grasp.core.plotting import figure
-from selfsup_grasp.learning import model_files
+from selfsup_grasp.learning import devices, model_files
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -43,6 +43,8 @@ class TrainingRun:
         self.history: list[dict] = []
         self.start_epoch = 0
         self.stored: dict[str, Any] = {}
+        if getattr(config, "portable", False):
+            devices.portable()
         torch.set_num_threads(threads)
         torch.manual_seed(seed)
         torch.use_deterministic_algorithms(True)

@@ -11,6 +11,7 @@ from selfsup_grasp.cli.common import (
     add_device,
     add_out,
     add_pool,
+    add_portable,
     add_quiet,
     add_seed,
     overrides,
@@ -32,7 +33,8 @@ def cmd_gpd_labels(args: argparse.Namespace) -> int:
 def cmd_gpd_train(args: argparse.Namespace) -> int:
     from selfsup_grasp.learners.gpd.train import CandidateTrainConfig, train
 
-    config = CandidateTrainConfig(labels=args.labels, out=args.out, kind=args.kind, epochs=args.epochs, seed=args.seed)
+    config = CandidateTrainConfig(labels=args.labels, out=args.out, kind=args.kind, epochs=args.epochs, seed=args.seed,
+                                  portable=args.portable)
     best = train(config, progress=not args.quiet)
     print(f"{args.kind}: best epoch {best['epoch']}: val balanced accuracy {best['val_balanced_accuracy']:.3f}; "
           f"model {args.out}/model.pt, log and curve beside it")
@@ -50,6 +52,7 @@ def add_commands(commands: Commands) -> None:
     p = gpd.add("train", cmd_gpd_train, "train a candidate classifier: gpd3, gpd12 (images) or pointnet (points); "
                 "resumes")
     add_device(p)
+    add_portable(p)
     p.add_argument("--labels", required=True)
     p.add_argument("--kind", choices=["gpd3", "gpd12", "pointnet"], required=True)
     add_out(p)

@@ -13,7 +13,7 @@ import torch
 from sklearn.metrics import balanced_accuracy_score
 
 from selfsup_grasp.core import seeding
-from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
+from selfsup_grasp.core.config import ConfigError, added, from_dict, load_toml
 from selfsup_grasp.learners.gpd import streams
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
 from selfsup_grasp.learners.gpd.model import KINDS, OCCUPANCY_CHANNELS, make_net, save_classifier
@@ -36,6 +36,8 @@ class CandidateTrainConfig:
     seed: int = 0
     val_fraction: float = 0.2
     threads: int = 2
+    portable: bool = added(False)
+    """One kernel path on any x86 processor (`devices.portable`): the same weights on another machine."""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:

@@ -16,6 +16,7 @@ from selfsup_grasp.cli.common import (
     add_device,
     add_out,
     add_pool,
+    add_portable,
     add_quiet,
     add_seed,
     jsonable,
@@ -42,7 +43,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     weights = tuple(args.weights) if args.weights else ()
     config = TrainConfig(data=tuple(args.data), out=args.out, data_weights=weights, preset=args.preset,
                          epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         augment=not args.no_augment, init_from=args.init_from, input=args.input, heads=args.heads)
+                         augment=not args.no_augment, init_from=args.init_from, input=args.input, heads=args.heads,
+                         portable=args.portable)
     _check_stores(config.data)
     if config.init_from and not Path(config.init_from).is_file():
         raise ConfigError(f"--init-from {config.init_from}: no such file")
@@ -164,6 +166,7 @@ def add_commands(root: Commands) -> None:
     commands = root.group("pinto-gupta", "the Pinto-Gupta learner: the patch CNN, its stages, baselines and test set")
     p = commands.add("train", cmd_train, "train the grasp net on campaign stores")
     add_device(p)
+    add_portable(p)
     p.add_argument("--data", action="append", required=True, help="campaign folder (repeatable)")
     p.add_argument("--weights", type=float, nargs="+", help="per --data sample weight (aggregation)")
     add_out(p)

@@ -64,6 +64,8 @@ class TrainConfig:
     init_from: str | None = None
     """A model.pt of ours (fine-tuning, our pretraining) or a torchvision AlexNet state dict."""
     threads: int = 2
+    portable: bool = added(False)
+    """One kernel path on any x86 processor (`devices.portable`): the same weights on another machine."""
     max_train: int | None = None
     """Train on this many training samples at most (drawn by the seed): the data-size ablation."""
     input: NetInput = "rgb"

@@ -15,6 +15,7 @@ from selfsup_grasp.cli.common import (
     add_out,
     add_policies,
     add_pool,
+    add_portable,
     add_quiet,
     add_scene,
     add_seed,
@@ -71,7 +72,7 @@ def cmd_s4g_train(args: argparse.Namespace) -> int:
                             head=args.head, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                             step_epochs=args.step_epochs, seed=args.seed, augment=not args.no_augment,
                             scenes=args.scenes, threads=args.threads, choices=args.choices,
-                            precision=args.precision)
+                            precision=args.precision, portable=args.portable)
     final = train(config, progress=not args.quiet, keep_epochs=tuple(args.keep_epochs))
     print(f"model: {args.out}/model.pt, log: {args.out}/log.csv, curve: {args.out}/curve.png")
     print(json.dumps(final))
@@ -236,6 +237,7 @@ def add_commands(commands: Commands) -> None:
     p = s4g.add("train", cmd_s4g_train,
                 "train S4G's PointNet++ on label sets (resumes)")
     add_device(p)
+    add_portable(p)
     p.add_argument("--labels", nargs="+", required=True)
     p.add_argument("--val", help="held-out label set measured every epoch")
     add_out(p)

@@ -50,6 +50,8 @@ class S4GTrainConfig:
     step_epochs: int = 25
     seed: int = 0
     threads: int = 2
+    portable: bool = added(False)
+    """One kernel path on any x86 processor (`devices.portable`): the same weights on another machine."""
     augment: bool = True
     """Rotate each cloud and its labels by a random angle about the vertical."""
     scenes: int | None = None
