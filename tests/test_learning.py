@@ -125,7 +125,7 @@ def test_alexnet_state_dict_loads_from_a_local_file(tmp_path):
     with pytest.raises(ValueError, match="use --preset paper"):
         load_alexnet_convs(GraspNet("small"), str(path))
     torch.save(state, tmp_path / "alexnet.pth")  # torchvision's own file is a pickle: refused, with the way out
-    with pytest.raises(ConfigError, match="alexnet.pth: an AlexNet weights file in the old pickle.*convert-model"):
+    with pytest.raises(ConfigError, match="alexnet.pth: this AlexNet weights file is in the old pickle.*convert-model"):
         load_alexnet_convs(net, str(tmp_path / "alexnet.pth"))
 
 

@@ -73,7 +73,7 @@ def test_a_malicious_pickle_runs_nothing_as_hog_baselines_or_a_checkpoint(tmp_pa
     run_folder = tmp_path / "run"
     run_folder.mkdir()
     os.replace(files["torch zip"], run_folder / "checkpoint.pt")
-    with pytest.raises(model_files.LegacyModelFile, match="checkpoint.pt: a training checkpoint in the old pickle"):
+    with pytest.raises(model_files.LegacyModelFile, match="checkpoint.pt: this training checkpoint is in the old"):
         TrainingRun(run_folder, {"a": 1}, seed=0, threads=1, progress=False).resume(model=torch.nn.Linear(1, 1))
     assert not (tmp_path / "ran").exists()
 
@@ -83,7 +83,7 @@ def test_the_cli_names_a_malicious_model_and_runs_none_of_it(tmp_path, cli):
     result = cli("grasp", "--policy", f"cnn:{path}", "--scene", "random_test1", "--trials", "1",
                  "--out", str(tmp_path / "out"))
     assert result.returncode == 2
-    assert len(result.stderr.strip().splitlines()) == 1 and f"{path}: a " in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and f"{path}: this " in result.stderr
     assert "convert-model" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "ran").exists() and not (tmp_path / "out").exists()
 

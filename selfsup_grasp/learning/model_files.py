@@ -131,7 +131,7 @@ def _header(path: str | Path, what: str) -> tuple[Any, Path]:
         raise ConfigError(f"{path}: an empty file, not a {what}")
     if start.startswith(_PICKLE_STARTS):
         raise LegacyModelFile(
-            f"{path}: {_article(what)} in the old pickle format, which can run code when it is opened, so it is not; "
+            f"{path}: this {what} is in the old pickle format, which can run code when it is opened, so it is not; "
             f"if you trust where it came from, convert it once: selfsup-grasp convert-model {path} NEW --trust")
     from safetensors import safe_open
 
@@ -250,6 +250,3 @@ def flush_subnormal_weights(net: Any) -> int:
                 tensor[tiny] = 0
     return flushed
 
-
-def _article(what: str) -> str:
-    return f"{'an' if what[:1].lower() in 'aeiou' else 'a'} {what}"
