@@ -57,18 +57,11 @@ def read(path: str | Path, what: str = "model file") -> dict[str, Any]:
 
 
 def read_tensors(path: str | Path, what: str = "weights file") -> dict[str, Any]:
-    """The tensors of any safetensors file, ours or another tool's (torchvision's AlexNet saved
-    with `safetensors.torch.save_file`): a pickle is refused by name, as in `read`."""
+    """The tensors of any safetensors file by name, another tool's too (torchvision's AlexNet
+    saved with `safetensors.torch.save_file`); a missing, empty or pickled file as in `read`."""
     from safetensors.torch import load_file
 
-    path = Path(path)
-    try:
-        return read(path, what)
-    except LegacyModelFile:
-        raise
-    except ConfigError:
-        if not path.is_file() or path.stat().st_size == 0:
-            raise
+    path = _checked(path, what)
     try:
         return load_file(str(path))
     except Exception as exc:  # noqa: BLE001
@@ -121,7 +114,8 @@ def field_of(path: str | Path, key: str) -> Any:
         return None
 
 
-def _header(path: str | Path, what: str) -> tuple[Any, Path]:
+def _checked(path: str | Path, what: str) -> Path:
+    """A file that is there, not empty, and no pickle (read its first bytes only)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such {what}")
@@ -133,7 +127,13 @@ def _header(path: str | Path, what: str) -> tuple[Any, Path]:
         raise LegacyModelFile(
             f"{path}: this {what} is in the old pickle format, which can run code when it is opened, so it is not; "
             f"if you trust where it came from, convert it once: selfsup-grasp convert-model {path} NEW --trust")
+    return path
+
+
+def _header(path: str | Path, what: str) -> tuple[Any, Path]:
     from safetensors import safe_open
+
+    path = _checked(path, what)
 
     try:
         with safe_open(str(path), framework="pt") as f:
