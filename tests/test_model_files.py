@@ -182,3 +182,14 @@ def test_a_planar_model_of_another_input_or_size_is_named(tmp_path):
     model_files.write(tmp_path / "bad_px.pt", {**blob, "patch_px": "wide"})
     with pytest.raises(ConfigError, match="bad_px.pt: field 'patch_px' is a str, expected int or float"):
         load_cnn(tmp_path / "bad_px.pt")
+
+
+def test_the_package_unpickles_in_one_place_only():
+    """`model_files._unpickle` (behind `convert-model --trust`) is the one call that opens a
+    pickle; the worker pool's `pickle.dumps` only tests whether an error can travel."""
+    import re
+
+    package = Path(__file__).parents[1] / "selfsup_grasp"
+    loads = re.compile(r"\b(torch\.load|joblib\.load|pickle\.loads?|np\.load\([^)]*allow_pickle=True)")
+    found = {str(p.relative_to(package)): len(loads.findall(p.read_text())) for p in package.rglob("*.py")}
+    assert {k: v for k, v in found.items() if v} == {"learning/model_files.py": 2}  # torch's and joblib's form
