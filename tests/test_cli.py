@@ -27,6 +27,7 @@ def test_bench_soak_samples_the_driver_and_each_worker(tmp_path):
     rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in out.splitlines() if line.startswith("| ")}
     assert {"start", "middle", "end", "peak"} <= set(rows)
     assert len(rows["middle"][2].split(" / ")) == 2 and float(rows["peak"][1]) > 50  # two workers, and a driver
+    assert int(rows["end"][3]) >= 3 and int(rows["end"][4]) >= 3  # open files: stdin, stdout, stderr at least
     assert (tmp_path / "soak" / "soak.csv").is_file() and (tmp_path / "soak" / "soak_series.csv").is_file()
     failed = run("bench", "soak", check=False)
     assert failed.returncode == 2 and "name the command to run after --" in failed.stderr

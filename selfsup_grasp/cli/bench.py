@@ -135,7 +135,7 @@ def cmd_bench_soak(args: argparse.Namespace) -> int:
     import sys
     import time
 
-    from selfsup_grasp.core.memory import resident_megabytes
+    from selfsup_grasp.core.memory import open_files, resident_megabytes
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
 
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
@@ -143,28 +143,32 @@ def cmd_bench_soak(args: argparse.Namespace) -> int:
         raise ConfigError("bench soak: name the command to run after --, e.g. -- collect demo --out runs/soak")
     start = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", *command])
-    samples = []  # (seconds, driver MB, worker MBs)
+    samples = []  # (seconds, driver MB, worker MBs, driver's open files, the most a worker holds)
     while proc.poll() is None:
         sizes = resident_megabytes(proc.pid)
-        workers = sorted(mb for pid, (depth, mb) in sizes.items() if depth >= 2)  # below the fork server
+        below = [pid for pid, (depth, _) in sizes.items() if depth >= 2]  # below the fork server
+        workers = sorted(sizes[pid][1] for pid in below)
         if workers:
-            samples.append((time.perf_counter() - start, sizes.get(proc.pid, (0, 0.0))[1], workers))
+            samples.append((time.perf_counter() - start, sizes.get(proc.pid, (0, 0.0))[1], workers,
+                            open_files(proc.pid), max(open_files(pid) for pid in below)))
         time.sleep(args.every)
     if proc.returncode != 0 or not samples:
         print(f"bench soak: the command ended with {proc.returncode} after {len(samples)} samples with workers")
         return proc.returncode or 1
     picks = {"start": 0, "middle": len(samples) // 2, "end": len(samples) - 1}
-    rows = [(name, f"{samples[k][0] / 60:.1f}", f"{samples[k][1]:.0f}", " / ".join(f"{m:.0f}" for m in samples[k][2]))
-            for name, k in picks.items()]
-    rows.append(("peak", "-", f"{max(s[1] for s in samples):.0f}", f"{max(max(s[2]) for s in samples):.0f}"))
-    header = ["when", "minutes", "driver RSS (MB)", "worker RSS (MB)"]
+    rows = [(name, f"{samples[k][0] / 60:.1f}", f"{samples[k][1]:.0f}", " / ".join(f"{m:.0f}" for m in samples[k][2]),
+             str(samples[k][3]), str(samples[k][4])) for name, k in picks.items()]
+    rows.append(("peak", "-", f"{max(s[1] for s in samples):.0f}", f"{max(max(s[2]) for s in samples):.0f}",
+                 str(max(s[3] for s in samples)), str(max(s[4] for s in samples))))
+    header = ["when", "minutes", "driver RSS (MB)", "worker RSS (MB)", "driver open files", "worker open files (most)"]
     title = f"Soak of `selfsup-grasp {' '.join(command)}`: {len(samples)} samples every {args.every:g} s"
     print(title)
     print(markdown_table(header, rows))
     if args.out:
         write_table(args.out, "soak", header, rows, title=title)
-        series = [(f"{t:.0f}", f"{d:.0f}", f"{max(w):.0f}") for t, d, w in samples]
-        write_table(args.out, "soak_series", ["seconds", "driver MB", "largest worker MB"], series, title=title)
+        series = [(f"{t:.0f}", f"{d:.0f}", f"{max(w):.0f}", str(fd), str(wfd)) for t, d, w, fd, wfd in samples]
+        write_table(args.out, "soak_series", ["seconds", "driver MB", "largest worker MB", "driver open files",
+                                              "worker open files (most)"], series, title=title)
     return 0
 
 

@@ -57,3 +57,14 @@ def resident_megabytes(root: int) -> dict[int, tuple[int, float]]:
         if kb is not None:
             sizes[pid] = (depth[pid], kb / 1024)
     return sizes
+
+
+def open_files(pid: int) -> int:
+    """How many file descriptors process `pid` holds (Linux's /proc; 0 where it is gone): a
+    count that climbs over a long job is a file left open."""
+    import os
+
+    try:
+        return len(os.listdir(f"/proc/{pid}/fd"))
+    except OSError:
+        return 0
