@@ -147,17 +147,18 @@ def cmd_bench_soak(args: argparse.Namespace) -> int:
     while proc.poll() is None:
         sizes = resident_megabytes(proc.pid)
         below = [pid for pid, (depth, _) in sizes.items() if depth >= 2]  # below the fork server
-        workers = sorted(sizes[pid][1] for pid in below)
-        if workers:
-            samples.append((time.perf_counter() - start, sizes.get(proc.pid, (0, 0.0))[1], workers,
-                            open_files(proc.pid), max(open_files(pid) for pid in below)))
+        workers = sorted(sizes[pid][1] for pid in below)  # none where the job runs in the driver (--workers 1)
+        if proc.pid in sizes:
+            samples.append((time.perf_counter() - start, sizes[proc.pid][1], workers or [0.0],
+                            open_files(proc.pid), max((open_files(pid) for pid in below), default=0)))
         time.sleep(args.every)
     if proc.returncode != 0 or not samples:
-        print(f"bench soak: the command ended with {proc.returncode} after {len(samples)} samples with workers")
+        print(f"bench soak: the command ended with {proc.returncode} after {len(samples)} samples")
         return proc.returncode or 1
-    picks = {"start": 0, "middle": len(samples) // 2, "end": len(samples) - 1}
-    rows = [(name, f"{samples[k][0] / 60:.1f}", f"{samples[k][1]:.0f}", " / ".join(f"{m:.0f}" for m in samples[k][2]),
-             str(samples[k][3]), str(samples[k][4])) for name, k in picks.items()]
+    working = [s for s in samples if s[2] != [0.0]] or samples  # start to end of the workers' life, where they ran
+    picks = {"start": working[0], "middle": working[len(working) // 2], "end": working[-1]}
+    rows = [(name, f"{s[0] / 60:.1f}", f"{s[1]:.0f}", " / ".join(f"{m:.0f}" for m in s[2]), str(s[3]), str(s[4]))
+            for name, s in picks.items()]
     rows.append(("peak", "-", f"{max(s[1] for s in samples):.0f}", f"{max(max(s[2]) for s in samples):.0f}",
                  str(max(s[3] for s in samples)), str(max(s[4] for s in samples))))
     header = ["when", "minutes", "driver RSS (MB)", "worker RSS (MB)", "driver open files", "worker open files (most)"]
