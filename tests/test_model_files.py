@@ -193,3 +193,15 @@ def test_the_package_unpickles_in_one_place_only():
     loads = re.compile(r"\b(torch\.load|joblib\.load|pickle\.loads?|np\.load\([^)]*allow_pickle=True)")
     found = {str(p.relative_to(package)): len(loads.findall(p.read_text())) for p in package.rglob("*.py")}
     assert {k: v for k, v in found.items() if v} == {"learning/model_files.py": 2}  # torch's and joblib's form
+
+
+def test_a_data_file_whose_header_length_reads_like_a_pickle_is_still_data(tmp_path):
+    """A safetensors file begins with its header's length: one of 640 bytes begins 0x80 0x02, a
+    pickle's protocol-2 opening; it must read as the data it is."""
+    path = tmp_path / "m.pt"
+    for pad in range(800):
+        model_files.write(path, {"kind": "s4g", "pad": "x" * pad, "w": torch.ones(2)})
+        if path.read_bytes()[:2] == b"\x80\x02":
+            break
+    assert path.read_bytes()[:2] == b"\x80\x02"
+    assert torch.equal(model_files.read(path)["w"], torch.ones(2)) and model_files.field_of(path, "kind") == "s4g"

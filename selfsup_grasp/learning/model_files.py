@@ -23,8 +23,15 @@ from selfsup_grasp.core.files import atomic_path
 
 FORMAT = "selfsup-grasp-data-1"
 HEADER_KEY = "selfsup_grasp"
-_PICKLE_STARTS = (b"PK\x03\x04", b"\x80")
-"""How a pickle begins: torch's zip archive, or a raw pickle (joblib's and torch's legacy form)."""
+_PICKLE_STARTS = (b"PK\x03\x04", b"\x80\x02", b"\x80\x03", b"\x80\x04", b"\x80\x05")
+"""How a pickle begins: torch's zip archive, or a raw pickle of protocol 2-5 (joblib's and
+torch's legacy form). A safetensors file is told apart first (`_is_safetensors`): its header's
+length may begin with the same bytes."""
+
+
+def _is_safetensors(start: bytes, size: int) -> bool:
+    """A safetensors file begins with its JSON header's length (8 bytes, little-endian), then '{'."""
+    return len(start) >= 9 and start[8:9] == b"{" and 8 + int.from_bytes(start[:8], "little") <= size
 
 
 class LegacyModelFile(ConfigError):
@@ -120,10 +127,10 @@ def _checked(path: str | Path, what: str) -> Path:
     if not path.is_file():
         raise ConfigError(f"{path}: no such {what}")
     with open(path, "rb") as f:
-        start = f.read(8)
+        start = f.read(9)
     if not start:
         raise ConfigError(f"{path}: an empty file, not a {what}")
-    if start.startswith(_PICKLE_STARTS):
+    if not _is_safetensors(start, path.stat().st_size) and start.startswith(_PICKLE_STARTS):
         raise LegacyModelFile(
             f"{path}: this {what} is in the old pickle format, which can run code when it is opened, so it is not; "
             f"if you trust where it came from, convert it once: selfsup-grasp convert-model {path} NEW --trust")
@@ -209,10 +216,13 @@ def convert_legacy(old: str | Path, new: str | Path, trust: bool) -> str:
     if new.exists():
         raise ConfigError(f"{new}: exists already; convert into a new file")
     with open(old, "rb") as f:
-        start = f.read(8)
-    if not start.startswith(_PICKLE_STARTS):
+        start = f.read(9)
+    if _is_safetensors(start, old.stat().st_size) or not start.startswith(_PICKLE_STARTS):
         raise ConfigError(f"{old}: not a pickled model file (nothing to convert)")
-    blob = _unpickle(old)
+    try:
+        blob = _unpickle(old)
+    except Exception as exc:  # noqa: BLE001 - a damaged pickle is the same error to the user
+        raise ConfigError(f"{old}: not a readable pickled model file ({type(exc).__name__}: {exc})") from None
     converted = getattr(blob, "as_blob", None)
     blob = converted() if callable(converted) else blob
     if not isinstance(blob, dict):
