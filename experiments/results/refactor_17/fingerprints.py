@@ -17,6 +17,7 @@ comparison of six policies; then prints a hash of each (timings excluded).
 from __future__ import annotations
 
 import csv
+import importlib
 import hashlib
 import json
 import subprocess
