@@ -17,8 +17,8 @@ comparison of six policies; then prints a hash of each (timings excluded).
 from __future__ import annotations
 
 import csv
-import importlib
 import hashlib
+import importlib
 import json
 import subprocess
 import sys
