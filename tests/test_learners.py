@@ -102,9 +102,9 @@ def test_the_registries_name_what_they_do_not_know(tmp_path):
 
 
 def test_each_learner_recognises_its_own_model_files(tmp_path):
-    import torch
+    from selfsup_grasp.learning import model_files
 
     for blob, name in (({"format": "selfsup-grasp-model-1"}, "cnn"), ({"kind": "s4g"}, "s4g"),
                        ({"kind": "candidates:gpd12"}, "gpd")):
-        torch.save(blob, tmp_path / f"{name}.pt")
+        model_files.write(tmp_path / f"{name}.pt", blob)
         assert learners.policy_for_model(tmp_path / f"{name}.pt") == name
