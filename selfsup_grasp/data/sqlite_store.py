@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import sqlite3
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -69,6 +70,10 @@ class SqliteStore:
                 db.executescript(cls.SCHEMA)
                 db.executemany("INSERT INTO meta VALUES (?, ?)", meta)
             db.close()
+            try:  # in place only if none is there yet: a store another process made and writes is never replaced
+                os.link(tmp, path)
+            except FileExistsError:
+                raise StoreError(f"{path}: already exists") from None
         return cls.open(path)
 
     @classmethod
@@ -117,12 +122,17 @@ class SqliteStore:
                 raise StoreError(f"{out} holds the {cls.HOLDS} store {theirs.get('name')!r}, made with a different "
                                  f"config ({first_difference(identity, theirs)}); use another --out folder")
             return store
-        if out.exists() and any(out.iterdir()):
+        if out.exists() and any(not _being_made(p, config) for p in out.iterdir()):
             raise StoreError(f"{out} exists and holds no {cls.HOLDS} store ({cls.FILE_NAME}); use an empty or new "
                              f"folder")
         out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(out / "config.json", config, indent=2)
-        return cls.create(path, identity)
+        try:
+            return cls.create(path, identity)
+        except StoreError:
+            if path.exists():  # another process of the same job made it meanwhile: resume that one
+                return cls.resume_or_create(out, identity, config)
+            raise
 
     def close(self) -> None:
         self.db.close()
@@ -180,3 +190,16 @@ def pack_arrays(arrays: dict[str, np.ndarray]) -> bytes:
 def unpack_arrays(blob: bytes) -> dict[str, np.ndarray]:
     with np.load(io.BytesIO(blob)) as archive:
         return {k: archive[k] for k in archive.files}
+
+
+def _being_made(entry: Path, config: dict[str, Any]) -> bool:
+    """What a job of this config leaves in its folder while it makes the store: its
+    `config.json`, and the temporary files of a write under way (`files.atomic_path`)."""
+    if entry.name.startswith(".") and ".tmp" in entry.name:
+        return True
+    if entry.name != "config.json":
+        return False
+    try:
+        return json.loads(entry.read_text()) == json.loads(json.dumps(config))
+    except (OSError, ValueError):
+        return False
