@@ -192,7 +192,8 @@ def test_the_package_unpickles_in_one_place_only():
     package = Path(__file__).parents[1] / "selfsup_grasp"
     loads = re.compile(r"\b(torch\.load|joblib\.load|pickle\.loads?|np\.load\([^)]*allow_pickle=True)")
     found = {str(p.relative_to(package)): len(loads.findall(p.read_text())) for p in package.rglob("*.py")}
-    assert {k: v for k, v in found.items() if v} == {"learning/model_files.py": 2}  # torch's and joblib's form
+    # torch's restricted unpickler, its full one (only where the first refuses), joblib's
+    assert {k: v for k, v in found.items() if v} == {"learning/model_files.py": 3}
 
 
 def test_a_data_file_whose_header_length_reads_like_a_pickle_is_still_data(tmp_path):

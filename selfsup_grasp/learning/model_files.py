@@ -232,15 +232,23 @@ def convert_legacy(old: str | Path, new: str | Path, trust: bool) -> str:
 
 
 def _unpickle(path: Path) -> Any:
-    """The one unpickling in the package (`convert_legacy`, behind --trust)."""
+    """The one unpickling in the package (`convert_legacy`, behind --trust): torch's restricted
+    unpickler first (tensors, numbers, strings, containers: every old torch model file of ours),
+    a full one only for what needs it (the HoG baselines' joblib, which held scikit-learn objects)."""
+    import pickle
+
     import torch
 
-    try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception:  # noqa: BLE001 - not torch's: the HoG baselines' joblib
+    with open(path, "rb") as f:
+        zipped = f.read(4) == b"PK\x03\x04"  # torch's archive; a raw pickle is the HoG baselines' joblib
+    if not zipped:
         import joblib
 
         return joblib.load(path)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:  # a torch file with more than data in it: trusted, as asked
+        return torch.load(path, map_location="cpu", weights_only=False)
 
 
 def flush_subnormal_weights(net: Any) -> int:
