@@ -10,7 +10,7 @@ from safetensors.torch import save_file
 
 from selfsup_grasp.core.angles import angle_bin
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.learners.pinto_gupta.graspnet import GraspNet, executed_head_loss, load_alexnet_convs
+from selfsup_grasp.learners.pinto_gupta.graspnet import CONV_CHUNK, GraspNet, executed_head_loss, load_alexnet_convs
 from selfsup_grasp.learners.pinto_gupta.policy import CnnPolicy
 from selfsup_grasp.perception.patches import distinct_patches, extract_patch, patches
 
@@ -108,6 +108,46 @@ def test_the_fast_inference_path_gives_forwards_bits(preset):
         assert torch.equal(net.logits_of_pixels(one_patch, np.zeros(3, np.intp)), alone)
         pool, x = net.features[2], torch.randn(5, 12, 23, 22)
         assert isinstance(pool, torch.nn.MaxPool2d) and torch.equal(pool(x), torch.nn.functional.max_pool2d(x, 3, 2))
+
+
+def test_patches_convolved_in_chunks_give_the_same_bits():
+    """Scoring convolves `CONV_CHUNK` patches at a time (issue 49: 2.8x faster): the same bits
+    as one pass over all of them."""
+    torch.manual_seed(4)
+    net = GraspNet("small").eval()
+    pixels = np.random.default_rng(5).integers(0, 255, (CONV_CHUNK * 2 + 37, 48, 48, 3), dtype=np.uint8)
+    with torch.inference_mode():
+        whole = net(torch.from_numpy(pixels).permute(0, 3, 1, 2).float().div_(255.0))
+        assert torch.equal(net.logits_of_pixels(pixels), whole)
+
+
+@pytest.mark.parametrize("precision, tolerance", [("float32", 2e-3), ("bfloat16", 2e-2)])
+def test_turned_maps_score_the_shared_heads_turned_patches(precision, tolerance):
+    """The shared head's dense mode: each turn's lattice centre scores as its turned patch does,
+    points between lattice centres read the maps, and the decision lies in the region."""
+    torch.manual_seed(6)
+    net = GraspNet("small", heads="shared").eval()
+    with torch.no_grad():  # scores that vary, not saturated
+        net.fc8.weight.mul_(10)
+    rng = np.random.default_rng(7)
+    image = cv2.GaussianBlur(rng.integers(0, 255, (150, 200, 3), dtype=np.uint8), (5, 5), 0)
+    region = np.zeros(image.shape[:2], bool)
+    region[50:90, 70:140] = True
+    policy = CnnPolicy(net, patch_px=64.6, mode="dense", precision=precision)
+    policy.reset(0)
+    maps = policy.turned_maps(image, region)
+    lattice = maps.centres().reshape(18, -1, 2)
+    assert maps.probabilities.std() > 1e-3
+    for b in (0, 4, 11):
+        pick = lattice[b][rng.choice(lattice.shape[1], 8, replace=False)]
+        exact = policy.score_patches(image, pick, np.array([b]))[:, 0]
+        assert np.abs(maps.scores(pick)[:, b] - exact).max() < tolerance
+    between = lattice[3][:2].mean(axis=0, keepdims=True)  # halfway to the next lattice point
+    assert np.min(maps.scores(lattice[3][:2])[:, 3]) - 1e-6 <= maps.scores(between)[0, 3] \
+        <= np.max(maps.scores(lattice[3][:2])[:, 3]) + 1e-6
+    centres, scores = policy.candidates(region, image)
+    u, v = np.round(centres).astype(int).T
+    assert len(centres) > 100 and region[v, u].all() and scores.shape == (len(centres), 18)
 
 
 def test_alexnet_state_dict_loads_from_a_local_file(tmp_path):

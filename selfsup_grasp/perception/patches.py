@@ -90,15 +90,16 @@ def distinct_patches(image: np.ndarray, centres: np.ndarray, size_px: float, out
     rotations = np.zeros(len(centres)) if rotations is None else np.asarray(rotations, float)
     first, inverse = distinct_rows(np.c_[centres, rotations])
     batch = np.empty((len(first), out_px, out_px, *image.shape[2:]), image.dtype)
-    for i, matrix in enumerate(patch_matrices(centres[first], size_px, out_px, rotations[first])):
-        _warp(image, matrix, out_px, batch[i])
+    matrices = patch_matrices(centres[first], size_px, out_px, rotations[first])
+    in_parallel(lambda i: _warp(image, matrices[i], out_px, batch[i]), len(first))
     return batch, inverse
 
 
 def in_parallel(work: Callable[[int], None], count: int) -> None:
     """`work(k)` for k in range(count), in contiguous runs on `cv2.getNumThreads()` threads: for
     OpenCV calls that release the GIL and are each too small for OpenCV's own threads to help
-    (HoG of a 48 px patch). A pool's worker process sets one (`pipeline.workers.single_thread`)."""
+    (HoG of a 48 px patch, a patch's warp). A pool's worker process sets one
+    (`pipeline.workers.single_thread`)."""
     threads = min(cv2.getNumThreads(), max(1, count // 64))
     if threads <= 1:
         for k in range(count):

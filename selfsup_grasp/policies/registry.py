@@ -5,7 +5,7 @@ A policy spec reads `NAME[:TARGET][?OPTION=VALUE&...]`:
     random                                   the paper's random grasps (no blind fallback)
     cnn:runs/cnn0/model.pt                   the patch CNN's best (patch, angle)
     cnn:runs/cnn0/model.pt?rerank=1          ... re-ranked (section 4.F)
-    cnn:runs/cnn0/model.pt?mode=dense        ... scored fully convolutionally
+    cnn:runs/cnn0/model.pt?mode=dense        ... scored fully convolutionally (a shared head: over 18 turned crops)
     cnn-prior:runs/cnn0/model.pt             a stage-k trial: importance sampling on the prior
     heuristic                                the PCA-of-the-MOG-mask heuristic as a policy
     svm:runs/baselines                       HoG + linear SVMs (fitted by `selfsup-grasp baselines`)

@@ -11,6 +11,7 @@ net run over a whole image in one pass gives exactly the patch scores at stride-
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -53,6 +54,11 @@ PRESETS = {
                         (True, False, False, False, True), dropout=0.3),
 }
 
+
+CONV_CHUNK = 256
+"""Patches convolved at a time when scoring: 1938 at once took 102 ms here, in runs of 64 to 1024
+37 ms (a run's activations stay in cache), and a patch's features are the same bits in any batch
+of two or more, so the chunks change nothing but the time."""
 
 SHARED = "shared"
 HEADS = ("18", SHARED)
@@ -128,8 +134,11 @@ class GraspNet(nn.Module):
         of four passes over the batch (conversion, scaling and `_normalise`'s two)."""
         n, size, _, channels = pixels.shape
         flat = np.ascontiguousarray(pixels).reshape(n * size, size * channels)
-        x = torch.from_numpy(cv2.LUT(flat, _NORMALISED_PIXELS)).view(n, size, size, channels).permute(0, 3, 1, 2)
-        return self.features(x.to(self.fc8.weight.device)).flatten(1)
+        x = torch.from_numpy(cv2.LUT(flat, NORMALISED_PIXELS)).view(n, size, size, channels).permute(0, 3, 1, 2)
+        x = x.to(self.fc8.weight.device)
+        if torch.is_grad_enabled() or n <= CONV_CHUNK:
+            return self.features(x).flatten(1)
+        return torch.cat([self.features(part).flatten(1) for part in x.tensor_split(math.ceil(n / CONV_CHUNK))])
 
     @property
     def stride(self) -> int:
@@ -141,12 +150,18 @@ class GraspNet(nn.Module):
         """Logits for every stride-aligned patch of an image (1 x 3 x H x W at the net's scale):
         the fc layers as convolutions. Returns 18 x H' x W'; output (i, j) is the patch whose
         top-left corner is input pixel (i * stride, j * stride)."""
+        return self.dense_logits(image)[0]
+
+    def dense_logits(self, images: torch.Tensor) -> torch.Tensor:
+        """`dense_scores` of each of a batch of images (B x 3 x H x W): B x outputs x H' x W'."""
+        return self.dense_logits_of_normalised(_normalise(images))
+
+    def dense_logits_of_normalised(self, images: torch.Tensor) -> torch.Tensor:
         c, h, w = self.feature_shape
-        features = self.features(_normalise(image))
+        features = self.features(images)
         x = F.conv2d(features, self.fc6.weight.view(-1, c, h, w), self.fc6.bias)
         x = F.conv2d(F.relu(x), self.fc7.weight[:, :, None, None], self.fc7.bias)
-        x = F.conv2d(F.relu(x), self.fc8.weight[:, :, None, None], self.fc8.bias)
-        return x[0]
+        return F.conv2d(F.relu(x), self.fc8.weight[:, :, None, None], self.fc8.bias)
 
 
 def _normalise(x: torch.Tensor) -> torch.Tensor:
@@ -154,7 +169,7 @@ def _normalise(x: torch.Tensor) -> torch.Tensor:
     return (x - 0.5) * 4.0
 
 
-_NORMALISED_PIXELS = _normalise(torch.arange(256, dtype=torch.uint8).float().div_(255.0)).numpy()
+NORMALISED_PIXELS = _normalise(torch.arange(256, dtype=torch.uint8).float().div_(255.0)).numpy()
 """What `forward` makes of each uint8 value, as the same float32 operations make it."""
 
 

@@ -10,10 +10,14 @@ trial (section 3.D): it draws the executed (patch, angle) in proportion to that 
 A shared-head net scores a (patch, angle) on the patch turned by -angle, one forward pass per
 pair, so 800 x 18 would cost 18 times the paper's pass: it scores the 800 patches at `coarse`
 evenly spaced angles, then the `refine` best of them at all 18 (800 x 3 + 16 x 18 = 2688 patches).
+In dense mode it turns the region's neighbourhood once per angle instead and runs the net over
+the 18 turned crops in one pass (`TurnedMaps`): every stride-aligned patch of every turn scored,
+each turn's lattice of centres a candidate set, and any point's 18 scores read off the maps.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from pathlib import Path
@@ -25,12 +29,16 @@ import torch
 from selfsup_grasp.core.angles import ANGLE_BINS, BIN_WIDTH, bin_centre
 from selfsup_grasp.core.geometry import backproject
 from selfsup_grasp.core.grasps import PlanarGrasp
-from selfsup_grasp.learners.pinto_gupta.graspnet import SHARED, GraspNet
+from selfsup_grasp.learners.pinto_gupta.graspnet import NORMALISED_PIXELS, SHARED, GraspNet
 from selfsup_grasp.learning import devices
 from selfsup_grasp.perception.depth import net_image
-from selfsup_grasp.perception.patches import distinct_patches
+from selfsup_grasp.perception.patches import distinct_patches, patch_matrices
 from selfsup_grasp.policies.base import Decision, Laps, Observation, Policy
 from selfsup_grasp.policies.random_policy import random_region_grasp
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+"""The shared head's dense maps' arithmetic: auto is bfloat16 where the processor has bfloat16
+units (oneDNN says so), float32 elsewhere (emulated bfloat16 is slower than float32)."""
 
 SCENE_CHANGE_PIXELS = 30
 """A scene changed if more pixels than this moved by over 1 cm in depth (5 x 5 median): sensor
@@ -51,12 +59,12 @@ class CnnPolicy(Policy):
     def __init__(self, net: GraspNet, patch_px: float, samples: int = 800, rerank: bool = False,
                  mode: str = "patch", top: int = 10, neighbours: int = 10, smooth: float = 0.0,
                  avoid_failures: bool = False, avoid_radius: float = 0.015, avoid_degrees: float = 20.0,
-                 avoid_factor: float = 0.1, coarse: int = 3, refine: int = 16):
+                 avoid_factor: float = 0.1, coarse: int = 3, refine: int = 16, precision: str = "auto"):
         super().__init__()
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         if mode not in ("patch", "dense"):
             raise ValueError(f"mode must be 'patch' or 'dense', got {mode!r}")
-        if mode == "dense" and net.heads == SHARED:
-            raise ValueError("dense mode needs the 18-head net (a shared head scores turned patches)")
         if not 1 <= coarse <= ANGLE_BINS or refine < 1:
             raise ValueError(f"need 1 <= coarse <= {ANGLE_BINS} and refine >= 1, got coarse={coarse} refine={refine}")
         self.coarse_bins = np.round(np.arange(coarse) * ANGLE_BINS / coarse).astype(int)
@@ -71,6 +79,11 @@ class CnnPolicy(Policy):
         self._inference_s = 0.0
         self._failures: list[tuple[float, float, float, np.ndarray]] = []
         self._depth: np.ndarray | None = None
+        self._maps: TurnedMaps | None = None
+        if precision == "auto":
+            precision = "bfloat16" if torch.ops.mkldnn._is_mkldnn_bf16_supported() else "float32"
+        self.precision = precision
+        self._dense_net: GraspNet | None = None
 
     def reset(self, seed) -> None:
         super().reset(seed)
@@ -131,6 +144,40 @@ class CnnPolicy(Policy):
         centres = np.c_[(cols.ravel() * stride + half) / s, (rows.ravel() * stride + half) / s]
         return centres, torch.sigmoid(logits).reshape(ANGLE_BINS, -1).T.numpy()
 
+    @torch.inference_mode()
+    def turned_maps(self, image: np.ndarray, region: np.ndarray) -> "TurnedMaps":
+        """The shared head's scores of every stride-aligned patch of the region's neighbourhood
+        turned to each of the 18 bins: 18 crops, each as `extract_patch` would sample its patches,
+        one pass of the net over all of them."""
+        rows, cols = np.nonzero(region)
+        scale = self.net.preset.input_px / self.patch_px
+        stride, size = self.net.stride, self.net.preset.input_px
+        middle = np.array([cols.min() + cols.max(), rows.min() + rows.max()], float) / 2
+        radius = 0.5 * math.hypot(cols.max() - cols.min(), rows.max() - rows.min()) + 1
+        steps = math.ceil(radius * scale / stride)  # lattice points each side of the middle
+        side = size + 2 * steps * stride
+        turns = -bin_centre(np.arange(ANGLE_BINS))
+        lattice_middle = np.full(2, steps * stride + (size - 1) / 2)
+        matrices = patch_matrices(np.repeat(middle[None], ANGLE_BINS, axis=0), self.patch_px, size, turns)
+        # The patch maps' output centre is (size - 1) / 2; the crop's is `lattice_middle`.
+        matrices[:, :, 2] -= np.einsum("bij,j->bi", matrices[:, :, :2], lattice_middle - (size - 1) / 2)
+        crops = np.empty((ANGLE_BINS, side, side, image.shape[2]), np.uint8)
+        for crop, matrix in zip(crops, matrices):  # OpenCV's own threads split each crop
+            cv2.warpAffine(image, matrix, (side, side), crop, cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                           cv2.BORDER_REPLICATE)
+        flat = crops.reshape(ANGLE_BINS * side, -1)
+        x = torch.from_numpy(cv2.LUT(flat, NORMALISED_PIXELS)).view(*crops.shape).permute(0, 3, 1, 2)
+        x = x.to(self.net.fc8.weight.device)
+        if self._dense_net is None:
+            self._dense_net = copy.deepcopy(self.net).to(getattr(torch, self.precision))
+        start = time.perf_counter()
+        # Channels-last: oneDNN's fastest layout for 18 crops (2x); bfloat16 another 2x where the
+        # processor has its units (18 crops of 200 px: 40 ms float32, 22 channels-last, 10 bfloat16).
+        x = x.to(getattr(torch, self.precision)).contiguous(memory_format=torch.channels_last)
+        logits = self._dense_net.dense_logits_of_normalised(x)[:, 0].float().cpu()  # 18 x H' x W'
+        self._inference_s += time.perf_counter() - start
+        return TurnedMaps(matrices, stride, (size - 1) / 2, torch.sigmoid(logits).numpy())
+
     def image(self, observation: Observation) -> np.ndarray:
         """The image the net reads: RGB, or RGB-D for a net trained with the height channel."""
         net_input = "rgbd" if self.net.channels == 4 else "rgb"
@@ -140,6 +187,16 @@ class CnnPolicy(Policy):
         """Centres in the region and their 18-angle scores, by patch or dense mode; a shared-head
         net scores every angle of the best few only, unless `full`."""
         rng = self.rng
+        self._maps = None
+        if self.mode == "dense" and self.net.heads == SHARED:
+            if not region.any():
+                return np.zeros((0, 2)), np.zeros((0, ANGLE_BINS), np.float32)
+            self._maps = self.turned_maps(image, region)
+            centres = self._maps.centres()
+            u, v = np.round(centres).astype(int).T
+            inside = (u >= 0) & (v >= 0) & (u < region.shape[1]) & (v < region.shape[0])
+            centres = centres[inside][region[v[inside], u[inside]]]
+            return centres, self._maps.scores(centres)
         if self.mode == "dense":
             centres, scores = self.dense_map(image)
             u, v = np.round(centres).astype(int).T
@@ -205,7 +262,9 @@ class CnnPolicy(Policy):
                 angle = self.rng.uniform(0, 2 * math.pi, self.neighbours)
                 r = radius * np.sqrt(self.rng.uniform(0, 1, self.neighbours))
                 around.append(centres[i] + np.c_[r * np.cos(angle), r * np.sin(angle)])
-            best_angles = self.score_patches(image, np.concatenate(around), batch=self.neighbours).max(axis=1)
+            around = np.concatenate(around)
+            best_angles = (self._maps.scores(around) if self._maps is not None else
+                           self.score_patches(image, around, batch=self.neighbours)).max(axis=1)
             refined = [group.mean() for group in best_angles.reshape(len(order), self.neighbours)]
             best = int(order[int(np.argmax(refined))])
         else:
@@ -243,3 +302,42 @@ class PriorSamplingPolicy(CnnPolicy):
         return Decision(observation.planar_grasp(*centres[i], theta, index), float(scores[i, b]),
                         inference_ms=1000 * self._inference_s)
 
+
+
+class TurnedMaps:
+    """A shared head's dense score maps over one crop per angle bin: crop b samples the image at
+    `matrices[b]` (output pixel -> image pixel, as `patch_matrices` maps a patch turned to bin b),
+    so its stride-aligned windows are exactly the turned patches at the centres of its lattice.
+    `scores` reads any point's 18 scores off the maps (bilinear between lattice points)."""
+
+    def __init__(self, matrices: np.ndarray, stride: int, half: float, probabilities: np.ndarray):
+        self.matrices, self.stride, self.half, self.probabilities = matrices, stride, half, probabilities
+
+    def _lattice(self) -> np.ndarray:
+        """Lattice (column, row) of every output of one map, at its window's centre in crop pixels."""
+        rows, cols = np.indices(self.probabilities.shape[1:])
+        return np.c_[cols.ravel(), rows.ravel()] * self.stride + self.half
+
+    def centres(self) -> np.ndarray:
+        """Image (u, v) of every map's every lattice point (18 x H' x W' of them)."""
+        crop = self._lattice()
+        return np.concatenate([crop @ m[:, :2].T + m[:, 2] for m in self.matrices])
+
+    def scores(self, points: np.ndarray) -> np.ndarray:
+        """N x 18 success probabilities at image points (N x 2): each bin's map at the point's
+        place in its lattice, bilinear, held at the edge outside it."""
+        bins, height, width = self.probabilities.shape
+        inverse = np.linalg.inv(self.matrices[:, :, :2])  # image -> crop pixels, per bin
+        du = points[:, 0] - self.matrices[:, 0, 2, None]  # bins x N
+        dv = points[:, 1] - self.matrices[:, 1, 2, None]
+        col = (inverse[:, 0, 0, None] * du + inverse[:, 0, 1, None] * dv - self.half) / self.stride
+        row = (inverse[:, 1, 0, None] * du + inverse[:, 1, 1, None] * dv - self.half) / self.stride
+        col, row = np.clip(col, 0, width - 1), np.clip(row, 0, height - 1)
+        c0 = np.minimum(col.astype(int), max(0, width - 2))
+        r0 = np.minimum(row.astype(int), max(0, height - 2))
+        c1, r1 = np.minimum(c0 + 1, width - 1), np.minimum(r0 + 1, height - 1)
+        fc, fr = col - c0, row - r0
+        flat, base = self.probabilities.reshape(bins, -1), np.arange(bins)[:, None]
+        at = lambda r, c: flat[base, r * width + c]  # noqa: E731
+        value = (1 - fr) * ((1 - fc) * at(r0, c0) + fc * at(r0, c1)) + fr * ((1 - fc) * at(r1, c0) + fc * at(r1, c1))
+        return value.T.astype(np.float32)

@@ -151,6 +151,12 @@ def save_model(net: S4GNet, path: Path, extra: dict) -> None:
     model_files.write(path, {"kind": "s4g", "preset": net.preset.as_dict(), **head, "state": net.state_dict(), **extra})
 
 
+def head_of(path: str | Path) -> str:
+    """The grasp head a model file was trained with, from its header alone (a file without one is
+    a free-offset net, as every net before issue 47)."""
+    return model_files.field_of(path, "head") or "free"
+
+
 def load_model(path: str | Path, preset: str | None = None, head: str | None = None) -> tuple[S4GNet, dict]:
     """An S4G model file; `preset` and `head` (if given) must be the ones it was trained with
     (a file without a head is a free-offset net, as every net before issue 47)."""

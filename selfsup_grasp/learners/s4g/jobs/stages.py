@@ -29,7 +29,7 @@ from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.plugin import VERDICT
-from selfsup_grasp.learners.s4g.train import S4GTrainConfig, train
+from selfsup_grasp.learners.s4g.train import S4GTrainConfig, head_of, train
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
 from selfsup_grasp.pipeline.workers import Pool
 
@@ -122,6 +122,7 @@ def run_s4g_stages(spec: S4GStagesSpec, out: str | Path, progress: bool = True,
         model = Path(spec.stage0)
         if not model.is_file():
             raise ConfigError(f"stage0 {model}: no such model file")
+        base = replace(base, head=head_of(model))  # the stages fine-tune the grasp head stage 0 has
     else:
         train(replace(base, out=str(out / "stage0")), progress=progress)
         model = out / "stage0" / "model.pt"
