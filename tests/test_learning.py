@@ -121,8 +121,9 @@ def test_patches_convolved_in_chunks_give_the_same_bits():
         assert torch.equal(net.logits_of_pixels(pixels), whole)
 
 
-@pytest.mark.parametrize("precision, tolerance", [("float32", 2e-3), ("bfloat16", 2e-2)])
-def test_turned_maps_score_the_shared_heads_turned_patches(precision, tolerance):
+@pytest.mark.parametrize("precision, tolerance, lattice", [("float32", 2e-3, None), ("bfloat16", 2e-2, None),
+                                                       ("float32", 2e-3, 2)])
+def test_turned_maps_score_the_shared_heads_turned_patches(precision, tolerance, lattice):
     """The shared head's dense mode: each turn's lattice centre scores as its turned patch does,
     points between lattice centres read the maps, and the decision lies in the region."""
     torch.manual_seed(6)
@@ -133,7 +134,7 @@ def test_turned_maps_score_the_shared_heads_turned_patches(precision, tolerance)
     image = cv2.GaussianBlur(rng.integers(0, 255, (150, 200, 3), dtype=np.uint8), (5, 5), 0)
     region = np.zeros(image.shape[:2], bool)
     region[50:90, 70:140] = True
-    policy = CnnPolicy(net, patch_px=64.6, mode="dense", precision=precision)
+    policy = CnnPolicy(net, patch_px=64.6, mode="dense", precision=precision, lattice=lattice)
     policy.reset(0)
     maps = policy.turned_maps(image, region)
     lattice = maps.centres().reshape(18, -1, 2)
@@ -148,6 +149,14 @@ def test_turned_maps_score_the_shared_heads_turned_patches(precision, tolerance)
     centres, scores = policy.candidates(region, image)
     u, v = np.round(centres).astype(int).T
     assert len(centres) > 100 and region[v, u].all() and scores.shape == (len(centres), 18)
+    policy.refine_lattice = True  # the 16 best (centre, bin) pairs: 8 points half a step away each
+    policy.reset(0)
+    more, more_scores = policy.candidates(region, image)
+    assert np.array_equal(more[:len(centres)], centres) and 16 < len(more) - len(centres) <= 128
+    added, added_scores = more[len(centres):], more_scores[len(centres):]
+    own = np.argmax(added_scores - policy._maps.scores(added) != 0, axis=1)  # the bin scored on its patch
+    exact = np.array([policy.score_patches(image, c[None], np.array([b]))[0, 0] for c, b in zip(added[:6], own[:6])])
+    assert np.abs(added_scores[np.arange(6), own[:6]] - exact).max() < 1e-5
 
 
 def test_alexnet_state_dict_loads_from_a_local_file(tmp_path):

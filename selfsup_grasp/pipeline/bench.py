@@ -106,10 +106,13 @@ def bench_frames(scene: str, frames: int = 5, seed: int = 0, privileged: frozens
 def decision_times(policy: Policy, bench: BenchFrames, decisions: int = 10, seed: int = 0) -> dict[str, float]:
     """The one timing loop: a policy's decisions through the Policy seam, MOG regions included,
     cycling over the frames; medians and 90th percentiles (ms) of the total, processing,
-    inference, and each stage the policy reports (`Decision.stages_ms`)."""
-    policy.reset(seed)
+    inference, and each stage the policy reports (`Decision.stages_ms`). A first decision on each
+    frame goes untimed: it pays for setting up kernels for that frame's shapes (a robot pays it
+    once), which made a policy timed alone look up to 1.5x slower than beside others (issue 49)."""
     series: dict[str, list[float]] = {"total": [], "processing": [], "inference": [], "regions (MOG)": []}
-    for i in range(decisions):
+    for i in range(-len(bench.frames), decisions):
+        if i <= -len(bench.frames) or i == 0:
+            policy.reset(seed)
         frame = bench.frames[i % len(bench.frames)]
         start = time.perf_counter()
         _, regions = bench.background.regions(frame.rgb)
@@ -118,6 +121,8 @@ def decision_times(policy: Policy, bench: BenchFrames, decisions: int = 10, seed
         if policy.privileged is not None:
             observation = replace(observation, privileged=bench.truth[i % len(bench.frames)][policy.privileged])
         decision = decide(policy, observation)
+        if i < 0:
+            continue
         for name, value in (("processing", mog + decision.processing_ms), ("inference", decision.inference_ms),
                             ("total", mog + decision.processing_ms + decision.inference_ms), ("regions (MOG)", mog),
                             *((k, v) for k, v in decision.stages_ms.items() if k != "inference")):

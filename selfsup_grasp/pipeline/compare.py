@@ -244,9 +244,9 @@ def ceiling_cells(spec: CompareSpec, out: Path, table: CompareTable, progress: b
 
 
 def table_label(table: CompareTable) -> str:
-    """A table as the report names it."""
+    """A table as the report names it (its seed too: two tables of one scene are two tables)."""
     runs = f"{table.runs} runs" if table.seeds == 1 else f"{table.runs} rounds x {table.seeds} seeds"
-    return f"{table.scene} ({table.kind}, {runs})"
+    return f"{table.scene} ({table.kind}, {runs}, seed {table.seed})"
 
 
 def _episode(value: dict[str, Any]) -> Episode:

@@ -18,6 +18,7 @@ each turn's lattice of centres a candidate set, and any point's 18 scores read o
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 import time
 from pathlib import Path
@@ -59,8 +60,13 @@ class CnnPolicy(Policy):
     def __init__(self, net: GraspNet, patch_px: float, samples: int = 800, rerank: bool = False,
                  mode: str = "patch", top: int = 10, neighbours: int = 10, smooth: float = 0.0,
                  avoid_failures: bool = False, avoid_radius: float = 0.015, avoid_degrees: float = 20.0,
-                 avoid_factor: float = 0.1, coarse: int = 3, refine: int = 16, precision: str = "auto"):
+                 avoid_factor: float = 0.1, coarse: int = 3, refine: int = 16, precision: str = "auto",
+                 lattice: int | None = None, refine_lattice: bool = False):
         super().__init__()
+        self.refine_lattice = bool(refine_lattice)
+        self.lattice = net.stride if lattice is None else int(lattice)
+        if self.lattice < 1 or net.stride % self.lattice:
+            raise ValueError(f"lattice must divide the net's stride ({net.stride} px), got {lattice}")
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         if mode not in ("patch", "dense"):
@@ -148,7 +154,8 @@ class CnnPolicy(Policy):
     def turned_maps(self, image: np.ndarray, region: np.ndarray) -> "TurnedMaps":
         """The shared head's scores of every stride-aligned patch of the region's neighbourhood
         turned to each of the 18 bins: 18 crops, each as `extract_patch` would sample its patches,
-        one pass of the net over all of them."""
+        one pass of the net over all of them; with a `lattice` finer than the net's stride, the
+        crops shifted by it too ((stride / lattice)^2 times the crops)."""
         rows, cols = np.nonzero(region)
         scale = self.net.preset.input_px / self.patch_px
         stride, size = self.net.stride, self.net.preset.input_px
@@ -161,11 +168,14 @@ class CnnPolicy(Policy):
         matrices = patch_matrices(np.repeat(middle[None], ANGLE_BINS, axis=0), self.patch_px, size, turns)
         # The patch maps' output centre is (size - 1) / 2; the crop's is `lattice_middle`.
         matrices[:, :, 2] -= np.einsum("bij,j->bi", matrices[:, :, :2], lattice_middle - (size - 1) / 2)
-        crops = np.empty((ANGLE_BINS, side, side, image.shape[2]), np.uint8)
-        for crop, matrix in zip(crops, matrices):  # OpenCV's own threads split each crop
-            cv2.warpAffine(image, matrix, (side, side), crop, cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                           cv2.BORDER_REPLICATE)
-        flat = crops.reshape(ANGLE_BINS * side, -1)
+        # A lattice finer than the net's stride: the crops again, shifted by `lattice` px at a time.
+        shifts = [(dx, dy) for dy in range(0, stride, self.lattice) for dx in range(0, stride, self.lattice)]
+        crops = np.empty((len(shifts) * ANGLE_BINS, side, side, image.shape[2]), np.uint8)
+        for k, (shift, matrix) in enumerate(itertools.product(shifts, matrices)):
+            shifted = np.c_[matrix[:, :2], matrix[:, 2] + matrix[:, :2] @ shift]
+            cv2.warpAffine(image, shifted, (side, side), crops[k], cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                           cv2.BORDER_REPLICATE)  # OpenCV's own threads split each crop
+        flat = crops.reshape(len(crops) * side, -1)
         x = torch.from_numpy(cv2.LUT(flat, NORMALISED_PIXELS)).view(*crops.shape).permute(0, 3, 1, 2)
         x = x.to(self.net.fc8.weight.device)
         if self._dense_net is None:
@@ -174,9 +184,45 @@ class CnnPolicy(Policy):
         # Channels-last: oneDNN's fastest layout for 18 crops (2x); bfloat16 another 2x where the
         # processor has its units (18 crops of 200 px: 40 ms float32, 22 channels-last, 10 bfloat16).
         x = x.to(getattr(torch, self.precision)).contiguous(memory_format=torch.channels_last)
-        logits = self._dense_net.dense_logits_of_normalised(x)[:, 0].float().cpu()  # 18 x H' x W'
+        logits = self._dense_net.dense_logits_of_normalised(x)[:, 0].float().cpu()  # shifts x 18 x H' x W'
         self._inference_s += time.perf_counter() - start
-        return TurnedMaps(matrices, stride, (size - 1) / 2, torch.sigmoid(logits).numpy())
+        per, (height, width) = stride // self.lattice, logits.shape[1:]
+        maps = np.empty((ANGLE_BINS, height * per, width * per), np.float32)
+        for k, (dx, dy) in enumerate(shifts):  # interleaved: shift (dx, dy) fills every per-th point
+            maps[:, dy // self.lattice::per, dx // self.lattice::per] = torch.sigmoid(
+                logits[k * ANGLE_BINS:(k + 1) * ANGLE_BINS]).numpy()
+        return TurnedMaps(matrices, self.lattice, (size - 1) / 2, maps)
+
+    def refined(self, image: np.ndarray, region: np.ndarray, centres: np.ndarray,
+                scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The candidates and, around each of the `refine` best (centre, bin) pairs of the lattice,
+        the 8 points half a lattice step away (along that bin's turned axes) in the region, each
+        scored exactly on its turned patch at that bin: the lattice's resolution halved where the
+        choice is made, for 8 x `refine` patches."""
+        best = np.argsort(-scores.ravel(), kind="stable")[:self.refine]
+        rows, bins = np.divmod(best, ANGLE_BINS)
+        half = self.lattice / 2
+        steps = np.array([(dx, dy) for dy in (-half, 0, half) for dx in (-half, 0, half) if dx or dy])
+        axes = self._maps.matrices[bins, :, :2]  # crop -> image, per chosen bin
+        near = (centres[rows, None, :] + np.einsum("kij,sj->ksi", axes, steps)).reshape(-1, 2)
+        near_bins = np.repeat(bins, len(steps))
+        u, v = np.round(near).astype(int).T
+        keep = (u >= 0) & (v >= 0) & (u < region.shape[1]) & (v < region.shape[0])
+        keep[keep] = region[v[keep], u[keep]]
+        near, near_bins = near[keep], near_bins[keep]
+        if not len(near):
+            return centres, scores
+        x, inverse = distinct_patches(image, near, self.patch_px, self.net.preset.input_px, -bin_centre(near_bins))
+        # Padded to one batch size: oneDNN sets up its kernels once per shape (a patch's features
+        # are the same bits in any batch), so every decision reuses the first one's.
+        x = np.concatenate([x, np.repeat(x[-1:], self.refine * len(steps) - len(x), axis=0)])
+        start = time.perf_counter()
+        with torch.inference_mode():
+            exact = torch.sigmoid(self.net.logits_of_pixels(x, inverse)).cpu().numpy()[:, 0]
+        self._inference_s += time.perf_counter() - start
+        near_scores = self._maps.scores(near)
+        near_scores[np.arange(len(near)), near_bins] = exact
+        return np.r_[centres, near], np.r_[scores, near_scores]
 
     def image(self, observation: Observation) -> np.ndarray:
         """The image the net reads: RGB, or RGB-D for a net trained with the height channel."""
@@ -196,7 +242,8 @@ class CnnPolicy(Policy):
             u, v = np.round(centres).astype(int).T
             inside = (u >= 0) & (v >= 0) & (u < region.shape[1]) & (v < region.shape[0])
             centres = centres[inside][region[v[inside], u[inside]]]
-            return centres, self._maps.scores(centres)
+            scores = self._maps.scores(centres)
+            return self.refined(image, region, centres, scores) if self.refine_lattice else (centres, scores)
         if self.mode == "dense":
             centres, scores = self.dense_map(image)
             u, v = np.round(centres).astype(int).T
