@@ -160,7 +160,12 @@ def test_the_shared_head_scores_every_angle_on_turned_patches(data, tmp_path):
     found, coarse = policy.candidates(region, image)
     refined = np.count_nonzero(coarse, axis=1) == ANGLE_BINS
     assert refined.sum() == 4 and np.all(np.count_nonzero(coarse[~refined], axis=1) <= 3)
-    with pytest.raises(ValueError, match="dense mode needs the 18-head net"):
-        CnnPolicy.from_model(tmp_path / "shared" / "model.pt", mode="dense")
+    dense = CnnPolicy.from_model(tmp_path / "shared" / "model.pt", mode="dense", refine_lattice=True)
+    dense.reset(0)
+    centres, scores = dense.candidates(region, image)  # 18 turned crops, the best refined on their patches
+    u, v = np.round(centres).astype(int).T
+    assert region[v, u].all() and scores.shape == (len(centres), ANGLE_BINS) and np.all(scores > 0)
+    with pytest.raises(ValueError, match="lattice must divide the net's stride"):
+        CnnPolicy.from_model(tmp_path / "shared" / "model.pt", mode="dense", lattice=3)
     with pytest.raises(ConfigError, match="heads must be one of"):
         TrainConfig(data=(str(data / "train"),), out=str(tmp_path / "x"), heads="9")
