@@ -20,6 +20,7 @@ from selfsup_grasp.learners.gpd.candidates import (
     cloud_normals,
     feasible,
     local_points,
+    region_images,
     sample_candidates,
 )
 from selfsup_grasp.learners.gpd.data import load_candidate_labels
@@ -56,6 +57,10 @@ def test_candidates_on_a_box_close_across_its_width():
     assert candidate_images(points, n, 3).shape == (3, 20, 20) and candidate_images(points, n, 12).shape == (12, 20, 20)
     # gpd3's images are made alone, and are the twelve's occupancy channels to the bit
     assert np.array_equal(candidate_images(points, n, 3), candidate_images(points, n, 12)[list(OCCUPANCY_CHANNELS)])
+    regions = [(points, n), (points[:0], n[:0]), (points[::2], n[::2])]  # all at once: each one's bits
+    for channels in (3, 12):
+        assert np.array_equal(region_images(regions, channels),
+                              np.stack([candidate_images(p, q, channels) for p, q in regions]))
     assert candidate_points(points, np.random.default_rng(0)).shape == (256, 3)
 
 

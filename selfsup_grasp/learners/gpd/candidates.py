@@ -154,21 +154,35 @@ def local_points(rotation: np.ndarray, position: np.ndarray, cloud: np.ndarray,
 def candidate_images(points: np.ndarray, normals: np.ndarray, channels: int) -> np.ndarray:
     """GPD's projections of the region onto its three planes: occupancy (3 channels), or per
     plane occupancy and the mean |normal| components (12 channels). channels x 20 x 20."""
-    out = np.zeros((channels, IMAGE_PX, IMAGE_PX), np.float32)
-    if len(points) == 0:
-        return out
+    return region_images([(points, normals)], channels)[0]
+
+
+def region_images(regions: list[tuple[np.ndarray, np.ndarray]], channels: int) -> np.ndarray:
+    """`candidate_images` of each (points, normals) region, N x channels x 20 x 20: one count over
+    all regions' points per plane instead of a loop of small ones (each cell's sums in the same
+    order, so the same bits)."""
+    cells_per_plane = IMAGE_PX * IMAGE_PX
+    out = np.zeros((len(regions), channels, cells_per_plane), np.float32)
+    sizes = [len(points) for points, _ in regions]
+    if not sum(sizes):
+        return out.reshape(len(regions), channels, IMAGE_PX, IMAGE_PX)
+    points = np.concatenate([points for points, _ in regions])
+    normals = np.concatenate([normals for _, normals in regions])
+    owner = np.repeat(np.arange(len(regions)), sizes)
     cells = np.clip(((points - REGION_LOW) / (REGION_HIGH - REGION_LOW) * IMAGE_PX).astype(int), 0, IMAGE_PX - 1)
     per_plane = 1 if channels == 3 else 4
+    seen = np.asarray(sizes) > 0
     for p, (a, b) in enumerate(((1, 0), (1, 2), (0, 2))):
-        base = p * per_plane
-        out[base] = np.bincount(cells[:, a] * IMAGE_PX + cells[:, b], minlength=IMAGE_PX ** 2).reshape(IMAGE_PX, -1)
-        count = np.maximum(out[base], 1.0)
+        base, cell = p * per_plane, cells[:, a] * IMAGE_PX + cells[:, b]
+        out[:, base] = np.bincount(owner * cells_per_plane + cell, minlength=len(regions) * cells_per_plane
+                                   ).reshape(len(regions), -1)
+        count = np.maximum(out[:, base], 1.0)
         if per_plane == 4:
             for c in range(3):
-                np.add.at(out[base + 1 + c], (cells[:, a], cells[:, b]), np.abs(normals[:, c]))
-                out[base + 1 + c] /= count
-        out[base] /= out[base].max()
-    return out
+                np.add.at(out[:, base + 1 + c], (owner, cell), np.abs(normals[:, c]))
+                out[:, base + 1 + c] /= count
+        out[seen, base] /= out[seen, base].max(axis=1, keepdims=True)
+    return out.reshape(len(regions), channels, IMAGE_PX, IMAGE_PX)
 
 
 def candidate_points(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:

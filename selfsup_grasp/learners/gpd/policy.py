@@ -11,11 +11,11 @@ from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.learners.gpd.candidates import (
     SamplerSettings,
     candidate_frames,
-    candidate_images,
     candidate_points,
     cloud_normals,
     feasible,
     local_points,
+    region_images,
 )
 from selfsup_grasp.learners.gpd.model import load_classifier
 from selfsup_grasp.learning import devices
@@ -30,7 +30,7 @@ def candidate_inputs(kind: str, rotations: np.ndarray, positions: np.ndarray, cl
     if kind == "pointnet":
         return np.stack([candidate_points(points, rng) for points, _ in regions])
     # gpd3's three channels are the occupancy channels of the twelve (OCCUPANCY_CHANNELS), made alone
-    return np.stack([candidate_images(points, n, 3 if kind == "gpd3" else 12) for points, n in regions])
+    return region_images(regions, 3 if kind == "gpd3" else 12)
 
 
 class CandidatePolicy(Policy):
