@@ -60,6 +60,15 @@ def test_bench_policies_prints_each_policy_with_processing_and_inference():
         assert total == pytest.approx(processing + inference, abs=0.11) and 0 < mog <= processing
 
 
+def test_bench_policies_alone_times_each_policy_in_a_process_of_its_own():
+    out = run("bench", "policies", "--policy", "heuristic", "--decisions", "2", "--alone").stdout
+    line = next(line for line in out.splitlines() if line.startswith("| heuristic |"))
+    cells = [c.strip() for c in line.split("|")[2:-1]]
+    total, alone, ratio = float(cells[0]), float(cells[8]), float(cells[-1])
+    assert alone > 0 and ratio == pytest.approx(total / alone, abs=0.01)
+    assert "beside others / alone" in out
+
+
 def test_no_pybullet_banner_from_any_process(tmp_path):
     """Commands (and their worker processes) import the simulator quietly: the C-level
     'pybullet build time' line never reaches stdout or stderr."""

@@ -98,17 +98,22 @@ def cmd_bench_policies(args: argparse.Namespace) -> int:
         named += [(p.name, compare.fill(p.spec)) for p in compare.policies]
     if not named:
         raise ConfigError("bench policies: name policies (--policy SPEC) or a comparison file (--compare FILE)")
-    rows = bench_policies([spec for _, spec in named], args.scene, decisions=args.decisions)
+    alone = (lambda spec: _alone(spec, args)) if args.alone else None
+    rows = bench_policies([spec for _, spec in named], args.scene, decisions=args.decisions, after_each=alone)
     note = (f"`bench policies`, {args.decisions} decisions on {args.scene} frames, one policy at a time in one "
             f"process; {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, "
             f"{time.strftime('%Y-%m-%d')}")
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.decisions} decisions on {args.scene} "
           f"frames; processing includes the MOG regions; ms")
-    columns = ["total", "processing", "inference", "regions (MOG)"]
+    columns = ["total", "processing", "inference", "regions (MOG)"] + (["alone"] if args.alone else [])
     header = ["policy", *(f"{c} {q}" for c in columns for q in ("median", "p90")), "its stages (medians)"]
     table = [(name, *(f"{r[f'{c}_{q}']:.1f}" for c in columns for q in ("median", "p90")),
               ", ".join(f"{k[:-7]} {v:.1f}" for k, v in r.items() if k.endswith("_median")
                         and k[:-7] not in columns) or "-") for (name, _), r in zip(named, rows)]
+    if args.alone:
+        note += "; alone: the same policy in a process of its own right after"
+        header.append("beside others / alone (median)")
+        table = [(*row, f"{r['total_median'] / r['alone_median']:.2f}") for row, r in zip(table, rows)]
     print(markdown_table(header, table))
     if args.out:
         Path(args.out).mkdir(parents=True, exist_ok=True)
@@ -116,6 +121,22 @@ def cmd_bench_policies(args: argparse.Namespace) -> int:
             name: {k: v for k, v in r.items()} for (name, _), r in zip(named, rows)}})
         write_table(args.out, "decision_times", header, table, title=f"Decision times: {note}")
     return 0
+
+
+def _alone(spec: str, args: argparse.Namespace) -> dict[str, float]:
+    """One policy's total decision time (median, p90) in a `bench policies` process of its own."""
+    import subprocess
+    import sys
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", "bench", "policies", "--policy", spec,
+                              "--scene", args.scene, "--decisions", str(args.decisions), "--out", tmp],
+                             capture_output=True, text=True)
+        if run.returncode:
+            last = (run.stderr.strip().splitlines() or ["no message"])[-1]
+            raise ConfigError(f"bench policies --alone: {spec} failed in a process of its own: {last}")
+        figures = json.loads((Path(tmp) / DECISION_TIMES).read_text())["methods"][spec]
+    return {"alone_median": figures["total_median"], "alone_p90": figures["total_p90"]}
 
 
 def cmd_bench_workers(args: argparse.Namespace) -> int:
@@ -205,3 +226,5 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--out", help="write decision_times.json (for compare --timings) and .md/.csv here")
     add_scene(p, "random_test5")
     p.add_argument("--decisions", type=positive, default=20)
+    p.add_argument("--alone", action="store_true",
+                   help="also time each policy in a process of its own, right after its turn in this one")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -132,11 +133,17 @@ def decision_times(policy: Policy, bench: BenchFrames, decisions: int = 10, seed
 
 
 def bench_policies(specs: list[str], scene: str = "random_test5", frames: int = 5, decisions: int = 10,
-                   seed: int = 0) -> list[dict[str, float | str]]:
-    """Per policy spec: `decision_times` on the same frames and threads for every policy."""
+                   seed: int = 0, after_each: Callable[[str], dict[str, float]] | None = None
+                   ) -> list[dict[str, float | str]]:
+    """Per policy spec: `decision_times` on the same frames and threads for every policy; and
+    `after_each(spec)`'s figures, taken right after that policy's (the same minute's machine)."""
     policies = [make_policy(text) for text in specs]
     bench = bench_frames(scene, frames, seed, frozenset(p.privileged for p in policies if p.privileged))
-    return [{"policy": text, **decision_times(policy, bench, decisions, seed)} for text, policy in zip(specs, policies)]
+    rows = []
+    for text, policy in zip(specs, policies):
+        rows.append({"policy": text, **decision_times(policy, bench, decisions, seed)})
+        rows[-1].update(after_each(text) if after_each else {})
+    return rows
 
 
 class _Stopwatch:
