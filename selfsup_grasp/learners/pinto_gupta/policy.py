@@ -350,7 +350,6 @@ class PriorSamplingPolicy(CnnPolicy):
                         inference_ms=1000 * self._inference_s)
 
 
-
 class TurnedMaps:
     """A shared head's dense score maps over one crop per angle bin: crop b samples the image at
     `matrices[b]` (output pixel -> image pixel, as `patch_matrices` maps a patch turned to bin b),
@@ -385,6 +384,9 @@ class TurnedMaps:
         c1, r1 = np.minimum(c0 + 1, width - 1), np.minimum(r0 + 1, height - 1)
         fc, fr = col - c0, row - r0
         flat, base = self.probabilities.reshape(bins, -1), np.arange(bins)[:, None]
-        at = lambda r, c: flat[base, r * width + c]  # noqa: E731
+
+        def at(r: np.ndarray, c: np.ndarray) -> np.ndarray:
+            return flat[base, r * width + c]
+
         value = (1 - fr) * ((1 - fc) * at(r0, c0) + fc * at(r0, c1)) + fr * ((1 - fc) * at(r1, c0) + fc * at(r1, c1))
         return value.T.astype(np.float32)
