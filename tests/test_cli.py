@@ -65,7 +65,7 @@ def test_bench_policies_alone_times_each_policy_in_a_process_of_its_own():
     line = next(line for line in out.splitlines() if line.startswith("| heuristic |"))
     cells = [c.strip() for c in line.split("|")[2:-1]]
     total, alone, ratio = float(cells[0]), float(cells[8]), float(cells[-1])
-    assert alone > 0 and ratio == pytest.approx(total / alone, abs=0.01)
+    assert alone > 0 and ratio == pytest.approx(total / alone, rel=0.05)  # the table rounds to 0.1 ms
     assert "beside others / alone" in out
 
 
