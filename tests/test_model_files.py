@@ -88,6 +88,16 @@ def test_the_cli_names_a_malicious_model_and_runs_none_of_it(tmp_path, cli):
     assert not (tmp_path / "ran").exists() and not (tmp_path / "out").exists()
 
 
+def test_a_crafted_file_runs_nothing_even_when_trusted(tmp_path, cli):
+    """`convert-model --trust` unpickles with restricted unpicklers only: the malicious files
+    are refused by name, nothing is run, nothing is written."""
+    for form, path in evil_files(tmp_path).items():
+        result = cli("convert-model", str(path), str(tmp_path / f"{path.stem}.safetensors"), "--trust")
+        assert result.returncode == 2, form
+        assert "not a readable pickled model file" in result.stderr and "Traceback" not in result.stderr
+        assert not (tmp_path / "ran").exists() and not (tmp_path / f"{path.stem}.safetensors").exists()
+
+
 def test_convert_model_needs_trust_and_keeps_every_weight_bit(tmp_path, cli):
     """An old file of each kind (made here as the package made them, with torch.save / joblib)."""
     torch.manual_seed(0)
@@ -186,14 +196,15 @@ def test_a_planar_model_of_another_input_or_size_is_named(tmp_path):
 
 def test_the_package_unpickles_in_one_place_only():
     """`model_files._unpickle` (behind `convert-model --trust`) is the one call that opens a
-    pickle; the worker pool's `pickle.dumps` only tests whether an error can travel."""
+    pickle, and only restricted ones; the worker pool's `pickle.dumps` only tests whether an
+    error can travel."""
     import re
 
     package = Path(__file__).parents[1] / "selfsup_grasp"
     loads = re.compile(r"\b(torch\.load|joblib\.load|pickle\.loads?|np\.load\([^)]*allow_pickle=True)")
     found = {str(p.relative_to(package)): len(loads.findall(p.read_text())) for p in package.rglob("*.py")}
-    # torch's restricted unpickler, its full one (only where the first refuses), joblib's
-    assert {k: v for k, v in found.items() if v} == {"learning/model_files.py": 3}
+    # torch's weights-only unpickler (joblib's is subclassed there, restricted to `_DATA_GLOBALS`)
+    assert {k: v for k, v in found.items() if v} == {"learning/model_files.py": 1}
 
 
 def test_a_data_file_whose_header_length_reads_like_a_pickle_is_still_data(tmp_path):

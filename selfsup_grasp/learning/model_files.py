@@ -7,7 +7,8 @@ stores its tensors by their path in it (`state/conv1.weight`) and `read` rebuild
 
 The older files were Python pickles (`torch.save`, `joblib.dump`), and unpickling runs whatever
 the file says. They are refused by name; `convert-model OLD NEW --trust` (`convert_legacy`) is
-the one place that unpickles, and only when the user vouches for the file.
+the one place that unpickles, and only with restricted unpicklers that build data and nothing
+else (`_unpickle`): a crafted file is refused there too.
 """
 
 from __future__ import annotations
@@ -205,11 +206,11 @@ def _decode(value: Any, tensors: dict[str, Any], path: Path) -> Any:
 
 def convert_legacy(old: str | Path, new: str | Path, trust: bool) -> str:
     """Rewrite a pickled model file (`torch.save` of a dict, or the HoG baselines' joblib) as a
-    data-only file; this unpickles `old`, so it runs only with `trust`. Every tensor keeps its
+    data-only file; this unpickles `old` (restricted to data), so it runs only with `trust`. Every tensor keeps its
     bits. Returns what was converted."""
     old, new = Path(old), Path(new)
     if not trust:
-        raise ConfigError(f"{old}: converting unpickles the file, which runs any code it holds; say --trust if you "
+        raise ConfigError(f"{old}: converting unpickles the file (only data is let through); say --trust if you "
                           f"trust where it came from")
     if not old.is_file():
         raise ConfigError(f"{old}: no such model file")
@@ -231,24 +232,42 @@ def convert_legacy(old: str | Path, new: str | Path, trust: bool) -> str:
     return f"{old} -> {new}: {len(blob)} fields"
 
 
+_DATA_GLOBALS = frozenset({
+    ("numpy", "ndarray"), ("numpy", "dtype"), ("joblib.numpy_pickle", "NumpyArrayWrapper"),
+    ("numpy._core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "scalar"), ("numpy.core.multiarray", "scalar"),
+    ("sklearn.svm._classes", "LinearSVC"), ("selfsup_grasp.learners.pinto_gupta.baselines", "HogModels"),
+})
+"""What an old HoG baselines' joblib may name: arrays, scikit-learn's linear SVM and our class,
+each rebuilt by setting its fields. No callable that could run code is among them."""
+
+
 def _unpickle(path: Path) -> Any:
-    """The one unpickling in the package (`convert_legacy`, behind --trust): torch's restricted
-    unpickler first (tensors, numbers, strings, containers: every old torch model file of ours),
-    a full one only for what needs it (the HoG baselines' joblib, which held scikit-learn objects)."""
+    """The one unpickling in the package (`convert_legacy`): restricted unpicklers only, so a
+    crafted file is refused, not run. Torch files through torch's weights-only unpickler
+    (tensors, numbers, strings, containers: every old torch model file of ours); the HoG
+    baselines' joblib through joblib's, allowed to build only `_DATA_GLOBALS`."""
+    import inspect
     import pickle
 
     import torch
+    from joblib.numpy_pickle import NumpyUnpickler
 
     with open(path, "rb") as f:
         zipped = f.read(4) == b"PK\x03\x04"  # torch's archive; a raw pickle is the HoG baselines' joblib
-    if not zipped:
-        import joblib
-
-        return joblib.load(path)
-    try:
+    if zipped:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:  # a torch file with more than data in it: trusted, as asked
-        return torch.load(path, map_location="cpu", weights_only=False)
+
+    class DataOnly(NumpyUnpickler):
+        def find_class(self, module: str, name: str) -> Any:
+            if (module, name) not in _DATA_GLOBALS:
+                raise pickle.UnpicklingError(f"it names {module}.{name}, which is not data")
+            return super().find_class(module, name)
+
+    with open(path, "rb") as f:
+        native = {"ensure_native_byte_order": True} if "ensure_native_byte_order" in inspect.signature(
+            NumpyUnpickler.__init__).parameters else {}
+        return DataOnly(str(path), f, **native).load()
 
 
 def flush_subnormal_weights(net: Any) -> int:
