@@ -206,9 +206,7 @@ class CnnPolicy(Policy):
         axes = self._maps.matrices[bins, :, :2]  # crop -> image, per chosen bin
         near = (centres[rows, None, :] + np.einsum("kij,sj->ksi", axes, steps)).reshape(-1, 2)
         near_bins = np.repeat(bins, len(steps))
-        u, v = np.round(near).astype(int).T
-        keep = (u >= 0) & (v >= 0) & (u < region.shape[1]) & (v < region.shape[0])
-        keep[keep] = region[v[keep], u[keep]]
+        keep = in_region(near, region)
         near, near_bins = near[keep], near_bins[keep]
         if not len(near):
             return centres, scores
@@ -239,9 +237,7 @@ class CnnPolicy(Policy):
                 return np.zeros((0, 2)), np.zeros((0, ANGLE_BINS), np.float32)
             self._maps = self.turned_maps(image, region)
             centres = self._maps.centres()
-            u, v = np.round(centres).astype(int).T
-            inside = (u >= 0) & (v >= 0) & (u < region.shape[1]) & (v < region.shape[0])
-            centres = centres[inside][region[v[inside], u[inside]]]
+            centres = centres[in_region(centres, region)]
             scores = self._maps.scores(centres)
             return self.refined(image, region, centres, scores) if self.refine_lattice else (centres, scores)
         if self.mode == "dense":
@@ -350,6 +346,14 @@ class PriorSamplingPolicy(CnnPolicy):
                         inference_ms=1000 * self._inference_s)
 
 
+def in_region(points: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Which image points (N x 2, (u, v)) fall on a pixel of the region mask (none off the image)."""
+    u, v = np.round(points).astype(int).T
+    inside = (u >= 0) & (v >= 0) & (u < region.shape[1]) & (v < region.shape[0])
+    inside[inside] = region[v[inside], u[inside]]
+    return inside
+
+
 class TurnedMaps:
     """A shared head's dense score maps over one crop per angle bin: crop b samples the image at
     `matrices[b]` (output pixel -> image pixel, as `patch_matrices` maps a patch turned to bin b),
@@ -358,6 +362,7 @@ class TurnedMaps:
 
     def __init__(self, matrices: np.ndarray, stride: int, half: float, probabilities: np.ndarray):
         self.matrices, self.stride, self.half, self.probabilities = matrices, stride, half, probabilities
+        self.inverse = np.linalg.inv(matrices[:, :, :2])  # image -> crop pixels, per bin
 
     def _lattice(self) -> np.ndarray:
         """Lattice (column, row) of every output of one map, at its window's centre in crop pixels."""
@@ -373,7 +378,7 @@ class TurnedMaps:
         """N x 18 success probabilities at image points (N x 2): each bin's map at the point's
         place in its lattice, bilinear, held at the edge outside it."""
         bins, height, width = self.probabilities.shape
-        inverse = np.linalg.inv(self.matrices[:, :, :2])  # image -> crop pixels, per bin
+        inverse = self.inverse
         du = points[:, 0] - self.matrices[:, 0, 2, None]  # bins x N
         dv = points[:, 1] - self.matrices[:, 1, 2, None]
         col = (inverse[:, 0, 0, None] * du + inverse[:, 0, 1, None] * dv - self.half) / self.stride
