@@ -236,17 +236,19 @@ _DATA_GLOBALS = frozenset({
     ("numpy", "ndarray"), ("numpy", "dtype"), ("joblib.numpy_pickle", "NumpyArrayWrapper"),
     ("numpy._core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "_reconstruct"),
     ("numpy._core.multiarray", "scalar"), ("numpy.core.multiarray", "scalar"),
-    ("sklearn.svm._classes", "LinearSVC"), ("selfsup_grasp.learners.pinto_gupta.baselines", "HogModels"),
+    ("sklearn.svm._classes", "LinearSVC"),
 })
-"""What an old HoG baselines' joblib may name: arrays, scikit-learn's linear SVM and our class,
-each rebuilt by setting its fields. No callable that could run code is among them."""
+"""What an old HoG baselines' joblib may name besides a class of ours that converts itself
+(`as_blob`): arrays and scikit-learn's linear SVM, each rebuilt by setting its fields. No
+callable that could run code is among them."""
 
 
 def _unpickle(path: Path) -> Any:
     """The one unpickling in the package (`convert_legacy`): restricted unpicklers only, so a
     crafted file is refused, not run. Torch files through torch's weights-only unpickler
     (tensors, numbers, strings, containers: every old torch model file of ours); the HoG
-    baselines' joblib through joblib's, allowed to build only `_DATA_GLOBALS`."""
+    baselines' joblib through joblib's, allowed to build only `_DATA_GLOBALS` and our classes
+    that convert themselves."""
     import inspect
     import pickle
 
@@ -260,9 +262,13 @@ def _unpickle(path: Path) -> Any:
 
     class DataOnly(NumpyUnpickler):
         def find_class(self, module: str, name: str) -> Any:
-            if (module, name) not in _DATA_GLOBALS:
-                raise pickle.UnpicklingError(f"it names {module}.{name}, which is not data")
-            return super().find_class(module, name)
+            if (module, name) in _DATA_GLOBALS:
+                return super().find_class(module, name)
+            if module.split(".")[0] == __name__.split(".")[0]:  # ours: only a class that converts itself
+                found = super().find_class(module, name)
+                if isinstance(found, type) and callable(getattr(found, "as_blob", None)):
+                    return found
+            raise pickle.UnpicklingError(f"it names {module}.{name}, which is not data")
 
     with open(path, "rb") as f:
         native = {"ensure_native_byte_order": True} if "ensure_native_byte_order" in inspect.signature(
