@@ -397,16 +397,15 @@ def test_a_campaign_with_an_unknown_policy_or_judge_is_refused(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_fingerprint_tool_reproduces_the_demo_campaigns_print(tmp_path):
-    """`experiments/results/refactor_17/fingerprints.py` (the refactors' check of every kind of
-    result) run for its first print, from nothing through the command line: the demo campaign's."""
+def test_the_fingerprint_command_reproduces_the_demo_campaigns_print(tmp_path):
+    """`selfsup-grasp fingerprints` (the refactors' check of every kind of result) run for its
+    first print, from nothing through the command line: the demo campaign's."""
     import json
     import subprocess
     import sys
 
-    script = Path(__file__).parents[1] / "experiments" / "results" / "refactor_17" / "fingerprints.py"
-    run = subprocess.run([sys.executable, str(script), str(tmp_path / "work"), "--first", "1"],
-                         capture_output=True, text=True)
+    run = subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", "fingerprints", str(tmp_path / "work"),
+                          "--first", "1", "--out", str(tmp_path / "prints.json")], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr[-2000:]
-    prints = json.loads(run.stdout)
+    prints = json.loads((tmp_path / "prints.json").read_text())
     assert list(prints) == ["demo campaign, 40 trials"] and prints["demo campaign, 40 trials"] in DEMO_40_FINGERPRINTS

@@ -69,6 +69,16 @@ def test_bench_policies_alone_times_each_policy_in_a_process_of_its_own():
     assert "beside others / alone" in out
 
 
+def test_bench_choices_gives_each_policy_one_digest_the_same_on_a_second_run(tmp_path):
+    """The same-choice check of speed work: the digest is the policy's decisions, not the run."""
+    args = ("bench", "choices", "random", "heuristic", "--frames", "2", "--decisions", "3")
+    first = json.loads(run(*args).stdout)
+    run(*args, "--out", str(tmp_path / "again.json"))
+    again = json.loads((tmp_path / "again.json").read_text())
+    assert first == again and set(first) == {"random", "heuristic"}
+    assert first["random"]["digest"] != first["heuristic"]["digest"] and first["random"]["actions"] == 3
+
+
 def test_no_pybullet_banner_from_any_process(tmp_path):
     """Commands (and their worker processes) import the simulator quietly: the C-level
     'pybullet build time' line never reaches stdout or stderr."""

@@ -105,11 +105,12 @@ def test_every_experiment_file_loads(path):
             assert AblationSpec.load(path, variant).variant == variant
     elif path.parent.name == "reproduce" and not path.stem.startswith("stages_"):
         from selfsup_grasp.pipeline.reproduce import Plan
-        assert len(Plan.load(path).steps) >= 10
+        assert len(Plan.load(path).steps) >= 5  # a chapter makes what it reads from nothing
     elif path.stem.startswith("stages_") and path.parent.name == "s4g":
         from selfsup_grasp.learners.s4g.jobs.stages import S4GStagesSpec
         spec = S4GStagesSpec.load(path)
-        assert len(spec.trials) == 3 and sum(spec.trials) <= 15000  # the issue's budget of physical attempts
+        # the small budget of physical attempts (3 stages, 15,000 in all), or issue 47's scale (10,000 a stage)
+        assert (len(spec.trials) == 3 and sum(spec.trials) <= 15000) or min(spec.trials) >= 10000
     elif path.stem.startswith("stages_"):
         assert len(StagesSpec.load(path).trials) >= 2
     elif path.parent.name == "compare" or path.name == "compare.toml":  # the latter: a result's own, beside it
@@ -128,7 +129,9 @@ def test_every_experiment_file_loads(path):
         if spec.rule == "giga":  # GIGA's protocol: 5 seeds of rounds on the pile and packed families, novel objects
             assert {t.scene for t in spec.tables} == {"pile_test", "packed_test"} and all(
                 t.seeds == 5 and t.kind == "clutter" for t in spec.tables)
-            assert {t.runs for t in spec.tables} == {100 if "paper" in path.stem else 20}
+            # GIGA's paper: 100 rounds a seed; ours 20; the headline's sitting 10 (its paper variant: 20)
+            assert {t.runs for t in spec.tables} == {100 if "paper" in path.stem else 10 if path.stem == "headline_giga"
+                                                     else 20}
         else:
             assert {t.kind for t in spec.tables} == {"clutter", "single"}
         assert len(spec.policies) >= least

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import pickle
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +17,7 @@ from selfsup_grasp.core.grasps import PlanarGrasp
 from selfsup_grasp.pipeline.robot_tests import EpisodeRule, RobotTest, clutter_removal, grasp_outcomes
 from selfsup_grasp.policies.base import Decision, Observation, Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy
-from selfsup_grasp.policies.registry import make_policy, parse_spec
+from selfsup_grasp.policies.registry import PolicySpec, make_policy, parse_spec
 
 ARCHITECTURE = Path(__file__).resolve().parents[1] / "ARCHITECTURE.md"
 
@@ -42,10 +45,18 @@ def test_the_documented_policy_runs_through_the_robot_tests():
 
 
 def test_policy_specs_read_one_way_everywhere():
-    assert parse_spec("random") == ("random", None, {})
-    assert parse_spec("cnn:runs/m/model.pt?rerank=1&mode=dense") == ("cnn", "runs/m/model.pt",
-                                                                     {"rerank": "1", "mode": "dense"})
-    assert parse_spec("heuristic?samples=200") == ("heuristic", None, {"samples": "200"})
+    assert parse_spec("random") == PolicySpec("random", "random", None, ())
+    cnn = parse_spec("cnn:runs/m/model.pt?rerank=1&mode=dense")  # read once: its options already typed
+    assert (cnn.name, cnn.target, cnn.options) == ("cnn", "runs/m/model.pt", (("rerank", True), ("mode", "dense")))
+    assert str(cnn) == "cnn:runs/m/model.pt?rerank=1&mode=dense" and parse_spec(cnn) is cnn
+    assert parse_spec("heuristic?samples=200").options == (("samples", 200),)
+    assert pickle.loads(pickle.dumps(cnn)) == cnn  # what a driver hands its workers
+    # ... which build it in a fresh process, where no plugin has registered its policies yet
+    script = ("import pickle, sys; from selfsup_grasp.policies.registry import PolicySpec; "
+              "print(pickle.loads(sys.stdin.buffer.read()).build().name)")
+    built = subprocess.run([sys.executable, "-c", script], input=pickle.dumps(parse_spec("heuristic?samples=20")),
+                           capture_output=True, timeout=120)
+    assert built.returncode == 0 and built.stdout.decode().strip() == "heuristic?samples=20", built.stderr[-800:]
     for spec, match in [("nope", "unknown policy 'nope'"), ("cnn", "needs a model file"),
                         ("random:x.pt", "takes no target"), ("random?speed=3", "unknown option 'speed'"),
                         ("cnn:missing.pt", "no such model file"),

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from selfsup_grasp.core.config import ConfigError, load_toml
+from selfsup_grasp.pipeline.publish import BEGIN, END, KEPT
 from selfsup_grasp.pipeline.reproduce import Plan, Reproduction, Step, input_files
 
 EXPERIMENTS = Path(__file__).parents[1] / "experiments"
@@ -77,7 +78,19 @@ def test_the_tiny_preset_makes_every_table_from_nothing_and_a_second_run_does_no
     again = cli("reproduce", "tiny", "--out", str(out))
     assert "0 steps ran" in again and f"{len(plan.steps)} were fresh" in again
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps  # nothing rewritten
-    assert "| stage0 |" in (out / "index.md").read_text()
+    index = (out / "index.md").read_text()
+    assert "| stage0 |" in index and " cores |" in index  # each step stamped with the machine it ran on
+
+    # published: what a reader opens, not the stores, models or cells; the README's table from it
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\n{BEGIN}\nold\n{END}\n\nafter\n")
+    cli("publish", str(out), str(tmp_path / "results" / "tiny"), "--readme", str(readme))
+    published = {p.suffix for p in (tmp_path / "results" / "tiny").rglob("*") if p.is_file()}
+    assert published <= set(KEPT) and not list((tmp_path / "results" / "tiny").rglob("cells"))
+    text = readme.read_text()
+    assert text.startswith("# x") and text.endswith("after\n") and "old" not in text
+    assert all(f"| {name} |" in text for name in headline) and "(results/tiny/index.md)" in text
+    assert (tmp_path / "results" / "README.md").read_text().count("| reproduction |") == 1
 
 
 def write_inputs(folder: Path) -> dict[str, Path]:

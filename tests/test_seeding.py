@@ -21,7 +21,13 @@ def test_streams_have_unique_names_and_tags():
     names = {s.name for s in seeding.streams()}
     assert {"scene", "episode_policy", "testset_draw", "s4g_object", "candidates"} <= names
     with pytest.raises(ValueError, match="tag 11 is 'candidates'"):
-        seeding.stream("mine", 11)
+        seeding.stream("mine", tag=11)
+    with pytest.raises(ValueError, match="'candidates' is named already"):
+        seeding.stream("candidates", "scene")
+    # a new learner's stream needs no number: its tag comes from its name, the same every run
+    tag = seeding.name_tag("newlearner_points")
+    assert tag == seeding.name_tag("newlearner_points") != seeding.name_tag("newlearner_epoch")
+    assert 14 < tag < 2**31 and tag not in {s.tag for s in seeding.streams()}
     names = [s.name for s in seeding.streams()]
     tags = [s.tag for s in seeding.streams() if s.tag is not None]
     assert len(set(names)) == len(names) and len(set(tags)) == len(tags)

@@ -81,11 +81,10 @@ def cmd_bench_policies(args: argparse.Namespace) -> int:
     """Decision time of every named policy (or every policy of a comparison file), one at a time in
     this one process, on the same frames and threads; with --out, the figures a comparison's time
     columns are read from (`compare --timings`)."""
-    import platform
-
     import torch
 
     from selfsup_grasp.core.files import write_json_atomic
+    from selfsup_grasp.core.machine import machine
     from selfsup_grasp.evaluation.tables import markdown_table, write_table
     from selfsup_grasp.pipeline.bench import bench_policies
 
@@ -101,7 +100,7 @@ def cmd_bench_policies(args: argparse.Namespace) -> int:
     alone = (lambda spec: _alone(spec, args)) if args.alone else None
     rows = bench_policies([spec for _, spec in named], args.scene, decisions=args.decisions, after_each=alone)
     note = (f"`bench policies`, {args.decisions} decisions on {args.scene} frames, one policy at a time in one "
-            f"process; {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, "
+            f"process; {machine()}, {torch.get_num_threads()} torch threads, "
             f"{time.strftime('%Y-%m-%d')}")
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.decisions} decisions on {args.scene} "
           f"frames; processing includes the MOG regions; ms")
@@ -137,6 +136,23 @@ def _alone(spec: str, args: argparse.Namespace) -> dict[str, float]:
             raise ConfigError(f"bench policies --alone: {spec} failed in a process of its own: {last}")
         figures = json.loads((Path(tmp) / DECISION_TIMES).read_text())["methods"][spec]
     return {"alone_median": figures["total_median"], "alone_p90": figures["total_p90"]}
+
+
+def cmd_bench_choices(args: argparse.Namespace) -> int:
+    """What each policy decides on the same frames, as one digest a policy (not a speed: the check
+    that a faster decision is the same decision; run it before and after)."""
+    from threadpoolctl import threadpool_limits
+
+    from selfsup_grasp.pipeline.bench import bench_frames, decision_digest
+
+    threadpool_limits(1, user_api="blas")  # as the command line's policies run
+    frames = bench_frames(args.scene, args.frames, args.seed)
+    digests = {spec: decision_digest(spec, frames, args.decisions, args.seed) for spec in args.policy}
+    text = json.dumps(digests, indent=1)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    return 0
 
 
 def cmd_bench_workers(args: argparse.Namespace) -> int:
@@ -215,6 +231,14 @@ def add_commands(commands: Commands) -> None:
     p.add_argument("--every", type=float, default=5.0, help="seconds between samples (default %(default)s)")
     p.add_argument("--out", help="also write soak.md/.csv and soak_series.md/.csv here")
     p.add_argument("command", nargs=argparse.REMAINDER, help="-- then the selfsup-grasp command to soak")
+    p = bench.add("choices", cmd_bench_choices, "each policy's decisions on the same frames as one digest (the "
+                  "action, scores, every candidate): a speed-up that keeps it changed no choice")
+    p.add_argument("policy", nargs="+", help=POLICY_HELP)
+    add_scene(p, "clutter_test5")
+    p.add_argument("--frames", type=positive, default=20)
+    p.add_argument("--decisions", type=positive, default=100)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--out", help="also write the digests here (JSON)")
     p = bench.add("policies", cmd_bench_policies, "decision time of named policies (or a comparison file's), one at "
                   "a time in one process: processing by stage, inference")
     add_device(p)

@@ -17,6 +17,7 @@ from selfsup_grasp.cli.common import (
     add_quiet,
     add_scene,
     add_seed,
+    check_policy,
     overrides,
     pool_of,
     positive,
@@ -132,11 +133,9 @@ def cmd_picture(args: argparse.Namespace) -> int:
         picture(args.scene, args.seed, args.attempts, args.out)
         return 0
     from selfsup_grasp.pipeline.grasp_pictures import first_grasps_sheet
-    from selfsup_grasp.policies.registry import make_policy
 
-    for spec in args.policy:
-        make_policy(spec)  # a bad spec is an error before any scene is simulated
-    path = first_grasps_sheet(args.scene, args.policy, args.seed, args.scenes, args.out, pool_of(args, args.workers))
+    policies = [check_policy(spec) for spec in args.policy]  # read once; a bad one is an error before any scene
+    path = first_grasps_sheet(args.scene, policies, args.seed, args.scenes, args.out, pool_of(args, args.workers))
     print(f"{path}: the first grasp of {len(args.policy)} policies on {args.scenes} scenes")
     return 0
 

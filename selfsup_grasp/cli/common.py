@@ -8,9 +8,12 @@ import argparse
 import dataclasses
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from selfsup_grasp.policies.registry import PolicySpec
 
 Handler = Callable[[argparse.Namespace], int]
 POLICY_HELP = ("a policy spec NAME[:TARGET][?OPTION=VALUE&...], e.g. random, heuristic, cnn:runs/cnn0/model.pt, "
@@ -163,16 +166,17 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-def check_policy(spec: str) -> None:
-    """A policy spec read whole (`check_spec`) and, where it names a model file, that file's
-    header read (never its pickle): a bad spec or file is one named error before any scene is
-    simulated."""
+def check_policy(spec: str) -> PolicySpec:
+    """A policy spec read whole, once (`parse_spec`), the file it loads there and, where it is a
+    model file, its header read: a bad spec or file is one named error before any scene is
+    simulated. The command carries the result to its workers."""
     from selfsup_grasp.learning import model_files
-    from selfsup_grasp.policies.registry import POLICIES, check_spec
+    from selfsup_grasp.policies.registry import parse_spec
 
-    _, (name, target, _), _ = check_spec(spec)
-    if target is not None and POLICIES[name].target == "model file":
-        model_files.header(target)
+    parsed = parse_spec(spec).check_target()
+    if parsed.target is not None and parsed.target_kind == "model file":
+        model_files.header(parsed.target)
+    return parsed
 
 
 def add_portable(p: argparse.ArgumentParser) -> None:

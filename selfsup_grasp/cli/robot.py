@@ -27,9 +27,8 @@ def cmd_grasp(args: argparse.Namespace) -> int:
     """One grasp per scene draw for each --policy, on the same seeds (paired)."""
     from selfsup_grasp.pipeline.robot_tests import GRASP_SUCCESS_HEADER, grasp_success
 
-    for spec in args.policy:
-        check_policy(spec)  # a bad spec is an error here, before any scene is simulated (built once per worker)
-    rows = grasp_success(args.policy, args.scene, args.trials, args.seed, out=args.out, progress=not args.quiet,
+    policies = [check_policy(spec) for spec in args.policy]  # read once; a bad one is an error before any scene
+    rows = grasp_success(policies, args.scene, args.trials, args.seed, out=args.out, progress=not args.quiet,
                          pool=pool_of(args, args.workers))
     print(markdown_table(GRASP_SUCCESS_HEADER, rows))
     return 0
@@ -80,8 +79,8 @@ def cmd_clutter(args: argparse.Namespace) -> int:
     )
 
     rule = episode_rule(args.scene, args.max_attempts, args.max_failures)
-    check_policy(args.policy)  # a bad spec is an error here, before any scene is simulated
-    episodes = clutter_removal(args.policy, args.scene, args.runs, args.seed, rule, out=args.out,
+    policy = check_policy(args.policy)  # read once; a bad one is an error before any scene is simulated
+    episodes = clutter_removal(policy, args.scene, args.runs, args.seed, rule, out=args.out,
                                progress=not args.quiet, pool=pool_of(args, args.workers))
     print(markdown_table(CLUTTER_HEADER, clutter_rows(episodes)))
     print(clutter_summary(episodes))

@@ -65,10 +65,19 @@ def _registered(stream: Stream) -> Stream:
     return stream
 
 
-def stream(name: str, tag: int, *indices: str) -> Stream:
-    """A new stream, registered: `tag` unique to it (the next free one; `streams()` lists those
-    taken), `indices` what it is drawn per."""
-    return _registered(Stream(name, indices, tag))
+def stream(name: str, *indices: str, tag: int | None = None) -> Stream:
+    """A new stream, registered, `indices` what it is drawn per: its tag derived from its name
+    (`name_tag`), so a new learner names its streams (`"<learner>_<what>"`) and needs no free
+    number; registration refuses a name or tag taken already. `tag` is for the streams numbered
+    by hand before (1-14), whose draws made the committed results."""
+    return _registered(Stream(name, indices, name_tag(name) if tag is None else tag))
+
+
+def name_tag(name: str) -> int:
+    """A stream's tag from its name: 28 bits of its content hash, above the numbered ones."""
+    from selfsup_grasp.core.files import Digest
+
+    return 1024 + int(Digest(f"stream:{name}").hex(7), 16)
 
 
 def _legacy(name: str, indices: tuple[str, ...], *layout: int | str) -> Stream:
@@ -96,7 +105,7 @@ EPOCH = _legacy("epoch", ("epoch",), "epoch")
 """A training epoch's shuffle and augmentation."""
 
 # New streams: provably distinct from each other and from every legacy stream.
-EPISODE_POLICY = stream("episode_policy", 5, "episode")
+EPISODE_POLICY = stream("episode_policy", "episode", tag=5)
 """A policy's own draws within one robot-test episode (single grasp or clutter removal)."""
 
 

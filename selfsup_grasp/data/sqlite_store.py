@@ -17,7 +17,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 
 from selfsup_grasp.core.config import first_difference
-from selfsup_grasp.core.files import atomic_path, write_json_atomic
+from selfsup_grasp.core.files import Digest, atomic_path, write_json_atomic
 
 S = TypeVar("S", bound="SqliteStore")
 
@@ -203,3 +203,17 @@ def _being_made(entry: Path, config: dict[str, Any]) -> bool:
         return json.loads(entry.read_text()) == json.loads(json.dumps(config))
     except (OSError, ValueError):
         return False
+
+
+def scenes_fingerprint(db: sqlite3.Connection, text_column: str) -> str:
+    """The content hash of a store of per-scene arrays (a label set, candidate labels): each
+    scene's index, its `text_column` and its arrays by name, in scene order (timings excluded):
+    equal stores label alike."""
+    digest = Digest()
+    for index, text, blob in db.execute(f"SELECT scene_index, {text_column}, arrays FROM scenes "
+                                        "ORDER BY scene_index"):
+        digest.update(str(index), text)
+        for key, value in sorted(unpack_arrays(blob).items()):
+            digest.update(key, value)
+    return digest.hex()
+

@@ -13,7 +13,6 @@ masks, which stored patches would fix once and for all.
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import sqlite3
 from collections.abc import Sequence
@@ -24,7 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from selfsup_grasp.core.files import atomic_path
+from selfsup_grasp.core.files import Digest, atomic_path
 from selfsup_grasp.data.records import TRIAL_COLUMNS, Trial, sql_literal, trial_column_sql, trial_defaults
 from selfsup_grasp.data.sqlite_store import SqliteStore, StoreError
 
@@ -165,13 +164,13 @@ class TrialStore(SqliteStore):
     def fingerprint(self) -> str:
         """SHA-256 of every trial's ids, grasp, label, truth and readings, in trial order: two
         campaigns with the same fingerprint collected the same trials."""
-        digest = hashlib.sha256()
+        digest = Digest()
         select = self._select_list(FINGERPRINT_COLUMNS + POSE_FINGERPRINT_COLUMNS)
         base = len(FINGERPRINT_COLUMNS)
         for row in self.db.execute(f"SELECT {select} FROM trials ORDER BY trial_id"):
             kind, verdict = row[base], row[base + 4]
-            digest.update(repr(row if kind == "pose" or verdict else row[:base]).encode())
-        return digest.hexdigest()
+            digest.update(repr(row if kind == "pose" or verdict else row[:base]))
+        return digest.hex()
 
     def scene_indices(self) -> list[int]:
         return [r[0] for r in self.db.execute("SELECT scene_index FROM scenes ORDER BY scene_index")]

@@ -11,10 +11,11 @@ from typing import Any
 import numpy as np
 
 from selfsup_grasp.core import seeding
+from selfsup_grasp.core.files import Digest
 from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background, observe, random_attempts, settle_scene
-from selfsup_grasp.policies.base import Policy, decide
+from selfsup_grasp.policies.base import Observation, Policy, decide
 from selfsup_grasp.policies.registry import make_policy
 from selfsup_grasp.sim.grasp import PHASES
 from selfsup_grasp.sim.scene import SceneSpec, World
@@ -86,6 +87,17 @@ class BenchFrames:
     frames: list
     truth: list[dict[str, Any]] = field(default_factory=list)
 
+    def observation(self, i: int, privileged: str | None = None) -> tuple[Observation, float]:
+        """What a policy sees of frame `i` (cycling), its MOG regions found now, and their ms."""
+        frame = self.frames[i % len(self.frames)]
+        start = time.perf_counter()
+        _, regions = self.background.regions(frame.rgb)
+        mog = 1000 * (time.perf_counter() - start)
+        observation = observe(frame, self.spec.camera, self.spec.reach_bounds, [r.mask for r in regions])
+        if privileged is not None:
+            observation = replace(observation, privileged=self.truth[i % len(self.frames)][privileged])
+        return observation, mog
+
 
 def bench_frames(scene: str, frames: int = 5, seed: int = 0, privileged: frozenset[str] = frozenset()) -> BenchFrames:
     spec = SceneSpec.load(scene)
@@ -114,13 +126,7 @@ def decision_times(policy: Policy, bench: BenchFrames, decisions: int = 10, seed
     for i in range(-len(bench.frames), decisions):
         if i <= -len(bench.frames) or i == 0:
             policy.reset(seed)
-        frame = bench.frames[i % len(bench.frames)]
-        start = time.perf_counter()
-        _, regions = bench.background.regions(frame.rgb)
-        mog = 1000 * (time.perf_counter() - start)
-        observation = observe(frame, bench.spec.camera, bench.spec.reach_bounds, [r.mask for r in regions])
-        if policy.privileged is not None:
-            observation = replace(observation, privileged=bench.truth[i % len(bench.frames)][policy.privileged])
+        observation, mog = bench.observation(i, policy.privileged)
         decision = decide(policy, observation)
         if i < 0:
             continue
@@ -168,6 +174,27 @@ class _Stopwatch:
 
     def close(self) -> None:
         pass
+
+
+def decision_digest(spec: str, bench: BenchFrames, decisions: int = 100, seed: int = 7) -> dict[str, Any]:
+    """Every decision of a policy on the same settled frames as one digest: the action, its score
+    and reason, and every candidate and candidate score, to the bit. A speed change that keeps the
+    digest changed nothing the policy chooses or reports."""
+    import dataclasses
+
+    policy = make_policy(spec)
+    policy.reset(seed)
+    h, candidates, acted = Digest(), 0, 0
+    for i in range(decisions):
+        decision = decide(policy, bench.observation(i, policy.privileged if bench.truth else None)[0])
+        action = None if decision.action is None else dataclasses.astuple(decision.action)
+        h.update(repr((action, decision.score, decision.reason)))
+        for array in (decision.candidates, decision.candidate_scores):
+            if array is not None:
+                h.update(array)
+        candidates += 0 if decision.candidate_scores is None else decision.candidate_scores.size
+        acted += decision.action is not None
+    return {"digest": h.hex(16), "actions": acted, "candidate_scores": candidates}
 
 
 def bench_worker_death(pool: Any, tasks: int = 8) -> dict[str, float]:

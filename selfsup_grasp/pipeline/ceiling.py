@@ -25,7 +25,7 @@ from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.random_policy import tilted_grasp
 
-TILTED_SWEEP = seeding.stream("tilted_sweep", 14, "episode")
+TILTED_SWEEP = seeding.stream("tilted_sweep", "episode", tag=14)
 """The SE(3) sweep's draws (its own stream: the planar sweep's picks stay as they were)."""
 MAX_TILT_DEG = 60.0
 """The SE(3) sweep's steepest approach from vertical."""

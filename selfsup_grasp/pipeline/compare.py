@@ -32,7 +32,7 @@ from selfsup_grasp.pipeline.robot_tests import (
     EpisodeWorker,
 )
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
-from selfsup_grasp.policies.registry import parse_spec
+from selfsup_grasp.policies.registry import PolicySpec, parse_spec
 
 
 @dataclass(frozen=True)
@@ -137,12 +137,6 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_").lower()
 
 
-def _model_files(spec: str) -> list[str]:
-    """Files a policy spec loads (its target), whose content is part of a cell's key."""
-    target = parse_spec(spec).target
-    return [target] if target else []
-
-
 @dataclass
 class Run:
     """The stored episodes of one (policy, table)."""
@@ -179,10 +173,11 @@ def table_rule(spec: CompareSpec, table: CompareTable) -> EpisodeRule:
     return EpisodeRule(max(1, int(round(spec.attempts_per_object * n))), spec.max_consecutive_failures)
 
 
-def cell_key(spec: CompareSpec, policy_spec: str, table: CompareTable) -> dict[str, Any]:
-    """What a (policy, table) cell's episodes depend on: the policy, the content of the files or
-    folders it loads, the table and the stopping rule."""
-    key = {"policy": policy_spec, "files": [content_hash(f) for f in _model_files(policy_spec)],
+def cell_key(spec: CompareSpec, policy_spec: str | PolicySpec, table: CompareTable) -> dict[str, Any]:
+    """What a (policy, table) cell's episodes depend on: the policy, the content of the file or
+    folder it loads, the table and the stopping rule."""
+    policy_spec = parse_spec(policy_spec)
+    key = {"policy": str(policy_spec), "files": [content_hash(policy_spec.target)] if policy_spec.target else [],
            **cells.scene_key(table.scene),
            "kind": table.kind, "per_object": spec.attempts_per_object, "k": spec.max_consecutive_failures}
     if spec.rule != "cap":  # keys made before the rule existed stay as they were
@@ -197,7 +192,7 @@ def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: Co
 
     from selfsup_grasp.viz import save_rgb
 
-    policy_spec = spec.fill(policy.spec)
+    policy_spec = parse_spec(spec.fill(policy.spec))  # read once: the key and every worker
     folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
     key = cell_key(spec, policy_spec, table)
     pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from selfsup_grasp.pipeline.robot_tests import EpisodeJob, EpisodeRule, EpisodeWorker, policy_name
+from selfsup_grasp.pipeline.robot_tests import (
+    EpisodeJob,
+    EpisodeRule,
+    EpisodeWorker,
+    PolicyLike,
+    policy_name,
+    policy_source,
+)
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.registry import parse_spec
 from selfsup_grasp.sim.grasp import GraspOutcome
@@ -35,21 +42,22 @@ class FirstGraspPicturer(EpisodeWorker):
 def short_name(policy: str | object) -> str:
     """'cnn (cnn_stage0)' for 'cnn:runs/.../cnn_stage0/model.pt?rerank=1': the kind and the
     folder of its model, short enough for a picture's title."""
-    spec = parse_spec(policy_name(policy))
+    spec = parse_spec(policy_name(policy))  # a spec as it is; a Policy by the spec it was built from
     if not spec.target:
         return spec.name
     path = Path(spec.target)
     return f"{spec.name} ({path.parent.name if path.suffix else path.name})"  # a model file's folder, or the folder
 
 
-def first_grasps_sheet(scene: str, policies: list[str], seed: int, scenes: int, out: str | Path,
+def first_grasps_sheet(scene: str, policies: list[PolicyLike], seed: int, scenes: int, out: str | Path,
                        pool: Pool | int = 1) -> Path:
     """A grid (a row per scene draw, a column per policy) of each policy's first grasp on the
     same scenes: where people would rather look than read which grasps each method picks."""
     from selfsup_grasp.core.plotting import figure
 
     rows = {p: dict((i, (image, won)) for i, image, won in map_tasks(
-        FirstGraspPicturer, EpisodeJob(p, scene, seed, EpisodeRule(1)), list(range(scenes)), pool)) for p in policies}
+        FirstGraspPicturer, EpisodeJob(policy_source(p), scene, seed, EpisodeRule(1)), list(range(scenes)), pool))
+        for p in policies}
     with figure(Path(out), scenes, len(policies), figsize=(2.6 * len(policies), 2.1 * scenes),
                 squeeze=False) as (fig, axes):
         for j, p in enumerate(policies):

@@ -35,6 +35,7 @@ from typing import Any
 
 from selfsup_grasp.core.config import ConfigError, load_toml
 from selfsup_grasp.core.files import content_hash, write_json_atomic
+from selfsup_grasp.core.machine import code_commit, machine
 from selfsup_grasp.core.resources import load_experiment, resolve
 
 RECORDS = ".steps"
@@ -90,7 +91,7 @@ def _named_file(text: str) -> Path | None:
     experiment, or the target of `NAME:PATH?...` (a policy spec) or `NAME=PATH` (an option)."""
     if not text or text.startswith("-") or "{" in text:
         return None
-    for candidate in (text, text.partition("?")[0].partition(":")[2], text.partition("=")[2]):
+    for candidate in (text, _policy_target(text), text.partition("=")[2]):
         if candidate and Path(candidate).exists():
             return Path(candidate)
     for kind in ("experiments", "envs"):
@@ -99,6 +100,18 @@ def _named_file(text: str) -> Path | None:
         except (ConfigError, ValueError, OSError):
             continue
     return None
+
+
+def _policy_target(text: str) -> str | None:
+    """What a token loads if it is a policy spec (read by the registry, as a command would)."""
+    if ":" not in text:
+        return None
+    from selfsup_grasp.policies.registry import parse_spec
+
+    try:
+        return parse_spec(text).target
+    except (ConfigError, ValueError):
+        return None
 
 
 def input_files(tokens: list[str]) -> list[Path]:
@@ -205,7 +218,8 @@ class Reproduction:
             seconds = self._execute(step)
             write_json_atomic(self.out / RECORDS / f"{step.name}.json",
                               {"key": key, "started": started, "finished": _now(),
-                               "seconds": round(seconds, 1), "command": " ".join(self.argv(step))})
+                               "seconds": round(seconds, 1), "command": " ".join(self.argv(step)),
+                               "commit": code_commit(), "machine": machine()})
             if progress:
                 print(f"[{i}/{total}] {step.name}: done in {seconds / 60:.1f} min", flush=True)
             done.append((step, "ran", seconds))
@@ -233,16 +247,21 @@ class StepFailed(RuntimeError):
 
 def write_index(reproduction: Reproduction) -> Path:
     """`DIR/index.md`: each step, its time and the tables it made, linked."""
-    lines = [f"# {reproduction.plan.name}: every table from nothing", "", reproduction.plan.summary, "",
+    lines = [f"# reproduce {reproduction.plan.name}: {reproduction.plan.summary}", "",
              f"Made by `selfsup-grasp reproduce {reproduction.plan.name} --out {reproduction.out}` "
              f"(selfsup-grasp {code_version()}); each step's command and log are in `{RECORDS}/`.", "",
-             "| step | command | minutes | tables |", "|---|---|---|---|"]
+             "| step | command | minutes | finished | commit | machine | tables |", "|---|---|---|---|---|---|---|"]
+    total = 0.0
     for step in reproduction.plan.steps:
         record = reproduction.record(step)
+        total += record.get("seconds", 0.0)
         minutes = f"{record['seconds'] / 60:.1f}" if "seconds" in record else "-"
         links = ", ".join(f"[{t}]({step.name}/{t})" for t in step.tables
                           if (reproduction.folder(step) / t).is_file()) or "-"
-        lines.append(f"| {step.name} | `{step.run}` | {minutes} | {links} |")
+        lines.append(f"| {step.name} | `{step.run}` | {minutes} | {record.get('finished', '-')} | "
+                     f"{record.get('commit', '-')} | {record.get('machine', '-')} | {links} |")
+    lines += ["", f"Every step: {total / 60:.1f} min of wall time (each step's own run; a step found fresh "
+              "keeps the time it was made in)."]
     path = reproduction.out / "index.md"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")

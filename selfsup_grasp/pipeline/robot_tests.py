@@ -25,6 +25,7 @@ from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.trials import learn_background
 from selfsup_grasp.pipeline.workers import Pool, map_tasks
 from selfsup_grasp.policies.base import Observation, Policy, decide
+from selfsup_grasp.policies.registry import PolicySpec, parse_spec
 from selfsup_grasp.sim.camera import RGBD
 from selfsup_grasp.sim.grasp import GraspOutcome
 
@@ -164,8 +165,9 @@ class EpisodeJob:
     """What every episode of one (policy spec, scene) run shares; picklable, so a worker builds
     its policy and robot test from it once."""
 
-    policy: str | Policy
-    """A policy spec, or a Policy (built here; it must pickle to reach other workers)."""
+    policy: PolicySpec | Policy
+    """A policy spec, read once by the driver, or a Policy (built there; it must pickle to reach
+    other workers)."""
     scene: str
     seed: int
     rule: EpisodeRule
@@ -196,10 +198,8 @@ class EpisodeWorker:
     """Runs episodes of one job: its policy, and the scene's robot test this process shares."""
 
     def __init__(self, job: EpisodeJob):
-        from selfsup_grasp.policies.registry import make_policy
-
         self.job = job
-        self.policy = make_policy(job.policy) if isinstance(job.policy, str) else job.policy
+        self.policy = job.policy.build() if isinstance(job.policy, PolicySpec) else job.policy
         self.test = shared_robot_test(job.scene, self.policy.kind, job.seed)
 
     def run(self, index: int) -> tuple[int, Episode, list[tuple[np.ndarray, str]]]:
@@ -227,24 +227,33 @@ class EpisodeWorker:
         """The robot test stays for the next policy (`shared_robot_test` closes the ones it drops)."""
 
 
-def policy_name(policy: str | Policy) -> str:
-    return policy if isinstance(policy, str) else policy.name
+PolicyLike = str | PolicySpec | Policy
+"""A policy as a robot test takes it: a spec (its text, read here once) or a built Policy."""
 
 
-def run_episodes(scene: str, policy: str | Policy, episodes: int, seed: int, rule: EpisodeRule | None,
+def policy_source(policy: PolicyLike) -> PolicySpec | Policy:
+    """What an episode job carries: a Policy as it is, a spec read once."""
+    return policy if isinstance(policy, Policy) else parse_spec(policy)
+
+
+def policy_name(policy: PolicyLike) -> str:
+    return policy.name if isinstance(policy, Policy) else str(policy)
+
+
+def run_episodes(scene: str, policy: PolicyLike, episodes: int, seed: int, rule: EpisodeRule | None,
                  progress: bool = True, desc: str = "", pool: Pool | int = 1) -> list[Episode]:
     """`episodes` episodes of the policy spec on scene draws seed, seed + 1, ... on the pool (in
     index order); `rule` None: one grasp each."""
     from tqdm import tqdm
 
-    job = EpisodeJob(policy, scene, seed, rule or EpisodeRule(max_attempts=1))
+    job = EpisodeJob(policy_source(policy), scene, seed, rule or EpisodeRule(max_attempts=1))
     done = {i: e for i, e, _ in tqdm(map_tasks(EpisodeWorker, job, list(range(episodes)), pool), total=episodes,
                                       desc=desc or f"{Path(scene).stem}: {policy_name(policy)}", unit="episode",
                                       mininterval=1.0, leave=False, disable=not progress)}
     return [done[i] for i in range(episodes)]
 
 
-def grasp_outcomes(scene: str, trials: int, seed: int, policy: str | Policy, progress: bool = True,
+def grasp_outcomes(scene: str, trials: int, seed: int, policy: PolicyLike, progress: bool = True,
                    pool: Pool | int = 1) -> np.ndarray:
     """Success of one grasp per scene draw, seeds seed..seed+trials-1; the same seeds give the
     same scenes to every policy, so outcomes pair up (a policy that grasps nothing fails)."""
@@ -255,7 +264,7 @@ def grasp_outcomes(scene: str, trials: int, seed: int, policy: str | Policy, pro
 GRASP_SUCCESS_HEADER = ["scene", "objects", "policy", "success", "vs the first policy (paired)"]
 
 
-def grasp_success(policies: list[str | Policy], scenes: list[str], trials: int, seed: int, out: str | None = None,
+def grasp_success(policies: list[PolicyLike], scenes: list[str], trials: int, seed: int, out: str | None = None,
                   progress: bool = True, pool: Pool | int = 1) -> list[tuple]:
     """One grasp per scene draw for each policy on each scene; success rates, and each policy
     against the first on the same scenes (paired difference, exact McNemar)."""
@@ -291,7 +300,7 @@ def episode_rule(scene: str, max_attempts: int | None = None, max_failures: int 
                        spec.max_consecutive_failures if max_failures is None else max_failures)
 
 
-def clutter_removal(policy: str | Policy, scene: str, runs: int, seed: int, rule: EpisodeRule | None = None,
+def clutter_removal(policy: PolicyLike, scene: str, runs: int, seed: int, rule: EpisodeRule | None = None,
                     out: str | None = None, progress: bool = True, pool: Pool | int = 1) -> list[Episode]:
     """Clear a cluttered table: attempts until the rule ends each run (default: the scene's
     `episode_rule`); the paper: 26 attempts for 10 objects."""

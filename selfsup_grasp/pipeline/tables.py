@@ -11,7 +11,6 @@ their cells (stage 0, the test set, trained nets).
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import time
 from collections.abc import Callable
@@ -22,7 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
-from selfsup_grasp.core.files import content_hash
+from selfsup_grasp.core.files import content_hash, short_hash
 from selfsup_grasp.core.resources import resolve, with_variant
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
@@ -286,10 +285,6 @@ def campaign_success(folder: Path) -> Rate:
     """Gripper-sensed successes among a campaign's valid trials."""
     with TrialStore.open(folder / DB_NAME, readonly=True) as store:
         return Rate(store.count("valid = 1 AND success = 1"), store.count("valid = 1"))
-
-
-def short_hash(text: str) -> str:
-    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def store_key(folder: Path) -> dict[str, Any]:

@@ -32,7 +32,6 @@ import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 from urllib.parse import parse_qsl
 
 from selfsup_grasp.core.config import ConfigError
@@ -71,66 +70,88 @@ def register(name: str, entry: PolicyEntry) -> None:
     POLICIES[name] = entry
 
 
-class PolicySpec(NamedTuple):
-    """A policy spec `NAME[:TARGET][?OPTION=VALUE&...]`, read once (`parse_spec`)."""
+@dataclass(frozen=True)
+class PolicySpec:
+    """A policy spec `NAME[:TARGET][?OPTION=VALUE&...]`, read and checked once (`parse_spec`) at
+    the command line or the table file, and carried as this value to every worker, picture and
+    step: its options already their declared types. Printed, it is the text it was read from."""
 
+    text: str
     name: str
     target: str | None
     """The model file or folder it loads (None: it loads nothing)."""
-    options: dict[str, str]
-    """The options as written (`make_policy` reads them as their declared types)."""
+    options: tuple[tuple[str, object], ...]
+    """The options as their declared types, in the order written."""
+
+    def __str__(self) -> str:
+        return self.text
+
+    @property
+    def target_kind(self) -> str:
+        """What TARGET names: 'none', 'model file', 'folder'."""
+        return policies()[self.name].target
+
+    def check_target(self) -> "PolicySpec":
+        """This spec, where the file or folder it loads is there (a clear error where not)."""
+        if self.target is not None and not Path(self.target).exists():
+            raise ConfigError(f"policy {self.text!r}: no such {self.target_kind} {self.target!r}")
+        return self
+
+    def build(self) -> Policy:
+        """The policy it names, built with its options (named, as the spec writes it)."""
+        factory = _load(policies()[self.name].entry_point)  # a worker process loads the plugins here
+        self.check_target()
+        try:
+            policy = factory(self.target, **dict(self.options)) if self.target is not None else \
+                factory(**dict(self.options))
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"policy {self.text!r}: {exc}") from None
+        policy.name = self.text
+        return policy
 
 
-def parse_spec(spec: str) -> PolicySpec:
-    """A policy spec read and checked against the registry: an unknown name, a missing or
-    unwanted target, or a malformed option is a ConfigError naming the spec."""
+def parse_spec(spec: "str | PolicySpec") -> PolicySpec:
+    """A policy spec read whole against the registry and its policy's signature: an unknown
+    name, a missing or unwanted target, a malformed or unknown option, or a value of the wrong
+    type is a ConfigError naming the spec (the file it loads is checked when it is built, or by
+    `check_target`). A PolicySpec is returned as it is."""
+    if isinstance(spec, PolicySpec):
+        return spec
     head, _, query = spec.partition("?")
     name, _, target = head.partition(":")
     known = policies()
     if name not in known:
         raise ConfigError(f"policy {spec!r}: unknown policy {name!r} (known: {', '.join(sorted(known))})")
-    options = dict(parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)))
+    written = dict(parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)))
     entry = known[name]
     if entry.target == "none" and target:
         raise ConfigError(f"policy {spec!r}: {name!r} takes no target, got {target!r}")
     if entry.target != "none" and not target:
         raise ConfigError(f"policy {spec!r}: {name!r} needs a {entry.target} ({name}:PATH)")
-    return PolicySpec(name, target or None, options)
+    parameters = _options_of(_load(entry.entry_point))
+    unknown = sorted(set(written) - set(parameters))
+    if unknown:
+        raise ConfigError(f"policy {spec!r}: unknown option {unknown[0]!r} (options of {name!r}: "
+                          f"{', '.join(parameters) or 'none'})")
+    options = tuple((key, _typed(spec, key, text, parameters[key].annotation)) for key, text in written.items())
+    return PolicySpec(spec, name, target or None, options)
 
 
-def check_spec(spec: str) -> tuple[Callable[..., Policy], PolicySpec, dict[str, object]]:
-    """A spec read whole without building its policy: its factory, the spec, and its options read
-    as their declared types; a clear error for an unknown policy or option, a value of the wrong
-    type, or a target file that is not there. The command line calls it before any scene is
-    simulated, so that each worker builds its policy once."""
-    parsed = parse_spec(spec)
-    name, target, written = parsed
-    factory = _load(POLICIES[name].entry_point)
-    parameters = _signature(factory).parameters
+def make_policy(spec: "str | PolicySpec") -> Policy:
+    """The policy a spec names (`parse_spec`, then `PolicySpec.build`)."""
+    return parse_spec(spec).build()
+
+
+def _options_of(factory: Callable[..., Policy]) -> dict[str, inspect.Parameter]:
+    """The keyword options a policy factory takes (a `from_model(path, **options)` classmethod
+    takes its class's)."""
+    parameters = dict(_signature(factory).parameters)
     owner = getattr(factory, "__self__", None)
     if isinstance(owner, type) and any(p.kind is p.VAR_KEYWORD for p in parameters.values()):
         extra = {k: v for k, v in parameters.items() if v.kind is not v.VAR_KEYWORD}
-        parameters = {**_signature(owner.__init__).parameters, **extra}  # a from_model(path, **options)
-    known = {p: v for p, v in parameters.items() if p not in ("self", "cls", "path", "net", "patch_px", "spec")
-             and v.kind not in (v.VAR_KEYWORD, v.VAR_POSITIONAL)}
-    unknown = sorted(set(written) - set(known))
-    if unknown:
-        raise ConfigError(f"policy {spec!r}: unknown option {unknown[0]!r} (options of {name!r}: "
-                          f"{', '.join(known) or 'none'})")
-    if target is not None and POLICIES[name].target != "none" and not Path(target).exists():
-        raise ConfigError(f"policy {spec!r}: no such {POLICIES[name].target} {target!r}")
-    return factory, parsed, {key: _typed(spec, key, text, known[key].annotation) for key, text in written.items()}
-
-
-def make_policy(spec: str) -> Policy:
-    """The policy a spec names, built with its options read as their declared types (`check_spec`)."""
-    factory, (_, target, _), options = check_spec(spec)
-    try:
-        policy = factory(target, **options) if target is not None else factory(**options)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"policy {spec!r}: {exc}") from None
-    policy.name = spec
-    return policy
+        parameters = {**_signature(owner.__init__).parameters, **extra}
+    return {p: v for p, v in parameters.items() if p not in ("self", "cls", "path", "net", "patch_px", "spec")
+            and v.kind not in (v.VAR_KEYWORD, v.VAR_POSITIONAL)}
 
 
 def _load(entry_point: str) -> Callable[..., Policy]:

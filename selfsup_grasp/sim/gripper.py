@@ -9,7 +9,6 @@ Every gripper constant lives in `GripperSpec`; `BAXTER` is the one instance the 
 
 from __future__ import annotations
 
-import hashlib
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
-from selfsup_grasp.core.files import write_text_atomic
+from selfsup_grasp.core.files import Digest, write_text_atomic
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
 
 # Link indices in the generated URDF, in joint order.
@@ -83,7 +82,7 @@ def gripper_urdf(spec: GripperSpec) -> str:
 def write_gripper_urdf(spec: GripperSpec, folder: Path | None = None) -> Path:
     """Write the URDF under a name unique to `spec` (PyBullet caches URDFs by path)."""
     text = gripper_urdf(spec)
-    digest = hashlib.sha1(repr(sorted(asdict(spec).items())).encode()).hexdigest()[:12]
+    digest = Digest(repr(sorted(asdict(spec).items()))).hex(12)
     folder = folder or Path(tempfile.gettempdir()) / "selfsup_grasp_urdfs"
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"gripper_{digest}.urdf"

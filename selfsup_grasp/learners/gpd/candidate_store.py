@@ -5,12 +5,11 @@ a store is never extended with another config."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 
 import numpy as np
 
-from selfsup_grasp.data.sqlite_store import SqliteStore, pack_arrays, unpack_arrays
+from selfsup_grasp.data.sqlite_store import SqliteStore, pack_arrays, scenes_fingerprint, unpack_arrays
 
 SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -60,10 +59,4 @@ class CandidateStore(SqliteStore):
 
     def fingerprint(self) -> str:
         """A hash of every scene's candidates (equal stores label alike)."""
-        digest = hashlib.sha256()
-        for index, kind_json, blob in self.db.execute("SELECT scene_index, kinds, arrays FROM scenes "
-                                                      "ORDER BY scene_index"):
-            digest.update(f"{index}{kind_json}".encode())
-            for key, value in sorted(unpack_arrays(blob).items()):
-                digest.update(key.encode() + np.ascontiguousarray(value).tobytes())
-        return digest.hexdigest()
+        return scenes_fingerprint(self.db, "kinds")

@@ -7,7 +7,6 @@ samples' weights. Deterministic on CPU given the seed (and the thread count).
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -19,6 +18,7 @@ from sklearn.metrics import balanced_accuracy_score
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.core.config import ConfigError, added
+from selfsup_grasp.core.files import Digest
 from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.learners.pinto_gupta.dataset import (
     balance_weights,
@@ -91,10 +91,7 @@ class TrainConfig:
 
 def model_version(net: GraspNet) -> str:
     """A short content hash of the weights: the 'model version' recorded with each trial."""
-    h = hashlib.sha1()
-    for value in net.state_dict().values():
-        h.update(value.detach().cpu().numpy().tobytes())
-    return h.hexdigest()[:12]
+    return Digest(*(value.detach().cpu().numpy() for value in net.state_dict().values())).hex(12)
 
 
 def save_model(net: GraspNet, path: Path, patch_px: float, extra: dict) -> str:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from selfsup_grasp.data.sqlite_store import SqliteStore, StoreError, pack_arrays, unpack_arrays
+from selfsup_grasp.data.sqlite_store import SqliteStore, StoreError, pack_arrays, scenes_fingerprint, unpack_arrays
 
 LABEL_SCHEMA_VERSION = 1
 LABEL_DB_NAME = "labels.sqlite"
@@ -91,14 +91,4 @@ class LabelStore(SqliteStore):
 
     def fingerprint(self) -> str:
         """A hash of every scene's content (timings excluded): equal stores label alike."""
-        import hashlib
-
-        digest = hashlib.sha256()
-        for index, objects, blob in self.db.execute("SELECT scene_index, objects, arrays FROM scenes "
-                                                    "ORDER BY scene_index"):
-            digest.update(str(index).encode())
-            digest.update(objects.encode())
-            for key, value in sorted(unpack_arrays(blob).items()):
-                digest.update(key.encode())
-                digest.update(np.ascontiguousarray(value).tobytes())
-        return digest.hexdigest()
+        return scenes_fingerprint(self.db, "objects")

@@ -11,7 +11,7 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.config import to_dict
-from selfsup_grasp.core.files import content_hash
+from selfsup_grasp.core.files import content_hash, short_hash
 from selfsup_grasp.core.plotting import figure
 from selfsup_grasp.data.testsets import TESTSET_FILE
 from selfsup_grasp.evaluation.stats import PairedComparison, Rate
@@ -33,7 +33,6 @@ from selfsup_grasp.pipeline.tables import (
     clutter_figures,
     model_cell,
     rate_text,
-    short_hash,
     store_key,
     table,
 )

@@ -10,6 +10,7 @@ from pathlib import Path
 from selfsup_grasp.core.config import ConfigError, to_dict
 from selfsup_grasp.core.files import content_hash
 from selfsup_grasp.evaluation.stats import PairedComparison
+from selfsup_grasp.learning.registry import policy_for_model
 from selfsup_grasp.pipeline.cells import CELL_FILE
 from selfsup_grasp.pipeline.tables import (
     AblationSpec,
@@ -46,8 +47,9 @@ class S4GSettings:
     baseline: str = "cnn-stage0"
     """The planar column's model: a model cell another learner's table module offers
     (`pipeline.tables.model_cell`)."""
-    baseline_policy: str = "cnn:{model}?rerank=1"
-    """Its policy spec (`{model}`: that model file; the paper's choice: re-ranking)."""
+    baseline_options: str = "rerank=1"
+    """Its policy's options (the paper's choice: re-ranking); the policy is the one the model's own
+    learner names for it (`registry.policy_for_model`), so this learner names no other."""
     baseline_name: str = "CNN stage 0"
     visible_labels: str | None = None
     """Table s4g_ablations: the visible-cloud labeller's TOML (same scenes and seed as `labels`)."""
@@ -146,13 +148,15 @@ def s4g_robot_table(spec: AblationSpec, cells: Cells, paper: dict[str, str]) -> 
     the same scene draws for all (paired); the S4G net's held-out label metrics below."""
     s4g, model, val = _s4g_main(spec, cells)
     baseline = cells.model(s4g.baseline)
+    baseline_spec = f"{policy_for_model(baseline)}:{{model}}" + (f"?{s4g.baseline_options}" if s4g.baseline_options
+                                                                  else "")
     header = ["robot test", "S4G", "random SE(3)", s4g.baseline_name, "S4G vs random SE(3) (paired)",
               f"S4G vs {s4g.baseline_name} (paired)", "paper"]
     rows = []
     for scene in s4g.robot_scenes:
         a = cells.policy_grasps(_s4g_spec(s4g.options), model, scene, s4g.robot_trials, s4g.robot_seed)
         r = cells.policy_grasps(s4g.random, None, scene, s4g.robot_trials, s4g.robot_seed)
-        c = cells.policy_grasps(s4g.baseline_policy, baseline, scene, s4g.robot_trials, s4g.robot_seed)
+        c = cells.policy_grasps(baseline_spec, baseline, scene, s4g.robot_trials, s4g.robot_seed)
         rows.append((f"{scene}: one grasp per scene, {s4g.robot_trials} scenes", rate_text(a), rate_text(r),
                      rate_text(c),
                      str(PairedComparison.of(r, a)), str(PairedComparison.of(c, a)), paper.get(scene, "-")))
