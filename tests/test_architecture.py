@@ -170,24 +170,17 @@ def test_no_module_outside_a_learner_names_it():
     assert not wrong, "modules that name a learner: " + "; ".join(sorted(set(wrong)))
 
 
-STRING_LOADERS = {"selfsup_grasp.core.plugins", "selfsup_grasp.learning.registry", "selfsup_grasp.policies.registry",
-                  "selfsup_grasp.pipeline.tables", "selfsup_grasp.cli"}
-"""The only modules that import by string: each loads what the registries hold (checked below)."""
-
-
-def test_only_the_registries_import_by_string():
+def test_one_loader_imports_by_string():
+    """`core.plugins.import_reference` is the one import by string: what the registries hold
+    (checked below) and the plugins' entry points."""
     found = {m for m, p in modules().items() if "import_module(" in p.read_text() or "__import__(" in p.read_text()}
-    assert found == STRING_LOADERS
+    assert found == {"selfsup_grasp.core.plugins"}
 
 
 def _resolve(reference: str) -> tuple[str, object]:
-    import importlib
+    from selfsup_grasp.core.plugins import import_reference
 
-    module, _, attribute = reference.partition(":")
-    obj = importlib.import_module(module)
-    for part in filter(None, attribute.split(".")):
-        obj = getattr(obj, part)
-    return module, obj
+    return reference.partition(":")[0], import_reference(reference)
 
 
 def test_every_string_the_registries_import_resolves_on_its_floor():

@@ -268,8 +268,8 @@ def test_the_page_in_headless_chromium(which, tmp_path, request):
 
 @pytest.mark.parametrize("pool", ["2 workers", "ray"])
 def test_any_pool_gives_the_same_episodes(comparison, tmp_path, pool, request, monkeypatch):
-    """Episodes run on the pool (2 local processes, one SIGKILLed on each table's second
-    episode; or Ray actors, whose deaths test_workers, the campaign and the label set cover at a
+    """Episodes run on the pool (2 local processes, one SIGKILLed on the comparison's second
+    task; or Ray actors, whose deaths test_workers, the campaign and the label set cover at a
     minute each) equal those run in this process."""
     from selfsup_grasp.pipeline.workers import KILL_TASK, Pool
 
@@ -279,11 +279,33 @@ def test_any_pool_gives_the_same_episodes(comparison, tmp_path, pool, request, m
     if pool == "ray":
         request.getfixturevalue("ray_local")
     run_comparison(spec, tmp_path / "out", progress=False, pool=Pool(2, "ray" if pool == "ray" else "local"))
-    for cell in sorted((out / "cells").rglob("*.json")):
-        other = tmp_path / "out" / cell.relative_to(out)
-        episode, same = json.loads(cell.read_text())["episode"], json.loads(other.read_text())["episode"]
+    _assert_same_episodes(out, tmp_path / "out")
+    assert (tmp_path / "out" / "comparison.md").read_text() != ""
+
+
+def test_a_policy_is_built_once_for_all_its_tables(comparison, tmp_path, monkeypatch):
+    """The comparison's tasks are one list, policy by policy: a process builds each policy (loads
+    its model) once, whatever the tables, and gets the same episodes."""
+    from selfsup_grasp.pipeline import robot_tests
+    from selfsup_grasp.policies.registry import PolicySpec
+
+    built: list[str] = []
+    build = PolicySpec.build
+    monkeypatch.setattr(PolicySpec, "build", lambda self: built.append(self.text) or build(self))
+    robot_tests._SHARED_POLICIES.clear()
+    spec, out = comparison
+    run_comparison(spec, tmp_path / "out", progress=False, pool=1)
+    assert sorted(built) == sorted(p.spec for p in spec.policies) and len(spec.tables) == 2
+    _assert_same_episodes(out, tmp_path / "out")
+
+
+def _assert_same_episodes(out, other) -> None:
+    """Every episode cell of `out` is in `other`, the same but for its timings."""
+    cells = sorted((out / "cells").rglob("*.json"))
+    assert cells
+    for cell in cells:
+        episode, same = (json.loads(p.read_text())["episode"] for p in (cell, other / cell.relative_to(out)))
         for record in (episode, same):
             for attempt in record["attempts"]:
                 attempt.pop("processing_ms"), attempt.pop("inference_ms")
         assert same == episode, cell
-    assert (tmp_path / "out" / "comparison.md").read_text() != ""

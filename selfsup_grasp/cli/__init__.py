@@ -11,7 +11,6 @@ its folder (`learners/<name>/commands.py`) and join through its plugin.
 from __future__ import annotations
 
 import argparse
-import importlib
 import pkgutil
 import signal
 import sys
@@ -22,6 +21,7 @@ from threadpoolctl import threadpool_limits
 from selfsup_grasp.cli.common import Commands
 from selfsup_grasp.core.config import ConfigError
 from selfsup_grasp.core.memory import keep_freed_memory
+from selfsup_grasp.core.plugins import import_reference
 from selfsup_grasp.data.trial_store import StoreError
 from selfsup_grasp.learning.registry import learners
 from selfsup_grasp.pipeline.workers import WorkerDied
@@ -30,9 +30,9 @@ from selfsup_grasp.pipeline.workers import WorkerDied
 def families() -> list[ModuleType]:
     """The command families, each with `add_commands`: every module of this package but `common`,
     then each learner's command module (`Learner.commands`), in the registry's order."""
-    ours = [importlib.import_module(f"{__name__}.{m.name}") for m in pkgutil.iter_modules(__path__)
+    ours = [import_reference(f"{__name__}.{m.name}") for m in pkgutil.iter_modules(__path__)
             if m.name not in ("common", "__main__")]
-    return ours + [importlib.import_module(learner.commands) for learner in learners().values() if learner.commands]
+    return ours + [import_reference(learner.commands) for learner in learners().values() if learner.commands]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,14 +13,13 @@ entry-point group (`core.plugins`), so a learner in another package registers th
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.core.plugins import load_plugins
+from selfsup_grasp.core.plugins import import_reference, load_plugins
 
 
 @dataclass(frozen=True)
@@ -115,6 +114,5 @@ def privileged_provider(what: str) -> Callable:
     """The provider of a kind of simulator truth an oracle policy asks for."""
     for learner in learners().values():
         if what in learner.privileged:
-            module, _, attribute = learner.privileged[what].partition(":")
-            return getattr(importlib.import_module(module), attribute)
+            return import_reference(learner.privileged[what])
     raise ConfigError(f"no learner provides privileged {what!r}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -204,12 +204,16 @@ def bench_worker_death(pool: Any, tasks: int = 8) -> dict[str, float]:
     import tempfile
     from pathlib import Path
 
-    from selfsup_grasp.pipeline.workers import map_tasks
+    from selfsup_grasp.pipeline.scene_jobs import run_tasks
+
+    def timed(count: int, doomed: int | None) -> Iterator[tuple[int, float]]:
+        return run_tasks(_Stopwatch, None, [(n, n == doomed, mark) for n in range(count)], pool, desc="worker death",
+                         unit="task", progress=False)
 
     with tempfile.TemporaryDirectory() as tmp:
         mark = str(Path(tmp) / "died")
         start = time.time()
-        first = min(t for _, t in map_tasks(_Stopwatch, None, [(n, False, mark) for n in range(2)], pool))
-        answers = dict(map_tasks(_Stopwatch, None, [(n, n == 1, mark) for n in range(tasks)], pool))
+        first = min(t for _, t in timed(2, None))
+        answers = dict(timed(tasks, 1))
         died = float(Path(mark).read_text())
     return {"worker start (s)": first - start, "death to rerun (s)": answers[1] - died}

@@ -22,7 +22,8 @@ from selfsup_grasp.core.angles import ANGLE_BINS, bin_centre
 from selfsup_grasp.env import TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.learning.registry import privileged_provider
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.scene_jobs import run_tasks
+from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.policies.random_policy import tilted_grasp
 
 TILTED_SWEEP = seeding.stream("tilted_sweep", "episode", tag=14)
@@ -147,12 +148,10 @@ def oracle_bound(scene: str, episodes: int, seed: int, points: int = ORACLE_POIN
     clutter it is the bound at the start (an object may become liftable once others are gone).
     `tilted` > 0: each object none lifts is tried with that many tilted grasps, `frames` > 0: then
     with up to that many of the `frames_from` candidate frames on it (the SE(3) bound)."""
-    from tqdm import tqdm
-
     job = SweepJob(scene, seed, points, tilted, frames, frames_from)
     sums = np.zeros(5, int)
-    for swept in tqdm(map_tasks(OracleSweeper, job, list(range(episodes)), pool),
-                      total=episodes, desc=f"oracle sweep: {scene}", unit="scene", disable=not progress, leave=False):
+    for swept in run_tasks(OracleSweeper, job, list(range(episodes)), pool, desc=f"oracle sweep: {scene}",
+                           unit="scene", progress=progress):
         sums += (swept.objects, swept.planar, swept.grasps, swept.any_pose, swept.by_frames)
     objects, planar, grasps, any_pose, by_frames = map(int, sums)
     return OracleBound(objects, planar, grasps, any_pose if job.se3 else None, by_frames)

@@ -31,7 +31,8 @@ from selfsup_grasp.pipeline.robot_tests import (
     EpisodeRule,
     EpisodeWorker,
 )
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.scene_jobs import JobTask, run_jobs
+from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.policies.registry import PolicySpec, parse_spec
 
 
@@ -185,57 +186,98 @@ def cell_key(spec: CompareSpec, policy_spec: str | PolicySpec, table: CompareTab
     return key
 
 
-def episode_cells(spec: CompareSpec, out: Path, policy: ComparePolicy, table: CompareTable,
-                  progress: bool = True, pool: Pool | int = 1) -> Run:
-    """Every episode of a (policy, table): from its cell, or run now on the pool and stored."""
-    from tqdm import tqdm
+def _stored(folder: Path, key: dict[str, Any], count: int) -> dict[int, dict[str, Any]]:
+    """The cells 0..count-1 of `folder` stored under `key` (a cell of other inputs is not)."""
+    return {i: r for i in range(count) if (r := cells.stored(folder / f"{i}.json", key)) is not None}
 
-    from selfsup_grasp.viz import save_rgb
 
-    policy_spec = parse_spec(spec.fill(policy.spec))  # read once: the key and every worker
-    folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
-    key = cell_key(spec, policy_spec, table)
-    pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
-    records: dict[int, dict[str, Any]] = {}
-    for i in range(table.episodes):
-        if (record := cells.stored(folder / f"{i}.json", key)) is not None:
-            records[i] = record
-    missing = [i for i in range(table.episodes) if i not in records]
-    job = EpisodeJob(policy_spec, table.scene, table.seed, table_rule(spec, table), spec.thumbnails)
-    done = map_tasks(EpisodeWorker, job, missing, pool)
-    for i, episode, shots in tqdm(done, total=len(missing), desc=f"{policy.name} on {table.scene}", unit="episode",
-                                  leave=False, disable=not progress, mininterval=1.0):
+@dataclass
+class EpisodeCells:
+    """One (policy, table)'s episodes: where their cells lie, the key they hold, the episodes
+    stored so far; the missing ones are run by `run_comparison` and kept here as they come."""
+
+    policy: ComparePolicy
+    table: CompareTable
+    folder: Path
+    pictures: Path
+    key: dict[str, Any]
+    job: EpisodeJob
+    records: dict[int, dict[str, Any]]
+
+    @classmethod
+    def of(cls, spec: CompareSpec, out: Path, policy: ComparePolicy, table: CompareTable) -> "EpisodeCells":
+        policy_spec = parse_spec(spec.fill(policy.spec))  # read once: the key and every worker
+        folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
+        key = cell_key(spec, policy_spec, table)
+        pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
+        job = EpisodeJob(policy_spec, table.scene, table.seed, table_rule(spec, table), spec.thumbnails)
+        return cls(policy, table, folder, pictures, key, job, _stored(folder, key, table.episodes))
+
+    @property
+    def missing(self) -> list[int]:
+        return [i for i in range(self.table.episodes) if i not in self.records]
+
+    def keep(self, result: tuple[int, Episode, list[tuple[Any, str]]]) -> None:
+        """An episode's cell, its pictures first (the cell is whole or not there at all)."""
+        from selfsup_grasp.viz import save_rgb
+
+        i, episode, shots = result
         for j, (image, _) in enumerate(shots):
-            save_rgb(pictures / f"{i}_{j}.png", image, scale=2)
-        records[i] = cells.store(folder / f"{i}.json", key, episode=asdict(episode),  # whole or not at all
-                                 pictures=[f"{i}_{j}.png" for j in range(len(shots))],
-                                 kinds=[kind for _, kind in shots])
-    episodes = [_episode(records[i]["episode"]) for i in range(table.episodes)]
-    thumbs = [str((pictures / p).relative_to(out)) for i in range(table.episodes)
-              for p in records[i].get("pictures", [])]
-    kinds = [k for i in range(table.episodes) for k in records[i].get("kinds", [])]
-    return Run(policy, table, episodes, thumbs[:spec.thumbnails], kinds[:spec.thumbnails])
+            save_rgb(self.pictures / f"{i}_{j}.png", image, scale=2)
+        self.records[i] = cells.store(self.folder / f"{i}.json", self.key, episode=asdict(episode),
+                                      pictures=[f"{i}_{j}.png" for j in range(len(shots))],
+                                      kinds=[kind for _, kind in shots])
+
+    def run(self, out: Path, thumbnails: int) -> Run:
+        records = [self.records[i] for i in range(self.table.episodes)]
+        thumbs = [str((self.pictures / p).relative_to(out)) for r in records for p in r.get("pictures", [])]
+        kinds = [k for r in records for k in r.get("kinds", [])]
+        return Run(self.policy, self.table, [_episode(r["episode"]) for r in records], thumbs[:thumbnails],
+                   kinds[:thumbnails])
 
 
-def ceiling_cells(spec: CompareSpec, out: Path, table: CompareTable, progress: bool = True,
-                  pool: Pool | int = 1) -> Ceiling:
-    """A clutter table's planar ceiling, round by round: from its cells, or swept now on the pool."""
-    from tqdm import tqdm
+@dataclass
+class CeilingCells:
+    """A clutter table's planar ceiling, round by round: its cells, and the rounds swept so far."""
 
-    folder = out / "cells" / "ceiling" / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
-    job = SweepJob(table.scene, table.seed, spec.ceiling_points, spec.ceiling_tilted, spec.ceiling_frames,
-                   spec.ceiling_frames_from)
-    key = {**job.key(), **cells.scene_key(table.scene)}
-    records = {i: r for i in range(table.episodes) if (r := cells.stored(folder / f"{i}.json", key)) is not None}
-    missing = [i for i in range(table.episodes) if i not in records]
-    swept_scenes = map_tasks(OracleSweeper, job, missing, pool)
-    for swept in tqdm(swept_scenes, total=len(missing), desc=f"ceiling of {table.scene}", unit="round", leave=False,
-                      disable=not progress, mininterval=1.0):
-        records[swept.index] = cells.store(folder / f"{swept.index}.json", key, **asdict(swept))
-    column = [records[i] for i in range(table.episodes)]
-    return Ceiling(table_label(table), [r["objects"] for r in column], [r["planar"] for r in column],
-                   [r["any_pose"] for r in column] if job.se3 else None, table.seeds, job.points, job.tilted,
-                   job.frames)
+    table: CompareTable
+    folder: Path
+    key: dict[str, Any]
+    job: SweepJob
+    records: dict[int, dict[str, Any]]
+
+    @classmethod
+    def of(cls, spec: CompareSpec, out: Path, table: CompareTable) -> "CeilingCells":
+        folder = out / "cells" / "ceiling" / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
+        job = SweepJob(table.scene, table.seed, spec.ceiling_points, spec.ceiling_tilted, spec.ceiling_frames,
+                       spec.ceiling_frames_from)
+        key = {**job.key(), **cells.scene_key(table.scene)}
+        return cls(table, folder, key, job, _stored(folder, key, table.episodes))
+
+    @property
+    def missing(self) -> list[int]:
+        return [i for i in range(self.table.episodes) if i not in self.records]
+
+    def keep(self, swept: Any) -> None:
+        self.records[swept.index] = cells.store(self.folder / f"{swept.index}.json", self.key, **asdict(swept))
+
+    def ceiling(self) -> Ceiling:
+        column = [self.records[i] for i in range(self.table.episodes)]
+        job, table = self.job, self.table
+        return Ceiling(table_label(table), [r["objects"] for r in column], [r["planar"] for r in column],
+                       [r["any_pose"] for r in column] if job.se3 else None, table.seeds, job.points, job.tilted,
+                       job.frames)
+
+
+def run_cells(grids: list[EpisodeCells], sweeps: list[CeilingCells], progress: bool = True,
+              pool: Pool | int = 1, desc: str = "comparison") -> None:
+    """Every missing episode and ceiling round as one task list on one pool, in the order of
+    `grids` (policy by policy: a worker loads each model once, whatever the tables), each kept
+    as it comes back."""
+    tasks = ([JobTask(("episode", k), EpisodeWorker, g.job, i) for k, g in enumerate(grids) for i in g.missing] +
+             [JobTask(("sweep", k), OracleSweeper, c.job, i) for k, c in enumerate(sweeps) for i in c.missing])
+    for (what, k), result in run_jobs(tasks, pool, desc=desc, unit="episode", progress=progress):
+        (grids if what == "episode" else sweeps)[k].keep(result)
 
 
 def table_label(table: CompareTable) -> str:
@@ -260,10 +302,13 @@ def run_comparison(spec: CompareSpec, out: str | Path, progress: bool = True, po
             raise ConfigError(f"{timings}: no decision times for {', '.join(missing)} (bench the comparison's "
                               f"own policies: bench policies --compare FILE)")
     out.mkdir(parents=True, exist_ok=True)
-    runs = [episode_cells(spec, out, policy, table, progress, pool) for table in spec.tables
-            for policy in spec.policies]
-    ceilings = [ceiling_cells(spec, out, table, progress, pool) for table in spec.tables
-                if spec.ceiling_points and table.kind == "clutter"]
+    grids = {(t, p): EpisodeCells.of(spec, out, policy, table) for p, policy in enumerate(spec.policies)
+             for t, table in enumerate(spec.tables)}
+    sweeps = [CeilingCells.of(spec, out, table) for table in spec.tables
+              if spec.ceiling_points and table.kind == "clutter"]
+    run_cells(list(grids.values()), sweeps, progress, pool, desc=spec.name)
+    runs = [grids[key].run(out, spec.thumbnails) for key in sorted(grids)]  # the report's order: table by table
+    ceilings = [sweep.ceiling() for sweep in sweeps]
     costs = {p.name: training_cost(spec, p) for p in spec.policies}
     clutter = (f"clutter (VGN / GIGA's protocol): a round ends when the table is clear, after "
                f"{GIGA_CONSECUTIVE_FAILURES} failures in a row, or when the policy finds no grasp"

@@ -15,7 +15,8 @@ from selfsup_grasp.pipeline.robot_tests import (
     policy_name,
     policy_source,
 )
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.scene_jobs import JobTask, run_jobs
+from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.policies.registry import parse_spec
 from selfsup_grasp.sim.grasp import GraspOutcome
 
@@ -55,14 +56,16 @@ def first_grasps_sheet(scene: str, policies: list[PolicyLike], seed: int, scenes
     same scenes: where people would rather look than read which grasps each method picks."""
     from selfsup_grasp.core.plotting import figure
 
-    rows = {p: dict((i, (image, won)) for i, image, won in map_tasks(
-        FirstGraspPicturer, EpisodeJob(policy_source(p), scene, seed, EpisodeRule(1)), list(range(scenes)), pool))
-        for p in policies}
+    tasks = [JobTask(j, FirstGraspPicturer, EpisodeJob(policy_source(p), scene, seed, EpisodeRule(1)), i)
+             for j, p in enumerate(policies) for i in range(scenes)]
+    rows: list[dict[int, tuple[np.ndarray | None, bool]]] = [{} for _ in policies]
+    for j, (i, image, won) in run_jobs(tasks, pool, desc="first grasps", unit="scene"):
+        rows[j][i] = (image, won)
     with figure(Path(out), scenes, len(policies), figsize=(2.6 * len(policies), 2.1 * scenes),
                 squeeze=False) as (fig, axes):
         for j, p in enumerate(policies):
             for i in range(scenes):
-                image, won = rows[p][i]
+                image, won = rows[j][i]
                 ax = axes[i][j]
                 ax.axis("off")
                 if image is not None:  # the middle of the view, where the families put their objects

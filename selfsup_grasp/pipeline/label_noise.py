@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.evaluation.stats import Rate
+from selfsup_grasp.pipeline.scene_jobs import run_tasks
 from selfsup_grasp.pipeline.trials import (
     Attempt,
     attempt_from_state,
@@ -19,7 +20,7 @@ from selfsup_grasp.pipeline.trials import (
     random_scene_grasps,
     settle_scene,
 )
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.sim.grasp import PROTOCOLS
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.viz import GREEN, RED, draw_grasp, save_rgb
@@ -149,18 +150,14 @@ class _NoiseWorker:
 def _noise_runs(scene: SceneSpec, attempts: int, per_scene: int, seed: int, protocols: tuple[str, ...],
                 pool: Pool | int, progress: bool, fresh_contacts: bool = False) -> Iterable[list[Attempt]]:
     """Each random grasp's attempts, one per protocol, in scene order whatever the pool."""
-    from tqdm import tqdm
-
     for name in protocols:
         if name not in PROTOCOLS:
             raise ValueError(f"protocol {name!r}: not one of {sorted(PROTOCOLS)}")
     scenes = -(-attempts // per_scene)
     job = _NoiseJob(scene, seed, per_scene, protocols, fresh_contacts)
-    results: dict[int, list[list[Attempt]]] = {}
-    with tqdm(total=scenes * per_scene, unit="try", desc="label noise", mininterval=1.0, disable=not progress) as bar:
-        for k, tried in map_tasks(_NoiseWorker, job, list(range(scenes)), pool):
-            results[k] = tried
-            bar.update(len(tried))
+    results: dict[int, list[list[Attempt]]] = dict(run_tasks(
+        _NoiseWorker, job, list(range(scenes)), pool, desc="label noise", unit="try", progress=progress,
+        total=scenes * per_scene, units=lambda result: len(result[1]), leave=True))
     for k in range(scenes):
         yield from results[k]
 

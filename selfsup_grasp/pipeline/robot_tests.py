@@ -13,6 +13,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,8 +23,9 @@ from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
+from selfsup_grasp.pipeline.scene_jobs import run_tasks
 from selfsup_grasp.pipeline.trials import learn_background
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.policies.base import Observation, Policy, decide
 from selfsup_grasp.policies.registry import PolicySpec, parse_spec
 from selfsup_grasp.sim.camera import RGBD
@@ -175,9 +177,30 @@ class EpisodeJob:
     """Attempts pictured in each of the first three episodes (the driver keeps the first few)."""
 
 
-_SHARED_TESTS: OrderedDict[tuple[str, str, int], RobotTest] = OrderedDict()
-SHARED_TESTS = 2
-"""Robot tests a process keeps for the next policy on the same scenes (a planar and a 6-DoF one)."""
+class _Kept(OrderedDict):
+    """What a process keeps built for its next job: up to `size` values, the least recently
+    used dropped (and closed, where it closes) first."""
+
+    def __init__(self, size: int):
+        super().__init__()
+        self.size = size
+
+    def built(self, key: Any, build: Callable[[], Any]) -> Any:
+        if key not in self:
+            self[key] = build()
+            while len(self) > self.size:
+                dropped = self.popitem(last=False)[1]
+                if hasattr(dropped, "close"):
+                    dropped.close()
+        self.move_to_end(key)
+        return self[key]
+
+
+_SHARED_TESTS = _Kept(6)
+"""Robot tests a process keeps for the next job on the same scenes (a comparison's tables, each
+planar and 6-DoF)."""
+_SHARED_POLICIES = _Kept(2)
+"""Policies a process keeps built for its next job (a comparison runs a policy's tables in turn)."""
 
 
 def shared_robot_test(scene: str, policy_kind: str, seed: int) -> RobotTest:
@@ -185,13 +208,13 @@ def shared_robot_test(scene: str, policy_kind: str, seed: int) -> RobotTest:
     here in turn: a comparison builds the env and learns the background once per table, not once
     per method. Every episode resets the scene from its own seed, so sharing moves no outcome
     (the same episodes on 1 and 2 workers, whose histories differ)."""
-    key = (scene, policy_kind, seed)
-    if key not in _SHARED_TESTS:
-        _SHARED_TESTS[key] = RobotTest(scene, policy_kind, seed=seed)
-        while len(_SHARED_TESTS) > SHARED_TESTS:
-            _SHARED_TESTS.popitem(last=False)[1].close()
-    _SHARED_TESTS.move_to_end(key)
-    return _SHARED_TESTS[key]
+    return _SHARED_TESTS.built((scene, policy_kind, seed), lambda: RobotTest(scene, policy_kind, seed=seed))
+
+
+def shared_policy(spec: PolicySpec) -> Policy:
+    """This process's policy of `spec`, built (its model loaded) once for every job that runs it:
+    each episode reseeds it (`Policy.reset`), so which jobs it ran before moves no outcome."""
+    return _SHARED_POLICIES.built(spec, spec.build)
 
 
 class EpisodeWorker:
@@ -199,7 +222,7 @@ class EpisodeWorker:
 
     def __init__(self, job: EpisodeJob):
         self.job = job
-        self.policy = job.policy.build() if isinstance(job.policy, PolicySpec) else job.policy
+        self.policy = shared_policy(job.policy) if isinstance(job.policy, PolicySpec) else job.policy
         self.test = shared_robot_test(job.scene, self.policy.kind, job.seed)
 
     def run(self, index: int) -> tuple[int, Episode, list[tuple[np.ndarray, str]]]:
@@ -244,12 +267,10 @@ def run_episodes(scene: str, policy: PolicyLike, episodes: int, seed: int, rule:
                  progress: bool = True, desc: str = "", pool: Pool | int = 1) -> list[Episode]:
     """`episodes` episodes of the policy spec on scene draws seed, seed + 1, ... on the pool (in
     index order); `rule` None: one grasp each."""
-    from tqdm import tqdm
-
     job = EpisodeJob(policy_source(policy), scene, seed, rule or EpisodeRule(max_attempts=1))
-    done = {i: e for i, e, _ in tqdm(map_tasks(EpisodeWorker, job, list(range(episodes)), pool), total=episodes,
-                                      desc=desc or f"{Path(scene).stem}: {policy_name(policy)}", unit="episode",
-                                      mininterval=1.0, leave=False, disable=not progress)}
+    done = {i: e for i, e, _ in run_tasks(EpisodeWorker, job, list(range(episodes)), pool, unit="episode",
+                                          desc=desc or f"{Path(scene).stem}: {policy_name(policy)}",
+                                          progress=progress)}
     return [done[i] for i in range(episodes)]
 
 

@@ -11,7 +11,6 @@ their cells (stage 0, the test set, trained nets).
 
 from __future__ import annotations
 
-import importlib
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -22,6 +21,7 @@ import numpy as np
 
 from selfsup_grasp.core.config import ConfigError, from_dict, load_toml
 from selfsup_grasp.core.files import content_hash, short_hash
+from selfsup_grasp.core.plugins import import_reference
 from selfsup_grasp.core.resources import resolve, with_variant
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.evaluation.stats import Rate
@@ -218,7 +218,7 @@ def table_kinds() -> dict[str, TableFunction]:
     """Every table kind, registered by the learners' table modules (`Learner.tables`)."""
     for learner in learners().values():
         if learner.tables:
-            importlib.import_module(learner.tables)
+            import_reference(learner.tables)
     return TABLES
 
 

@@ -26,7 +26,6 @@ this module names none of them.
 
 from __future__ import annotations
 
-import importlib
 import inspect
 import typing
 from collections.abc import Callable
@@ -35,7 +34,7 @@ from pathlib import Path
 from urllib.parse import parse_qsl
 
 from selfsup_grasp.core.config import ConfigError
-from selfsup_grasp.core.plugins import load_plugins
+from selfsup_grasp.core.plugins import import_reference, load_plugins
 from selfsup_grasp.policies.base import Policy
 
 
@@ -99,7 +98,7 @@ class PolicySpec:
 
     def build(self) -> Policy:
         """The policy it names, built with its options (named, as the spec writes it)."""
-        factory = _load(policies()[self.name].entry_point)  # a worker process loads the plugins here
+        factory = import_reference(policies()[self.name].entry_point)  # a worker process loads the plugins here
         self.check_target()
         try:
             policy = factory(self.target, **dict(self.options)) if self.target is not None else \
@@ -128,7 +127,7 @@ def parse_spec(spec: "str | PolicySpec") -> PolicySpec:
         raise ConfigError(f"policy {spec!r}: {name!r} takes no target, got {target!r}")
     if entry.target != "none" and not target:
         raise ConfigError(f"policy {spec!r}: {name!r} needs a {entry.target} ({name}:PATH)")
-    parameters = _options_of(_load(entry.entry_point))
+    parameters = _options_of(import_reference(entry.entry_point))
     unknown = sorted(set(written) - set(parameters))
     if unknown:
         raise ConfigError(f"policy {spec!r}: unknown option {unknown[0]!r} (options of {name!r}: "
@@ -152,14 +151,6 @@ def _options_of(factory: Callable[..., Policy]) -> dict[str, inspect.Parameter]:
         parameters = {**_signature(owner.__init__).parameters, **extra}
     return {p: v for p, v in parameters.items() if p not in ("self", "cls", "path", "net", "patch_px", "spec")
             and v.kind not in (v.VAR_KEYWORD, v.VAR_POSITIONAL)}
-
-
-def _load(entry_point: str) -> Callable[..., Policy]:
-    module, _, attribute = entry_point.partition(":")
-    obj = importlib.import_module(module)
-    for part in attribute.split("."):
-        obj = getattr(obj, part)
-    return obj
 
 
 def _signature(factory: Callable) -> inspect.Signature:

@@ -22,8 +22,9 @@ from selfsup_grasp.data.testsets import ORACLE_FILE, TESTSET_FILE
 from selfsup_grasp.data.trial_store import DB_NAME, TrialStore
 from selfsup_grasp.learners.pinto_gupta import streams
 from selfsup_grasp.pipeline.campaign import CampaignSpec, run_campaign
+from selfsup_grasp.pipeline.scene_jobs import run_tasks
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.sim.scene import World
 
 
@@ -88,8 +89,6 @@ class OracleReplayer:
 def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int], progress: bool = True,
                     pool: Pool | int = 1) -> np.ndarray:
     """Success of all 18 bin-centre angles at each test point, replayed from its scene."""
-    from tqdm import tqdm
-
     with TrialStore.open(folder / DB_NAME, readonly=True) as store:
         t = store.trials(f"trial_id IN ({','.join(map(str, trial_ids))})")
     by_scene: dict[int, list] = {}
@@ -98,9 +97,7 @@ def oracle_outcomes(campaign: CampaignSpec, folder: Path, trial_ids: list[int], 
             (int(t["trial_id"][i]), float(t["u"][i]), float(t["v"][i]), float(t["x"][i]), float(t["y"][i])))
     tasks = sorted(by_scene.items())
     results: dict[int, list[int]] = {}
-    bar = tqdm(total=len(trial_ids) * ANGLE_BINS, unit="try", desc="oracle", mininterval=1.0, disable=not progress)
-    for rows in map_tasks(OracleReplayer, campaign, tasks, pool):
+    for rows in run_tasks(OracleReplayer, campaign, tasks, pool, desc="oracle", unit="try", progress=progress,
+                          total=len(trial_ids) * ANGLE_BINS, units=lambda rows: len(rows) * ANGLE_BINS, leave=True):
         results.update(rows)
-        bar.update(len(rows) * ANGLE_BINS)
-    bar.close()
     return np.array([results[i] for i in trial_ids], dtype=np.int8)

@@ -31,8 +31,9 @@ from selfsup_grasp.learners.s4g.jobs.label_sets import LabelSetSpec, SceneLabell
 from selfsup_grasp.learners.s4g.labels import REJECTS, LabelSettings, judge_grasp
 from selfsup_grasp.learners.s4g.surface import Surface
 from selfsup_grasp.perception.depth import view_cloud
+from selfsup_grasp.pipeline.scene_jobs import run_tasks
 from selfsup_grasp.pipeline.trials import attempt_from_state, settle_scene
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool
 
 DEPTHS = (-0.01, 0.02)
 """Range of the TCP's back-off from the sampled contact line (m)."""
@@ -141,11 +142,9 @@ def sample_frames(objects: list[Surface], open_width: float, count: int,
 def run_calibration(config: CalibrationConfig, scenes: int, pool: Pool | int = 2,
                     progress: bool = True) -> list[CalibrationRow]:
     """Rows of scenes 0..scenes-1, in scene order whatever finished first."""
-    from tqdm import tqdm
-
     out: dict[int, list[CalibrationRow]] = {}
-    for rows in tqdm(map_tasks(CalibrationWorker, config, list(range(scenes)), pool), total=scenes, unit="scene",
-                     desc="labeller vs physics", disable=not progress, mininterval=1.0):
+    for rows in run_tasks(CalibrationWorker, config, list(range(scenes)), pool, desc="labeller vs physics",
+                          unit="scene", progress=progress, leave=True):
         if rows:
             out[rows[0].scene_index] = rows
     return [r for k in sorted(out) for r in out[k]]

@@ -41,9 +41,9 @@ from selfsup_grasp.learners.s4g.labels import (
 )
 from selfsup_grasp.learners.s4g.surface import sample_surface
 from selfsup_grasp.perception.depth import view_cloud
-from selfsup_grasp.pipeline.scene_jobs import run_scene_job
+from selfsup_grasp.pipeline.scene_jobs import run_scene_job, run_tasks
 from selfsup_grasp.pipeline.trials import settle_scene
-from selfsup_grasp.pipeline.workers import Pool, map_tasks
+from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.sim.objects import ObjectSpec
 from selfsup_grasp.sim.scene import SceneSpec, World
 from selfsup_grasp.sim.shapes import collision_parts
@@ -281,10 +281,8 @@ def label_consistency(config: LabelSetSpec, scenes: int, progress: bool = True,
     """Over `scenes` scenes of the config: the share of view points whose feasibility flips when
     the pair sampler is reseeded, and on points positive both times the median change of the
     kept frame (rotation, flip-symmetric; grasp centre)."""
-    from tqdm import tqdm
-
-    rows = list(tqdm(map_tasks(ReseedLabeller, config, list(range(scenes)), pool), total=scenes,
-                     desc="label consistency", unit="scene", disable=not progress, mininterval=1.0))
+    rows = list(run_tasks(ReseedLabeller, config, list(range(scenes)), pool, desc="label consistency", unit="scene",
+                          progress=progress, leave=True))
     cat = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
     return {"scenes": scenes, "view points": len(cat["flipped"]), "feasibility flipped": float(cat["flipped"].mean()),
             "median rotation change (deg)": float(np.median(cat["rotation_deg"])),
