@@ -121,13 +121,15 @@ def test_patches_convolved_in_chunks_give_the_same_bits():
         assert torch.equal(net.logits_of_pixels(pixels), whole)
 
 
-@pytest.mark.parametrize("precision, tolerance, lattice", [("float32", 2e-3, None), ("bfloat16", 2e-2, None),
-                                                       ("float32", 2e-3, 2)])
-def test_turned_maps_score_the_shared_heads_turned_patches(precision, tolerance, lattice):
-    """The shared head's dense mode: each turn's lattice centre scores as its turned patch does,
-    points between lattice centres read the maps, and the decision lies in the region."""
+@pytest.mark.parametrize("heads, precision, tolerance, lattice", [
+    ("shared", "float32", 2e-3, None), ("shared", "bfloat16", 2e-2, None), ("shared", "float32", 2e-3, 2),
+    ("18", "float32", 2e-3, None), ("18", "bfloat16", 2e-2, None)])
+def test_dense_maps_score_the_patches(heads, precision, tolerance, lattice):
+    """Dense mode: each crop's lattice centre scores as its patch does (the shared head's turned
+    to each bin, the 18 heads' unturned), points between lattice centres read the maps, and the
+    decision lies in the region; refined points score exactly on their own patches."""
     torch.manual_seed(6)
-    net = GraspNet("small", heads="shared").eval()
+    net = GraspNet("small", heads=heads).eval()
     with torch.no_grad():  # scores that vary, not saturated
         net.fc8.weight.mul_(10)
     rng = np.random.default_rng(7)
@@ -137,8 +139,9 @@ def test_turned_maps_score_the_shared_heads_turned_patches(precision, tolerance,
     policy = CnnPolicy(net, patch_px=64.6, mode="dense", precision=precision, lattice=lattice)
     policy.reset(0)
     maps = policy.turned_maps(image, region)
-    lattice = maps.centres().reshape(18, -1, 2)
-    assert maps.probabilities.std() > 1e-3
+    lattice = maps.centres().reshape(len(maps.crops), -1, 2)
+    assert maps.probabilities.std() > 1e-3 and len(maps.crops) == (18 if heads == "shared" else 1)
+    lattice = np.broadcast_to(lattice, (18, *lattice.shape[1:]))
     for b in (0, 4, 11):
         pick = lattice[b][rng.choice(lattice.shape[1], 8, replace=False)]
         exact = policy.score_patches(image, pick, np.array([b]))[:, 0]
@@ -148,7 +151,8 @@ def test_turned_maps_score_the_shared_heads_turned_patches(precision, tolerance,
         <= np.max(maps.scores(lattice[3][:2])[:, 3]) + 1e-6
     centres, scores = policy.candidates(region, image)
     u, v = np.round(centres).astype(int).T
-    assert len(centres) > 100 and region[v, u].all() and scores.shape == (len(centres), 18)
+    assert len(centres) > (100 if heads == "shared" else 50) and region[v, u].all()
+    assert scores.shape == (len(centres), 18)
     policy.refine_lattice = True  # the 16 best (centre, bin) pairs: 8 points half a step away each
     policy.reset(0)
     more, more_scores = policy.candidates(region, image)

@@ -152,10 +152,11 @@ class CnnPolicy(Policy):
 
     @torch.inference_mode()
     def turned_maps(self, image: np.ndarray, region: np.ndarray) -> "TurnedMaps":
-        """The shared head's scores of every stride-aligned patch of the region's neighbourhood
-        turned to each of the 18 bins: 18 crops, each as `extract_patch` would sample its patches,
-        one pass of the net over all of them; with a `lattice` finer than the net's stride, the
-        crops shifted by it too ((stride / lattice)^2 times the crops)."""
+        """Dense maps of the region's neighbourhood: the 18 scores of every stride-aligned patch,
+        one pass of the net. A shared head's crops are the neighbourhood turned to each of the 18
+        bins (its one output per turn); the 18 heads' one crop is it unturned (18 outputs). Each
+        crop is sampled as `extract_patch` samples its patches; with a `lattice` finer than the
+        net's stride, the crops shifted by it too ((stride / lattice)^2 times the crops)."""
         rows, cols = np.nonzero(region)
         scale = self.net.preset.input_px / self.patch_px
         stride, size = self.net.stride, self.net.preset.input_px
@@ -163,14 +164,14 @@ class CnnPolicy(Policy):
         radius = 0.5 * math.hypot(cols.max() - cols.min(), rows.max() - rows.min()) + 1
         steps = math.ceil(radius * scale / stride)  # lattice points each side of the middle
         side = size + 2 * steps * stride
-        turns = -bin_centre(np.arange(ANGLE_BINS))
+        turns = -bin_centre(np.arange(ANGLE_BINS)) if self.net.heads == SHARED else np.zeros(1)
         lattice_middle = np.full(2, steps * stride + (size - 1) / 2)
-        matrices = patch_matrices(np.repeat(middle[None], ANGLE_BINS, axis=0), self.patch_px, size, turns)
+        matrices = patch_matrices(np.repeat(middle[None], len(turns), axis=0), self.patch_px, size, turns)
         # The patch maps' output centre is (size - 1) / 2; the crop's is `lattice_middle`.
         matrices[:, :, 2] -= np.einsum("bij,j->bi", matrices[:, :, :2], lattice_middle - (size - 1) / 2)
         # A lattice finer than the net's stride: the crops again, shifted by `lattice` px at a time.
         shifts = [(dx, dy) for dy in range(0, stride, self.lattice) for dx in range(0, stride, self.lattice)]
-        crops = np.empty((len(shifts) * ANGLE_BINS, side, side, image.shape[2]), np.uint8)
+        crops = np.empty((len(shifts) * len(turns), side, side, image.shape[2]), np.uint8)
         for k, (shift, matrix) in enumerate(itertools.product(shifts, matrices)):
             shifted = np.c_[matrix[:, :2], matrix[:, 2] + matrix[:, :2] @ shift]
             cv2.warpAffine(image, shifted, (side, side), crops[k], cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
@@ -184,20 +185,20 @@ class CnnPolicy(Policy):
         # Channels-last: oneDNN's fastest layout for 18 crops (2x); bfloat16 another 2x where the
         # processor has its units (18 crops of 200 px: 40 ms float32, 22 channels-last, 10 bfloat16).
         x = x.to(getattr(torch, self.precision)).contiguous(memory_format=torch.channels_last)
-        logits = self._dense_net.dense_logits_of_normalised(x)[:, 0].float().cpu()  # shifts x 18 x H' x W'
+        logits = self._dense_net.dense_logits_of_normalised(x).float().cpu()
+        logits = logits.reshape(len(shifts), ANGLE_BINS, *logits.shape[2:])  # shifts x 18 x H' x W'
         self._inference_s += time.perf_counter() - start
-        per, (height, width) = stride // self.lattice, logits.shape[1:]
+        per, (height, width) = stride // self.lattice, logits.shape[2:]
         maps = np.empty((ANGLE_BINS, height * per, width * per), np.float32)
         for k, (dx, dy) in enumerate(shifts):  # interleaved: shift (dx, dy) fills every per-th point
-            maps[:, dy // self.lattice::per, dx // self.lattice::per] = torch.sigmoid(
-                logits[k * ANGLE_BINS:(k + 1) * ANGLE_BINS]).numpy()
+            maps[:, dy // self.lattice::per, dx // self.lattice::per] = torch.sigmoid(logits[k]).numpy()
         return TurnedMaps(matrices, self.lattice, (size - 1) / 2, maps)
 
     def refined(self, image: np.ndarray, region: np.ndarray, centres: np.ndarray,
                 scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The candidates and, around each of the `refine` best (centre, bin) pairs of the lattice,
-        the 8 points half a lattice step away (along that bin's turned axes) in the region, each
-        scored exactly on its turned patch at that bin: the lattice's resolution halved where the
+        the 8 points half a lattice step away (along that bin's crop axes) in the region, each
+        scored exactly on its own patch at that bin: the lattice's resolution halved where the
         choice is made, for 8 x `refine` patches."""
         best = np.argsort(-scores.ravel(), kind="stable")[:self.refine]
         rows, bins = np.divmod(best, ANGLE_BINS)
@@ -210,13 +211,16 @@ class CnnPolicy(Policy):
         near, near_bins = near[keep], near_bins[keep]
         if not len(near):
             return centres, scores
-        x, inverse = distinct_patches(image, near, self.patch_px, self.net.preset.input_px, -bin_centre(near_bins))
+        shared = self.net.heads == SHARED
+        x, inverse = distinct_patches(image, near, self.patch_px, self.net.preset.input_px,
+                                      -bin_centre(near_bins) if shared else None)
         # Padded to one batch size: oneDNN sets up its kernels once per shape (a patch's features
         # are the same bits in any batch), so every decision reuses the first one's.
         x = np.concatenate([x, np.repeat(x[-1:], self.refine * len(steps) - len(x), axis=0)])
         start = time.perf_counter()
         with torch.inference_mode():
-            exact = torch.sigmoid(self.net.logits_of_pixels(x, inverse)).cpu().numpy()[:, 0]
+            logits = self.net.logits_of_pixels(x, inverse)
+            exact = torch.sigmoid(logits[:, 0] if shared else logits[torch.arange(len(near)), near_bins]).cpu().numpy()
         self._inference_s += time.perf_counter() - start
         near_scores = self._maps.scores(near)
         near_scores[np.arange(len(near)), near_bins] = exact
@@ -232,7 +236,7 @@ class CnnPolicy(Policy):
         net scores every angle of the best few only, unless `full`."""
         rng = self.rng
         self._maps = None
-        if self.mode == "dense" and self.net.heads == SHARED:
+        if self.mode == "dense":
             if not region.any():
                 return np.zeros((0, 2)), np.zeros((0, ANGLE_BINS), np.float32)
             self._maps = self.turned_maps(image, region)
@@ -240,15 +244,6 @@ class CnnPolicy(Policy):
             centres = centres[in_region(centres, region)]
             scores = self._maps.scores(centres)
             return self.refined(image, region, centres, scores) if self.refine_lattice else (centres, scores)
-        if self.mode == "dense":
-            centres, scores = self.dense_map(image)
-            u, v = np.round(centres).astype(int).T
-            keep = region[np.clip(v, 0, region.shape[0] - 1), np.clip(u, 0, region.shape[1] - 1)]
-            centres, scores = centres[keep], scores[keep]
-            if len(centres) > self.samples:
-                pick = np.sort(rng.choice(len(centres), self.samples, replace=False))
-                centres, scores = centres[pick], scores[pick]
-            return centres, scores
         rows, cols = np.nonzero(region)
         if len(rows) == 0:
             return np.zeros((0, 2)), np.zeros((0, ANGLE_BINS), np.float32)
@@ -355,14 +350,18 @@ def in_region(points: np.ndarray, region: np.ndarray) -> np.ndarray:
 
 
 class TurnedMaps:
-    """A shared head's dense score maps over one crop per angle bin: crop b samples the image at
+    """Dense score maps, one per angle bin, over crops of the image: crop b samples it at
     `matrices[b]` (output pixel -> image pixel, as `patch_matrices` maps a patch turned to bin b),
-    so its stride-aligned windows are exactly the turned patches at the centres of its lattice.
+    so its stride-aligned windows are exactly the patches at the centres of its lattice. A shared
+    head has a crop per bin (turned to it), the 18 heads one crop (unturned) for every bin.
     `scores` reads any point's 18 scores off the maps (bilinear between lattice points)."""
 
-    def __init__(self, matrices: np.ndarray, stride: int, half: float, probabilities: np.ndarray):
-        self.matrices, self.stride, self.half, self.probabilities = matrices, stride, half, probabilities
-        self.inverse = np.linalg.inv(matrices[:, :, :2])  # image -> crop pixels, per bin
+    def __init__(self, crops: np.ndarray, stride: int, half: float, probabilities: np.ndarray):
+        self.crops = crops
+        """The crops' matrices: one per bin, or one for all."""
+        self.matrices = np.broadcast_to(crops, (ANGLE_BINS, 2, 3))
+        self.stride, self.half, self.probabilities = stride, half, probabilities
+        self.inverse = np.linalg.inv(self.matrices[:, :, :2])  # image -> crop pixels, per bin
 
     def _lattice(self) -> np.ndarray:
         """Lattice (column, row) of every output of one map, at its window's centre in crop pixels."""
@@ -370,9 +369,9 @@ class TurnedMaps:
         return np.c_[cols.ravel(), rows.ravel()] * self.stride + self.half
 
     def centres(self) -> np.ndarray:
-        """Image (u, v) of every map's every lattice point (18 x H' x W' of them)."""
+        """Image (u, v) of every crop's every lattice point (crops x H' x W' of them)."""
         crop = self._lattice()
-        return np.concatenate([crop @ m[:, :2].T + m[:, 2] for m in self.matrices])
+        return np.concatenate([crop @ m[:, :2].T + m[:, 2] for m in self.crops])
 
     def scores(self, points: np.ndarray) -> np.ndarray:
         """N x 18 success probabilities at image points (N x 2): each bin's map at the point's
