@@ -134,8 +134,8 @@ def check_frames(rotations: np.ndarray, positions: np.ndarray, points: np.ndarra
         between = _inside(near, *closing_any)
         frame, point, near = frame[between], point[between], near[:, between]
         if span:
-            np.maximum.at(span_high[sl], frame, near[1])
-            np.minimum.at(span_low[sl], frame, near[1])
+            per_frame(np.maximum, frame, near[1], span_high[sl])
+            per_frame(np.minimum, frame, near[1], span_low[sl])
         # points in each offset box, per frame: `frame` is sorted, so counts are differences of
         # running totals at the frames' first points (each offset box lies inside `between`)
         starts = np.searchsorted(frame, np.arange(n + 1))
@@ -221,6 +221,17 @@ def closing_members(rotations: np.ndarray, positions: np.ndarray, points: np.nda
     if not frames:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float32)
     return np.concatenate(frames), np.concatenate(members), np.concatenate(where)
+
+
+def per_frame(reduce: np.ufunc, frame: np.ndarray, values: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """`out` with each frame's row reduced (`np.minimum`, `np.maximum`) with the values of its
+    points; `frame` sorted, as `near_points` and `closing_members` give it: `reduce.at`'s result
+    (a minimum or maximum is exact in any order) at a tenth of its time."""
+    if len(frame):
+        starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
+        rows = frame[starts]
+        out[rows] = reduce(out[rows], reduce.reduceat(values, starts, axis=0))
+    return out
 
 
 def _inside(local: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:

@@ -20,7 +20,14 @@ import torch
 
 from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.core.gripper import BAXTER, GripperSpec
-from selfsup_grasp.core.gripper_boxes import Box, GripperBoxes, check_frames, closing_members, rotation_distance
+from selfsup_grasp.core.gripper_boxes import (
+    Box,
+    GripperBoxes,
+    check_frames,
+    closing_members,
+    per_frame,
+    rotation_distance,
+)
 from selfsup_grasp.learners.s4g.executor_model import execute_frames
 from selfsup_grasp.learners.s4g.labels import LabelSettings, judge_frames, object_grasps
 from selfsup_grasp.learners.s4g.net import (
@@ -167,13 +174,20 @@ class S4GPolicy(Policy):
         cheap distance test runs first, so only grasps NMS would keep pay for a collision check."""
         down = -rotations[:, 2, 0]  # approach . (-z)
         order = np.flatnonzero((scores >= self.min_score) & (down >= math.cos(self.max_tilt)))
-        order = list(order[np.argsort(-scores[order], kind="stable")][:self.max_candidates])
+        order = order[np.argsort(-scores[order], kind="stable")][:self.max_candidates]
+        near = self._near(rotations[order], positions[order]) if self.nms else None
+        rank = {int(k): r for r, k in enumerate(order)}  # a candidate's row of `near`
+        order = list(order)
         kept: list[int] = []
+
+        def near_kept(k: int) -> bool:
+            return near is not None and bool(kept) and bool(near[[rank[j] for j in kept], rank[k]].any())
+
         while order and len(kept) < self.top:
             batch = []
             while order and len(batch) < chunk:  # the next few that no kept grasp is near
-                k = order.pop(0)
-                if not (self.nms and kept and self._near(kept, k, rotations, positions)):
+                k = int(order.pop(0))
+                if not near_kept(k):
                     batch.append(k)
             batch = np.array(batch, int)
             if self.collision and len(batch):
@@ -182,7 +196,7 @@ class S4GPolicy(Policy):
                 ok = ~check.collides & ~check.below_table & (check.closing_points >= self.min_closing)
                 batch = batch[ok & (check.closing_span > self.min_width) if self.min_width else ok]
             for k in batch:
-                if self.nms and kept and self._near(kept, int(k), rotations, positions):
+                if near_kept(int(k)):
                     continue  # near one kept from the same batch
                 kept.append(int(k))
                 if len(kept) == self.top:
@@ -196,8 +210,7 @@ class S4GPolicy(Policy):
         closing = self.boxes.closing
         reach = GripperBoxes(self.boxes.solids, Box("footprint", closing.low - far, closing.high + far), 0.0)
         frame, _, local = closing_members(rotations, positions, cloud, reach)
-        first = np.full(len(rotations), np.inf)
-        np.minimum.at(first, frame, local[:, 0])
+        first = per_frame(np.minimum, frame, local[:, 0], np.full(len(rotations), np.inf))
         shift = np.where(np.isfinite(first), first + self.surface_depth - self.boxes.closing.high[0], 0.0)
         return positions + rotations[:, :, 0] * shift[:, None]
 
@@ -210,9 +223,8 @@ class S4GPolicy(Policy):
         positions = positions.copy()
         for _ in range(passes):
             frame, _, local = closing_members(rotations, positions, cloud, self.boxes)
-            low, high = np.full((len(rotations), 2), np.inf), np.full((len(rotations), 2), -np.inf)
-            np.minimum.at(low, frame, local[:, 1:])
-            np.maximum.at(high, frame, local[:, 1:])
+            low = per_frame(np.minimum, frame, local[:, 1:], np.full((len(rotations), 2), np.inf))
+            high = per_frame(np.maximum, frame, local[:, 1:], np.full((len(rotations), 2), -np.inf))
             seen = np.isfinite(low)
             shift = np.zeros_like(low)
             shift[seen] = (low[seen] + high[seen]) / 2
@@ -238,13 +250,13 @@ class S4GPolicy(Policy):
         reject = execute_frames(rotations, positions, points, normals, None, self.spec, EXECUTOR_RULES).reject
         return reject == 0
 
-    def _near(self, kept: list[int], k: int, rotations: np.ndarray, positions: np.ndarray) -> bool:
-        close = np.linalg.norm(positions[kept] - positions[k], axis=1) < self.epsilon_t
-        if not close.any():
-            return False
-        idx = np.array(kept)[close]
-        return bool(np.any(rotation_distance(rotations[idx], np.broadcast_to(rotations[k], (len(idx), 3, 3)))
-                           < self.epsilon_r))
+    def _near(self, rotations: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """Which pairs of the grasps (N x N) NMS counts the same: nearer than epsilon in
+        translation and in rotation (the smaller over the gripper's flip)."""
+        n = len(rotations)
+        close = np.linalg.norm(positions[:, None] - positions[None], axis=2) < self.epsilon_t
+        turned = rotation_distance(np.repeat(rotations, n, axis=0), np.tile(rotations, (n, 1, 1))).reshape(n, n)
+        return close & (turned < self.epsilon_r)
 
 
 class OraclePolicy(Policy):
