@@ -15,7 +15,7 @@ import re
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Self
 
 from selfsup_grasp.core.config import ConfigError, added
 from selfsup_grasp.core.files import content_hash
@@ -186,36 +186,43 @@ def cell_key(spec: CompareSpec, policy_spec: str | PolicySpec, table: CompareTab
     return key
 
 
-def _stored(folder: Path, key: dict[str, Any], count: int) -> dict[int, dict[str, Any]]:
-    """The cells 0..count-1 of `folder` stored under `key` (a cell of other inputs is not)."""
-    return {i: r for i in range(count) if (r := cells.stored(folder / f"{i}.json", key)) is not None}
-
-
 @dataclass
-class EpisodeCells:
-    """One (policy, table)'s episodes: where their cells lie, the key they hold, the episodes
-    stored so far; the missing ones are run by `run_comparison` and kept here as they come."""
+class TableCells:
+    """A table's cells, one an episode or round: where they lie, the key they hold (a cell of
+    other inputs is not theirs), what is stored so far; the missing ones are run by `run_cells`
+    and kept as they come."""
 
-    policy: ComparePolicy
     table: CompareTable
     folder: Path
-    pictures: Path
     key: dict[str, Any]
-    job: EpisodeJob
     records: dict[int, dict[str, Any]]
 
     @classmethod
-    def of(cls, spec: CompareSpec, out: Path, policy: ComparePolicy, table: CompareTable) -> "EpisodeCells":
-        policy_spec = parse_spec(spec.fill(policy.spec))  # read once: the key and every worker
-        folder = out / "cells" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
-        key = cell_key(spec, policy_spec, table)
-        pictures = out / "pictures" / slug(policy.name) / f"{Path(table.scene).stem}_{table.seed}"
-        job = EpisodeJob(policy_spec, table.scene, table.seed, table_rule(spec, table), spec.thumbnails)
-        return cls(policy, table, folder, pictures, key, job, _stored(folder, key, table.episodes))
+    def stored(cls, table: CompareTable, folder: Path, key: dict[str, Any], **more: Any) -> Self:
+        records = {i: r for i in range(table.episodes) if (r := cells.stored(folder / f"{i}.json", key)) is not None}
+        return cls(table=table, folder=folder, key=key, records=records, **more)
 
     @property
     def missing(self) -> list[int]:
         return [i for i in range(self.table.episodes) if i not in self.records]
+
+
+@dataclass
+class EpisodeCells(TableCells):
+    """One (policy, table)'s episodes."""
+
+    policy: ComparePolicy
+    pictures: Path
+    job: EpisodeJob
+
+    @classmethod
+    def of(cls, spec: CompareSpec, out: Path, policy: ComparePolicy, table: CompareTable) -> "EpisodeCells":
+        policy_spec = parse_spec(spec.fill(policy.spec))  # read once: the key and every worker
+        place = f"{Path(table.scene).stem}_{table.seed}"
+        job = EpisodeJob(policy_spec, table.scene, table.seed, table_rule(spec, table), spec.thumbnails)
+        return cls.stored(table, out / "cells" / slug(policy.name) / f"{place}_{table.kind}",
+                          cell_key(spec, policy_spec, table), policy=policy,
+                          pictures=out / "pictures" / slug(policy.name) / place, job=job)
 
     def keep(self, result: tuple[int, Episode, list[tuple[Any, str]]]) -> None:
         """An episode's cell, its pictures first (the cell is whole or not there at all)."""
@@ -237,26 +244,17 @@ class EpisodeCells:
 
 
 @dataclass
-class CeilingCells:
-    """A clutter table's planar ceiling, round by round: its cells, and the rounds swept so far."""
+class CeilingCells(TableCells):
+    """A clutter table's planar ceiling, round by round."""
 
-    table: CompareTable
-    folder: Path
-    key: dict[str, Any]
     job: SweepJob
-    records: dict[int, dict[str, Any]]
 
     @classmethod
     def of(cls, spec: CompareSpec, out: Path, table: CompareTable) -> "CeilingCells":
-        folder = out / "cells" / "ceiling" / f"{Path(table.scene).stem}_{table.seed}_{table.kind}"
         job = SweepJob(table.scene, table.seed, spec.ceiling_points, spec.ceiling_tilted, spec.ceiling_frames,
                        spec.ceiling_frames_from)
-        key = {**job.key(), **cells.scene_key(table.scene)}
-        return cls(table, folder, key, job, _stored(folder, key, table.episodes))
-
-    @property
-    def missing(self) -> list[int]:
-        return [i for i in range(self.table.episodes) if i not in self.records]
+        return cls.stored(table, out / "cells" / "ceiling" / f"{Path(table.scene).stem}_{table.seed}_{table.kind}",
+                          {**job.key(), **cells.scene_key(table.scene)}, job=job)
 
     def keep(self, swept: Any) -> None:
         self.records[swept.index] = cells.store(self.folder / f"{swept.index}.json", self.key, **asdict(swept))
