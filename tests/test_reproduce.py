@@ -4,6 +4,7 @@ preset end to end (twice: the second run does nothing), and one input of each ki
 from __future__ import annotations
 
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -182,10 +183,10 @@ def test_a_run_killed_mid_step_resumes_to_the_same_result(tmp_path):
     out = tmp_path / "out"
     run = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", "reproduce", str(plan_file), "--out", str(out),
                             "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    store = out / "trials" / DB_NAME
+    store, record = out / "trials" / DB_NAME, out / ".steps" / "trials.json"
     deadline = time.time() + 120
-    while time.time() < deadline:  # killed once the store holds some trials and not all
-        if store.is_file():
+    while time.time() < deadline:  # killed once the store holds some trials and not all, the step's time beaten
+        if store.is_file() and record.is_file() and json.loads(record.read_text()).get("spent", 0) > 0:
             with TrialStore.open(store, readonly=True) as s:
                 if 0 < s.count() < 60:
                     break
@@ -198,7 +199,9 @@ def test_a_run_killed_mid_step_resumes_to_the_same_result(tmp_path):
     assert 0 < partial < 60
     states = {step.name: state for step, state, _ in Reproduction(Plan.load(plan_file), out).status()}
     assert states == {"trials": "resumes", "export": "after trials"}
+    killed = json.loads(record.read_text())["spent"]
     cli("reproduce", str(plan_file), "--out", str(out), "--workers", "1")
+    assert json.loads(record.read_text())["seconds"] > killed > 0  # the killed run's time counts
     cli("collect", str(files["campaign"]), "--out", str(tmp_path / "unbroken"), "--workers", "1", "--quiet")
     with TrialStore.open(store, readonly=True) as a, TrialStore.open(tmp_path / "unbroken" / DB_NAME,
                                                                        readonly=True) as b:

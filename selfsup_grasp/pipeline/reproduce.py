@@ -29,6 +29,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -213,9 +214,16 @@ class Reproduction:
             if progress:
                 eta = f", about {expected:.1f} min" if expected else ""
                 print(f"[{i}/{total}] {step.name}: selfsup-grasp {step.run}{eta}", flush=True)
+            # A killed run's time so far counts too: the record says it, to the last beat.
+            spent = float(record.get("spent", 0.0)) if record.get("key") == key else 0.0
             started = _now()
-            write_json_atomic(self.out / RECORDS / f"{step.name}.json", {"key": key, "started": started})
-            seconds = self._execute(step)
+
+            def beat(seconds: float) -> None:
+                write_json_atomic(self.out / RECORDS / f"{step.name}.json",
+                                  {"key": key, "started": started, "spent": round(spent + seconds, 1)})
+
+            beat(0.0)
+            seconds = spent + self._execute(step, beat)
             write_json_atomic(self.out / RECORDS / f"{step.name}.json",
                               {"key": key, "started": started, "finished": _now(),
                                "seconds": round(seconds, 1), "command": " ".join(self.argv(step)),
@@ -226,14 +234,21 @@ class Reproduction:
         write_index(self)
         return done
 
-    def _execute(self, step: Step) -> float:
+    def _execute(self, step: Step, beat: Callable[[float], None], every: float = 2.0) -> float:
+        """The step's command, to its end; `beat(seconds so far)` every `every` seconds."""
         log = self.out / RECORDS / f"{step.name}.log"
         log.parent.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         with open(log, "w") as f:
-            code = subprocess.run([sys.executable, "-m", "selfsup_grasp.cli", *self.argv(step)], stdout=f,
-                                  stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-                                  preexec_fn=_die_with_parent).returncode
+            process = subprocess.Popen([sys.executable, "-m", "selfsup_grasp.cli", *self.argv(step)], stdout=f,
+                                       stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                                       preexec_fn=_die_with_parent)
+            while True:
+                try:
+                    code = process.wait(timeout=every)
+                    break
+                except subprocess.TimeoutExpired:
+                    beat(time.perf_counter() - start)
         if code != 0:
             tail = "".join(log.read_text().splitlines(keepends=True)[-15:])
             raise StepFailed(f"step {step.name!r} (selfsup-grasp {' '.join(self.argv(step))}) ended with {code}; "
