@@ -309,3 +309,18 @@ def _assert_same_episodes(out, other) -> None:
             for attempt in record["attempts"]:
                 attempt.pop("processing_ms"), attempt.pop("inference_ms")
         assert same == episode, cell
+
+
+def test_a_model_refit_in_place_is_built_again(tmp_path, monkeypatch):
+    """A process keeps a built policy for its next job only while what it loads is unchanged."""
+    from selfsup_grasp.pipeline.robot_tests import shared_policy
+    from selfsup_grasp.policies.registry import PolicySpec, parse_spec
+
+    model = tmp_path / "model.pt"
+    model.write_bytes(b"first net")
+    monkeypatch.setattr(PolicySpec, "build", lambda self: object())
+    spec = parse_spec(f"cnn:{model}")
+    first = shared_policy(spec)
+    assert shared_policy(spec) is first
+    model.write_bytes(b"second net")
+    assert shared_policy(spec) is not first

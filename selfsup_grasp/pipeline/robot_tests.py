@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from selfsup_grasp.core import seeding
+from selfsup_grasp.core.files import content_hash
+from selfsup_grasp.core.resources import resolve
 from selfsup_grasp.env import TabletopGrasp6DoFEnv, TabletopGraspEnv
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
@@ -207,14 +209,17 @@ def shared_robot_test(scene: str, policy_kind: str, seed: int) -> RobotTest:
     """This process's robot test of (scene, kind, seed), built once and handed to each policy run
     here in turn: a comparison builds the env and learns the background once per table, not once
     per method. Every episode resets the scene from its own seed, so sharing moves no outcome
-    (the same episodes on 1 and 2 workers, whose histories differ)."""
-    return _SHARED_TESTS.built((scene, policy_kind, seed), lambda: RobotTest(scene, policy_kind, seed=seed))
+    (the same episodes on 1 and 2 workers, whose histories differ). Kept by the scene file's
+    content too: a file edited in place is a new robot test."""
+    key = (scene, content_hash(resolve("envs", scene)), policy_kind, seed)
+    return _SHARED_TESTS.built(key, lambda: RobotTest(scene, policy_kind, seed=seed))
 
 
 def shared_policy(spec: PolicySpec) -> Policy:
     """This process's policy of `spec`, built (its model loaded) once for every job that runs it:
-    each episode reseeds it (`Policy.reset`), so which jobs it ran before moves no outcome."""
-    return _SHARED_POLICIES.built(spec, spec.build)
+    each episode reseeds it (`Policy.reset`), so which jobs it ran before moves no outcome. Kept
+    by the content of what it loads too: a model refitted in place is a new policy."""
+    return _SHARED_POLICIES.built((spec, content_hash(spec.target)), spec.build)
 
 
 class EpisodeWorker:
