@@ -8,7 +8,7 @@ from selfsup_grasp.sim.objects import random_urdf_ids
 
 
 def labels(world, seed, reuse=True):
-    return [(a.grasp, a.outcome.success, a.outcome.lifted_truth, a.outcome.valid)
+    return [(a.action, a.outcome.success, a.outcome.lifted_truth, a.outcome.valid)
             for a in random_attempts(world, seed, scenes=2, per_scene=4, reuse=reuse)]
 
 
@@ -109,10 +109,10 @@ def test_fresh_contacts_make_an_attempt_a_function_of_its_snapshot(world):
     from selfsup_grasp.pipeline.trials import attempt_from_state, random_scene_grasps
 
     def readings(order, fresh):
-        return {j: attempt_from_state(world, scene, grasps[j], fresh_contacts=fresh).reading.finger_positions
+        return {j: attempt_from_state(world, scene, decisions[j].action, fresh_contacts=fresh).reading.finger_positions
                 for j in order}
 
-    scene, grasps = random_scene_grasps(world, 0, 3, 6)
+    scene, decisions = random_scene_grasps(world, 0, 3, 6)
 
     def repeats(fresh):  # the same six attempts in two orders: how many give the same readings
         forward, backward = readings(range(6), fresh), readings(reversed(range(6)), fresh)

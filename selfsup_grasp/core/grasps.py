@@ -51,3 +51,10 @@ class PoseGrasp:
 
 
 GraspAction = PlanarGrasp | PoseGrasp
+
+
+def approach_tilt_deg(rotations: np.ndarray) -> np.ndarray | float:
+    """How far each grasp frame's approach leans from straight down (degrees; 0: top-down, 90:
+    from the side), for one rotation (3, 3) or a stack (..., 3, 3)."""
+    tilt = np.degrees(np.arccos(np.clip(-np.asarray(rotations)[..., 2, 0], -1.0, 1.0)))
+    return float(tilt) if np.ndim(tilt) == 0 else tilt

@@ -30,7 +30,7 @@ from selfsup_grasp.data.trial_store import SceneRecord, TrialStore
 from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.perception.roi import RoiSettings
 from selfsup_grasp.pipeline.scene_jobs import run_scene_job
-from selfsup_grasp.pipeline.trials import learn_background, observe, scene_policy_attempts, settle_scene
+from selfsup_grasp.pipeline.trials import Attempt, learn_background, observe, scene_policy_attempts, settle_scene
 from selfsup_grasp.pipeline.workers import Pool, as_pool
 from selfsup_grasp.policies.base import Policy
 from selfsup_grasp.policies.random_policy import RandomPlanarPolicy, RandomPosePolicy
@@ -143,32 +143,35 @@ class SceneCollector:
         observation = observe(scene.frame, world.spec.camera, world.spec.reach_bounds, [r.mask for r in regions])
         self.policy.reset(seeding.GRASPS.entropy(c.seed, scene_index))
         self.fallback.reset([*seeding.GRASPS.entropy(c.seed, scene_index), 1])  # a stream of its own
-        trials = []
         attempts = scene_policy_attempts(world, scene, observation, self.policy, count, self.fallback, self.judge)
-        for j, (chooser, decision, o, seconds, verdict) in enumerate(attempts):
-            grasp = decision.action
-            u, v, theta, region, pose = grasp_fields(grasp, o.pose.rotation, world.spec.camera)
-            trials.append(Trial(
-                trial_id=scene_index * c.trials_per_scene + j, scene_index=scene_index, trial_index=j,
-                campaign=c.name, stage=c.stage, seed=c.seed, object_split=split, roi_index=region,
-                u=u, v=v, x=float(o.pose.position[0]), y=float(o.pose.position[1]),
-                z=float(o.pose.position[2]), theta=theta, angle_bin=angle_bin(theta),
-                success=int(o.success), valid=int(o.valid), lifted_truth=int(o.lifted_truth),
-                truth_object=o.object_index, truth_object_name=o.object_name, gap=o.reading.gap,
-                pad_force_left=o.reading.pad_forces[0], pad_force_right=o.reading.pad_forces[1],
-                descent_blocked=int(o.descent_blocked), reason=o.reason,
-                policy=c.policy if chooser is self.policy else chooser.name,
-                model_version=self.model_version, prior_score=decision.score, seconds=seconds,
-                processing_ms=decision.processing_ms, inference_ms=decision.inference_ms, **pose,
-                failure_kind=o.kind, analytic_verdict=verdict[0] if verdict else "",
-                analytic_score=verdict[1] if verdict else None,
-            ))
+        trials = [self.trial(attempt, split) for attempt in attempts]
         world.discard(scene.state)
         cam = world.spec.camera
         return SceneRecord(scene_index=scene_index, stage=c.stage, objects=objects, rgb=scene.frame.rgb,
                            depth=scene.frame.depth, roi_mask=mask, regions=len(regions),
                            intrinsics=cam.intrinsics, extrinsics=cam.world_from_camera, seconds=setup,
                            trials=trials)
+
+    def trial(self, attempt: Attempt, object_split: str) -> Trial:
+        """The stored row of one of this campaign's attempts."""
+        c, o, decision = self.campaign, attempt.outcome, attempt.decision
+        u, v, theta, region, pose = grasp_fields(attempt.action, o.pose.rotation, self.world.spec.camera)
+        verdict = attempt.verdict
+        return Trial(
+            trial_id=attempt.scene_index * c.trials_per_scene + attempt.attempt_index,
+            scene_index=attempt.scene_index, trial_index=attempt.attempt_index,
+            campaign=c.name, stage=c.stage, seed=c.seed, object_split=object_split, roi_index=region,
+            u=u, v=v, x=float(o.pose.position[0]), y=float(o.pose.position[1]),
+            z=float(o.pose.position[2]), theta=theta, angle_bin=angle_bin(theta),
+            success=int(o.success), valid=int(o.valid), lifted_truth=int(o.lifted_truth),
+            truth_object=o.object_index, truth_object_name=o.object_name, gap=o.reading.gap,
+            pad_force_left=o.reading.pad_forces[0], pad_force_right=o.reading.pad_forces[1],
+            descent_blocked=int(o.descent_blocked), reason=o.reason,
+            policy=attempt.chooser or c.policy, model_version=self.model_version, prior_score=decision.score,
+            seconds=attempt.seconds, processing_ms=decision.processing_ms, inference_ms=decision.inference_ms,
+            **pose, failure_kind=o.kind, analytic_verdict=verdict[0] if verdict else "",
+            analytic_score=verdict[1] if verdict else None,
+        )
 
     def run(self, task: tuple[int, int]) -> SceneRecord:
         return self.collect(*task)

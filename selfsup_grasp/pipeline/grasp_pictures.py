@@ -16,9 +16,9 @@ from selfsup_grasp.pipeline.robot_tests import (
     policy_source,
 )
 from selfsup_grasp.pipeline.scene_jobs import JobTask, run_jobs
+from selfsup_grasp.pipeline.trials import Attempt
 from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.policies.registry import parse_spec
-from selfsup_grasp.sim.grasp import GraspOutcome
 
 
 class FirstGraspPicturer(EpisodeWorker):
@@ -32,9 +32,10 @@ class FirstGraspPicturer(EpisodeWorker):
 
         camera = self.test.spec.camera
 
-        def keep(rgb: np.ndarray, outcome: GraspOutcome) -> None:
-            shots.append(draw_grasp(rgb.copy(), camera.intrinsics, camera.world_from_camera, outcome.pose.position,
-                                    outcome.pose.rotation, GREEN if outcome.success else RED))
+        def keep(rgb: np.ndarray, attempt: Attempt) -> None:
+            pose = attempt.outcome.pose
+            shots.append(draw_grasp(rgb.copy(), camera.intrinsics, camera.world_from_camera, pose.position,
+                                    pose.rotation, GREEN if attempt.outcome.success else RED))
 
         episode = self.test.episode(self.policy, self.job.seed, index, EpisodeRule(1), on_attempt=keep)
         return index, (shots[0] if shots else None), episode.successes > 0

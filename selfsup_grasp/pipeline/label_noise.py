@@ -131,14 +131,14 @@ class _NoiseWorker:
 
     def run(self, scene_index: int) -> tuple[int, list[list[Attempt]]]:
         job, world = self.job, self.world
-        scene, grasps = random_scene_grasps(world, job.seed, scene_index, job.per_scene)
+        scene, decisions = random_scene_grasps(world, job.seed, scene_index, job.per_scene)
         tried = []
-        for j, grasp in enumerate(grasps):
+        for j, decision in enumerate(decisions):
             by_protocol = []
             for name in job.protocols:
                 start = time.perf_counter()
-                outcome = attempt_from_state(world, scene, grasp, PROTOCOLS[name], job.fresh_contacts)
-                by_protocol.append(Attempt(scene_index, j, grasp, outcome, time.perf_counter() - start))
+                outcome = attempt_from_state(world, scene, decision.action, PROTOCOLS[name], job.fresh_contacts)
+                by_protocol.append(Attempt(scene_index, j, decision, outcome, time.perf_counter() - start))
             tried.append(by_protocol)
         world.discard(scene.state)
         return scene_index, tried

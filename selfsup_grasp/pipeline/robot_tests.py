@@ -9,6 +9,7 @@ of how a policy decides (VGN's clutter experiment takes its planner the same way
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,12 +27,11 @@ from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learning.registry import privileged_provider
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.pipeline.scene_jobs import run_tasks
-from selfsup_grasp.pipeline.trials import learn_background
+from selfsup_grasp.pipeline.trials import Attempt, learn_background
 from selfsup_grasp.pipeline.workers import Pool
 from selfsup_grasp.policies.base import Observation, Policy, decide
 from selfsup_grasp.policies.registry import PolicySpec, parse_spec
 from selfsup_grasp.sim.camera import RGBD
-from selfsup_grasp.sim.grasp import GraspOutcome
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,13 @@ class AttemptRecord:
     """What happened (`sim.grasp.FAILURE_KINDS`, 'lifted', 'two objects grasped'); '' if not executed."""
     approach_tilt_deg: float | None = None
     """How far the executed approach leaned from straight down (0: top-down; 90: from the side)."""
+
+    @classmethod
+    def of(cls, attempt: Attempt) -> "AttemptRecord":
+        """What an episode keeps of an executed attempt."""
+        decision, outcome = attempt.decision, attempt.outcome
+        return cls(outcome.success, decision.score, outcome.reason, decision.processing_ms, decision.inference_ms,
+                   kind=outcome.kind, approach_tilt_deg=attempt.approach_tilt_deg)
 
 
 @dataclass
@@ -114,10 +121,10 @@ class RobotTest:
         return self.truth[what]()
 
     def episode(self, policy: Policy, seed: int, index: int, rule: EpisodeRule,
-                on_attempt: Callable[[np.ndarray, GraspOutcome], None] | None = None) -> Episode:
+                on_attempt: Callable[[np.ndarray, Attempt], None] | None = None) -> Episode:
         """Reset to scene `seed + index`, seed the policy for the episode, grasp until the rule
         ends it: each decision goes to `env.attempt` as the policy's own action, its outcome comes
-        back typed. `on_attempt(rgb_before, outcome)` sees every executed attempt (pictures)."""
+        back typed. `on_attempt(rgb_before, attempt)` sees every executed attempt (pictures)."""
         env = self.env
         _, info = env.reset(seed=seed + index)
         frame = env.frame
@@ -126,6 +133,7 @@ class RobotTest:
                           out_of_reach=info["objects_out_of_reach"])
         failures = 0
         while True:
+            start = time.perf_counter()
             decision = decide(policy, self.observation(frame, policy.privileged))
             if decision.action is None:
                 episode.attempts.append(AttemptRecord(False, None, decision.reason, decision.processing_ms,
@@ -133,15 +141,13 @@ class RobotTest:
                 episode.end = "nothing to grasp"
                 break
             before = frame.rgb
-            outcome = env.attempt(decision.action)
+            attempt = Attempt(index, len(episode.attempts), decision, env.attempt(decision.action),
+                              time.perf_counter() - start)
             frame = env.frame
             if on_attempt is not None:
-                on_attempt(before, outcome)
-            success = outcome.success
-            approach = np.asarray(outcome.pose.rotation)[:, 0]  # gripper x: the approach direction
-            tilt = float(np.degrees(np.arccos(np.clip(-approach[2], -1.0, 1.0))))
-            episode.attempts.append(AttemptRecord(success, decision.score, outcome.reason, decision.processing_ms,
-                                                  decision.inference_ms, kind=outcome.kind, approach_tilt_deg=tilt))
+                on_attempt(before, attempt)
+            success = attempt.outcome.success
+            episode.attempts.append(AttemptRecord.of(attempt))
             episode.objects_left = len(env.world.objects)
             episode.fell_off, episode.out_of_reach = env.objects_fallen, env.objects_out_of_reach()
             policy.feedback(decision, success)
@@ -240,7 +246,8 @@ class EpisodeWorker:
 
         camera = self.test.spec.camera
 
-        def keep(rgb: np.ndarray, outcome: GraspOutcome) -> None:
+        def keep(rgb: np.ndarray, attempt: Attempt) -> None:
+            outcome = attempt.outcome
             if len(shots) < wanted:
                 position, rotation = outcome.pose.position, outcome.pose.rotation
                 image = draw_grasp(rgb, camera.intrinsics, camera.world_from_camera, position, rotation,

@@ -16,7 +16,7 @@ import numpy as np
 
 from selfsup_grasp.core import seeding
 from selfsup_grasp.core.geometry import CameraSpec
-from selfsup_grasp.core.grasps import GraspAction, PlanarGrasp
+from selfsup_grasp.core.grasps import GraspAction, approach_tilt_deg
 from selfsup_grasp.perception.depth import depth_foreground
 from selfsup_grasp.perception.roi import BackgroundModel, RoiSettings
 from selfsup_grasp.policies.base import Bounds, Decision, Observation, Policy, decide
@@ -25,14 +25,39 @@ from selfsup_grasp.sim.camera import RGBD, with_sensor_noise
 from selfsup_grasp.sim.grasp import GraspOutcome, GraspProtocol, execute_action
 from selfsup_grasp.sim.scene import World
 
+Verdict = tuple[str, float]
+"""A privileged judge's verdict on a grasp ('feasible' or why not) and its score."""
 
-@dataclass
+
+@dataclass(frozen=True)
 class Attempt:
+    """One executed attempt, the record every runner makes (campaigns, stages, robot tests, label
+    noise, benchmarks): where it was, what the policy decided, what the gripper did and sensed
+    (`outcome`, the simulator's truth beside it), and what a runner adds. The stored trial
+    (`data.records.Trial`) and a robot test's `AttemptRecord` are written from it."""
+
     scene_index: int
+    """The campaign's scene, or the robot test's episode."""
     attempt_index: int
-    grasp: PlanarGrasp
+    decision: Decision
+    """The chooser's decision: its action (planar or SE(3)), score and times."""
     outcome: GraspOutcome
     seconds: float
+    """Wall time of the decision and the attempt."""
+    chooser: str = ""
+    """The name of the policy that chose, where it was a fallback; '' for the runner's own."""
+    verdict: Verdict | None = None
+    """A privileged judge's verdict on the executed pose against the settled scene; None where
+    the runner named no judge."""
+
+    @property
+    def action(self) -> GraspAction:
+        return self.decision.action
+
+    @property
+    def approach_tilt_deg(self) -> float:
+        """How far the executed approach leaned from straight down (0: top-down; 90: from the side)."""
+        return approach_tilt_deg(self.outcome.pose.rotation)
 
 
 @dataclass
@@ -76,15 +101,15 @@ def attempt_from_state(world: World, scene: SettledScene, action: GraspAction,
 
 
 def random_scene_grasps(world: World, seed: int, scene_index: int,
-                        count: int) -> tuple[SettledScene, list[PlanarGrasp]]:
-    """Scene `scene_index` settled and rendered, and `count` random grasps at its depth-foreground
-    points: stage 0's draws, the same whatever ran before."""
+                        count: int) -> tuple[SettledScene, list[Decision]]:
+    """Scene `scene_index` settled and rendered, and `count` random grasp decisions at its
+    depth-foreground points: stage 0's draws, the same whatever ran before."""
     scene = settle_scene(world, seed, scene_index)
     observation = observe(scene.frame, world.spec.camera, world.spec.reach_bounds,
                           [depth_foreground(scene.frame.depth, world.spec.camera)])
     policy = RandomPlanarPolicy(blind=True)
     policy.reset(seeding.GRASPS.entropy(seed, scene_index))
-    return scene, [decide(policy, observation).action for _ in range(count)]
+    return scene, [decide(policy, observation) for _ in range(count)]
 
 
 def random_attempts(world: World, seed: int, scenes: int, per_scene: int, first_scene: int = 0,
@@ -96,29 +121,25 @@ def random_attempts(world: World, seed: int, scenes: int, per_scene: int, first_
     """
     for k in range(first_scene, first_scene + scenes):
         start = time.perf_counter()
-        scene, grasps = random_scene_grasps(world, seed, k, per_scene)
-        for j, grasp in enumerate(grasps):
+        scene, decisions = random_scene_grasps(world, seed, k, per_scene)
+        for j, decision in enumerate(decisions):
             if not reuse and j > 0:
                 world.discard(scene.state)
                 scene = settle_scene(world, seed, k)
-            outcome = attempt_from_state(world, scene, grasp)
-            yield Attempt(k, j, grasp, outcome, time.perf_counter() - start)
+            outcome = attempt_from_state(world, scene, decision.action)
+            yield Attempt(k, j, decision, outcome, time.perf_counter() - start)
             start = time.perf_counter()
         world.discard(scene.state)
-
-
-Verdict = tuple[str, float]
-"""A privileged judge's verdict on a grasp ('feasible' or why not) and its score."""
 
 
 def scene_policy_attempts(world: World, scene: SettledScene, observation: Observation, policy: Policy,
                           count: int, fallback: Policy | None = None,
                           judge: Callable[[np.ndarray, np.ndarray], Verdict] | None = None,
-                          ) -> Iterator[tuple[Policy, Decision, GraspOutcome, float, Verdict | None]]:
-    """`count` decisions on one settled scene, each executed from its snapshot: (the policy that
-    chose - `policy`, or `fallback` where `policy` chose nothing - decision, outcome, seconds, the
-    judge's verdict on the executed pose against the settled scene). The caller seeds the policies."""
-    for _ in range(count):
+                          ) -> Iterator[Attempt]:
+    """`count` decisions on one settled scene, each executed from its snapshot (`fallback` decides
+    where `policy` chose nothing, and is named as the chooser), each judged against the settled
+    scene where a `judge` is given. The caller seeds the policies."""
+    for j in range(count):
         start = time.perf_counter()
         chooser, decision = policy, decide(policy, observation)
         if decision.action is None and fallback is not None:
@@ -128,4 +149,5 @@ def scene_policy_attempts(world: World, scene: SettledScene, observation: Observ
                                f"must always grasp")
         outcome = attempt_from_state(world, scene, decision.action)
         verdict = None if judge is None else judge(outcome.pose.rotation, outcome.pose.position)  # restored scene
-        yield chooser, decision, outcome, time.perf_counter() - start, verdict
+        yield Attempt(scene.index, j, decision, outcome, time.perf_counter() - start,
+                      "" if chooser is policy else chooser.name, verdict)

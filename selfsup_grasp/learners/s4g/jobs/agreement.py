@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from selfsup_grasp.core.config import from_dict
-from selfsup_grasp.core.grasps import PoseGrasp
+from selfsup_grasp.core.grasps import PoseGrasp, approach_tilt_deg
 from selfsup_grasp.data.trial_store import StoreError
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
@@ -88,10 +88,6 @@ def _check_rebuilt(folder: str | Path, used: int, skipped: list[tuple[int, float
                          f"poses (another simulator build or scene file?)")
 
 
-def _tilt_deg(rotation: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip(-rotation[2, 0], -1, 1))))
-
-
 def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: int = 0,
                   progress: bool = True) -> Agreement:
     """Execute about `attempts` stored candidate frames, half analytic positives and half
@@ -121,7 +117,7 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
                 score = float(a["frame_scores"][f])
                 rows.append(Executed(k, score, int(score_class(np.array([score]))[0]),
                                      REJECTS[int(a["frame_rejects"][f])], outcome.success, outcome.lifted_truth,
-                                     outcome.kind, _tilt_deg(action.rotation)))
+                                     outcome.kind, approach_tilt_deg(action.rotation)))
                 bar.update()
     finally:
         scenes.close()
@@ -179,7 +175,8 @@ def run_tolerance(folder: str | Path, frames: int, shifts_mm: tuple[float, ...] 
                     if axis != "none":
                         position = position + shift / 1000 * rotation[:, AXES.index(axis)]
                     outcome = attempt_from_state(world, settled, PoseGrasp(position, rotation))
-                    rows.append(Shifted(k, int(f), axis, shift, outcome.success, outcome.kind, _tilt_deg(rotation)))
+                    rows.append(Shifted(k, int(f), axis, shift, outcome.success, outcome.kind,
+                                        approach_tilt_deg(rotation)))
                     bar.update()
                 done += 1
     finally:

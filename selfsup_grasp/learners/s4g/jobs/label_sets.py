@@ -23,6 +23,7 @@ import numpy as np
 
 from selfsup_grasp.core.config import to_dict
 from selfsup_grasp.core.geometry import pose_matrix
+from selfsup_grasp.core.grasps import approach_tilt_deg
 from selfsup_grasp.core.resources import load_experiment
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g import streams
@@ -371,7 +372,7 @@ def label_stats(folder: str | Path, out: str | Path | None = None) -> list[tuple
 
 def positive_tilts(store: LabelStore) -> np.ndarray:
     """The approach's angle from straight down (degrees) of every positive view point's target."""
-    tilts = [np.degrees(np.arccos(np.clip(-a["rotations"][a["classes"] > 0][:, 2, 0], -1.0, 1.0)))
+    tilts = [approach_tilt_deg(a["rotations"][a["classes"] > 0])
              for a in (store.scene(k).arrays for k in store.scene_indices())]
     return np.concatenate(tilts) if tilts else np.zeros(0)
 
