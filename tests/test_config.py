@@ -124,14 +124,17 @@ def test_every_experiment_file_loads(path):
             spec = replace(spec, paths={**spec.paths, **{name: f"runs/{name}" for name in given}})
         # s4g_small: the S4G rows and their ceilings only
         full = path.stem in ("quick", "small", "paper", "headline", "headline_giga")
-        least = 9 if full else 1 if path.stem.endswith("_remade") or path.parent.name != "compare" else 4
-        # *_remade: rows of another, remade; a result's own file: the rows it adds
+        least = 9 if full else 1 if path.stem.endswith("_remade") or path.parent.name != "compare" else (
+            2 if spec.reference and path.stem.startswith("cnn_") else 4)
+        # *_remade: rows of another, remade; a result's own file: the rows it adds; cnn_*: one net's two
+        # ways of deciding, paired against its reference
         if spec.rule == "giga":  # GIGA's protocol: 5 seeds of rounds on the pile and packed families, novel objects
-            assert {t.scene for t in spec.tables} == {"pile_test", "packed_test"} and all(
-                t.seeds == 5 and t.kind == "clutter" for t in spec.tables)
-            # GIGA's paper: 100 rounds a seed; ours 20; the headline's sitting 10 (its paper variant: 20)
-            assert {t.runs for t in spec.tables} == {100 if "paper" in path.stem else 10 if path.stem == "headline_giga"
-                                                     else 20}
+            rounds = [t for t in spec.tables if t.kind == "clutter"]  # single-object tables may sit beside
+            assert {t.scene for t in rounds} == {"pile_test", "packed_test"} and all(t.seeds == 5 for t in rounds)
+            assert all(t.kind == "single" for t in spec.tables if t not in rounds)
+            # GIGA's paper: 100 rounds a seed; ours 20; a chapter's sitting 10 (the headline's paper variant: 20)
+            sitting = path.stem in ("headline_giga", "cnn_dense_families")
+            assert {t.runs for t in rounds} == {100 if "paper" in path.stem else 10 if sitting else 20}
         else:
             assert {t.kind for t in spec.tables} == {"clutter", "single"}
         assert len(spec.policies) >= least
