@@ -9,22 +9,24 @@ labeller against the simulator's physics.
 from __future__ import annotations
 
 import csv
+import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from selfsup_grasp.core.config import from_dict
-from selfsup_grasp.core.grasps import PoseGrasp, approach_tilt_deg
+from selfsup_grasp.core.grasps import PoseGrasp
 from selfsup_grasp.data.trial_store import StoreError
 from selfsup_grasp.evaluation.stats import Rate
 from selfsup_grasp.evaluation.tables import write_table
 from selfsup_grasp.learners.s4g import streams
 from selfsup_grasp.learners.s4g.label_store import LabelStore
 from selfsup_grasp.learners.s4g.labels import REJECTS, score_class
-from selfsup_grasp.pipeline.trials import SettledScene, attempt_from_state, settle_scene
+from selfsup_grasp.pipeline.trials import Attempt, SettledScene, Verdict, attempt_from_state, settle_scene
+from selfsup_grasp.policies.base import Decision
 from selfsup_grasp.sim.scene import SceneSpec, World
 
 POSE_TOLERANCE = 0.002
@@ -35,16 +37,69 @@ hold another object: those are skipped (`skipped` counts them)."""
 
 
 @dataclass(frozen=True)
-class Executed:
-    scene_index: int
-    analytic_score: float
+class FrameAttempt:
+    """A stored candidate frame executed: the one attempt record (`pipeline.trials.Attempt`, the
+    labeller's verdict and score on the frame as its `verdict`), and what a study adds to it."""
+
+    attempt: Attempt
+
+    @property
+    def scene_index(self) -> int:
+        return self.attempt.scene_index
+
+    @property
+    def success(self) -> bool:
+        return self.attempt.outcome.success
+
+    @property
+    def lifted_truth(self) -> bool:
+        return self.attempt.outcome.lifted_truth
+
+    @property
+    def kind(self) -> str:
+        """What physics did (`sim.grasp.FAILURE_KINDS`, 'lifted', 'two objects grasped')."""
+        return self.attempt.outcome.kind
+
+    @property
+    def approach_tilt_deg(self) -> float:
+        return self.attempt.approach_tilt_deg
+
+
+@dataclass(frozen=True)
+class Executed(FrameAttempt):
+    """A frame executed to meet the labeller's verdict on it with the gripper's sensing."""
+
     analytic_class: int
-    reject: str
-    success: bool
-    lifted_truth: bool
-    kind: str
-    """What physics did (`sim.grasp.FAILURE_KINDS`, 'lifted', 'two objects grasped')."""
-    approach_tilt_deg: float
+
+    COLUMNS = ("scene_index", "analytic_score", "analytic_class", "reject", "success", "lifted_truth", "kind",
+               "approach_tilt_deg")
+
+    @property
+    def analytic_score(self) -> float:
+        return self.attempt.verdict[1]
+
+    @property
+    def reject(self) -> str:
+        """The labeller's verdict: 'feasible' or why not (`labels.REJECTS`)."""
+        return self.attempt.verdict[0]
+
+
+def execute_frame(world: World, settled: SettledScene, action: PoseGrasp, attempt_index: int,
+                  verdict: Verdict) -> Attempt:
+    """One stored frame executed from its scene's snapshot, as an attempt the labeller judged."""
+    start = time.perf_counter()
+    outcome = attempt_from_state(world, settled, action)
+    return Attempt(settled.index, attempt_index, Decision(action), outcome, time.perf_counter() - start,
+                   verdict=verdict)
+
+
+def write_attempts(path: Path, rows: Sequence[FrameAttempt], columns: Sequence[str]) -> None:
+    """Every executed frame as a CSV row of `columns` (the study's own fields and the attempt's)."""
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        for r in rows:
+            writer.writerow([getattr(r, k) for k in columns])
 
 
 @dataclass
@@ -111,13 +166,11 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
             chosen = [*rng.choice(positive, min(half, len(positive)), replace=False),
                       *rng.choice(negative, min(per_scene - min(half, len(positive)), len(negative)),
                                   replace=False)]
-            for f in chosen:
+            for i, f in enumerate(chosen):
                 action = PoseGrasp(a["frame_positions"][f].astype(float), a["frame_rotations"][f].astype(float))
-                outcome = attempt_from_state(world, settled, action)
                 score = float(a["frame_scores"][f])
-                rows.append(Executed(k, score, int(score_class(np.array([score]))[0]),
-                                     REJECTS[int(a["frame_rejects"][f])], outcome.success, outcome.lifted_truth,
-                                     outcome.kind, approach_tilt_deg(action.rotation)))
+                attempt = execute_frame(world, settled, action, i, (REJECTS[int(a["frame_rejects"][f])], score))
+                rows.append(Executed(attempt, int(score_class(np.array([score]))[0])))
                 bar.update()
     finally:
         scenes.close()
@@ -131,17 +184,15 @@ AXES = ("approach", "closing", "normal")
 
 
 @dataclass(frozen=True)
-class Shifted:
+class Shifted(FrameAttempt):
     """One labeller-feasible frame executed with its TCP moved along one of its own axes."""
 
-    scene_index: int
     frame: int
     axis: str
     shift_mm: float
     """Signed: + along the axis (deeper, for the approach), - against it."""
-    success: bool
-    kind: str
-    approach_tilt_deg: float
+
+    COLUMNS = ("scene_index", "frame", "axis", "shift_mm", "success", "kind", "approach_tilt_deg")
 
 
 def run_tolerance(folder: str | Path, frames: int, shifts_mm: tuple[float, ...] = (3, 6, 10, 15),
@@ -170,13 +221,13 @@ def run_tolerance(folder: str | Path, frames: int, shifts_mm: tuple[float, ...] 
             rng = streams.S4G_REJECTS.rng(seed, k)
             for f in rng.choice(positive, min(per_scene, len(positive), frames - done), replace=False):
                 rotation = a["frame_rotations"][f].astype(float)
+                verdict = (REJECTS[int(a["frame_rejects"][f])], float(a["frame_scores"][f]))
                 for axis, shift in moves:
                     position = a["frame_positions"][f].astype(float)
                     if axis != "none":
                         position = position + shift / 1000 * rotation[:, AXES.index(axis)]
-                    outcome = attempt_from_state(world, settled, PoseGrasp(position, rotation))
-                    rows.append(Shifted(k, int(f), axis, shift, outcome.success, outcome.kind,
-                                        approach_tilt_deg(rotation)))
+                    attempt = execute_frame(world, settled, PoseGrasp(position, rotation), len(rows), verdict)
+                    rows.append(Shifted(attempt, int(f), axis, shift))
                     bar.update()
                 done += 1
     finally:
@@ -206,11 +257,7 @@ def tolerance_tables(rows: list[Shifted], out: str | Path, title: str) -> Path:
                           str(Rate(sum(r.success for r in kept), len(kept)))))
             curves.setdefault(axis, []).append((shift, float(np.mean([r.success for r in mine]))))
     md, _ = write_table(out, "tolerance", header, table, title=title)
-    with (out / "tolerance_attempts.csv").open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(list(Shifted.__dataclass_fields__))
-        for r in rows:
-            writer.writerow([getattr(r, k) for k in Shifted.__dataclass_fields__])
+    write_attempts(out / "tolerance_attempts.csv", rows, Shifted.COLUMNS)
     with figure(out / "tolerance.png", 1, 1, figsize=(6, 4)) as (fig, ax):
         rate = float(np.mean([r.success for r in base])) if base else float("nan")
         for axis, points in curves.items():
@@ -256,9 +303,5 @@ def agreement_tables(agreement: Agreement, out: str | Path, title: str) -> Path:
             kinds.append((label, kind, n, f"{100 * n / max(1, len(group)):.1f}%"))
     write_table(out, "agreement_outcomes", ["analytic verdict", "physical outcome", "grasps", "share"], kinds,
                 title="What physics did, by the analytic verdict")
-    with (out / "agreement_attempts.csv").open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(list(Executed.__dataclass_fields__))
-        for r in rows:
-            writer.writerow([getattr(r, k) for k in Executed.__dataclass_fields__])
+    write_attempts(out / "agreement_attempts.csv", rows, Executed.COLUMNS)
     return md
