@@ -69,14 +69,17 @@ class FrameAttempt:
 class Executed(FrameAttempt):
     """A frame executed to meet the labeller's verdict on it with the gripper's sensing."""
 
-    analytic_class: int
-
     COLUMNS = ("scene_index", "analytic_score", "analytic_class", "reject", "success", "lifted_truth", "kind",
                "approach_tilt_deg")
 
     @property
     def analytic_score(self) -> float:
         return self.attempt.verdict[1]
+
+    @property
+    def analytic_class(self) -> int:
+        """The score's class (`labels.score_class`)."""
+        return int(score_class(np.array([self.analytic_score]))[0])
 
     @property
     def reject(self) -> str:
@@ -170,7 +173,7 @@ def run_agreement(folder: str | Path, attempts: int, per_scene: int = 8, seed: i
                 action = PoseGrasp(a["frame_positions"][f].astype(float), a["frame_rotations"][f].astype(float))
                 score = float(a["frame_scores"][f])
                 attempt = execute_frame(world, settled, action, i, (REJECTS[int(a["frame_rejects"][f])], score))
-                rows.append(Executed(attempt, int(score_class(np.array([score]))[0])))
+                rows.append(Executed(attempt))
                 bar.update()
     finally:
         scenes.close()
